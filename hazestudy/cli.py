@@ -1,0 +1,61 @@
+"""The ``hazestudy`` command: a thin layer that parses arguments and calls functions.
+
+Each sub-command lives in its own module exposing ``add_arguments(parser)`` and
+``main(args) -> int``; this table is the only place that lists them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+#: name -> (module, one-line help)
+COMMANDS = {
+    "doctor": ("hazestudy.doctor", "check that rendering can work here"),
+    "render": ("hazestudy.render", "render a reference image of a scene (EXR with variance)"),
+    "model": ("hazestudy.modelimage", "evaluate the paper's model as an image aligned with a render"),
+    "calibrate": ("analysis.calibrate", "fit lambda, delta, a to the references with emcee"),
+    "run": ("hazestudy.pipeline", "the main job: renders, model, calibration, report"),
+    "bench": ("hazestudy.bench", "benchmarks that print their figures"),
+}
+
+
+class UsageError(Exception):
+    """Bad input from the user: printed without a traceback, exit status 2."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="hazestudy", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, (module_name, help_text) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as exc:
+            if exc.name != module_name:
+                raise
+            p.set_defaults(_missing=module_name)
+            continue
+        module.add_arguments(p)
+        p.set_defaults(_main=module.main)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "_missing", None):
+        parser.error(f"command {args.command!r} is not available ({args._missing} is missing)")
+    try:
+        return int(args._main(args) or 0)
+    except UsageError as exc:
+        print(f"hazestudy {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"hazestudy {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

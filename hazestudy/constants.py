@@ -1,0 +1,84 @@
+"""Every default of the study, a named constant with its unit.
+
+Scenes (through :mod:`hazestudy.scenes`), the haze plugin, the model and the report
+draw on these, so a value is stated once. Lengths are metres, angles degrees,
+radiometric quantities in arbitrary but consistent units (sun irradiance in
+"W m^-2", radiance in "W m^-2 sr^-1"; only ratios matter to the study).
+"""
+
+from __future__ import annotations
+
+# --- Haze layer -------------------------------------------------------------------
+#: Layer top height h above the ground [m].
+LAYER_TOP_M = 100.0
+#: Mean free path lambda = 1/sigma_t at the densest point of the profile [m].
+MEAN_FREE_PATH_M = 10.0
+#: Single-scattering albedo [1] (fog ~1.0, haze ~0.97, urban haze ~0.92).
+ALBEDO = 0.99
+#: Henyey-Greenstein asymmetry g [1] (fog ~0.85, haze ~0.7).
+HG_G = 0.7
+#: Density profile name: "uniform", "exponential" or "soft_top".
+PROFILE = "uniform"
+#: Scale height of the exponential profile [m].
+SCALE_HEIGHT_M = 50.0
+#: Width of the soft top edge (logistic fall-off) [m].
+EDGE_WIDTH_M = 5.0
+#: Relative amplitude of the deterministic 3-D noise (0 = smooth layer) [1].
+NOISE_AMPLITUDE = 0.0
+#: Feature size of the noise [m].
+NOISE_SCALE_M = 20.0
+#: Lateral half-width of the (quasi-infinite) layer, ground and scene [m].
+LATERAL_EXTENT_M = 2000.0
+
+# --- Lighting ---------------------------------------------------------------------
+#: Sun elevation above the horizon [deg].
+SUN_ELEVATION_DEG = 45.0
+#: Sun azimuth, from +x towards +y [deg].
+SUN_AZIMUTH_DEG = 0.0
+#: Sun irradiance on a plane normal to it [W m^-2].
+SUN_IRRADIANCE = 1.0
+#: Uniform sky radiance [W m^-2 sr^-1].
+SKY_RADIANCE = 0.05
+#: Lambertian ground albedo [1].
+GROUND_ALBEDO = 0.3
+#: Lambertian albedo of the target panels [1].
+TARGET_ALBEDO = 0.5
+
+# --- Camera -----------------------------------------------------------------------
+#: Camera height above ground [m] for scenes with the eye inside the haze.
+EYE_INSIDE_Z_M = 20.0
+#: Camera height above ground [m] for scenes with the eye above the haze.
+EYE_ABOVE_Z_M = 150.0
+#: Horizontal field of view [deg].
+FOV_DEG = 60.0
+#: Film size [px].
+WIDTH_PX = 64
+HEIGHT_PX = 64
+
+# --- Rendering --------------------------------------------------------------------
+#: Samples per pixel per pass.
+SPP = 64
+#: Independent passes (seeds) per render; their spread gives the variance image.
+PASSES = 4
+#: Base seed; pass k uses seed BASE_SEED + k.
+BASE_SEED = 0
+#: Russian roulette starts at this depth. Mitsuba's default (5) is ~10 % biased low
+#: at albedo 0.999 (STUDY.md); references must not be.
+RR_DEPTH = 1000
+#: Longest path (-1: unbounded; Russian roulette after RR_DEPTH ends paths).
+MAX_DEPTH = -1
+
+# --- Model ------------------------------------------------------------------------
+#: Weber-Fechner parameter the flight simulator hard-codes [1].
+SIMULATOR_A = 0.1
+#: Lower clamp of the simulator's Weber-Fechner factor [1].
+SIMULATOR_WF_CLAMP = 0.2
+#: Koschmieder constant: visibility V = KOSCHMIEDER / beta (2 % contrast) [1].
+KOSCHMIEDER = 3.912
+#: Factor in the simulator's transmission exp(-t - t^4), t = factor * d / V [1].
+SIMULATOR_T_FACTOR = 1.25
+
+# --- Floating point ---------------------------------------------------------------
+#: Relative offset of a ray restarted beyond a surface: ~(1 + |p|) * RAY_EPSILON_REL
+#: scene units of medium are skipped at each entry into a medium box (float32).
+RAY_EPSILON_REL = 9e-5

@@ -1,0 +1,44 @@
+"""Import Mitsuba 3 once, on the CPU ``llvm_ad_rgb`` variant, with a usable libLLVM.
+
+Every module that needs Mitsuba calls :func:`mitsuba` instead of ``import mitsuba``
+so the LLVM choice and the variant are made in one place, before Dr.Jit loads.
+"""
+
+from __future__ import annotations
+
+import functools
+
+from . import llvm
+
+#: The only variant this study renders with (CPU, RGB, differentiable build).
+VARIANT = "llvm_ad_rgb"
+
+
+class RenderingUnavailableError(RuntimeError):
+    """Mitsuba cannot render here (no libLLVM, missing variant, ...)."""
+
+
+@functools.lru_cache(maxsize=None)
+def mitsuba():
+    """Return the ``mitsuba`` module with :data:`VARIANT` set and plugins registered."""
+    try:
+        llvm.configure()
+    except llvm.LLVMNotFoundError as exc:
+        raise RenderingUnavailableError(str(exc)) from exc
+    import mitsuba as mi  # noqa: PLC0415 - must follow llvm.configure()
+
+    try:
+        mi.set_variant(VARIANT)
+    except (ImportError, AttributeError, ValueError) as exc:
+        raise RenderingUnavailableError(f"Mitsuba variant {VARIANT!r} is unavailable: {exc}") from exc
+    import plugins  # noqa: PLC0415 - registers the Python plugins with this variant
+
+    plugins.register_all()
+    return mi
+
+
+def drjit():
+    mitsuba()
+    import drjit as dr  # noqa: PLC0415
+
+    return dr
