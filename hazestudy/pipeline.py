@@ -1,0 +1,121 @@
+"""``hazestudy run``: the main job, from a study preset to the validation report.
+
+Stages (each shows progress; each product is written atomically and reused on a
+restart, so a run killed at any point loses nothing already done):
+
+1. references   reference renders of every scene, sweep value and stability case;
+2. validation   renderer vs adding-doubling (slab R and T);
+3. geometry     per-pixel geometry of every scene (Mitsuba ray casts, cached);
+4. calibration  emcee fit of the paper's model to the references;
+5. evaluation   model images (exact, paper, simulator), error maps, failure atlas,
+                error against run time, stability audit;
+6. report       ``<out>/report/index.html`` with figures (PNG) and numbers (JSON, CSV).
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import subprocess
+import time
+from pathlib import Path
+
+from . import paths
+from .cli import UsageError
+from .progress import Progress
+from .study import Study, StudyError, load_study
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--preset", default="quick", help="study preset (configs/<name>.yaml) or a .yaml path")
+    parser.add_argument("--out", default=None, help="results folder (default: results/)")
+    parser.add_argument("--skip-validation", action="store_true", help="skip the adding-doubling stage")
+
+
+def main(args) -> int:
+    try:
+        study = load_study(args.preset)
+    except StudyError as exc:
+        raise UsageError(str(exc)) from exc
+    report = run_study(study, out=args.out, validation=not args.skip_validation)
+    print(f"report: {report}")
+    return 0
+
+
+def code_commit() -> str:
+    """The git commit of the code (with ``-dirty`` if the work tree differs)."""
+    try:
+        sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=paths.ROOT, capture_output=True,
+                             text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=paths.ROOT,
+                               capture_output=True, text=True, check=True).stdout.strip()
+        return sha + ("-dirty" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def environment() -> dict:
+    from . import llvm
+    from .mitsuba_env import VARIANT, mitsuba
+
+    mi = mitsuba()
+    import drjit as dr
+    import os
+
+    choice = llvm.find_libllvm()
+    return {
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "cores": os.cpu_count(),
+        "mitsuba": mi.__version__,
+        "drjit": dr.__version__,
+        "variant": VARIANT,
+        "llvm": f"{choice.path} ({choice.major})",
+        "commit": code_commit(),
+    }
+
+
+def write_json(path: Path, data) -> Path:
+    """Write JSON atomically (temporary file, then rename)."""
+    from analysis.exr import _json_default
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(data, indent=1, sort_keys=True, default=_json_default))
+    tmp.replace(path)
+    return path
+
+
+def run_study(study: Study, out=None, validation: bool = True, progress: Progress | None = None) -> Path:
+    """Run every stage of ``study``; return the path of the report page."""
+    from . import stages
+
+    progress = progress or Progress()
+    out = paths.results_dir(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    ctx = stages.Context(study=study, out=out, progress=progress)
+    ctx.numbers["environment"] = environment()
+    ctx.numbers["study"] = {
+        "name": study.name, "description": study.description, "source": study.source, "seed": study.seed,
+        "render": vars(study.settings), "n_renders": len(study.jobs),
+    }
+    progress.stage(f"1/6 references ({len(study.jobs)} renders, study {study.name!r})")
+    stages.references(ctx)
+    progress.stage("2/6 validation against adding-doubling")
+    if validation:
+        stages.validation(ctx)
+    else:
+        progress.info("skipped (--skip-validation)")
+    progress.stage("3/6 geometry")
+    stages.geometry(ctx)
+    progress.stage("4/6 calibration")
+    stages.calibration(ctx)
+    progress.stage("5/6 evaluation")
+    stages.evaluation(ctx)
+    progress.stage("6/6 report")
+    ctx.numbers["wall_time_s"] = time.perf_counter() - t0
+    page = stages.report(ctx)
+    progress.info(f"done in {time.perf_counter() - t0:.0f} s")
+    return page
