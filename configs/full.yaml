@@ -46,6 +46,14 @@ sweeps:
     base: inside
     param: profile
     values: [exponential, soft_top]
+  probe_albedo:           # light profile: exponential (absorbing) vs linear (albedo 1)
+    base: probe
+    param: albedo
+    values: [0.8, 0.9, 0.97, 0.999, 1.0]
+  probe_g:
+    base: probe
+    param: g
+    values: [0.0, 0.85]
   eye_height:             # eye height relative to the layer top (h = 100 m)
     base: inside_up
     param: eye_z

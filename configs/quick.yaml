@@ -46,6 +46,10 @@ sweeps:
     base: inside
     param: profile
     values: [exponential, soft_top]
+  probe_albedo:           # light profile: exponential (absorbing) vs linear (albedo 1)
+    base: probe
+    param: albedo
+    values: [0.9, 1.0]
   eye_height:             # eye height relative to the layer top (h = 100 m)
     base: inside_up
     param: eye_z
