@@ -55,7 +55,7 @@ class LLVMChoice:
 
 def _major_from_name(path: str) -> int | None:
     name = os.path.basename(path)
-    m = re.search(r"libLLVM[-.]?(\d+)", name) or re.search(r"llvm-(\d+)/", path)
+    m = re.search(r"libLLVM(?:-|\.so\.)(\d+)", name)
     if m is None:
         m = re.search(r"llvm-(\d+)", path)
     return int(m.group(1)) if m else None
