@@ -1,0 +1,43 @@
+"""Variants of the model that reproduce the paper's printed slips, for the report's
+evidence (they are not methods a user should pick). STUDY.md lists the slips."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import model as M
+
+
+class PrintedSign(M.Paper):
+    """(8) with the paper's printed sign, ``dz = (h - alt) + d sin(phi)``: looking up
+    would take the sample point deeper into the layer."""
+
+    name = "paper, printed sign"
+
+    def log_stray_ratio(self, seg, p):
+        dz = seg.dz0 + seg.sin_phi * np.minimum(p.mfp, seg.length)
+        return -p.delta * np.clip(dz, 0, None)
+
+
+class Unweighted(M.Exact):
+    """(7) as printed, without the ``1/lambda`` weight: the integral has units of
+    length, so the stray term comes out ``lambda`` (in metres) times too large."""
+
+    name = "exact, no 1/lambda weight"
+
+    def stray_term(self, seg, p, t):
+        return p.mfp * super().stray_term(seg, p, t)
+
+
+def radiance_with(method: M.Method, geometry: M.Geometry, params: M.HazeParams) -> np.ndarray:
+    """:func:`analysis.model.radiance` for a method object outside the public table."""
+    g = geometry
+    out = M.direct_radiance(g, params)
+    seg = M._columns(M.haze_segment(g.eye_z, g.sin_phi, g.distance, g.layer_top))
+    direct = out[seg.entered]
+    t = method.transmission(seg, params)
+    out[seg.entered] = t * direct + method.stray_term(seg, params, t)
+    return out
+
+
+VARIANTS = {v.name: v for v in (PrintedSign(), Unweighted())}
