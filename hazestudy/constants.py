@@ -82,3 +82,78 @@ SIMULATOR_T_FACTOR = 1.25
 #: Relative offset of a ray restarted beyond a surface: ~(1 + |p|) * RAY_EPSILON_REL
 #: scene units of medium are skipped at each entry into a medium box (float32).
 RAY_EPSILON_REL = 9e-5
+
+# --- Haze medium plugin (plugins/haze_medium.py) -------------------------------------
+#: soft_top: the logistic scale is s = EDGE_WIDTH / SOFT_TOP_EDGE_SCALES, so the density
+#: falls from 88 % to 12 % of its inner value across edge_width centred at top [1].
+SOFT_TOP_EDGE_SCALES = 4.0
+#: soft_top: the medium box is cut where the edge has fallen to this fraction [1].
+SOFT_TOP_CUT = 1e-6
+#: Number of plane waves in the deterministic noise [1].
+NOISE_COMPONENTS = 6
+#: Relative head-room on the segment majorant against float32 rounding [1].
+MAJORANT_SAFETY = 1e-3
+
+# --- Scenes (hazestudy/scenes.py, scenes/*.xml) ---------------------------------------
+#: Target panel distances along the view, in units of the mean free path lambda [1].
+TARGET_DISTANCES_MFP = (0.5, 1.0, 2.0, 4.0)
+#: Rows of target panels (image bands at different elevations) [1].
+TARGET_ROWS = 2
+#: Columns of ground targets in the above_down scene [1].
+TARGET_COLUMNS = 3
+#: Fraction of a target cell's width/height left free on each side of its panel [1].
+TARGET_MARGIN = 0.2
+#: Height of the above_down ground targets above the ground [m]; far above the float32
+#: ray-restart offset, far below a mean free path.
+TARGET_LIFT_M = 0.05
+#: View elevation phi [deg] per scene kind (positive looking up).
+VIEW_ELEVATION_INSIDE_DEG = 0.0
+VIEW_ELEVATION_INSIDE_UP_DEG = 45.0
+VIEW_ELEVATION_ABOVE_DOWN_DEG = -90.0
+VIEW_ELEVATION_ABOVE_DEG = 0.0
+#: Probe depths below the layer top [m].
+PROBE_DEPTHS_M = (2.0, 5.0, 10.0, 20.0, 40.0, 80.0)
+#: The medium box reaches this far below the ground [m], so the ground lies inside the
+#: box (a box face on the ground would be a coincident surface) [m].
+GROUND_SKIRT_M = 1.0
+#: Largest accepted film size per side [px].
+MAX_FILM_PX = 8192
+
+# --- Calibration (analysis/calibrate.py) ------------------------------------------
+#: Priors. Log-uniform bounds of the mean free path lambda [m].
+CAL_MFP_PRIOR_M = (0.1, 1.0e4)
+#: Log-uniform bounds of the profile decay constant delta (6) [1/m].
+CAL_DELTA_PRIOR_PER_M = (1.0e-5, 10.0)
+#: Log-uniform bounds of the layer-top mean radiance N0 [radiance units].
+CAL_N0_PRIOR = (1.0e-6, 1.0e3)
+#: Uniform bounds of the Weber-Fechner parameter a (9) [1].
+CAL_A_PRIOR = (0.0, 1.0)
+#: Log-uniform bounds of the relative model-discrepancy scale s: likelihood variance
+#: of a linear pixel = MC variance + (s * model)^2 [1].
+CAL_DISCREPANCY_PRIOR = (1.0e-4, 1.0)
+#: Stated scale of the perceptual residual: one CIELAB unit (dE*ab; a just-noticeable
+#: difference is ~2.3) [CIELAB units].
+CAL_PERCEPTUAL_SIGMA_DE = 1.0
+#: Log-uniform bounds of the perceptual discrepancy t: perceptual variance per L*a*b*
+#: component = CAL_PERCEPTUAL_SIGMA_DE^2 + t^2 [CIELAB units].
+CAL_PERCEPTUAL_DISCREPANCY_PRIOR_DE = (1.0e-2, 100.0)
+#: Most pixels per scene the likelihood uses (stratified subsample) [px].
+CAL_MAX_PIXELS = 600
+#: Convergence: run to at least this many integrated autocorrelation times [1].
+CAL_N_TAU = 50
+#: Burn-in steps (discarded) after starting around the MAP [steps].
+CAL_BURN_STEPS = 300
+#: Most production steps before giving up and flagging converged = false [steps].
+CAL_MAX_STEPS = 4000
+#: Autocorrelation check interval [steps].
+CAL_CHECK_EVERY = 250
+#: Fewest walkers (at least 2 * dimensions + 2 are used) [1].
+CAL_MIN_WALKERS = 24
+#: A parameter whose Laplace posterior sd exceeds this fraction of its prior sd is
+#: not constrained by the data: it is fixed and reported as such [1].
+CAL_UNCONSTRAINED_RATIO = 0.5
+#: Acceptance fractions outside this range are flagged [1].
+CAL_ACCEPTANCE_RANGE = (0.1, 0.9)
+#: Floor of the linear likelihood's variance, relative to the mean reference squared
+#: (keeps noise-free pixels, e.g. clear sky, finite) [1].
+CAL_VAR_FLOOR_REL = 1.0e-6
