@@ -1,0 +1,100 @@
+<?xml version="1.0" encoding="utf-8"?>
+<!-- Eye inside the haze looking up through the layer top to the sky.
+     Parameters are resolved and validated by hazestudy/scenes.py (kind "inside_up");
+     the defaults below only make the file loadable on its own. Units: metres, 1/m. -->
+<scene version="3.0.0">
+    <default name="spp" value="16"/>
+    <default name="max_depth" value="-1"/>
+    <default name="rr_depth" value="1000"/>
+    <default name="width" value="64"/>
+    <default name="height" value="64"/>
+    <default name="sigma_t" value="0.1, 0.1, 0.1"/>
+    <default name="albedo" value="0.99, 0.99, 0.99"/>
+    <default name="g" value="0.7"/>
+    <default name="bottom" value="0"/>
+    <default name="top" value="100"/>
+    <default name="extent" value="2000"/>
+    <default name="profile" value="uniform"/>
+    <default name="scale_height" value="50"/>
+    <default name="edge_width" value="5"/>
+    <default name="noise_amplitude" value="0"/>
+    <default name="noise_scale" value="20"/>
+    <default name="noise_seed" value="0"/>
+    <default name="box_center" value="0, 0, 49.5"/>
+    <default name="box_half" value="2000, 2000, 50.5"/>
+    <default name="sun_direction" value="-0.70710678, 0, -0.70710678"/>
+    <default name="sun_irradiance" value="1"/>
+    <default name="sky_radiance" value="0.05, 0.05, 0.05"/>
+    <default name="ground_albedo" value="0.3, 0.3, 0.3"/>
+    <default name="origin" value="0, 0, 20"/>
+    <default name="target" value="0.70710678, 0, 20.70710678"/>
+    <default name="up" value="0, 0, 1"/>
+    <default name="fov" value="60"/>
+    <integrator type="volpath">
+        <integer name="max_depth" value="$max_depth"/>
+        <integer name="rr_depth" value="$rr_depth"/>
+    </integrator>
+
+    <!-- The haze: one null-BSDF box whose interior is the hazeslab medium. Its bottom
+         face lies GROUND_SKIRT_M below the ground, so the ground is inside the medium. -->
+    <medium type="hazeslab" id="haze">
+        <rgb name="sigma_t" value="$sigma_t"/>
+        <rgb name="albedo" value="$albedo"/>
+        <float name="bottom" value="$bottom"/>
+        <float name="top" value="$top"/>
+        <float name="extent" value="$extent"/>
+        <string name="profile" value="$profile"/>
+        <float name="scale_height" value="$scale_height"/>
+        <float name="edge_width" value="$edge_width"/>
+        <float name="noise_amplitude" value="$noise_amplitude"/>
+        <float name="noise_scale" value="$noise_scale"/>
+        <integer name="noise_seed" value="$noise_seed"/>
+        <phase type="hg">
+            <float name="g" value="$g"/>
+        </phase>
+    </medium>
+    <shape type="cube" id="haze_box">
+        <transform name="to_world">
+            <scale value="$box_half"/>
+            <translate value="$box_center"/>
+        </transform>
+        <bsdf type="null"/>
+        <ref name="interior" id="haze"/>
+    </shape>
+
+    <!-- Lambertian ground at z = 0, as wide as the layer. -->
+    <shape type="rectangle" id="ground">
+        <transform name="to_world">
+            <scale x="$extent" y="$extent"/>
+        </transform>
+        <bsdf type="diffuse">
+            <rgb name="reflectance" value="$ground_albedo"/>
+        </bsdf>
+    </shape>
+
+    <emitter type="directional" id="sun">
+        <vector name="direction" value="$sun_direction"/>
+        <rgb name="irradiance" value="$sun_irradiance, $sun_irradiance, $sun_irradiance"/>
+    </emitter>
+    <emitter type="constant" id="sky">
+        <rgb name="radiance" value="$sky_radiance"/>
+    </emitter>
+
+    <sensor type="perspective" id="camera">
+        <float name="fov" value="$fov"/>
+        <string name="fov_axis" value="x"/>
+        <transform name="to_world">
+            <lookat origin="$origin" target="$target" up="$up"/>
+        </transform>
+        <ref name="medium" id="haze"/>
+        <sampler type="independent">
+            <integer name="sample_count" value="$spp"/>
+        </sampler>
+        <film type="hdrfilm">
+            <integer name="width" value="$width"/>
+            <integer name="height" value="$height"/>
+            <string name="pixel_format" value="rgb"/>
+            <rfilter type="box"/>
+        </film>
+    </sensor>
+</scene>
