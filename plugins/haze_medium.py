@@ -205,7 +205,7 @@ def extinction_field(x, y, z, sigma_t=1.0, bottom=0.0, top=C.LAYER_TOP_M, extent
 # --- The Mitsuba plugin ------------------------------------------------------------
 def _color(props, name, default):
     """Read a float or an RGB property as a 3-tuple of floats."""
-    if not props.has_property(name):
+    if name not in props:
         return (float(default),) * 3
     value = props[name]
     if isinstance(value, (int, float)):
@@ -220,7 +220,7 @@ def _color(props, name, default):
 
 
 def _float(props, name, default):
-    return float(props[name]) if props.has_property(name) else float(default)
+    return float(props[name]) if name in props else float(default)
 
 
 def _mitsuba_now():
@@ -253,7 +253,7 @@ def _make_class():
                 bottom=_float(props, "bottom", 0.0),
                 top=_float(props, "top", C.LAYER_TOP_M),
                 extent=_float(props, "extent", C.LATERAL_EXTENT_M),
-                profile=props["profile"] if props.has_property("profile") else C.PROFILE,
+                profile=props["profile"] if "profile" in props else C.PROFILE,
                 scale_height=_float(props, "scale_height", C.SCALE_HEIGHT_M),
                 edge_width=_float(props, "edge_width", C.EDGE_WIDTH_M),
             )
@@ -263,10 +263,10 @@ def _make_class():
             self.noise_scale = _float(props, "noise_scale", C.NOISE_SCALE_M)
             if not (math.isfinite(self.noise_scale) and self.noise_scale > 0):
                 raise ValueError(f"hazeslab: noise_scale={self.noise_scale!r} must be > 0")
-            self.noise_seed = int(props["noise_seed"]) if props.has_property("noise_seed") else 0
+            self.noise_seed = int(props["noise_seed"]) if "noise_seed" in props else 0
             if self.noise_seed < 0:
                 raise ValueError(f"hazeslab: noise_seed={self.noise_seed!r} must be >= 0")
-            self.majorant_mode = props["majorant"] if props.has_property("majorant") else "segment"
+            self.majorant_mode = props["majorant"] if "majorant" in props else "segment"
             if self.majorant_mode not in MAJORANT_MODES:
                 raise ValueError(f"hazeslab: majorant={self.majorant_mode!r} is not one of {MAJORANT_MODES}")
             self.noise = Noise(self.noise_scale, self.noise_seed)
