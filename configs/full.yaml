@@ -12,6 +12,9 @@ render:
   passes: 16              # independent passes (seeds): variance image, error vs time
   width: 96
   height: 96
+validation:               # slab R, T against adding-doubling (8 cases)
+  spp: 65536
+  seeds: 4
 calibration:
   method: paper           # the model whose parameters are tuned (the shader's)
   max_pixels: 1500         # per scene, deterministic stratified subsample (documented in calibrate.py)

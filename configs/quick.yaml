@@ -12,6 +12,9 @@ render:
   passes: 8               # independent passes (seeds): variance image, error vs time
   width: 48
   height: 48
+validation:               # slab R, T against adding-doubling (8 cases)
+  spp: 8192
+  seeds: 4
 calibration:
   method: paper           # the model whose parameters are tuned (the shader's)
   max_pixels: 600         # per scene, deterministic stratified subsample (documented in calibrate.py)

@@ -114,6 +114,11 @@ def run_study(study: Study, out=None, validation: bool = True, progress: Progres
     stages.calibration(ctx)
     progress.stage("5/6 evaluation")
     stages.evaluation(ctx)
+    stages.error_vs_time(ctx)
+    stages.light_profiles(ctx)
+    stages.slips(ctx)
+    progress.info("stability audit")
+    stages.stability(ctx)
     progress.stage("6/6 report")
     ctx.numbers["wall_time_s"] = time.perf_counter() - t0
     page = stages.report(ctx)

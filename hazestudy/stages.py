@@ -106,6 +106,30 @@ def references(ctx: Context) -> None:
     ctx.numbers["render_failures"] = ctx.failures
 
 
+# ------------------------------------------------------------------ 2. validation
+
+
+def validation(ctx: Context) -> None:
+    """Slab R and T against adding-doubling; cached by its settings in the results folder."""
+    from . import validation as V
+    from .pipeline import write_json
+
+    settings = ctx.study.validation
+    key = _digest({"settings": settings, "cases": [V.ALBEDOS, V.THICKNESSES, V.GS], "seed": ctx.study.seed})
+    target = paths.cache_dir(ctx.out) / "validation.json"
+    if target.exists():
+        old = json.loads(target.read_text())
+        if old.get("digest") == key:
+            ctx.progress.info("reusing the adding-doubling comparison on disk")
+            ctx.numbers["validation"] = old
+            return
+    seeds = [ctx.study.seed + 1000 + k for k in range(int(settings["seeds"]))]
+    result = V.validate(int(settings["spp"]), seeds, progress=ctx.progress.info)
+    result["digest"] = key
+    write_json(target, result)
+    ctx.numbers["validation"] = result
+
+
 # ------------------------------------------------------------------ 3. geometry
 
 
@@ -359,3 +383,378 @@ def _sweep_atlas(ctx: Context, out_fig) -> dict:
             ctx.figures[f"sweep_{name}"] = (path, f"Sweep {name}: median CIEDE2000 over pixels whose path enters the "
                                                   f"haze", "analysis.figures.binned_error")
     return result
+
+
+# ------------------------------------------------------------------ error against time
+
+
+def error_vs_time(ctx: Context) -> None:
+    """Reference error against render time from progressively more passes, against each
+    model's evaluation time and error; the crossover render time per scene.
+
+    The reference error of a k-pass mean is its RMS relative standard error over the
+    haze pixels, estimated from those k passes alone (sample variance / k) when the
+    per-pass images are kept, else from the full variance image scaled by K/k."""
+    from analysis import figures, metrics
+
+    out_fig = paths.report_dir(ctx.out)
+    result = {}
+    for job in ctx.study.scene_jobs():
+        e = ctx.numbers["evaluation"].get(job.id)
+        if e is None:
+            continue
+        layers, meta = ctx.read(job.id)
+        ref, var = layers[""], layers["var"]
+        mask = np.isfinite(ref).all(-1) & (np.nanmean(ref, -1) > 0)
+        times = np.cumsum(np.asarray(meta.get("pass_times_s") or [], float))
+        passes = progressive_passes(ctx, job.id)
+        if passes is not None and len(passes) >= 2:
+            errs, ts = [], []
+            for k in range(2, len(passes) + 1):
+                sub = passes[:k]
+                mean = sub.mean(0)
+                se = sub.std(0, ddof=1) / np.sqrt(k)
+                rel = metrics.relative_std(np.nanmean(mean, -1), np.nanmean(se**2, -1))
+                errs.append(float(np.sqrt(np.nanmean(rel[mask] ** 2))))
+                ts.append(float(times[k - 1]) if len(times) >= k else float("nan"))
+            source = "per-pass images"
+        else:
+            K = int(meta.get("passes", 1))
+            rel_full = metrics.relative_std(np.nanmean(ref, -1), np.nanmean(var, -1))
+            e_full = float(np.sqrt(np.nanmean(rel_full[mask] ** 2)))
+            ks = np.arange(1, K + 1)
+            errs = list(e_full * np.sqrt(K / ks))
+            ts = list(times[:K]) if len(times) >= K else list(ks * meta.get("wall_time_s", np.nan) / K)
+            source = "variance image scaled by K/k"
+        models, rows = {}, {}
+        for method, r in e["methods"].items():
+            s = r.get("calibrated") or r.get("physical")
+            model_err = s["all"]["rel"]["rms"]
+            models[method] = (max(s["all"]["eval_time_s"], 1e-6), model_err)
+            rows[method] = {"eval_time_s": s["all"]["eval_time_s"], "rms_rel_error": model_err,
+                            "crossover_render_time_s": metrics.crossover_time(np.asarray(ts), np.asarray(errs), model_err)}
+        result[job.label] = {"time_s": ts, "ref_rms_rel_error": errs, "source": source, "models": rows,
+                             "slope": metrics.power_law_exponent(np.asarray(ts), np.asarray(errs)) if len(ts) > 1 else None}
+        path = figures.error_vs_time(out_fig / f"time_{job.label}.png", f"{job.label}: error against time",
+                                     np.asarray(ts), np.asarray(errs), models)
+        ctx.figures[f"time_{job.label}"] = (path, f"Error against run time, scene {job.label} ({source})",
+                                            "analysis.figures.error_vs_time")
+    ctx.numbers["error_vs_time"] = result
+
+
+def progressive_passes(ctx: Context, job_id: str):
+    """The per-pass images (K, H, W, 3) of a render if the renderer kept them, else None."""
+    try:
+        from .render import load_passes
+    except ImportError:
+        return None
+    return load_passes(ctx.specs[job_id], out=ctx.out)
+
+
+# ------------------------------------------------------------------ light profile (probe)
+
+
+def light_profiles(ctx: Context) -> None:
+    """N(dz) from every probe render: exponential and linear fits, delta against the
+    physics (1/lambda and the diffusion sigma_tr)."""
+    from analysis import figures, model
+    from analysis.profile import fit_profile, probe_profile
+
+    out_fig = paths.report_dir(ctx.out)
+    result, series, fits = {}, {}, {}
+    for job in [j for j in ctx.study.jobs if j.kind == "probe" and j.id in ctx.renders]:
+        layers, meta = ctx.read(job.id)
+        depth, n, n_err = probe_profile(layers, meta)
+        p = meta["params"]
+        mfp = float(np.mean(np.atleast_1d(p["mfp"])))
+        fit = fit_profile(depth, n, n_err, mfp=mfp)
+        sigma_tr = float(np.mean(model.diffusion_sigma_tr(1.0 / np.atleast_1d(np.asarray(p["mfp"], float)),
+                                                          np.atleast_1d(np.asarray(p["albedo"], float)), float(p["g"]))))
+        fit.update({"inv_mfp": 1.0 / mfp, "sigma_tr": sigma_tr, "albedo": p["albedo"], "g": p["g"],
+                    "delta_over_inv_mfp": fit["delta"] * mfp, "delta_over_sigma_tr": fit["delta"] / sigma_tr
+                    if sigma_tr > 0 else float("nan"), "depth_m": depth.tolist(), "n": n.tolist(),
+                    "n_err": n_err.tolist()})
+        result[job.label] = fit
+        series[job.label] = (n.mean(-1) if n.ndim > 1 else n, n_err.mean(-1) if n_err.ndim > 1 else n_err)
+        fits[f"{job.label}: exp fit"] = (lambda z, f=fit: f["n0"] * np.exp(-f["delta"] * z))
+    if result:
+        path = figures.profile(out_fig / "light_profile.png", "light profile inside the layer", depth, series, fits)
+        ctx.figures["light_profile"] = (path, "Mean radiance N against depth below the top, with exponential fits",
+                                        "analysis.figures.profile")
+    ctx.numbers["light_profile"] = result
+
+
+# ------------------------------------------------------------------ stability audit
+
+
+def _fan_geometry(h: float, eye_z: float, n: int = 181, distance: float = np.inf):
+    """A synthetic geometry: one ray per view elevation from -90 to +90 degrees, ground
+    below (distance to the ground for rays going down), sky above."""
+    from analysis.model import Geometry
+
+    phi = np.radians(np.linspace(-90.0, 90.0, n))
+    s = np.sin(phi)
+    with np.errstate(divide="ignore"):
+        to_ground = np.where(s < 0, eye_z / -s, np.inf)
+    dist = np.minimum(to_ground, distance)
+    sky = ~np.isfinite(dist)
+    return Geometry(layer_top=h, eye_z=eye_z, sin_phi=s[None, :], distance=dist[None, :],
+                    surface_z=np.where(sky, np.nan, np.where(dist == to_ground, 0.0, eye_z + dist * s))[None, :],
+                    albedo=np.where(sky[..., None], 0.0, 0.3)[None, :, :] * np.ones((1, n, 3)),
+                    sky=sky[None, :], sky_radiance=np.full(3, 0.05))
+
+
+#: Stiff and extreme cases of the model: (name, layer top h, eye height, params change).
+MODEL_CASES = [
+    ("layer optical thickness 1000", 1000.0, 10.0, {"mfp": 1.0}),
+    ("lambda = 1e-6 h (tiny)", 100.0, 20.0, {"mfp": 1e-4}),
+    ("lambda = 1e6 h (huge)", 100.0, 20.0, {"mfp": 1e8}),
+    ("eye exactly at the layer top", 100.0, 100.0, {}),
+    ("eye 1e-9 m below the top", 100.0, 100.0 - 1e-9, {}),
+    ("k = 1/lambda - delta sin(phi) = 0 (delta = 1/lambda, looking up)", 100.0, 20.0, {}),
+    ("d -> 0 (object 1e-9 m away)", 100.0, 20.0, {"distance": 1e-9}),
+    ("dz of 10^4 mean free paths", 1e5, 1.0, {"mfp": 10.0}),
+    ("grazing sun (N0 from 1 deg elevation)", 100.0, 20.0, {"n0_scale": np.sin(np.radians(1.0))}),
+]
+
+
+def stability(ctx: Context) -> None:
+    from analysis import model
+
+    rows = []
+    for job in [j for j in ctx.study.jobs if j.group == "stability"]:
+        case = next(c for c in ctx.study.stability if c["name"] == job.label)
+        row = {"part": "renderer", "case": job.label, "handling": case.get("handling", "")}
+        if job.id in ctx.failures:
+            row.update({"finite": False, "result": ctx.failures[job.id]})
+        else:
+            layers, meta = ctx.read(job.id)
+            ref, var = layers[""], layers["var"]
+            finite = bool(np.isfinite(ref).all() and np.isfinite(var).all())
+            rel = np.sqrt(np.nanmean(var)) / max(float(np.nanmean(ref)), 1e-300)
+            row.update({"finite": finite, "time_s": meta.get("wall_time_s"),
+                        "result": f"mean radiance {float(np.nanmean(ref)):.4g}, relative noise {rel:.2g}"})
+        rows.append(row)
+    for name, h, eye_z, change in MODEL_CASES:
+        base = model.physical_params({})
+        mfp = change.get("mfp", float(base.mfp[0]))
+        p = model.HazeParams(mfp=np.full(3, mfp), delta=1.0 / mfp, n0=base.n0 * change.get("n0_scale", 1.0), a=base.a)
+        geom = _fan_geometry(h, eye_z, distance=change.get("distance", np.inf))
+        for method in model.METHODS:
+            t0 = time.perf_counter()
+            try:
+                with np.errstate(all="raise"):
+                    img = model.radiance(geom, p, method)
+                    disp = model.display(geom, p, method)
+                dt = time.perf_counter() - t0
+                bound = max(float(np.max(p.n0)), float(np.max(geom.sky_radiance)))
+                finite = bool(np.isfinite(img).all() and np.isfinite(disp).all())
+                ok = finite and bool((img >= 0).all()) and bool((img <= bound * (1 + 1e-12)).all())
+                result = f"range [{np.min(img):.3g}, {np.max(img):.3g}], {'within' if ok else 'OUTSIDE'} [0, max(N0, sky)]"
+            except FloatingPointError as exc:
+                dt, finite, result = time.perf_counter() - t0, False, f"floating-point exception: {exc}"
+            rows.append({"part": "model", "case": f"{name} [{method}]", "finite": finite, "time_s": dt,
+                         "result": result, "handling": "log-space exponents, relexp() for k d -> 0, masks for "
+                                                      "pixels outside the haze (analysis/model.py)"})
+    rows.extend(fit_stability(ctx))
+    ctx.numbers["stability"] = rows
+
+
+def fit_stability(ctx: Context) -> list[dict]:
+    """The fit on the stiff stability renders: a MAP fit must end finite."""
+    from analysis import calibrate as cal
+
+    rows = []
+    for job in [j for j in ctx.study.jobs if j.group == "stability" and j.id in ctx.renders and j.id in ctx.geometry]:
+        t0 = time.perf_counter()
+        try:
+            ds = cal.dataset_from_render(ctx.renders[job.id], key=job.label, geometry=ctx.geometry[job.id])
+            fit = cal.fit_map([ds], method=ctx.study.calibration.get("method", "paper"),
+                              max_pixels=ctx.study.calibration.get("max_pixels"))
+            finite = all(np.isfinite(np.asarray(v, float)).all() for v in fit["map"].values())
+            result = "MAP " + ", ".join(f"{k}={np.round(np.asarray(v, float), 4).tolist()}" for k, v in fit["map"].items())
+        except Exception as exc:  # noqa: BLE001 - the audit reports whatever happens
+            finite, result = False, f"{type(exc).__name__}: {exc}"
+        rows.append({"part": "fit", "case": job.label, "finite": finite, "time_s": time.perf_counter() - t0,
+                     "result": result, "handling": "bounded log-parameters, priors; the MAP is found by "
+                                                   "scipy.optimize from several starts (analysis/calibrate.py)"})
+    return rows
+
+
+# ------------------------------------------------------------------ the paper's slips
+
+
+def slips(ctx: Context) -> None:
+    """Evidence on the paper's printed sign and normalisation, and on the profile shape."""
+    from analysis import metrics, model
+    from analysis.slips import VARIANTS, radiance_with
+
+    rows = []
+    for job in ctx.study.scene_jobs():
+        if job.id not in ctx.geometry:
+            continue
+        layers, _ = ctx.read(job.id)
+        ref = layers[""]
+        e = ctx.numbers["evaluation"][job.id]
+        p = params_from_map(e["calibrated"] or e["physical"])
+        geom = ctx.geometry[job.id]
+        seg = model.haze_segment(geom.eye_z, geom.sin_phi, geom.distance, geom.layer_top)
+        if not seg.entered.any():
+            continue
+        up = seg.entered & (geom.sin_phi > 0.05)
+        down = seg.entered & (geom.sin_phi < -0.05)
+        for name, img in (("paper (physical sign)", model.radiance(geom, p, "paper")),
+                          ("exact (with 1/lambda)", model.radiance(geom, p, "exact")),
+                          *((n, radiance_with(v, geom, p)) for n, v in VARIANTS.items())):
+            rel = np.nanmean(metrics.relative_error(img, ref), -1)
+            rows.append({"scene": job.label, "variant": name,
+                         "rel_median_up": metrics.robust_summary(rel, up)["median"],
+                         "rel_median_down": metrics.robust_summary(rel, down)["median"],
+                         "rel_median_haze": metrics.robust_summary(rel, seg.entered)["median"]})
+    ctx.numbers["slips"] = {"variants": rows}
+
+
+# ------------------------------------------------------------------ 6. report
+
+
+def _holds_table(ctx: Context) -> list[list]:
+    """'The approximation holds within X where ..., fails where ...', from the pixel atlas."""
+    rows = []
+    atlas = ctx.numbers.get("atlas", {}).get("pixels", {}).get("atlas_de00_vs_d_over_mfp", {})
+    for key, b in atlas.items():
+        case, method = key.split(" | ")
+        holds = [x for x, m in zip(b["x"], b["median"]) if m <= 2.0]
+        fails = [x for x, m in zip(b["x"], b["median"]) if m > 2.0]
+        rng = lambda xs: f"d/λ ≈ {min(xs):.2g}–{max(xs):.2g}" if xs else "nowhere"  # noqa: E731
+        rows.append([method, case, f"{min(b['median']):.2g}–{max(b['median']):.2g}", rng(holds), rng(fails)])
+    return sorted(rows)
+
+
+def _fig(ctx: Context, name: str) -> str:
+    from analysis import report as R
+
+    if name not in ctx.figures:
+        return ""
+    path, caption, made_by = ctx.figures[name]
+    return R.figure(path, caption, made_by)
+
+
+def _write_csv(path: Path, header: list, rows: list) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(header)
+        w.writerows(rows)
+
+
+def report(ctx: Context) -> Path:
+    from analysis import report as R
+    from .pipeline import write_json
+
+    n = ctx.numbers
+    out = paths.report_dir(ctx.out)
+    sections = []
+
+    # 1. reproducibility
+    env_rows = [[k, str(v)] for k, v in n["environment"].items()]
+    st = n["study"]
+    body = R.table(["item", "value"], env_rows, left=2)
+    body += (f"<p>Study <b>{R.esc(st['name'])}</b> ({R.esc(st['source'])}): {R.esc(st['description'])} "
+             f"Base seed {st['seed']}; {st['n_renders']} renders; pipeline wall time "
+             f"{R.fmt(n.get('wall_time_s'))} s.</p>")
+    rrows = [[jid, r["kind"], r["spp"], r["passes"], ", ".join(map(str, (r.get("seeds") or [])[:3])) + " …",
+              r.get("wall_time_s")] for jid, r in n.get("renders", {}).items()]
+    body += "<h3>Reference renders</h3>" + R.table(["render", "scene", "spp/pass", "passes", "seeds", "time [s]"], rrows, left=2)
+    val = n.get("validation", {}).get("rows", [])
+    if val:
+        body += ("<h3>Renderer against adding-doubling (slab under a collimated normal sun)</h3>"
+                 + R.table(["albedo", "b", "g", "quantity", "Mitsuba", "± s.e.", "adding-doubling", "z", "pass"],
+                           [[v["albedo"], v["b"], v["g"], v["quantity"], v["mitsuba"], v["se"], v["reference"], v["z"],
+                             "yes" if v["pass"] else "NO"] for v in val],
+                           classes=["good" if v["pass"] else "bad" for v in val], left=0)
+                 + f"<p class=small>{R.esc(n['validation'].get('criterion', ''))}</p>")
+    if n.get("render_failures"):
+        body += "<p>Renders that failed or were refused: " + R.esc(n["render_failures"]) + "</p>"
+    sections.append(("repro", "1. Reproducibility and validation of the references", body))
+
+    # 2. calibration
+    cal = n.get("calibration") or {}
+    body = ""
+    for key, entry in list((cal.get("scenes") or {}).items()) + ([("joint", cal["joint"])] if cal.get("joint") else []):
+        prow = []
+        for pname, v in (entry.get("params") or {}).items():
+            prow.append([pname, v.get("median"), f"{R.fmt(v.get('p16'))} – {R.fmt(v.get('p84'))}",
+                         f"{R.fmt(v.get('p2.5'))} – {R.fmt(v.get('p97.5'))}", v.get("map"),
+                         "fixed" if v.get("fixed") else "", R.esc(v.get("note", ""))])
+        conv = entry.get("convergence", {})
+        phys = entry.get("physical", {})
+        body += (f"<h3>{R.esc(key)}</h3>" + R.table(["parameter", "median", "16–84 %", "2.5–97.5 %", "MAP", "", "note"],
+                                                    prow, left=1)
+                 + f"<p class=small>Convergence: {R.esc(conv)}. Physics: {R.esc(phys)}</p>")
+        cp = paths.results_dir(ctx.out) / "calibration" / f"corner_{key}.png"
+        if cp.exists():
+            body += R.figure(cp, f"Posterior of the {key} calibration", "analysis.calibrate (corner plot)")
+    sections.append(("calibration", "2. Calibrated parameters against their physical counterparts", body or "<p>No calibration.</p>"))
+
+    # 3. side by side
+    body = ""
+    for jid, e in n.get("evaluation", {}).items():
+        if e["group"] != "scene":
+            continue
+        srows = []
+        for method, r in e["methods"].items():
+            for which, s in r.items():
+                h = s["haze"]
+                srows.append([method, which, h["rel"]["median"], h["rel"]["p90"], h["de00"]["median"], h["de00"]["p90"],
+                              h["attribution"]["model error"], h["attribution"]["reference too noisy"]])
+        body += _fig(ctx, f"scene_{e['label']}") + R.table(
+            ["method", "parameters", "median |rel|", "p90 |rel|", "median ΔE00", "p90 ΔE00", "model-error share",
+             "undecided share"], srows, left=2)
+    sections.append(("side", "3. Reference and model side by side", body))
+
+    # 4. atlas
+    body = "".join(_fig(ctx, k) for k in ctx.figures if k.startswith("atlas_"))
+    body += "".join(_fig(ctx, k) for k in ctx.figures if k.startswith("sweep_"))
+    body += ("<h3>Where the approximation holds (median CIEDE2000 ≤ 2) and where it fails</h3>"
+             + R.table(["method", "case", "median ΔE00 range", "holds where", "fails where"], _holds_table(ctx), left=5))
+    sections.append(("atlas", "4. Failure atlas", body))
+
+    # 5. error vs time
+    body = ""
+    trows = []
+    for scene, t in n.get("error_vs_time", {}).items():
+        body += _fig(ctx, f"time_{scene}")
+        for method, m in t["models"].items():
+            trows.append([scene, method, m["eval_time_s"], m["rms_rel_error"], m["crossover_render_time_s"], t.get("slope")])
+    body += R.table(["scene", "method", "model time [s]", "model RMS rel. error", "render time to match [s]",
+                     "reference error slope"], trows, left=2)
+    sections.append(("time", "5. Error against run time", body))
+
+    # 6. stability
+    srows = [[r["part"], r["case"], "yes" if r.get("finite") else "NO", r.get("time_s"), R.esc(r.get("result", "")),
+              R.esc(r.get("handling", ""))] for r in n.get("stability", [])]
+    sections.append(("stability", "6. Numerical stability on stiff and extreme cases",
+                     R.table(["part", "case", "finite", "time [s]", "result", "what the code does"], srows, left=6,
+                             classes=["good" if r.get("finite") else "bad" for r in n.get("stability", [])])))
+
+    # 7. slips
+    sl = n.get("slips", {})
+    body = R.table(["scene", "variant", "median |rel| looking up", "median |rel| looking down", "median |rel| in haze"],
+                   [[r["scene"], r["variant"], r["rel_median_up"], r["rel_median_down"], r["rel_median_haze"]]
+                    for r in sl.get("variants", [])], left=2)
+    prof = n.get("light_profile", {})
+    body += _fig(ctx, "light_profile") + R.table(
+        ["probe", "albedo", "g", "delta [1/m]", "± s.e.", "1/lambda", "sigma_tr", "delta·lambda", "delta/sigma_tr",
+         "χ²/dof exp", "χ²/dof linear", "better"],
+        [[k, str(v["albedo"]), v["g"], v["delta"], v["delta_se"], v["inv_mfp"], v["sigma_tr"], v["delta_over_inv_mfp"],
+          v["delta_over_sigma_tr"], v["exp_chi2_dof"], v["lin_chi2_dof"], v["better"]] for k, v in prof.items()], left=1)
+    sections.append(("slips", "7. The paper's slips: confirmed or refuted", body))
+
+    write_json(out / "numbers.json", n)
+    _write_csv(out / "stability.csv", ["part", "case", "finite", "time_s", "result"],
+               [[r["part"], r["case"], r.get("finite"), r.get("time_s"), r.get("result")] for r in n.get("stability", [])])
+    _write_csv(out / "errors.csv", ["render", "method", "params", "median_abs_rel", "median_de00", "model_error_share"],
+               [[jid, m, w, s["haze"]["rel"]["median"], s["haze"]["de00"]["median"], s["haze"]["attribution"]["model error"]]
+                for jid, e in n.get("evaluation", {}).items() for m, r in e["methods"].items() for w, s in r.items()])
+    return R.write(out / "index.html", f"hazestudy: Renk (2011) haze model against path-traced ground truth "
+                                       f"({ctx.study.name} study)", sections, n)

@@ -62,6 +62,7 @@ class Study:
     sweeps: dict  #: name -> {"base": scene id, "param": name, "values": [...]}
     stability: list
     stability_settings: RenderSettings
+    validation: dict = field(default_factory=lambda: {"spp": 4096, "seeds": 4})
     source: str = ""
     jobs: list = field(default_factory=list)
 
@@ -128,6 +129,7 @@ def study_from_dict(raw: dict, source: str = "<dict>") -> Study:
         sweeps=sweeps,
         stability=stability,
         stability_settings=stab_settings,
+        validation=dict(raw.get("validation") or {"spp": 4096, "seeds": 4}),
         source=source,
     )
     study.jobs.extend(_expand(study))

@@ -1,0 +1,65 @@
+"""The light profile N(dz) inside the layer, from probe renders, and fits of the paper's
+exponential (6) against the linear profile that ``grad^2 N = 0`` really gives in 1-D."""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Depths shallower than this many mean free paths are "near the top edge", where a
+#: single exponential is not expected to hold (STUDY.md); fits are also made without them.
+EDGE_MFP = 2.0
+
+
+def probe_profile(layers: dict, meta: dict):
+    """Depths below the top [m] (n,), mean radiance N (n, 3) and its standard error (n, 3).
+
+    Each film row of a probe render is one depth; its pixels are independent estimates
+    of the same mean radiance, so the row mean's variance is the mean of the pixel
+    variances divided by the row length. The delta sun is never seen by the probe: its
+    direct part ``E_sun exp(-tau_sun) / (4 pi)`` is added analytically.
+    """
+    from hazestudy.scenes import probe_direct_sun
+
+    mean, var = layers[""], layers["var"]
+    width = mean.shape[1]
+    n = mean.mean(axis=1)
+    err = np.sqrt(var.mean(axis=1) / width)
+    depth = np.asarray(meta["params"]["probe_depths"], dtype=np.float64)
+    n = n + np.asarray(probe_direct_sun(meta["params"]), dtype=np.float64).reshape(len(depth), -1)
+    return depth, n, err
+
+
+def _wls(x, y, sigma, design):
+    """Weighted least squares: coefficients, their covariance, chi^2 and degrees of freedom."""
+    w = 1.0 / sigma
+    a = design * w[:, None]
+    coef, *_ = np.linalg.lstsq(a, y * w, rcond=None)
+    cov = np.linalg.inv(a.T @ a)
+    chi2 = float(np.sum(((design @ coef - y) * w) ** 2))
+    return coef, cov, chi2, max(len(y) - design.shape[1], 1)
+
+
+def fit_profile(depth: np.ndarray, n: np.ndarray, n_err: np.ndarray, mfp: float | None = None) -> dict:
+    """Fit ``N = N0 exp(-delta dz)`` (log-linear WLS) and ``N = c0 - c1 dz`` to the
+    channel-mean profile; report delta with its standard error and both chi^2/dof."""
+    depth = np.asarray(depth, float)
+    y = np.asarray(n, float).mean(-1) if np.ndim(n) > 1 else np.asarray(n, float)
+    s = np.asarray(n_err, float).mean(-1) if np.ndim(n_err) > 1 else np.asarray(n_err, float)
+    s = np.maximum(s, 1e-12 * np.max(np.abs(y)))
+    ok = y > 0
+    design = np.stack([np.ones_like(depth), -depth], axis=1)
+    coef_e, cov_e, chi2_e, dof_e = _wls(depth[ok], np.log(y[ok]), s[ok] / y[ok], design[ok])
+    coef_l, _, chi2_l, dof_l = _wls(depth, y, s, design)
+    out = {
+        "n0": float(np.exp(coef_e[0])), "delta": float(coef_e[1]), "delta_se": float(np.sqrt(cov_e[1, 1])),
+        "exp_chi2_dof": chi2_e / dof_e, "lin_chi2_dof": chi2_l / dof_l,
+        "lin_c0": float(coef_l[0]), "lin_c1": float(coef_l[1]), "n_depths": int(len(depth)),
+        "better": "exponential" if chi2_e < chi2_l else "linear",
+    }
+    if mfp is not None:
+        deep = ok & (depth >= EDGE_MFP * mfp)
+        if np.count_nonzero(deep) >= 3:
+            c, cov, chi2, dof = _wls(depth[deep], np.log(y[deep]), s[deep] / y[deep], design[deep])
+            out.update({"deep_delta": float(c[1]), "deep_delta_se": float(np.sqrt(cov[1, 1])),
+                        "deep_exp_chi2_dof": chi2 / dof})
+    return out
