@@ -1,0 +1,208 @@
+"""``hazestudy render``: reference renders to EXR (mean, variance of the mean, metadata).
+
+A render is ``K`` independent passes of ``volpath`` (``max_depth``, ``rr_depth`` from
+:mod:`hazestudy.constants`), pass ``k`` with seed ``seed + k``, accumulated in float64
+(one huge float32 accumulation biases low: STUDY.md). The file holds the mean (layer
+``""``) and the variance of that mean, ``var = s^2 / K`` with ``s^2`` the sample
+variance across passes (layer ``"var"``). Renders are cached by
+:meth:`hazestudy.scenes.SceneSpec.digest` (scene file, plugins, parameters, render
+settings): a file with the same digest is reused unless ``force``. Finished passes are
+kept in a partial file (``paths.cache_dir()/partial``), so an interrupted render
+resumes; the output file is written atomically only when every pass is done.
+"""
+
+from __future__ import annotations
+
+import datetime
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from analysis import exr
+
+from . import constants as C
+from . import paths
+from .cli import UsageError
+from .scenes import KINDS, SceneError, SceneSpec, describe, resolve
+
+#: The integrator every reference uses.
+INTEGRATOR = "volpath"
+
+
+# ----------------------------------------------------------------- command line
+def add_arguments(parser) -> None:
+    parser.add_argument("scene", nargs="?", help=f"scene kind: {', '.join(KINDS)}")
+    parser.add_argument("--set", dest="sets", action="append", default=[], metavar="NAME=VALUE",
+                        help="scene parameter (repeatable); see --list")
+    parser.add_argument("--spp", type=int, default=C.SPP, help=f"samples per pixel per pass (default {C.SPP})")
+    parser.add_argument("--passes", type=int, default=C.PASSES,
+                        help=f"independent passes, >= 2 for the variance (default {C.PASSES})")
+    parser.add_argument("--seed", type=int, default=C.BASE_SEED, help="base seed; pass k uses seed + k")
+    parser.add_argument("--out", default=None, help="output .exr file or folder (default results/renders/)")
+    parser.add_argument("--force", action="store_true", help="render even if a cached result exists")
+    parser.add_argument("--list", action="store_true", help="list scene kinds and parameters, then exit")
+
+
+def parse_sets(items: list[str]) -> dict[str, str]:
+    """``["name=value", ...]`` -> dict (a later value of a name wins)."""
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or not name.strip():
+            raise UsageError(f"--set {item!r}: expected NAME=VALUE")
+        out[name.strip()] = value.strip()
+    return out
+
+
+def check_settings(spp: int, passes: int, seed: int) -> None:
+    if spp < 1:
+        raise UsageError(f"--spp {spp}: must be >= 1")
+    if passes < 2:
+        raise UsageError(f"--passes {passes}: must be >= 2 (the variance image needs two passes)")
+    if not 0 <= seed <= 2**32 - 1 - passes:
+        raise UsageError(f"--seed {seed}: must lie in [0, 2^32 - 1 - passes]")
+
+
+def main(args) -> int:
+    if args.list:
+        print(describe())
+        return 0
+    if not args.scene:
+        raise UsageError(f"a scene kind is required ({', '.join(KINDS)})")
+    overrides = parse_sets(args.sets)
+    try:
+        spec = resolve(args.scene, overrides)
+    except SceneError as exc:
+        raise UsageError(str(exc)) from exc
+    check_settings(args.spp, args.passes, args.seed)
+    path = render(spec, spp=args.spp, passes=args.passes, seed=args.seed, out=args.out, force=args.force)
+    print(path)
+    return 0
+
+
+# ----------------------------------------------------------------- rendering
+def render_settings(spp: int, passes: int, seed: int) -> dict:
+    """Everything besides the scene that determines the image (part of the digest)."""
+    return {"spp": int(spp), "passes": int(passes), "seed": int(seed),
+            "integrator": {"type": INTEGRATOR, "max_depth": C.MAX_DEPTH, "rr_depth": C.RR_DEPTH}}
+
+
+def output_path(spec: SceneSpec, digest: str, out=None) -> Path:
+    """``out`` an ``.exr`` path, a folder, or None (:func:`hazestudy.paths.renders_dir`)."""
+    name = f"{spec.kind}-{digest[:12]}.exr"
+    if out is None:
+        return paths.renders_dir() / name
+    out = Path(out)
+    return out if out.suffix.lower() == ".exr" else out / name
+
+
+def render(spec: SceneSpec, spp: int = C.SPP, passes: int = C.PASSES, seed: int = C.BASE_SEED, out=None,
+           force: bool = False, partial_dir=None, stream=None) -> Path:
+    """Render ``spec`` (``passes`` x ``spp``), write the EXR, return its path (reused if cached)."""
+    check_settings(spp, passes, seed)
+    stream = stream if stream is not None else sys.stderr
+    settings = render_settings(spp, passes, seed)
+    digest = spec.digest(settings)
+    path = output_path(spec, digest, out)
+    if path.is_file() and not force and _cached_digest(path) == digest:
+        print(f"render {spec.kind}: reusing {path} (same digest {digest[:12]})", file=stream, flush=True)
+        return path
+
+    partial = Path(partial_dir) if partial_dir is not None else paths.cache_dir() / "partial"
+    partial_file = partial / f"{spec.kind}-{digest}.npz"
+    state = _load_partial(partial_file, digest) if not force else None
+    from .mitsuba_env import mitsuba
+
+    mi = mitsuba()
+    t_start = time.perf_counter()
+    scene = spec.load(spp=spp, max_depth=C.MAX_DEPTH, rr_depth=C.RR_DEPTH)
+    w, h = spec.film_size
+    if state is None:
+        state = {"sum": np.zeros((h, w, 3)), "sumsq": np.zeros((h, w, 3)), "pass_times": []}
+    elif state["done"]:
+        print(f"render {spec.kind}: resuming after {state['done']}/{passes} passes ({partial_file})",
+              file=stream, flush=True)
+    for k in range(len(state["pass_times"]), passes):
+        t0 = time.perf_counter()
+        image = _render_pass(mi, scene, seed + k, spp)
+        state["sum"] += image
+        state["sumsq"] += image * image
+        state["pass_times"].append(time.perf_counter() - t0)
+        _save_partial(partial_file, digest, state)
+        done = len(state["pass_times"])
+        eta = np.mean(state["pass_times"]) * (passes - done)
+        print(f"render {spec.kind}: pass {done}/{passes} (seed {seed + k}) {state['pass_times'][-1]:.1f} s, "
+              f"ETA {eta:.0f} s", file=stream, flush=True)
+
+    mean, var = mean_and_variance(state["sum"], state["sumsq"], passes)
+    meta = spec.metadata()
+    meta.update({
+        "spp": spp, "passes": passes, "seeds": [seed + k for k in range(passes)],
+        "integrator": settings["integrator"], "variant": mi.variant(),
+        "wall_time_s": float(np.sum(state["pass_times"])), "pass_times_s": state["pass_times"],
+        "load_and_write_s": None, "versions": versions(mi), "digest": digest,
+        "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+    })
+    meta.update({k: meta["versions"][k] for k in ("mitsuba", "drjit", "llvm")})
+    meta["load_and_write_s"] = time.perf_counter() - t_start - meta["wall_time_s"]
+    exr.write_exr(path, {"": mean, "var": var}, meta)
+    partial_file.unlink(missing_ok=True)
+    print(f"render {spec.kind}: wrote {path} ({meta['wall_time_s']:.1f} s)", file=stream, flush=True)
+    return path
+
+
+def _render_pass(mi, scene, seed: int, spp: int) -> np.ndarray:
+    """One independent pass as float64 (H, W, 3)."""
+    return np.array(mi.render(scene, seed=seed, spp=spp), dtype=np.float64)[..., :3]
+
+
+def mean_and_variance(total: np.ndarray, total_sq: np.ndarray, passes: int) -> tuple[np.ndarray, np.ndarray]:
+    """Mean over ``passes`` and the variance of that mean, ``s^2 / K`` (float64 sums)."""
+    mean = total / passes
+    s2 = np.maximum(total_sq - passes * mean * mean, 0.0) / (passes - 1)
+    return mean, s2 / passes
+
+
+def versions(mi) -> dict:
+    import drjit as dr
+
+    from . import llvm
+
+    try:
+        choice = llvm.find_libllvm()
+        llvm_text = f"{choice.path} ({choice.major})"
+    except llvm.LLVMNotFoundError:
+        llvm_text = "unknown"
+    return {"mitsuba": mi.__version__, "drjit": dr.__version__, "llvm": llvm_text,
+            "python": sys.version.split()[0]}
+
+
+def _cached_digest(path: Path) -> str | None:
+    try:
+        return exr.read_meta(path).get("digest")
+    except (exr.ExrError, OSError, ValueError):
+        return None
+
+
+def _load_partial(path: Path, digest: str) -> dict | None:
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path) as z:
+            if str(z["digest"]) != digest:
+                return None
+            times = [float(t) for t in z["pass_times"]]
+            return {"sum": z["sum"].copy(), "sumsq": z["sumsq"].copy(), "pass_times": times, "done": len(times)}
+    except (OSError, KeyError, ValueError):
+        return None
+
+
+def _save_partial(path: Path, digest: str, state: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
+    np.savez(tmp, digest=np.array(digest), sum=state["sum"], sumsq=state["sumsq"],
+             pass_times=np.array(state["pass_times"], dtype=np.float64))
+    os.replace(tmp, path)
