@@ -1,29 +1,43 @@
 """Renk (2011), "Rendering light propagation in an optically thick medium": the model.
 
-CONTRACT (shared by calibration, model images and the report; implemented by the
-model work, issue 3). Pure, vectorised float64 functions; equation numbers are the
-paper's. Lengths in metres, radiance in the scene's units.
+CONTRACT (shared by calibration, model images and the report). Pure, vectorised
+numpy functions of any array shape; they compute in the floating type of their inputs
+(float64 normally; float32 works and is tested). Equation numbers are the paper's.
+Lengths in metres, radiance in the scene's units.
 
-Physical sign convention: ``dz = (h - z_eye) - s * sin(phi)`` at distance ``s`` along
-a ray of elevation ``phi`` (positive looking up); the paper prints ``+``.
+Physical sign convention: ``dz(t) = (h - z_eye) - t * sin(phi)`` at distance ``t``
+along a ray of elevation ``phi`` (positive looking up): looking up brings a point
+nearer the layer top. The paper prints ``+`` (section 4); that is a slip.
+
+The layer is the slab ``0 <= z <= h``, laterally infinite. A ray meets it on one
+interval ``[t0, t1]`` (:func:`haze_interval`); only that part attenuates (2) and
+gathers stray light (7)/(8). Rays that never enter it (eye above looking up, or a
+surface hit before the layer) are the optically thin limit: pixel = direct, and no
+haze term is evaluated for them (boolean masks).
+
+Stability: the closed form of (7) is written with ``relexp(x) = (1 - e^-x)/x`` through
+``expm1`` (exact as ``k = 1/lambda - delta sin(phi) -> 0``), and in log space where
+the exponential grows (``k < 0``: the exponent is then ``-delta dz_end - d/lambda``,
+a sum of two non-positive terms, so nothing overflows or cancels). ``d = inf`` (a
+horizontal ray in the layer with no surface) gives ``T = 0``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-#: Names of the alternative methods, looked up in a table, not if/elif.
-METHODS = ("exact", "paper", "simulator")
+from hazestudy import constants as C
 
 
 @dataclass(frozen=True)
 class Geometry:
     """Per-pixel view geometry of one scene and camera (arrays of shape (H, W)).
 
-    Produced once per scene by :mod:`analysis.geometry` (Mitsuba ray casts that ignore
-    null-BSDF medium boxes) and reused for every parameter set a fit tries.
+    Produced once per scene by :mod:`analysis.geometry` (Mitsuba ray casts that pass
+    through null-BSDF medium boxes) and reused for every parameter set a fit tries.
+    Any array shape ``S`` works in place of (H, W); ``albedo`` is ``S + (3,)``.
     """
 
     layer_top: float  #: h, height of the layer top [m]
@@ -34,23 +48,410 @@ class Geometry:
     albedo: np.ndarray  #: (H, W, 3) Lambertian albedo of that surface; 0 for sky
     sky: np.ndarray  #: (H, W) bool, the ray leaves the scene
     sky_radiance: np.ndarray  #: (3,) radiance of the sky dome
+    #: (H, W) bool or None: the pixel footprint straddles an edge (sub-pixel rays
+    #: disagree); calibration should leave these pixels out.
+    mixed: np.ndarray | None = field(default=None, compare=False)
 
 
 @dataclass(frozen=True)
 class HazeParams:
-    """Parameters of the model (what calibration infers)."""
+    """Parameters of the model (what calibration infers).
 
-    mfp: np.ndarray  #: (3,) lambda, mean free path per RGB channel [m]
-    delta: float  #: decay constant of the light profile (6) [1/m]
-    n0: np.ndarray  #: (3,) mean radiance at the layer top (and above it)
-    a: float  #: Weber-Fechner parameter (9) [1]
+    Validated on construction: ``ValueError`` names the bad parameter. Float arrays
+    keep their type (float32 parameters give a float32 evaluation).
+    """
+
+    mfp: np.ndarray  #: (3,) lambda, mean free path per RGB channel [m], > 0
+    delta: float  #: decay constant of the light profile (6) [1/m], >= 0
+    n0: np.ndarray  #: (3,) mean radiance at the layer top (and above it), >= 0
+    a: float  #: Weber-Fechner parameter (9) [1], >= 0
+
+    def __post_init__(self):
+        for name, shape in (("mfp", (3,)), ("n0", (3,)), ("delta", ()), ("a", ())):
+            value = _as_float(getattr(self, name))
+            try:
+                value = np.broadcast_to(value, shape).copy()
+            except ValueError:
+                raise ValueError(f"HazeParams.{name} must have shape {shape}, not {value.shape}") from None
+            if not np.all(np.isfinite(value)):
+                raise ValueError(f"HazeParams.{name} must be finite, got {value.tolist()}")
+            object.__setattr__(self, name, value)
+        if np.any(self.mfp <= 0):
+            raise ValueError(f"HazeParams.mfp (lambda) must be > 0, got {self.mfp.tolist()}")
+        for name in ("n0", "delta", "a"):
+            if np.any(getattr(self, name) < 0):
+                raise ValueError(f"HazeParams.{name} must be >= 0, got {getattr(self, name).tolist()}")
+
+    def as_dict(self) -> dict:
+        """JSON-ready ``{"mfp": [r, g, b], "delta": x, "n0": [r, g, b], "a": x}``."""
+        return {"mfp": self.mfp.tolist(), "delta": float(self.delta), "n0": self.n0.tolist(), "a": float(self.a)}
+
+
+def _as_float(value) -> np.ndarray:
+    value = np.asarray(value)
+    return value if np.issubdtype(value.dtype, np.floating) else value.astype(np.float64)
+
+
+# --- Path geometry ------------------------------------------------------------------
+
+
+def haze_interval(eye_z, sin_phi, distance, layer_top):
+    """The part ``[t0, t1]`` of each ray inside the layer ``0 <= z <= h`` (section 4).
+
+    Ray ``z(t) = eye_z + t sin_phi`` for ``0 <= t <= distance`` (``inf``: sky). Slab
+    intersection covers the paper's four cases at once: eye inside (``t0 = 0``) or
+    above (entry at the top, ``t0 = (h - z_e)/sin_phi`` looking down); object inside
+    (``t1 = distance``) or beyond the layer (``t1`` at the top, ``(h - z_e)/sin_phi``
+    looking up, or at the ground plane). A horizontal ray inside with no surface has
+    ``t1 = inf``. Returns ``(t0, t1, entered)`` with ``entered = t1 > t0``; where not
+    entered, ``t0`` and ``t1`` carry no meaning. Lengths in metres, ``eye_z >= 0``.
+    """
+    z_e, s, dist = np.broadcast_arrays(*(_as_float(x) for x in (eye_z, sin_phi, distance)))
+    h = np.asarray(layer_top, dtype=np.result_type(z_e, s, dist))
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        ta = -z_e / s  # to the ground plane z = 0
+        tb = (h - z_e) / s  # to the layer top z = h
+        flat = s == 0
+        inside = (z_e >= 0) & (z_e <= h)
+        t_lo = np.where(flat, np.where(inside, -np.inf, np.inf), np.minimum(ta, tb))
+        t_hi = np.where(flat, np.where(inside, np.inf, -np.inf), np.maximum(ta, tb))
+    t0 = np.maximum(t_lo, 0)
+    t1 = np.minimum(t_hi, dist)
+    return t0, t1, t1 > t0
+
+
+@dataclass(frozen=True)
+class Segment:
+    """In-haze segments of the rays that enter the layer, compressed to those rays.
+
+    ``entered`` has the pixel shape; the other arrays are 1-D over the entered rays,
+    in C order of ``entered``.
+    """
+
+    entered: np.ndarray  #: (S) bool, the ray crosses a positive length of haze
+    length: np.ndarray  #: (n,) d = t1 - t0 [m], may be inf
+    dz0: np.ndarray  #: (n,) depth below the top at entry, h - z(t0) [m]
+    dz_end: np.ndarray  #: (n,) depth below the top at exit, h - z(t1) [m]
+    sin_phi: np.ndarray  #: (n,)
+
+
+def haze_segment(eye_z, sin_phi, distance, layer_top) -> Segment:
+    """:func:`haze_interval` as a :class:`Segment` with the entry and exit depths.
+
+    ``dz0 = h - z_e`` for an eye inside, ``0`` for an eye above (it enters at the top);
+    ``dz_end = 0`` exactly where the ray leaves through the top, else ``h - z(t1)``
+    clamped to ``[0, h]`` (rounding).
+    """
+    z_e, s, dist = np.broadcast_arrays(*(_as_float(x) for x in (eye_z, sin_phi, distance)))
+    t0, t1, entered = haze_interval(z_e, s, dist, layer_top)
+    z_e, s, dist, t0, t1 = (x[entered] for x in (z_e, s, dist, t0, t1))
+    h = np.asarray(layer_top, dtype=t0.dtype)
+    length = t1 - t0
+    dz0 = np.maximum(h - z_e, 0)
+    with np.errstate(invalid="ignore", over="ignore"):
+        dz_end = np.where(s == 0, dz0, np.clip(dz0 - s * length, 0, h))
+    dz_end = np.where((s > 0) & (t1 < dist), 0, dz_end)  # left through the top
+    return Segment(entered=entered, length=length, dz0=dz0, dz_end=dz_end, sin_phi=s)
+
+
+# --- Light in the layer ----------------------------------------------------------------
+
+
+def light_profile(dz, n0, delta):
+    """Eq. (6): mean radiance ``N(dz) = N0 exp(-delta dz)`` at depth ``dz`` below the top.
+
+    ``dz`` [m] is clamped at >= 0 (above the layer N = N0); ``delta`` [1/m] is the
+    profile's own decay constant (the paper suggests ``1/lambda``). Broadcasts.
+    """
+    return n0 * np.exp(-delta * np.maximum(dz, 0))
+
+
+def transmission(d, mfp):
+    """Eq. (2): ``T = exp(-d/lambda)`` over the in-haze length ``d`` [m] (inf -> 0)."""
+    return np.exp(-d / mfp)
+
+
+def relexp(x):
+    """``(1 - exp(-x))/x`` for real ``x`` (1 at 0), accurate near 0 through ``expm1``.
+
+    Grows like ``exp(-x)/|x|`` for ``x -> -inf``; callers that can meet large negative
+    ``x`` use the log-space form in :func:`inscattered` instead.
+    """
+    x = np.asarray(x)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        return np.where(x == 0, 1, -np.expm1(-x) / x)
+
+
+def _log_inscatter(dz0, dz_end, d, sin_phi, mfp, delta):
+    """``ln(I / N0)`` for eq. (7) with the 1/lambda weight (see :func:`inscattered`)."""
+    inv_l = 1 / mfp
+    k = inv_l - delta * sin_phi
+    ak = np.abs(k)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        # d * relexp(|k| d) = (1 - exp(-|k| d)) / |k|; finite for d = inf since k > 0 there
+        seg = np.where(ak > 0, -np.expm1(-ak * d) / ak, d)
+        # k < 0: the exponential grows along the path; factor it out at the far end
+        expo = np.where(k >= 0, -delta * dz0, -delta * dz_end - d * inv_l)
+        return expo + np.log(seg) - np.log(mfp)
+
+
+def inscattered(dz0, dz_end, d, sin_phi, mfp, delta, n0):
+    """Eq. (7) with the 1/lambda weight the paper omits: in-scattered radiance ``I``.
+
+    ``I = int_{t0}^{t1} (1/lambda) N(dz(t)) exp(-(t - t0)/lambda) dt``
+    ``  = N0 exp(-delta dz0) (d/lambda) relexp(k d)``, ``k = 1/lambda - delta sin(phi)``,
+    with ``N`` from (6) and ``dz(t) = dz0 - (t - t0) sin(phi)`` (physical sign).
+    For ``k < 0`` it is evaluated as ``N0 exp(-delta dz_end - d/lambda) (d/lambda)
+    relexp(|k| d)`` (the same number, no overflow). Domain: ``d in [0, inf]``
+    (``inf`` needs ``k > 0``, true for horizontal rays), ``mfp > 0``, ``delta >= 0``.
+    ``0 <= I <= N0 (1 - T)``: the pixel is ``T * direct + I``, and the paper's average
+    stray light is ``N_stray = I / (1 - T)``.
+    """
+    with np.errstate(over="ignore"):
+        return n0 * np.exp(_log_inscatter(dz0, dz_end, d, sin_phi, mfp, delta))
+
+
+# --- Methods -----------------------------------------------------------------------------
+
+
+class Method:
+    """One way to evaluate a pixel that enters the haze; subclasses change the terms.
+
+    Arrays are (n, 1) per ray and (3,) per channel, giving (n, 3). ``seg`` holds
+    (n, 1) columns of a :class:`Segment`.
+    """
+
+    name = ""
+    #: Lower clamp of the Weber-Fechner factor (9).
+    wf_clamp = 0.0
+
+    def transmission(self, seg, p):
+        return transmission(seg.length, p.mfp)
+
+    def log_stray_ratio(self, seg, p):
+        """``ln(N_stray / N0)`` per channel."""
+        raise NotImplementedError
+
+    def stray_term(self, seg, p, t):
+        """The additive linear term ``(1 - T) N_stray``."""
+        with np.errstate(over="ignore"):
+            return (1 - t) * p.n0 * np.exp(self.log_stray_ratio(seg, p))
+
+    def a(self, p):
+        return p.a
+
+    def wf_factor(self, log_ratio, p):
+        """Eq. (9): ``max(1 + a ln(N_stray/N0), clamp)``; never negative."""
+        return np.maximum(1 + self.a(p) * log_ratio, self.wf_clamp)
+
+
+class Exact(Method):
+    """Closed form of (7) with the 1/lambda weight; pixel = ``T direct + I``."""
+
+    name = "exact"
+
+    def log_stray_ratio(self, seg, p):
+        # ln(I / (N0 (1 - T))); d > 0 on entered rays, so 1 - T > 0
+        log_i = _log_inscatter(seg.dz0, seg.dz_end, seg.length, seg.sin_phi, p.mfp, p.delta)
+        return log_i - np.log(-np.expm1(-seg.length / p.mfp))
+
+    def stray_term(self, seg, p, t):
+        return inscattered(seg.dz0, seg.dz_end, seg.length, seg.sin_phi, p.mfp, p.delta, p.n0)
+
+
+class Paper(Method):
+    """Approximation (8): ``N_stray = N`` at one lambda along the in-haze path, or at
+    its end (layer edge or terrain) whichever comes first; pixel =
+    ``T direct + (1 - T) N_stray``."""
+
+    name = "paper"
+
+    def log_stray_ratio(self, seg, p):
+        dz = seg.dz0 - seg.sin_phi * np.minimum(p.mfp, seg.length)
+        return -p.delta * np.maximum(dz, 0)
+
+class Simulator(Paper):
+    """The flight simulator's shaders (STUDY.md): (8) for the stray light, transmission
+    ``exp(-t - t^4)`` with ``t = SIMULATOR_T_FACTOR d / V``, ``V = KOSCHMIEDER lambda``,
+    and the Weber-Fechner factor with the hard-coded ``a = SIMULATOR_A`` (``params.a``
+    is ignored) clamped below at ``SIMULATOR_WF_CLAMP``."""
+
+    name = "simulator"
+    wf_clamp = C.SIMULATOR_WF_CLAMP
+
+    def transmission(self, seg, p):
+        t = C.SIMULATOR_T_FACTOR * seg.length / (C.KOSCHMIEDER * p.mfp)
+        with np.errstate(over="ignore", invalid="ignore"):
+            return np.exp(-t - t**4)
+
+    def a(self, p):
+        return C.SIMULATOR_A
+
+
+#: Method name -> implementation; iterate for the names (``"exact" in METHODS``).
+METHODS: dict[str, Method] = {m.name: m for m in (Exact(), Paper(), Simulator())}
+
+
+def _method(name: str) -> Method:
+    try:
+        return METHODS[name]
+    except KeyError:
+        raise ValueError(f"unknown method {name!r}; choose from {sorted(METHODS)}") from None
+
+
+# --- Images ----------------------------------------------------------------------------
+
+
+def direct_radiance(geometry: Geometry, params: HazeParams) -> np.ndarray:
+    """Radiance of what each pixel sees before the haze acts on it (S + (3,)).
+
+    The model knows only its own light field: a Lambertian surface at height ``z`` in
+    a diffuse field of mean radiance ``N`` receives irradiance ``pi N`` and reflects
+    ``albedo * N(z)``, with ``N`` from (6) inside the layer and ``N0`` above it; a sky
+    pixel gives ``sky_radiance``. (A real surface above the layer, lit by sun and sky,
+    reflects ``albedo (E_sun sin(elev) + pi L_sky)/pi``, which is ``albedo * N0`` for the
+    physical N0 of :func:`physical_params`.)
+    """
+    g = geometry
+    dz = np.where(g.sky, 0, g.layer_top - np.nan_to_num(g.surface_z))
+    lit = g.albedo * light_profile(dz[..., None], params.n0, params.delta)
+    return np.where(g.sky[..., None], np.asarray(g.sky_radiance, dtype=lit.dtype), lit)
+
+
+def _validate(geometry: Geometry):
+    g = geometry
+    if not (np.isfinite(g.layer_top) and g.layer_top > 0):
+        raise ValueError(f"Geometry.layer_top must be finite and > 0, got {g.layer_top}")
+    if not (np.isfinite(g.eye_z) and g.eye_z >= 0):
+        raise ValueError(f"Geometry.eye_z must be finite and >= 0, got {g.eye_z}")
+    if np.isnan(g.sin_phi).any() or np.any(np.abs(g.sin_phi) > 1):
+        raise ValueError("Geometry.sin_phi must lie in [-1, 1] (no NaN)")
+    if np.isnan(g.distance).any() or np.any(g.distance < 0):
+        raise ValueError("Geometry.distance must be >= 0 (inf for sky, no NaN)")
+
+
+@dataclass(frozen=True)
+class Components:
+    """The terms of each pixel: ``pixel = T * direct + (1 - T) * stray``."""
+
+    direct: np.ndarray  #: S + (3,) radiance of the object or sky
+    transmission: np.ndarray  #: S + (3,) T of the in-haze part (1 where not entered)
+    stray: np.ndarray  #: S + (3,) N_stray, the average stray light (0 where not entered)
+    log_stray_ratio: np.ndarray  #: S + (3,) ln(N_stray/N0) (0 where not entered)
+    entered: np.ndarray  #: S bool
+
+
+def components(geometry: Geometry, params: HazeParams, method: str = "exact") -> Components:
+    """All terms of :func:`radiance` for inspection (and the report's error maps)."""
+    m = _method(method)
+    _validate(geometry)
+    g = geometry
+    direct = direct_radiance(g, params)
+    seg = _columns(haze_segment(g.eye_z, g.sin_phi, g.distance, g.layer_top))
+    t = m.transmission(seg, params)
+    log_r = m.log_stray_ratio(seg, params)
+    shape = direct.shape
+    out_t = np.ones(shape, direct.dtype)
+    out_s = np.zeros(shape, direct.dtype)
+    out_l = np.zeros(shape, direct.dtype)
+    out_t[seg.entered] = t
+    with np.errstate(over="ignore"):
+        out_s[seg.entered] = params.n0 * np.exp(log_r)
+    out_l[seg.entered] = log_r
+    return Components(direct, out_t, out_s, out_l, seg.entered)
+
+
+def _columns(seg: Segment) -> Segment:
+    return Segment(seg.entered, *(x[:, None] for x in (seg.length, seg.dz0, seg.dz_end, seg.sin_phi)))
 
 
 def radiance(geometry: Geometry, params: HazeParams, method: str = "exact") -> np.ndarray:
-    """Linear radiance image (H, W, 3): ``T * direct + (1 - T) * N_stray`` (section 4)."""
-    raise NotImplementedError
+    """Linear radiance image S + (3,): ``T * direct + (1 - T) * N_stray`` (section 4).
+
+    ``exact``: ``T * direct + I`` with ``I`` from (7) (:func:`inscattered`); ``paper``:
+    (8); ``simulator``: see :class:`Simulator`. Pixels that never enter the haze are
+    ``direct`` and cost no haze terms.
+    """
+    m = _method(method)
+    _validate(geometry)
+    g = geometry
+    out = direct_radiance(g, params)
+    seg = _columns(haze_segment(g.eye_z, g.sin_phi, g.distance, g.layer_top))
+    direct = out[seg.entered]
+    t = m.transmission(seg, params)
+    out[seg.entered] = t * direct + m.stray_term(seg, params, t)
+    return out
 
 
 def display(geometry: Geometry, params: HazeParams, method: str = "exact") -> np.ndarray:
-    """Weber-Fechner display image (H, W, 3), eqs. (9)/(10), in units of rgb_light."""
-    raise NotImplementedError
+    """Weber-Fechner display image S + (3,), eqs. (9)/(10).
+
+    Haze colour ``N0 * max(1 + a ln(N_stray/N0), clamp)`` (clamp 0 for ``exact`` and
+    ``paper``, so it never goes negative; ``SIMULATOR_WF_CLAMP`` for ``simulator``),
+    display pixel ``T * direct + (1 - T) * haze colour``, in the units of ``N0``
+    (``rgb_light``). ``N_stray`` is the path average ``I/(1 - T)`` for ``exact`` and (8)
+    otherwise; with (6), ``ln(N_stray/N0) = -delta dz``, so (10) holds with
+    ``a delta`` in place of the paper's ``a / lambda``.
+    """
+    m = _method(method)
+    _validate(geometry)
+    g = geometry
+    out = direct_radiance(g, params)
+    seg = _columns(haze_segment(g.eye_z, g.sin_phi, g.distance, g.layer_top))
+    direct = out[seg.entered]
+    t = m.transmission(seg, params)
+    haze = params.n0 * m.wf_factor(m.log_stray_ratio(seg, params), params)
+    out[seg.entered] = t * direct + (1 - t) * haze
+    return out
+
+
+# --- Physical defaults ----------------------------------------------------------------------
+
+
+def diffusion_sigma_tr(sigma_t, albedo, g):
+    """Diffusion theory's attenuation ``sigma_tr = sqrt(3 sigma_a (sigma_a + sigma_s (1 - g)))``.
+
+    ``sigma_t`` [1/m] extinction, ``albedo`` single-scattering albedo in [0, 1], ``g``
+    Henyey-Greenstein asymmetry in (-1, 1); ``sigma_a = (1 - albedo) sigma_t``,
+    ``sigma_s = albedo sigma_t``. Deep in a thick layer the light falls off as
+    ``exp(-sigma_tr dz)`` (STUDY.md); 0 for albedo 1 (the profile turns linear).
+    """
+    sigma_t, albedo, g = (_as_float(x) for x in (sigma_t, albedo, g))
+    if np.any(~np.isfinite(sigma_t) | (sigma_t < 0)):
+        raise ValueError(f"sigma_t must be finite and >= 0, got {sigma_t}")
+    if np.any(~(albedo >= 0) | ~(albedo <= 1)):
+        raise ValueError(f"albedo must lie in [0, 1], got {albedo}")
+    if np.any(~(g > -1) | ~(g < 1)):
+        raise ValueError(f"g must lie in (-1, 1), got {g}")
+    sigma_a = (1 - albedo) * sigma_t
+    sigma_s = albedo * sigma_t
+    return np.sqrt(3 * sigma_a * (sigma_a + sigma_s * (1 - g)))
+
+
+#: Keys of a scene's parameter dict that :func:`physical_params` reads, with the
+#: default used when a key is absent.
+PHYSICAL_KEYS = {
+    "mfp": C.MEAN_FREE_PATH_M,
+    "sun_elevation": C.SUN_ELEVATION_DEG,
+    "sun_irradiance": C.SUN_IRRADIANCE,
+    "sky_radiance": C.SKY_RADIANCE,
+}
+
+
+def physical_params(scene_params: dict | None = None) -> HazeParams:
+    """The model's parameters from the scene's physics, before any calibration.
+
+    ``lambda = mfp`` (per channel if the scene gives three), ``delta = 1/lambda`` of
+    the first (red) channel (the paper's suggestion; a scalar), ``a = SIMULATOR_A``,
+    and ``N0`` = radiance of a white Lambertian surface at the layer top lit by sun and
+    sky, ``(E_sun sin(sun_elev) + pi L_sky) / pi``. Missing keys take the defaults of
+    :data:`PHYSICAL_KEYS` (from :mod:`hazestudy.constants`).
+    """
+    p = dict(PHYSICAL_KEYS)
+    p.update({k: v for k, v in (scene_params or {}).items() if k in PHYSICAL_KEYS})
+    mfp = np.broadcast_to(np.asarray(p["mfp"], dtype=np.float64), (3,))
+    sky = np.broadcast_to(np.asarray(p["sky_radiance"], dtype=np.float64), (3,))
+    e_sun = np.broadcast_to(np.asarray(p["sun_irradiance"], dtype=np.float64), (3,))
+    elev = np.radians(float(p["sun_elevation"]))
+    n0 = (e_sun * max(np.sin(elev), 0.0) + np.pi * sky) / np.pi
+    return HazeParams(mfp=mfp, delta=1.0 / float(mfp[0]), n0=n0, a=C.SIMULATOR_A)
