@@ -80,8 +80,9 @@ def slab_rt_scene(optical_thickness, albedo, g, spp, thickness=1.0, extent=20.0,
 
 
 def transmission_scene(medium: dict, bottom, top, extent, view_zenith_deg, spp, film_px=8, origin=(0.0, 0.0),
-                       profile="uniform", edge_width=C.EDGE_WIDTH_M, rr_depth=C.RR_DEPTH) -> dict:
-    """Orthographic camera above the slab looking down through it at a unit emitter.
+                       profile="uniform", edge_width=C.EDGE_WIDTH_M, looking_up=False, rr_depth=C.RR_DEPTH) -> dict:
+    """Orthographic camera above the slab looking down through it at a unit emitter
+    (``looking_up``: camera below, emitter above).
 
     All camera rays are parallel (zenith angle ``view_zenith_deg``) and cross the same
     vertical column, so with albedo 0 every pixel's expectation is
@@ -92,7 +93,7 @@ def transmission_scene(medium: dict, bottom, top, extent, view_zenith_deg, spp, 
     zmin, zmax = slab_box(bottom, top, extent, profile, edge_width)
     ox, oy = origin
     th = np.radians(view_zenith_deg)
-    d = np.array([np.sin(th), 0.0, -np.cos(th)])
+    d = np.array([np.sin(th), 0.0, np.cos(th) if looking_up else -np.cos(th)])
     centre = np.array([ox, oy, 0.5 * (zmin + zmax)])
     eye = centre - d * (0.5 * (zmax - zmin) / np.cos(th) + 1.0)
     up = [0.0, 1.0, 0.0]
@@ -103,7 +104,9 @@ def transmission_scene(medium: dict, bottom, top, extent, view_zenith_deg, spp, 
                     "pixel_format": "rgb", "component_format": "float32"}}
     lamp_size = (zmax - zmin) * np.tan(th) + 2.0 + 2.0 * (zmax - zmin)
     lamp = {"type": "rectangle", "emitter": {"type": "area", "radiance": {"type": "rgb", "value": 1.0}},
-            "to_world": mi.ScalarTransform4f().translate([ox, oy, zmin - 0.5]).scale([lamp_size, lamp_size, 1.0])}
+            "to_world": mi.ScalarTransform4f().translate([ox, oy, zmax + 0.5 if looking_up else zmin - 0.5])
+            @ mi.ScalarTransform4f().rotate([1.0, 0.0, 0.0], 180.0 if looking_up else 0.0)
+            @ mi.ScalarTransform4f().scale([lamp_size, lamp_size, 1.0])}
     # The lateral extent of the box is measured from the scene origin (plugin property).
     return {"type": "scene", "integrator": integrator(rr_depth), "sensor": cam, "lamp": lamp,
             "slab": medium_box(medium, bottom, top, extent, profile, edge_width)}
@@ -155,3 +158,46 @@ def measure_slab_rt(optical_thickness, albedo, g, spp, seeds, **scene_kw) -> dic
     r = [float(np.asarray(mi.render(scene, sensor=up, seed=s, spp=spp)).ravel()[0]) for s in seeds]
     t = [float(np.asarray(mi.render(scene, sensor=down, seed=s + len(seeds), spp=spp)).ravel()[0]) for s in seeds]
     return {"R": np.array(r), "T": np.array(t) + np.exp(-optical_thickness), "seeds": seeds}
+
+
+def haze_view_scene(medium: dict, box: dict, spp, width=16, height=16, eye=(0.0, 0.0, 14.0), target=(0.0, 30.0, 0.0),
+                    fov_deg=C.FOV_DEG, sun_elevation_deg=C.SUN_ELEVATION_DEG, ground_albedo=C.GROUND_ALBEDO,
+                    sky_radiance=C.SKY_RADIANCE, rr_depth=C.RR_DEPTH) -> dict:
+    """A camera outside the layer viewing a Lambertian ground through it, sun + uniform sky.
+
+    ``box`` are :func:`medium_box`'s keyword arguments. The ground lies 1 cm below the box
+    bottom so the two surfaces never coincide.
+    """
+    mi = mitsuba()
+    el = np.radians(sun_elevation_deg)
+    ext = box["extent"]
+    return {
+        "type": "scene",
+        "integrator": integrator(rr_depth),
+        "sensor": {"type": "perspective", "fov": float(fov_deg),
+                   "to_world": mi.ScalarTransform4f().look_at(list(eye), list(target), [0.0, 0.0, 1.0]),
+                   "sampler": {"type": "independent", "sample_count": int(spp)},
+                   "film": {"type": "hdrfilm", "width": int(width), "height": int(height), "rfilter": {"type": "box"},
+                            "pixel_format": "rgb", "component_format": "float32"}},
+        "sun": {"type": "directional", "direction": [-np.cos(el), 0.0, -np.sin(el)],
+                "irradiance": {"type": "rgb", "value": C.SUN_IRRADIANCE}},
+        "sky": {"type": "constant", "radiance": {"type": "rgb", "value": float(sky_radiance)}},
+        "ground": {"type": "rectangle", "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": float(ground_albedo)}},
+                   "to_world": mi.ScalarTransform4f().translate([0.0, 0.0, box["bottom"] - 0.01]).scale([ext, ext, 1.0])},
+        "slab": medium_box(medium, **box),
+    }
+
+
+def render_passes(scene, passes, spp, base_seed=C.BASE_SEED) -> dict:
+    """K independent renders -> per-pixel mean, variance of the mean (float64), seeds, times."""
+    import time
+
+    mi = mitsuba()
+    imgs, times, seeds = [], [], [int(base_seed) + k for k in range(passes)]
+    for s in seeds:
+        t0 = time.perf_counter()
+        img = np.asarray(mi.render(scene, seed=s, spp=int(spp)), dtype=np.float64)
+        times.append(time.perf_counter() - t0)
+        imgs.append(img)
+    stack = np.stack(imgs)
+    return {"mean": stack.mean(0), "var": stack.var(0, ddof=1) / passes, "seeds": seeds, "times": times}
