@@ -12,8 +12,9 @@ Geometry (metres, +z up, ground at z = 0, layer top at z = h): the camera sits a
 ``-GROUND_SKIRT_M`` (so the ground lies inside the medium, not on a box face) to the
 top of :func:`plugins.haze_medium.slab_box`. Target panels are quads whose corners lie
 on the corner rays of whole pixel blocks, so each panel covers exactly its block:
-fronto-parallel at a camera-frame depth ``d`` (``inside``, ``above``) or lying on the
-ground (``above_down``). The probe's film is ``len(probe_depths)`` blocks of
+fronto-parallel at a camera-frame depth ``d`` (``inside``, ``above``; pixel rows that
+would reach into the ground, or for ``above`` into the layer, are dropped from the
+panel, recorded in ``derived["targets_clipped"]``) or lying on the ground (``above_down``). The probe's film is ``len(probe_depths)`` blocks of
 ``height`` rows by ``width`` columns; block ``i`` measures the mean radiance at
 ``z_i = h - probe_depths[i]`` (plugins/probe_sensor.py).
 """
@@ -415,9 +416,20 @@ def _targets(spec: SceneSpec, k: SceneKind, zmax: float) -> None:
         depths = [None] * p["target_columns"]
         cols = _blocks(p["target_columns"], p["width"], "target_columns", p["target_columns"])
     rows = _blocks(p["target_rows"], p["height"], "target_rows", p["target_rows"])
-    panels, verts = [], []
-    for r, (y0, y1) in enumerate(rows):
+    # fronto-parallel panels stop above this height (ground, or layer top for "above")
+    floor_z = (zmax if k.name == "above" else 0.0) + C.TARGET_LIFT_M
+    panels, verts, clipped = [], [], []
+    for r, (y0, y1_cell) in enumerate(rows):
         for c, (x0, x1) in enumerate(cols):
+            y1 = y1_cell
+            if depths[c] is not None:
+                # drop whole pixel rows that would put the panel into the ground (or layer)
+                while y1 > y0 and (cam.origin[2] + depths[c] * cam.direction([x0, x1], [y1, y1])[:, 2]).min() <= floor_z:
+                    y1 -= 1
+                if y1 < y1_cell:
+                    clipped.append({"row": r, "column": c, "rows_removed": y1_cell - y1})
+                if y1 == y0:
+                    continue
             dirs = cam.direction([x0, x1, x1, x0], [y0, y0, y1, y1])  # corner rays, clockwise
             if depths[c] is not None:
                 t = np.full(4, depths[c])
@@ -440,7 +452,12 @@ def _targets(spec: SceneSpec, k: SceneKind, zmax: float) -> None:
                 "centre": centre.tolist(), "corners": corners.tolist(),
             })
             verts.append(_facing(corners, cam.origin))
+    if not panels:
+        param = "target_distances" if k.targets == "panels" else "target_columns"
+        _fail(param, p[param], f"no target panel fits in view above z = {floor_z:g} m "
+              "(look higher, raise eye_z or use smaller distances)")
     spec.targets = panels
+    spec.derived["targets_clipped"] = clipped
     spec.mesh = _obj(verts)
     spec.xml["target_albedo"] = _rgb(p["target_albedo"])
     spec.xml["targets_file"] = "targets.obj"
@@ -450,11 +467,8 @@ def _check_panel(k, p, corners, zmax, c):
     param = "target_distances" if k.targets == "panels" else "target_columns"
     value = p[param]
     zlo, zhi = corners[:, 2].min(), corners[:, 2].max()
-    if k.targets == "panels" and zlo <= 0:
-        _fail(param, value, f"target column {c} reaches below the ground (z = {zlo:.3g} m); "
-              "use smaller distances, a higher eye_z or more target_rows")
-    if k.name == "above" and zlo <= zmax:
-        _fail(param, value, f"target column {c} dips into the layer (z = {zlo:.3g} m <= {zmax:g} m)")
+    if k.targets == "panels" and zlo <= 0:  # cannot happen after clipping; kept as a guard
+        _fail(param, value, f"target column {c} reaches below the ground (z = {zlo:.3g} m)")
     if np.abs(corners[:, :2]).max() >= p["extent"]:
         _fail(param, value, f"target column {c} lies outside the layer (|x|, |y| >= extent = {p['extent']:g} m)")
 

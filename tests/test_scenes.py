@@ -1,0 +1,217 @@
+"""Scene layer: validation, derived parameters, pixel-exact target panels, digests."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from hazestudy import cli, scenes
+from hazestudy import constants as C
+
+#: One shared tolerance for deterministic maths.
+TOL = 1e-9
+
+
+# ----------------------------------------------------------------- every kind resolves
+@pytest.mark.parametrize("kind", list(scenes.KINDS))
+def test_defaults_resolve_and_load(kind):
+    spec = scenes.resolve(kind, {})
+    assert spec.kind == kind and spec.file.is_file()
+    assert set(spec.params) == set(scenes.KINDS[kind].params)
+    scene = spec.load(spp=1)
+    assert len(scene.sensors()) == 1
+    w, h = spec.film_size
+    assert tuple(scene.sensors()[0].film().size()) == (w, h)
+
+
+def test_derived_parameters():
+    spec = scenes.resolve("inside", {"mfp": "5,10,20", "h": 50, "sun_elevation": 30, "sun_azimuth": 90})
+    np.testing.assert_allclose(spec.derived["sigma_t"], [0.2, 0.1, 0.05], rtol=TOL)
+    assert spec.params["mfp"] == [5.0, 10.0, 20.0]
+    sun_to = np.array(spec.derived["sun_to"])
+    assert abs(np.linalg.norm(sun_to) - 1) < TOL
+    assert abs(math.degrees(math.asin(sun_to[2])) - 30) < 1e-7
+    assert abs(sun_to[0]) < 1e-12 and sun_to[1] > 0  # azimuth 90: towards +y
+    zlo, zhi = spec.derived["box_z"]
+    assert zlo == -C.GROUND_SKIRT_M and zhi == 50.0
+    # scalar albedo broadcasts to rgb
+    assert scenes.resolve("inside", {"albedo": "0.9"}).params["albedo"] == [0.9] * 3
+
+
+def test_target_distances_in_mean_free_paths():
+    spec = scenes.resolve("inside", {"mfp": 4, "target_distances": "0.5,1,2"})
+    depths = sorted({t["depth_m"] for t in spec.targets})
+    np.testing.assert_allclose(depths, [2.0, 4.0, 8.0], rtol=TOL)
+    for t in spec.targets:
+        assert t["distance_m"] >= t["depth_m"]  # off-axis rays are longer than the depth
+
+
+# ----------------------------------------------------------------- bad input
+BAD = [
+    ("nosuchscene", {}, "scene"),
+    ("inside", {"nosuchparam": "1"}, "nosuchparam"),
+    ("inside", {"probe_depths": "1"}, "probe_depths"),  # known, but not used by this kind
+    ("inside", {"h": "-10"}, "h"),
+    ("inside", {"mfp": "-1"}, "mfp"),
+    ("inside", {"mfp": "1,2"}, "mfp"),
+    ("inside", {"scale_height": "0"}, "scale_height"),
+    ("inside", {"extent": "-5"}, "extent"),
+    ("inside", {"albedo": "1.5"}, "albedo"),
+    ("inside", {"albedo": "0.5,-0.1,0.5"}, "albedo"),
+    ("inside", {"ground_albedo": "2"}, "ground_albedo"),
+    ("inside", {"g": "1"}, "g"),
+    ("inside", {"profile": "cubic"}, "profile"),
+    ("inside", {"width": "0"}, "width"),
+    ("inside", {"width": "3.5"}, "width"),
+    ("inside", {"fov": "abc"}, "fov"),
+    ("inside", {"fov": "nan"}, "fov"),
+    ("inside", {"eye_z": "0"}, "eye_z"),  # in the ground
+    ("inside", {"eye_z": "-3"}, "eye_z"),
+    ("inside", {"eye_z": "150"}, "eye_z"),  # above the layer top (h = 100)
+    ("inside_up", {"eye_z": "101"}, "eye_z"),
+    ("inside_up", {"view_elevation": "-10"}, "view_elevation"),
+    ("above", {"eye_z": "50"}, "eye_z"),  # below the top
+    ("above_down", {"eye_z": "100"}, "eye_z"),  # exactly at the top: not above
+    ("above_down", {"view_elevation": "10"}, "view_elevation"),
+    ("above_down", {"view_elevation": "-5"}, "view_elevation"),  # upper corners see the sky
+    ("above", {"eye_z": "105", "view_elevation": "-60", "target_distances": "2,4"},
+     "target_distances"),  # every panel inside the layer
+    ("inside", {"eye_z": "1", "view_elevation": "-60"}, "target_distances"),  # every panel in the ground
+    ("inside", {"width": "3"}, "target_distances"),  # 4 columns do not fit in 3 px
+    ("probe", {"probe_depths": "5,100"}, "probe_depths"),  # depth h is the ground
+    ("probe", {"probe_depths": "-1"}, "probe_depths"),
+]
+
+
+def _must_not_render(*args, **kwargs):
+    raise AssertionError("bad input reached the renderer")
+
+
+@pytest.mark.parametrize("kind, overrides, param", BAD)
+def test_bad_input_names_the_parameter(kind, overrides, param):
+    with pytest.raises(scenes.SceneError) as info:
+        scenes.resolve(kind, overrides)
+    assert info.value.param == param
+    assert param in str(info.value)
+
+
+@pytest.mark.parametrize("kind, overrides, param", BAD)
+def test_bad_input_exit_code_2(kind, overrides, param, capsys, monkeypatch):
+    monkeypatch.setattr("hazestudy.render.render", _must_not_render)
+    argv = ["render", kind] + [a for n, v in overrides.items() for a in ("--set", f"{n}={v}")]
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert "error" in err and param in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("argv", [
+    ["render", "inside", "--set", "h"],  # no '='
+    ["render", "inside", "--passes", "1"],
+    ["render", "inside", "--spp", "0"],
+    ["render", "inside", "--seed", "-1"],
+    ["render"],
+])
+def test_bad_render_settings_exit_code_2(argv, capsys, monkeypatch):
+    monkeypatch.setattr("hazestudy.render.render", _must_not_render)
+    assert cli.main(argv) == 2
+    assert "error" in capsys.readouterr().err
+
+
+def test_edge_cases_accepted():
+    """The study's stability cases must resolve (eye at the top, albedo 0 and 1, phi = 90)."""
+    scenes.resolve("inside_up", {"eye_z": 100})
+    scenes.resolve("inside_up", {"view_elevation": 90})
+    scenes.resolve("inside", {"albedo": 0.0})
+    scenes.resolve("inside", {"albedo": 1.0})
+    scenes.resolve("inside", {"h": 1000, "mfp": 1, "eye_z": 990})
+    scenes.resolve("inside", {"sun_elevation": 1})
+
+
+# ----------------------------------------------------------------- targets cover whole pixel blocks
+def _first_hits(spec):
+    """Per pixel centre: 1 = target panel, 2 = other opaque surface, 0 = nothing (null boxes skipped)."""
+    from hazestudy.mitsuba_env import mitsuba
+
+    mi = mitsuba()
+    scene = spec.load(spp=1)
+    w, h = spec.film_size
+    xs, ys = np.meshgrid((np.arange(w) + 0.5) / w, (np.arange(h) + 0.5) / h)
+    ray, _ = scene.sensors()[0].sample_ray(0.0, 0.0, mi.Point2f(xs.ravel(), ys.ravel()), mi.Point2f(0.5, 0.5))
+    shapes = {s.id(): mi.ShapePtr(s) for s in scene.shapes()}
+    hit = np.zeros(w * h, dtype=int)
+    alive = np.ones(w * h, dtype=bool)
+    for _ in range(4):  # cross at most a few null-BSDF box faces
+        si = scene.ray_intersect(ray)
+        valid = np.array(si.is_valid())
+        is_target = np.array(si.shape == shapes["targets"])
+        is_box = np.array(si.shape == shapes["haze_box"])
+        hit[alive & valid & is_target] = 1
+        hit[alive & valid & ~is_target & ~is_box] = 2
+        alive &= valid & is_box
+        ray = si.spawn_ray(ray.d)
+    return hit.reshape(h, w)
+
+
+@pytest.mark.parametrize("kind, overrides", [
+    ("inside", {}),
+    ("inside", {"view_elevation": 12, "width": 30, "height": 20, "fov": 45}),
+    ("above", {"target_rows": 3}),
+    ("above_down", {}),
+    ("above_down", {"view_elevation": -60, "target_columns": 2}),
+])
+def test_targets_cover_exactly_their_pixel_blocks(kind, overrides):
+    spec = scenes.resolve(kind, {"width": 24, "height": 16, **overrides})
+    expected = np.zeros(spec.film_size[::-1], dtype=bool)
+    for t in spec.targets:
+        x0, x1, y0, y1 = t["pixels"]
+        assert x1 > x0 and y1 > y0
+        expected[y0:y1, x0:x1] = True
+    hits = _first_hits(spec)
+    assert np.array_equal(hits == 1, expected)
+
+
+@pytest.mark.parametrize("kind, distances, floor", [("inside", "1,8", 0.0), ("above", "1,12", C.LAYER_TOP_M)])
+def test_panels_clipped_above_ground_or_layer(kind, distances, floor):
+    spec = scenes.resolve(kind, {"target_distances": distances, "width": 16, "height": 16})
+    assert spec.derived["targets_clipped"]  # the far lower panel was cut
+    for t in spec.targets:
+        assert np.array(t["corners"])[:, 2].min() > floor
+    hits = _first_hits(spec)
+    for t in spec.targets:
+        x0, x1, y0, y1 = t["pixels"]
+        assert np.all(hits[y0:y1, x0:x1] == 1)
+
+
+def test_ground_targets_lie_on_the_ground():
+    spec = scenes.resolve("above_down", {"view_elevation": -70})
+    for t in spec.targets:
+        np.testing.assert_allclose(np.array(t["corners"])[:, 2], C.TARGET_LIFT_M, atol=1e-9)
+
+
+# ----------------------------------------------------------------- probe helpers
+def test_probe_direct_sun_uniform_is_beer_lambert():
+    p = scenes.resolve("probe", {"mfp": "5,10,20", "h": 40, "probe_depths": "1,10,30",
+                                 "sun_elevation": 30, "sun_irradiance": 2}).params
+    got = scenes.probe_direct_sun(p)
+    depth = np.array([1.0, 10.0, 30.0])[:, None]
+    mfp = np.array([5.0, 10.0, 20.0])[None, :]
+    want = 2.0 * np.exp(-depth / mfp / math.sin(math.radians(30))) / (4 * math.pi)
+    np.testing.assert_allclose(got, want, rtol=1e-12)
+
+
+def test_probe_film_layout():
+    spec = scenes.resolve("probe", {"width": 5, "height": 3, "probe_depths": "1,2"})
+    assert spec.film_size == (5, 6)
+    np.testing.assert_allclose(spec.derived["probe"]["z_m"], [99.0, 98.0])
+
+
+# ----------------------------------------------------------------- digest
+def test_digest_stable_and_sensitive():
+    a = scenes.resolve("inside", {"albedo": "0.9"})
+    b = scenes.resolve("inside", {"albedo": 0.9})
+    assert a.digest({"spp": 4}) == b.digest({"spp": 4})
+    assert a.digest({"spp": 4}) != a.digest({"spp": 8})
+    assert a.digest() != scenes.resolve("inside", {"albedo": "0.91"}).digest()
+    assert a.digest() != scenes.resolve("inside", {"target_albedo": "0.4"}).digest()
