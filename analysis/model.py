@@ -188,11 +188,20 @@ def _log_inscatter(dz0, dz_end, d, sin_phi, mfp, delta):
     k = inv_l - delta * sin_phi
     ak = np.abs(k)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        # d * relexp(|k| d) = (1 - exp(-|k| d)) / |k|; finite for d = inf since k > 0 there
-        seg = np.where(ak > 0, -np.expm1(-ak * d) / ak, d)
+        # d relexp(|k| d) = (1 - exp(-|k| d)) / |k|; for d = inf, k > 0 (horizontal rays),
+        # and written as d * relexp so that a subnormal d stays > 0
+        seg = np.where(np.isinf(d), 1 / ak, d * relexp(ak * d))
         # k < 0: the exponential grows along the path; factor it out at the far end
         expo = np.where(k >= 0, -delta * dz0, -delta * dz_end - d * inv_l)
         return expo + np.log(seg) - np.log(mfp)
+
+
+def _log_one_minus_t(d, mfp):
+    """``ln(1 - exp(-d/lambda))`` without underflow for tiny ``d`` or overflow of ``d/lambda``."""
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        x = d / mfp
+        small = np.log(d) - np.log(mfp) + np.log(relexp(np.minimum(x, 1)))
+        return np.where(x > 1, np.log(-np.expm1(-x)), small)
 
 
 def inscattered(dz0, dz_end, d, sin_phi, mfp, delta, n0):
@@ -253,7 +262,7 @@ class Exact(Method):
     def log_stray_ratio(self, seg, p):
         # ln(I / (N0 (1 - T))); d > 0 on entered rays, so 1 - T > 0
         log_i = _log_inscatter(seg.dz0, seg.dz_end, seg.length, seg.sin_phi, p.mfp, p.delta)
-        return log_i - np.log(-np.expm1(-seg.length / p.mfp))
+        return log_i - _log_one_minus_t(seg.length, p.mfp)
 
     def stray_term(self, seg, p, t):
         return inscattered(seg.dz0, seg.dz_end, seg.length, seg.sin_phi, p.mfp, p.delta, p.n0)
@@ -267,7 +276,8 @@ class Paper(Method):
     name = "paper"
 
     def log_stray_ratio(self, seg, p):
-        dz = seg.dz0 - seg.sin_phi * np.minimum(p.mfp, seg.length)
+        # where the path ends first, its end depth is known exactly (0 at the top)
+        dz = np.where(p.mfp < seg.length, seg.dz0 - seg.sin_phi * p.mfp, seg.dz_end)
         return -p.delta * np.maximum(dz, 0)
 
 class Simulator(Paper):

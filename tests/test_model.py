@@ -55,10 +55,10 @@ def ref_inscatter_quad(z_e, s, t0, t1, h, lam, delta, n0):
     """Eq. (7) with the 1/lambda weight by quadrature, dz(t) = h - z(t) (physical)."""
     z0 = z_e + t0 * s
     dz0 = h - z0
-    # factor out N(dz0) so quad sees an O(1) integrand: exp(delta s u - u/lambda) / lambda
-    val, _ = quad(lambda u: math.exp(delta * s * u - u / lam) / lam, 0.0, t1 - t0, epsabs=0.0,
-                  epsrel=1e-13, limit=200)
-    return n0 * math.exp(-delta * dz0) * val
+    # factor out N(dz0), and map [t0, t1] onto [0, 1], so quad sees an O(1) integrand
+    d = t1 - t0
+    val, _ = quad(lambda v: math.exp((delta * s - 1 / lam) * d * v), 0.0, 1.0, epsabs=0.0, epsrel=1e-13, limit=200)
+    return n0 * math.exp(-delta * dz0) * (d / lam) * val
 
 
 # --- Strategies ------------------------------------------------------------------------
@@ -207,12 +207,14 @@ def test_float32_agrees_with_float64(case, method):
         assert got.dtype == f32
         assert np.all(np.isfinite(got)) and np.all(got >= 0)
         normal = ref > 1e6 * tiny  # clear of float32's subnormal range
+        conditioned = np.ones_like(normal)
         if fn is M.display:
             # 1 + a ln(N/N0) near 0 cancels: float32's rounding of the inputs alone is
             # amplified by a|ln r| / factor there; compare where it is conditioned
-            normal &= (wf > 1e-2) | ~comp.entered[:, None]
-        np.testing.assert_allclose(got[normal], ref[normal], rtol=RTOL_F32, atol=0)
-        assert np.all(got[ref < tiny] <= 1e3 * tiny)  # underflows cleanly towards 0
+            conditioned = (wf > 1e-2) | ~comp.entered[:, None]
+        ok = normal & conditioned
+        np.testing.assert_allclose(got[ok], ref[ok], rtol=RTOL_F32, atol=0)
+        assert np.all(got[(ref < tiny) & conditioned] <= 1e3 * tiny)  # underflows cleanly towards 0
 
 
 @SETTINGS

@@ -1,0 +1,88 @@
+"""``hazestudy model`` (hazestudy/modelimage.py): parameter sources, header, alignment."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from analysis import exr
+from analysis import model as M
+from hazestudy import cli, paths
+from hazestudy.scenes import resolve
+
+SETS = ["--set", "width=8", "--set", "height=6"]
+
+
+@pytest.fixture()
+def results(tmp_path, monkeypatch):
+    monkeypatch.setattr(paths, "RESULTS_DIR", tmp_path)
+    return tmp_path
+
+
+def test_cli_writes_image_with_sources(results):
+    cal = {"scenes": {"inside": {"map": {"delta": 0.07, "mfp": [1.0, 1.0, 1.0]}}},
+           "joint": {"map": {"n0": [0.4, 0.5, 0.6], "delta": 9.0}}}
+    cal_file = results / "cal.json"
+    cal_file.write_text(json.dumps(cal))
+    out = results / "m.exr"
+    rc = cli.main(["model", "inside", *SETS, "--method", "paper", "--param", "lambda=12,13,14",
+                   "--calibration", str(cal_file), "--out", str(out)])
+    assert rc == 0
+    layers, meta = exr.read_exr(out)
+    assert meta["method"] == "paper"
+    assert meta["param_sources"] == {"mfp": "param", "delta": "calibration:inside", "n0": "calibration:joint",
+                                     "a": "physical"}
+    assert meta["model_params"]["mfp"] == [12.0, 13.0, 14.0]
+    assert meta["model_params"]["delta"] == 0.07
+    assert meta["model_params"]["a"] == M.physical_params().a
+    # the image is the model on the scene's geometry (float32 storage)
+    from analysis.geometry import compute_geometry
+
+    spec = resolve("inside", {"width": "8", "height": "6"})
+    params = M.HazeParams(mfp=[12.0, 13.0, 14.0], delta=0.07, n0=[0.4, 0.5, 0.6], a=M.physical_params().a)
+    g = compute_geometry(spec, cache_dir=paths.cache_dir())
+    assert layers[""].shape == (6, 8, 3)
+    np.testing.assert_allclose(layers[""], M.radiance(g, params, "paper"), rtol=1e-6)
+    np.testing.assert_allclose(layers["display"], M.display(g, params, "paper"), rtol=1e-6)
+    assert set(np.unique(layers["mixed"])) <= {0.0, 1.0}
+
+
+def test_falls_back_to_physical_without_calibration(results):
+    rc = cli.main(["model", "inside", *SETS, "--calibration", str(results / "missing.json"), "--out", str(results)])
+    assert rc == 0
+    (path,) = results.glob("inside-exact-*.exr")
+    meta = exr.read_meta(path)
+    assert set(meta["param_sources"].values()) == {"physical"}
+    spec = resolve("inside", {"width": "8", "height": "6"})
+    assert meta["model_params"] == M.physical_params(spec.params).as_dict()
+
+
+@pytest.mark.parametrize("argv", [
+    ["model", "inside", *SETS, "--param", "bogus=1"],
+    ["model", "inside", *SETS, "--param", "delta=1,2"],
+    ["model", "inside", *SETS, "--param", "lambda=-1"],
+    ["model", "inside", "--set", "width=zero"],
+    ["model", "probe"],
+])
+def test_bad_input_is_a_usage_error(results, argv, capsys):
+    assert cli.main([*argv, "--calibration", str(results / "none.json")]) == 2
+    assert "error" in capsys.readouterr().err
+
+
+def test_sky_pixels_align_with_a_render(results):
+    """Eye above the layer: a pixel the geometry calls sky (and not mixed) renders
+    exactly the sky radiance; every other pixel sees something else."""
+    from hazestudy.render import render
+
+    spec = resolve("above", {"width": "8", "height": "6"})
+    layers, _ = exr.read_exr(render(spec, spp=4, passes=2, seed=0, out=results / "r.exr"))
+    from analysis.geometry import compute_geometry
+
+    g = compute_geometry(spec)
+    sky = np.asarray(spec.params["sky_radiance"])
+    is_sky_render = np.all(np.abs(layers[""] - sky) < 1e-6 * sky, axis=-1)
+    clean = ~g.mixed
+    assert g.sky[clean].any() and (~g.sky[clean]).any()
+    np.testing.assert_array_equal(is_sky_render[clean], g.sky[clean])
