@@ -11,22 +11,13 @@ EDGE_MFP = 2.0
 
 
 def probe_profile(layers: dict, meta: dict):
-    """Depths below the top [m] (n,), mean radiance N (n, 3) and its standard error (n, 3).
+    """Depths below the top [m] (n,), mean radiance N (n, 3) including the analytic
+    direct-sun part (the probe never sees the delta sun), and its standard error (n, 3);
+    see :func:`hazestudy.scenes.probe_profile`."""
+    from hazestudy.scenes import probe_profile as _probe_profile
 
-    Each film row of a probe render is one depth; its pixels are independent estimates
-    of the same mean radiance, so the row mean's variance is the mean of the pixel
-    variances divided by the row length. The delta sun is never seen by the probe: its
-    direct part ``E_sun exp(-tau_sun) / (4 pi)`` is added analytically.
-    """
-    from hazestudy.scenes import probe_direct_sun
-
-    mean, var = layers[""], layers["var"]
-    width = mean.shape[1]
-    n = mean.mean(axis=1)
-    err = np.sqrt(var.mean(axis=1) / width)
-    depth = np.asarray(meta["params"]["probe_depths"], dtype=np.float64)
-    n = n + np.asarray(probe_direct_sun(meta["params"]), dtype=np.float64).reshape(len(depth), -1)
-    return depth, n, err
+    p = _probe_profile(layers, meta)
+    return p["depth"], p["N_total"], np.sqrt(p["N_var"])
 
 
 def _wls(x, y, sigma, design):

@@ -32,7 +32,7 @@ sweeps:
   optical_thickness:      # layer optical thickness h / lambda (h varied, lambda fixed)
     base: inside
     param: h
-    values: [10, 30, 100, 300, 600]
+    values: [30, 60, 100, 300, 600]
   albedo:
     base: inside
     param: albedo

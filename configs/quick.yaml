@@ -9,11 +9,11 @@ description: >
 seed: 20111004            # base seed of every render and of the calibration
 render:
   spp: 32                 # samples per pixel per pass
-  passes: 8               # independent passes (seeds): variance image, error vs time
-  width: 48
-  height: 48
+  passes: 6               # independent passes (seeds): variance image, error vs time
+  width: 32
+  height: 32
 validation:               # slab R, T against adding-doubling (8 cases)
-  spp: 8192
+  spp: 4096
   seeds: 4
 calibration:
   method: paper           # the model whose parameters are tuned (the shader's)

@@ -84,6 +84,16 @@ def main(args) -> int:
 
 
 # ----------------------------------------------------------------- rendering
+#: EXR layer name prefix of the individual passes (``pass.0`` ... ``pass.K-1``).
+PASS_LAYER = "pass"
+
+
+def load_passes(layers: dict) -> np.ndarray | None:
+    """The individual passes (K, H, W, 3) of a render's layers, in seed order, or None."""
+    keys = sorted((k for k in layers if k.startswith(PASS_LAYER + ".")), key=lambda k: int(k.split(".")[1]))
+    return np.stack([layers[k] for k in keys]) if keys else None
+
+
 def render_settings(spp: int, passes: int, seed: int) -> dict:
     """Everything besides the scene that determines the image (part of the digest)."""
     return {"spp": int(spp), "passes": int(passes), "seed": int(seed),
@@ -121,15 +131,14 @@ def render(spec: SceneSpec, spp: int = C.SPP, passes: int = C.PASSES, seed: int 
     scene = spec.load(spp=spp, max_depth=C.MAX_DEPTH, rr_depth=C.RR_DEPTH)
     w, h = spec.film_size
     if state is None:
-        state = {"sum": np.zeros((h, w, 3)), "sumsq": np.zeros((h, w, 3)), "pass_times": []}
+        state = {"images": [], "pass_times": []}
     elif state["done"]:
         print(f"render {spec.kind}: resuming after {state['done']}/{passes} passes ({partial_file})",
               file=stream, flush=True)
     for k in range(len(state["pass_times"]), passes):
         t0 = time.perf_counter()
         image = _render_pass(mi, scene, seed + k, spp)
-        state["sum"] += image
-        state["sumsq"] += image * image
+        state["images"].append(image)
         state["pass_times"].append(time.perf_counter() - t0)
         _save_partial(partial_file, digest, state)
         done = len(state["pass_times"])
@@ -137,7 +146,8 @@ def render(spec: SceneSpec, spp: int = C.SPP, passes: int = C.PASSES, seed: int 
         print(f"render {spec.kind}: pass {done}/{passes} (seed {seed + k}) {state['pass_times'][-1]:.1f} s, "
               f"ETA {eta:.0f} s", file=stream, flush=True)
 
-    mean, var = mean_and_variance(state["sum"], state["sumsq"], passes)
+    stack = np.stack(state["images"])
+    mean, var = mean_and_variance(stack.sum(0), (stack * stack).sum(0), passes)
     meta = spec.metadata()
     meta.update({
         "spp": spp, "passes": passes, "seeds": [seed + k for k in range(passes)],
@@ -148,7 +158,8 @@ def render(spec: SceneSpec, spp: int = C.SPP, passes: int = C.PASSES, seed: int 
     })
     meta.update({k: meta["versions"][k] for k in ("mitsuba", "drjit", "llvm")})
     meta["load_and_write_s"] = time.perf_counter() - t_start - meta["wall_time_s"]
-    exr.write_exr(path, {"": mean, "var": var}, meta)
+    # the passes themselves are kept (layers pass.k): error against render time uses them
+    exr.write_exr(path, {"": mean, "var": var, **{f"{PASS_LAYER}.{k}": im for k, im in enumerate(stack)}}, meta)
     partial_file.unlink(missing_ok=True)
     print(f"render {spec.kind}: wrote {path} ({meta['wall_time_s']:.1f} s)", file=stream, flush=True)
     return path
@@ -195,7 +206,7 @@ def _load_partial(path: Path, digest: str) -> dict | None:
             if str(z["digest"]) != digest:
                 return None
             times = [float(t) for t in z["pass_times"]]
-            return {"sum": z["sum"].copy(), "sumsq": z["sumsq"].copy(), "pass_times": times, "done": len(times)}
+            return {"images": list(z["images"]), "pass_times": times, "done": len(times)}
     except (OSError, KeyError, ValueError):
         return None
 
@@ -203,6 +214,6 @@ def _load_partial(path: Path, digest: str) -> dict | None:
 def _save_partial(path: Path, digest: str, state: dict) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
-    np.savez(tmp, digest=np.array(digest), sum=state["sum"], sumsq=state["sumsq"],
+    np.savez(tmp, digest=np.array(digest), images=np.asarray(state["images"]),
              pass_times=np.array(state["pass_times"], dtype=np.float64))
     os.replace(tmp, path)

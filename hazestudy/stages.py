@@ -39,7 +39,7 @@ def render_job(ctx: "Context", job: RenderJob, spec) -> Path:
     from .render import render
 
     return Path(render(spec, spp=job.settings.spp, passes=job.settings.passes, seed=ctx.study.seed,
-                       out=paths.renders_dir(ctx.out)))
+                       out=paths.renders_dir(ctx.out), partial_dir=paths.cache_dir(ctx.out) / "partial"))
 
 
 def geometry_of(spec, out):
@@ -124,7 +124,8 @@ def validation(ctx: Context) -> None:
             ctx.numbers["validation"] = old
             return
     seeds = [ctx.study.seed + 1000 + k for k in range(int(settings["seeds"]))]
-    result = V.validate(int(settings["spp"]), seeds, progress=ctx.progress.info)
+    cases = [tuple(map(float, c)) for c in settings["cases"]] if settings.get("cases") else None
+    result = V.validate(int(settings["spp"]), seeds, cases=cases, progress=ctx.progress.info)
     result["digest"] = key
     write_json(target, result)
     ctx.numbers["validation"] = result
@@ -443,12 +444,10 @@ def error_vs_time(ctx: Context) -> None:
 
 
 def progressive_passes(ctx: Context, job_id: str):
-    """The per-pass images (K, H, W, 3) of a render if the renderer kept them, else None."""
-    try:
-        from .render import load_passes
-    except ImportError:
-        return None
-    return load_passes(ctx.specs[job_id], out=ctx.out)
+    """The per-pass images (K, H, W, 3) of a render, or None if the file has none."""
+    from .render import load_passes
+
+    return load_passes(ctx.read(job_id)[0])
 
 
 # ------------------------------------------------------------------ light profile (probe)

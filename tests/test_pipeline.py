@@ -1,0 +1,99 @@
+"""The main job end to end on a tiny study: every report section, figure and number is
+present and consistent with calibration.json; a restart re-renders nothing; the page
+opens in headless Chromium with every image loaded."""
+
+import json
+import re
+import shutil
+import subprocess
+
+import pytest
+
+from hazestudy import paths
+from hazestudy.pipeline import run_study
+from hazestudy.study import study_from_dict
+
+TINY = {
+    "name": "tiny",
+    "description": "test study",
+    "seed": 7,
+    "render": {"spp": 4, "passes": 3, "width": 12, "height": 12},
+    "validation": {"spp": 256, "seeds": 2, "cases": [[0.9, 1.0, 0.0]]},
+    "calibration": {"method": "paper", "max_pixels": 100, "n_walkers": 16, "max_steps": 400},
+    "scenes": {"inside": {"kind": "inside"}, "above_down": {"kind": "above_down"}, "probe": {"kind": "probe"}},
+    "sweeps": {"albedo": {"base": "inside", "param": "albedo", "values": [0.9]}},
+    "stability": {"render": [{"name": "albedo exactly 1", "kind": "inside", "set": {"albedo": 1.0}}],
+                  "render_settings": {"spp": 2, "passes": 2, "width": 8, "height": 8}},
+}
+
+SECTIONS = ("repro", "calibration", "side", "atlas", "time", "stability", "slips")
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("results")
+    study = study_from_dict(json.loads(json.dumps(TINY)), source="tests/tiny")
+    page = run_study(study, out=out)
+    return out, page
+
+
+@pytest.mark.slow
+def test_report_has_every_section_and_figure(tiny_run):
+    out, page = tiny_run
+    text = page.read_text()
+    for anchor in SECTIONS:
+        assert f'id="{anchor}"' in text
+    images = re.findall(r'src="data:image/png;base64,([A-Za-z0-9+/=]+)"', text)
+    assert len(images) >= 5
+    numbers = json.loads((paths.report_dir(out) / "numbers.json").read_text())
+    for key in ("environment", "renders", "validation", "calibration", "evaluation", "atlas", "error_vs_time",
+                "stability", "slips", "light_profile"):
+        assert numbers.get(key), key
+    assert (paths.report_dir(out) / "stability.csv").exists()
+
+
+@pytest.mark.slow
+def test_report_numbers_match_calibration_json(tiny_run):
+    out, page = tiny_run
+    cal = json.loads(paths.calibration_file(out).read_text())
+    numbers = json.loads((paths.report_dir(out) / "numbers.json").read_text())
+    assert numbers["calibration"] == cal
+    ev = numbers["evaluation"]["scene/inside"]
+    assert ev["calibrated"] == {k: cal["scenes"]["inside"]["map"][k] for k in ("mfp", "delta", "n0", "a")}
+
+
+@pytest.mark.slow
+def test_restart_renders_nothing_again(tiny_run, capfd):
+    out, _ = tiny_run
+    renders = sorted(paths.renders_dir(out).glob("*.exr"))
+    mtimes = {p: p.stat().st_mtime_ns for p in renders}
+    study = study_from_dict(json.loads(json.dumps(TINY)), source="tests/tiny")
+    run_study(study, out=out)
+    assert sorted(paths.renders_dir(out).glob("*.exr")) == renders
+    assert all(p.stat().st_mtime_ns == t for p, t in mtimes.items())
+    assert "reusing" in capfd.readouterr().err
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(shutil.which("chromium") is None, reason="chromium is installed by scripts/setup.sh")
+def test_report_opens_in_headless_chromium(tiny_run, tmp_path):
+    out, page = tiny_run
+    shot = tmp_path / "shot.png"
+    # --dump-dom after load: broken images have naturalWidth 0, which a script records in the title.
+    html = page.read_text().replace(
+        "</body>", "<script>window.onload=()=>{const b=[...document.images].filter(i=>!i.complete||"
+                   "i.naturalWidth===0).length;document.title='broken='+b+' images='+document.images.length}"
+                   "</script></body>")
+    probe = tmp_path / "probe.html"
+    probe.write_text(html)
+    flags = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+             "--disable-background-networking", "--disable-component-update", "--disable-sync",
+             f"--user-data-dir={tmp_path / 'profile'}", "--virtual-time-budget=5000"]
+    dom = subprocess.run(["chromium", *flags, "--dump-dom", probe.as_uri()], capture_output=True, text=True,
+                         timeout=120).stdout
+    m = re.search(r"<title>broken=(\d+) images=(\d+)</title>", dom)
+    assert m, dom[:500]
+    assert int(m.group(1)) == 0 and int(m.group(2)) >= 5
+    subprocess.run(["chromium", *flags, f"--screenshot={shot}", "--window-size=1200,2000", page.as_uri()],
+                   capture_output=True, timeout=120)
+    assert shot.exists() and shot.stat().st_size > 20_000  # a blank page compresses to a few kB
