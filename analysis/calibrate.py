@@ -920,7 +920,7 @@ def add_arguments(parser):
                              "results/renders, keyed by file stem)")
     parser.add_argument("--method", default="paper", help="model method (analysis.model.METHODS)")
     parser.add_argument("--seed", type=int, default=C.BASE_SEED, help="seed of subsampling and emcee")
-    parser.add_argument("--max-pixels", type=int, default=C.CAL_MAX_PIXELS, help="pixels per scene")
+    parser.add_argument("--max-pixels", type=int, default=C.CAL_MAX_PIXELS, help="pixels per scene (0: all)")
     parser.add_argument("--max-steps", type=int, default=C.CAL_MAX_STEPS, help="most production steps")
     parser.add_argument("--no-joint", action="store_true", help="skip the joint fit")
     parser.add_argument("--no-plots", action="store_true", help="skip corner plots")
@@ -946,8 +946,8 @@ def main(args) -> int:
 
     if args.method not in METHODS:
         raise UsageError(f"--method must be one of {METHODS}, not {args.method!r}")
-    if args.max_pixels is not None and args.max_pixels < 1:
-        raise UsageError(f"--max-pixels must be >= 1, not {args.max_pixels}")
+    if args.max_pixels < 0:
+        raise UsageError(f"--max-pixels must be >= 0 (0: all pixels), not {args.max_pixels}")
     groups: dict[str, list[str]] = {}
     if args.scenes:
         for item in args.scenes:

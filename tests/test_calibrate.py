@@ -1,0 +1,285 @@
+"""Calibration (analysis/calibrate.py) and its perceptual side (analysis/perception.py).
+
+Synthetic problems (analysis/calibrate_bench.py): the model at known parameters plus
+Gaussian noise of known size. Fixed seeds; statistical tolerances from the posterior.
+"""
+
+from __future__ import annotations
+
+import json
+
+import colour
+import numpy as np
+import pytest
+from scipy import stats
+
+from analysis import calibrate as cal
+from analysis import model, perception
+from analysis.calibrate_bench import (SYNTH_KINDS, synthetic_dataset, synthetic_geometry, synthetic_probe,
+                                      true_params)
+from analysis.exr import write_exr
+
+#: Shared tolerance of deterministic maths.
+TOL = 1e-9
+#: Significance of the statistical checks (two-sided).
+ALPHA = 1e-3
+#: Small chains for tests that do not need convergence.
+SHORT = dict(burn=30, max_steps=120, check_every=60)
+
+
+def _warned(records, text):
+    return any(text in str(r.message) for r in records)
+
+
+def _known_answer_sets(seed=1, shape=(12, 12)):
+    rng = np.random.default_rng(seed)
+    truth = true_params()
+    lin = synthetic_dataset("inside", truth, rng, shape=shape, target="linear")
+    perc = synthetic_dataset("inside", truth, rng, shape=shape, target="perceptual")
+    return truth, lin, perc
+
+
+@pytest.fixture(scope="module")
+def known_answer():
+    truth, lin, perc = _known_answer_sets()
+    result = cal.fit([lin, perc], seed=5, max_pixels=None, name="known")
+    return truth, result
+
+
+# ------------------------------------------------------------------ perception
+
+
+def test_lab_matches_colour_science():
+    rng = np.random.default_rng(0)
+    rgb = rng.uniform(0.0, 1.5, (50, 3))
+    rgb[:5] *= 0.002  # the linear segment of the lightness function
+    cs = colour.RGB_COLOURSPACES["sRGB"]
+    xyz = colour.RGB_to_XYZ(rgb, cs, apply_cctf_decoding=False)
+    # white: rgb = (1, 1, 1) (N0), the matrix's own D65 (its rounded entries move it by 1e-4)
+    expected = colour.XYZ_to_Lab(xyz, colour.XYZ_to_xy(perception.WHITE_XYZ))
+    np.testing.assert_allclose(perception.lab_from_relative_rgb(rgb), expected, atol=1e-7)
+
+
+def test_lightness_inverse_and_grey_display():
+    lstar = np.linspace(0.0, 120.0, 61)
+    y = perception.luminance_from_lightness(lstar)
+    np.testing.assert_allclose(colour.colorimetry.lightness_CIE1976(100 * y), lstar, atol=1e-9)
+    v = np.linspace(0.05, 1.0, 20)[:, None] * np.ones(3)
+    lab = perception.display_lab(v)
+    np.testing.assert_allclose(lab[:, 0], 100 * v[:, 0], atol=1e-9)
+    np.testing.assert_allclose(lab[:, 1:], 0.0, atol=1e-9)
+
+
+def test_reference_white_is_n0_and_delta_e():
+    n0 = np.array([0.3, 0.4, 0.5])
+    np.testing.assert_allclose(perception.reference_lab(n0, n0), [100.0, 0.0, 0.0], atol=1e-9)
+    lab = perception.reference_lab(np.array([[0.1, 0.2, 0.3], [0.3, 0.4, 0.5]]), n0)
+    np.testing.assert_allclose(perception.delta_e_2000(lab, lab), 0.0, atol=TOL)
+    assert np.all(perception.delta_e_2000(lab, lab + [1.0, 0.0, 0.0]) > 0)
+    assert np.isnan(perception.reference_lab(np.array([np.nan, 0.1, 0.1]), n0)).any()
+
+
+# ------------------------------------------------------------------ batched model
+
+
+@pytest.mark.parametrize("method", sorted(model.METHODS))
+@pytest.mark.parametrize("kind", sorted(SYNTH_KINDS))
+def test_batch_model_equals_model(kind, method):
+    geo = synthetic_geometry(kind, (8, 8))
+    ps = [true_params(), true_params(mfp=(3.0, 4.0, 5.0), delta=0.1, a=0.05)]
+    batch = cal._Batch(mfp=np.array([p.mfp for p in ps])[:, None], delta=np.array([p.delta for p in ps])[:, None, None],
+                       n0=np.array([p.n0 for p in ps])[:, None], a=np.array([p.a for p in ps])[:, None, None])
+    lin, disp = cal.BatchModel(geo, method, model).images(batch, True, True)
+    for i, p in enumerate(ps):
+        np.testing.assert_allclose(lin[i], model.radiance(geo, p, method).reshape(-1, 3), rtol=TOL, atol=1e-15)
+        np.testing.assert_allclose(disp[i], model.display(geo, p, method).reshape(-1, 3), rtol=TOL, atol=1e-15)
+
+
+# ------------------------------------------------------------------ known answer
+
+
+def _posterior_stats(result, names):
+    """Posterior mean/sd per parameter in log space (the sampled coordinates) from the quantiles."""
+    med = np.log([result["params"][n]["median"] for n in names])
+    sd = 0.5 * (np.log([result["params"][n]["p84"] for n in names]) - np.log([result["params"][n]["p16"] for n in names]))
+    return med, sd
+
+
+def test_known_answer_recovered(known_answer):
+    truth, result = known_answer
+    assert result["convergence"]["converged"], result["convergence"]
+    assert result["fixed"] == []
+    names = ["mfp_r", "mfp_g", "mfp_b", "delta", "n0_r", "n0_g", "n0_b", "a"]
+    values = np.concatenate([truth.mfp, [truth.delta], truth.n0, [truth.a]])
+    med, sd = _posterior_stats(result, names)
+    # joint test with the posterior correlation: chi^2 of the truth (log space; a > 0 here)
+    corr_names = result["correlation"]["names"]
+    idx = [corr_names.index(n) for n in names]
+    corr = np.asarray(result["correlation"]["matrix"])[np.ix_(idx, idx)]
+    z = (np.log(values) - med) / sd
+    chi2 = float(z @ np.linalg.solve(corr, z))
+    assert stats.chi2.sf(chi2, len(names)) > ALPHA, (chi2, dict(zip(names, z)))
+    # every parameter inside its 99.9 % interval on its own, and MAP ~ median
+    assert np.all(np.abs(z) < stats.norm.isf(ALPHA / 2)), dict(zip(names, z))
+    map_ = np.log([result["params"][n]["map"] for n in names])
+    assert np.all(np.abs(map_ - med) < sd), dict(zip(names, (map_ - med) / sd))
+    assert result["map"]["mfp"] == pytest.approx([result["params"][n]["map"] for n in names[:3]])
+
+
+def test_known_answer_output_layout(known_answer):
+    _, result = known_answer
+    for key in ("kind", "inputs", "params", "map", "correlation", "convergence", "physical",
+                "log_prob_evals_per_s", "wall_time_s"):
+        assert key in result
+    for entry in result["params"].values():
+        assert set(cal.QUANTILES) | {"map", "fixed", "note"} <= set(entry)
+        assert entry["p2.5"] <= entry["p16"] <= entry["median"] <= entry["p84"] <= entry["p97.5"]
+    conv = result["convergence"]
+    assert conv["n_steps"] >= cal.C.CAL_N_TAU * max(conv["tau"])
+    assert cal.C.CAL_ACCEPTANCE_RANGE[0] <= conv["acceptance"] <= cal.C.CAL_ACCEPTANCE_RANGE[1]
+    m = np.asarray(result["correlation"]["matrix"])
+    np.testing.assert_allclose(np.diag(m), 1.0, atol=TOL)
+    json.dumps({k: v for k, v in result.items() if k != "samples"})  # JSON-ready (samples: plots)
+
+
+def test_subsampling_keeps_the_result(known_answer):
+    _, full = known_answer
+    _, lin, perc = _known_answer_sets()
+    sub = cal.fit([lin, perc], seed=6, max_pixels=48, name="sub")
+    assert sub["pixels"]["inside_linear"]["used"] == 48 < full["pixels"]["inside_linear"]["used"]
+    names = ["mfp_g", "delta", "n0_g", "a"]
+    med_f, sd_f = _posterior_stats(full, names)
+    med_s, sd_s = _posterior_stats(sub, names)
+    # the subsample's data are part of the full data: their difference has sd <= sd_sub
+    z = (med_s - med_f) / sd_s
+    assert np.all(np.abs(z) < stats.norm.isf(ALPHA / 2)), dict(zip(names, z))
+    assert np.all(sd_s >= 0.9 * sd_f)  # fewer pixels never sharpen the posterior
+
+
+# ------------------------------------------------------------------ degeneracies
+
+
+def test_perceptual_alone_is_detected_not_fitted():
+    truth, _, perc = _known_answer_sets(shape=(8, 8))
+    with pytest.warns(cal.CalibrationWarning) as rec:
+        res = cal.fit([perc], seed=2, name="perc", **SHORT)
+    assert _warned(rec, "degenerate")
+    d = res["params"]["delta"]
+    assert d["fixed"] and "degenerate" in d["note"] and "a * delta" in d["note"]
+    assert not res["params"]["a"]["fixed"] and "conditional" in d["note"]
+    assert "a_delta" in res["params"]
+
+
+def test_scene_outside_haze_fixes_haze_parameters():
+    rng = np.random.default_rng(3)
+    ds = synthetic_dataset("above", true_params(), rng, shape=(8, 8))
+    assert not ds.enters_haze()
+    with pytest.warns(cal.CalibrationWarning) as rec:
+        res = cal.fit([ds], seed=2, name="above", **SHORT)
+    assert _warned(rec, "no pixel enters the haze")
+    for n in ("mfp_r", "mfp_g", "mfp_b", "delta", "a"):
+        assert res["params"][n]["fixed"], n
+    assert not res["params"]["n0_g"]["fixed"]  # the panels above the layer show N0
+
+
+def test_fisher_information_flags_what_structure_misses():
+    # a probe with every depth at the top says nothing about delta: exp(-delta * 0)
+    truth = true_params()
+    probe = synthetic_probe(truth, np.random.default_rng(4), depths=[0.0, 0.0, 0.0])
+    with pytest.warns(cal.CalibrationWarning):
+        res = cal.fit([probe], seed=2, name="flat probe", **SHORT)
+    assert res["params"]["delta"]["fixed"] and "Fisher" in res["params"]["delta"]["note"]
+    assert res["params"]["mfp_g"]["fixed"] and "probe" in res["params"]["mfp_g"]["note"]
+    assert not res["params"]["n0_g"]["fixed"]
+
+
+def test_probe_recovers_delta():
+    truth = true_params()
+    probe = synthetic_probe(truth, np.random.default_rng(8))
+    with pytest.warns(cal.CalibrationWarning, match="probe"):  # lambda and a fixed
+        res = cal.fit([probe], seed=2, name="probe", max_steps=2000)
+    d = res["params"]["delta"]
+    sd = 0.5 * (d["p84"] - d["p16"])
+    assert abs(d["median"] - truth.delta) < stats.norm.isf(ALPHA / 2) * sd
+
+
+# ------------------------------------------------------------------ convergence and seeds
+
+
+def test_short_chain_flagged_not_converged():
+    _, lin, _ = _known_answer_sets(shape=(8, 8))
+    with pytest.warns(cal.CalibrationWarning) as rec:
+        res = cal.fit([lin], seed=2, name="short", burn=10, max_steps=40, check_every=40)
+    assert _warned(rec, "not converged")
+    conv = res["convergence"]
+    assert conv["converged"] is False and conv["n_tau"] < cal.C.CAL_N_TAU and conv["n_steps"] == 40
+
+
+def test_same_seed_same_result():
+    _, lin, _ = _known_answer_sets(shape=(6, 6))
+    with pytest.warns(cal.CalibrationWarning):
+        a = cal.fit([lin], seed=11, name="a", burn=10, max_steps=30, check_every=30)
+        b = cal.fit([lin], seed=11, name="b", burn=10, max_steps=30, check_every=30)
+        c = cal.fit([lin], seed=12, name="c", burn=10, max_steps=30, check_every=30)
+    assert a["params"]["delta"]["median"] == b["params"]["delta"]["median"]
+    assert a["convergence"]["emcee_seed"] == b["convergence"]["emcee_seed"] != c["convergence"]["emcee_seed"]
+
+
+# ------------------------------------------------------------------ calibrate(), files, bad input
+
+
+def test_calibrate_writes_json_and_corner_plots(tmp_path):
+    truth = true_params()
+    rng = np.random.default_rng(9)
+    lin = synthetic_dataset("inside", truth, rng, shape=(6, 6), key="inside")
+    other = synthetic_dataset("inside_up", true_params(mfp=(5.0, 5.0, 5.0)), rng, shape=(6, 6), key="up")
+    with pytest.warns(cal.CalibrationWarning):
+        res = cal.calibrate([lin, other], seed=3, figures_dir=tmp_path / "calibration", **SHORT)
+    assert "mfp" in res["joint"]["skipped"]  # different haze: no joint fit
+    assert (tmp_path / "calibration" / "corner_inside.png").is_file()
+    path = cal.write_calibration(res, tmp_path)
+    doc = json.loads(path.read_text())
+    assert doc["seed"] == 3 and set(doc["scenes"]) == {"inside", "up"}
+    assert set(doc["scenes"]["up"]["map"]) == {"mfp", "delta", "n0", "a"}
+
+
+def test_bad_pixels_and_shapes():
+    _, lin, _ = _known_answer_sets(shape=(6, 6))
+    bad = lin.radiance.copy()
+    bad[2, 3, 1] = np.nan
+    with pytest.raises(cal.BadPixelsError) as err:
+        cal.Dataset("x", "inside", lin.params, bad, lin.variance, geometry=lin.geometry)
+    assert err.value.data["pixels"] == [[2, 3]]
+    with pytest.raises(cal.ShapeMismatchError):
+        cal.Dataset("x", "inside", lin.params, lin.radiance[:5], lin.variance[:5], geometry=lin.geometry)
+    with pytest.raises(cal.BadPixelsError):
+        cal.Dataset("x", "inside", lin.params, lin.radiance, -lin.variance, geometry=lin.geometry)
+    with pytest.raises(cal.MixedScenesError):
+        cal.calibrate([lin, lin], seed=0)
+
+
+def test_renders_of_different_scenes_under_one_key(tmp_path):
+    _, lin, _ = _known_answer_sets(shape=(6, 6))
+    layers = {"": lin.radiance, "var": lin.variance}
+    meta = {"scene": "inside", "params": lin.params, "spp": 4, "passes": 2}
+    a = write_exr(tmp_path / "a.exr", layers, meta)
+    b = write_exr(tmp_path / "b.exr", layers, meta | {"scene": "inside_up"})
+    c = write_exr(tmp_path / "c.exr", layers, meta | {"params": lin.params | {"h": 50.0}})
+    with pytest.raises(cal.MixedScenesError, match="different scenes"):
+        cal.load_dataset("k", [a, b], geometry=lin.geometry)
+    with pytest.raises(cal.MixedScenesError, match=r"\['h'\]"):
+        cal.load_dataset("k", [a, c], geometry=lin.geometry)
+    with pytest.raises(cal.MissingRenderError):
+        cal.load_dataset("k", [tmp_path / "missing.exr"], geometry=lin.geometry)
+    # two renders of the same scene: sample-weighted mean, variance of that mean halves
+    ds = cal.load_dataset("k", [a, a], geometry=lin.geometry)
+    np.testing.assert_allclose(ds.radiance, lin.radiance, rtol=1e-6)
+    np.testing.assert_allclose(ds.variance, lin.variance / 2, rtol=1e-6)
+
+
+def test_cli_turns_input_errors_into_usage_errors(tmp_path):
+    from hazestudy.cli import main
+
+    assert main(["calibrate", "--scenes", f"x={tmp_path / 'none.exr'}", "--out", str(tmp_path)]) == 2
+    assert main(["calibrate", "--scenes", "nofile", "--out", str(tmp_path)]) == 2
+    assert main(["calibrate", "--out", str(tmp_path)]) == 2  # no renders at all
