@@ -163,7 +163,7 @@ def measure_slab_rt(optical_thickness, albedo, g, spp, seeds, **scene_kw) -> dic
 def haze_view_scene(medium: dict, box: dict, spp, width=16, height=16, eye=(0.0, 0.0, 14.0), target=(0.0, 30.0, 0.0),
                     fov_deg=C.FOV_DEG, sun_elevation_deg=C.SUN_ELEVATION_DEG, ground_albedo=C.GROUND_ALBEDO,
                     sky_radiance=C.SKY_RADIANCE, rr_depth=C.RR_DEPTH) -> dict:
-    """A camera outside the layer viewing a Lambertian ground through it, sun + uniform sky.
+    """A camera viewing a Lambertian ground through the layer, sun + uniform sky.
 
     ``box`` are :func:`medium_box`'s keyword arguments. The ground lies 1 cm below the box
     bottom so the two surfaces never coincide.
@@ -171,7 +171,14 @@ def haze_view_scene(medium: dict, box: dict, spp, width=16, height=16, eye=(0.0,
     mi = mitsuba()
     el = np.radians(sun_elevation_deg)
     ext = box["extent"]
-    return {
+    zmin, zmax = slab_box(box["bottom"], box["top"], ext, box.get("profile", "uniform"),
+                          box.get("edge_width", C.EDGE_WIDTH_M))
+    inside = zmin < eye[2] < zmax and abs(eye[0]) < ext and abs(eye[1]) < ext
+    extra = {}
+    if inside:  # a sensor inside a medium needs it attached (STUDY.md)
+        extra["haze_medium"] = medium
+        medium = {"type": "ref", "id": "haze_medium"}
+    scene = {
         "type": "scene",
         "integrator": integrator(rr_depth),
         "sensor": {"type": "perspective", "fov": float(fov_deg),
@@ -186,6 +193,10 @@ def haze_view_scene(medium: dict, box: dict, spp, width=16, height=16, eye=(0.0,
                    "to_world": mi.ScalarTransform4f().translate([0.0, 0.0, box["bottom"] - 0.01]).scale([ext, ext, 1.0])},
         "slab": medium_box(medium, **box),
     }
+    if inside:
+        scene["sensor"]["medium"] = {"type": "ref", "id": "haze_medium"}
+    scene.update(extra)
+    return scene
 
 
 def render_passes(scene, passes, spp, base_seed=C.BASE_SEED) -> dict:
