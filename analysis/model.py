@@ -168,7 +168,8 @@ def light_profile(dz, n0, delta):
 
 def transmission(d, mfp):
     """Eq. (2): ``T = exp(-d/lambda)`` over the in-haze length ``d`` [m] (inf -> 0)."""
-    return np.exp(-d / mfp)
+    with np.errstate(over="ignore"):  # d/lambda -> inf is T = 0
+        return np.exp(-d / mfp)
 
 
 def relexp(x):
