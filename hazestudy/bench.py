@@ -148,6 +148,15 @@ BENCHMARKS = {
 }
 
 
+def _bench_model(args) -> dict:
+    from analysis.model_bench import bench_model
+
+    return bench_model(args)
+
+
+BENCHMARKS["model"] = (_bench_model, "model evaluation throughput per method (10M px) vs a copy; geometry pass 512x512")
+
+
 def add_arguments(parser) -> None:
     parser.add_argument("names", nargs="*", default=["all"], metavar="NAME",
                         help=f"benchmarks to run: {', '.join(BENCHMARKS)} or all (default)")
