@@ -25,7 +25,7 @@ scenes:
   inside_up:   {kind: inside_up}
   above_down:  {kind: above_down}
   above:       {kind: above}
-  probe:       {kind: probe}
+  probe:       {kind: probe, set: {width: 32, height: 8}}   # per depth: width x height pixels
 
 # Failure atlas: one parameter varied at a time on a base scene (error vs parameter).
 sweeps:

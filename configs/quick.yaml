@@ -25,14 +25,14 @@ scenes:
   inside_up:   {kind: inside_up}
   above_down:  {kind: above_down}
   above:       {kind: above}
-  probe:       {kind: probe}
+  probe:       {kind: probe, set: {width: 16, height: 4}}   # per depth: width x height pixels
 
 # Failure atlas: one parameter varied at a time on a base scene (error vs parameter).
 sweeps:
   optical_thickness:      # layer optical thickness h / lambda (h varied, lambda fixed)
     base: inside
     param: h
-    values: [30, 100, 300]
+    values: [30, 100, 200]
   albedo:
     base: inside
     param: albedo

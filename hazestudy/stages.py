@@ -166,9 +166,9 @@ def calibration(ctx: Context) -> None:
             return
     datasets = [cal.dataset_from_render(ctx.renders[j.id], key=j.label,
                                         geometry=ctx.geometry.get(j.id)) for j in jobs]
+    opts = {k: v for k, v in ctx.study.calibration.items() if k != "method"}
     result = cal.calibrate(datasets, method=ctx.study.calibration.get("method", "paper"), seed=ctx.study.seed,
-                           max_pixels=ctx.study.calibration.get("max_pixels"),
-                           figures_dir=paths.results_dir(ctx.out) / "calibration", progress=ctx.progress.info)
+                           figures_dir=paths.results_dir(ctx.out) / "calibration", progress=ctx.progress.info, **opts)
     result["inputs_digest"] = key
     from .pipeline import write_json
 
@@ -559,6 +559,10 @@ def stability(ctx: Context) -> None:
     ctx.numbers["stability"] = rows
 
 
+#: Chain length of the fits in the stability audit (they test finiteness, not precision).
+STABILITY_FIT_STEPS = 300
+
+
 def fit_stability(ctx: Context) -> list[dict]:
     """The fit on the stiff stability renders: a MAP fit must end finite."""
     from analysis import calibrate as cal
@@ -568,8 +572,8 @@ def fit_stability(ctx: Context) -> list[dict]:
         t0 = time.perf_counter()
         try:
             ds = cal.dataset_from_render(ctx.renders[job.id], key=job.label, geometry=ctx.geometry[job.id])
-            fit = cal.fit_map([ds], method=ctx.study.calibration.get("method", "paper"),
-                              max_pixels=ctx.study.calibration.get("max_pixels"))
+            fit = cal.fit([ds], method=ctx.study.calibration.get("method", "paper"), seed=ctx.study.seed,
+                          max_pixels=ctx.study.calibration.get("max_pixels"), max_steps=STABILITY_FIT_STEPS)
             finite = all(np.isfinite(np.asarray(v, float)).all() for v in fit["map"].values())
             result = "MAP " + ", ".join(f"{k}={np.round(np.asarray(v, float), 4).tolist()}" for k, v in fit["map"].items())
         except Exception as exc:  # noqa: BLE001 - the audit reports whatever happens

@@ -19,7 +19,7 @@ TINY = {
     "seed": 7,
     "render": {"spp": 4, "passes": 3, "width": 12, "height": 12},
     "validation": {"spp": 256, "seeds": 2, "cases": [[0.9, 1.0, 0.0]]},
-    "calibration": {"method": "paper", "max_pixels": 100, "n_walkers": 16, "max_steps": 400},
+    "calibration": {"method": "paper", "max_pixels": 100, "max_steps": 400},
     "scenes": {"inside": {"kind": "inside"}, "above_down": {"kind": "above_down"}, "probe": {"kind": "probe"}},
     "sweeps": {"albedo": {"base": "inside", "param": "albedo", "values": [0.9]}},
     "stability": {"render": [{"name": "albedo exactly 1", "kind": "inside", "set": {"albedo": 1.0}}],
