@@ -252,6 +252,8 @@ class Method:
 
     def wf_factor(self, log_ratio, p):
         """Eq. (9): ``max(1 + a ln(N_stray/N0), clamp)``; never negative."""
+        # ln(N_stray/N0) = -inf (light underflowed) with a = 0 is a factor of 1, not NaN
+        log_ratio = np.maximum(log_ratio, -np.finfo(np.result_type(log_ratio)).max)
         return np.maximum(1 + self.a(p) * log_ratio, self.wf_clamp)
 
 
@@ -291,8 +293,8 @@ class Simulator(Paper):
     wf_clamp = C.SIMULATOR_WF_CLAMP
 
     def transmission(self, seg, p):
-        t = C.SIMULATOR_T_FACTOR * seg.length / (C.KOSCHMIEDER * p.mfp)
-        with np.errstate(over="ignore", invalid="ignore"):
+        with np.errstate(over="ignore"):  # t -> inf is T = 0
+            t = C.SIMULATOR_T_FACTOR * seg.length / (C.KOSCHMIEDER * p.mfp)
             return np.exp(-t - t**4)
 
     def a(self, p):

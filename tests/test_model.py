@@ -172,7 +172,9 @@ def test_exact_against_quadrature(case):
         for c in range(3):
             lam = p.mfp[c]
             k = 1 / lam - p.delta * g.sin_phi[i]
-            if (t1 - t0) / lam > 50 or abs(k) * (t1 - t0) > 30:
+            with np.errstate(over="ignore"):
+                far = (t1 - t0) / lam > 50 or abs(k) * (t1 - t0) > 30
+            if far:
                 continue  # quadrature's own error grows; the closed form is checked elsewhere
             expected = ref_inscatter_quad(g.eye_z, g.sin_phi[i], t0, t1, g.layer_top, lam, p.delta, p.n0[c])
             if expected < 1e-250:
@@ -201,17 +203,21 @@ def test_float32_agrees_with_float64(case, method):
                        a=float(p32.a))
     tiny = float(np.finfo(f32).tiny)
     comp = M.components(g64, p64, method)
+    # a ray grazing the layer from far above meets it beyond float32's range: not comparable
+    t0, t1, _ = M.haze_interval(g64.eye_z, g64.sin_phi, g64.distance, g64.layer_top)
+    huge = float(np.finfo(f32).max) / 1e3
+    in_range = ~((np.isfinite(t0) & (t0 > huge)) | (np.isfinite(t1) & (t1 > huge)))[:, None]
     wf = M.METHODS[method].wf_factor(comp.log_stray_ratio, p64)
     for fn in (M.radiance, M.display):
         got, ref = fn(g32, p32, method), fn(g64, p64, method)
         assert got.dtype == f32
         assert np.all(np.isfinite(got)) and np.all(got >= 0)
         normal = ref > 1e6 * tiny  # clear of float32's subnormal range
-        conditioned = np.ones_like(normal)
+        conditioned = np.broadcast_to(in_range, normal.shape).copy()
         if fn is M.display:
             # 1 + a ln(N/N0) near 0 cancels: float32's rounding of the inputs alone is
             # amplified by a|ln r| / factor there; compare where it is conditioned
-            conditioned = (wf > 1e-2) | ~comp.entered[:, None]
+            conditioned &= (wf > 1e-2) | ~comp.entered[:, None]
         ok = normal & conditioned
         np.testing.assert_allclose(got[ok], ref[ok], rtol=RTOL_F32, atol=0)
         assert np.all(got[(ref < tiny) & conditioned] <= 1e3 * tiny)  # underflows cleanly towards 0
