@@ -161,16 +161,18 @@ def test_adding_doubling_reference_itself():
 
 
 # --- Plugin vs Mitsuba's grid medium --------------------------------------------------
-def test_plugin_matches_grid_medium_per_pixel(mi, S):
-    """Exponential layer seen from above: per-pixel z-test of plugin vs heterogeneous+gridvolume."""
+@pytest.mark.parametrize("eye", [(0.0, 0.0, 14.0), (0.0, 0.0, 4.0)], ids=["eye_above", "eye_inside"])
+def test_plugin_matches_grid_medium_per_pixel(mi, S, eye):
+    """Exponential layer, eye above or inside: per-pixel z-test of plugin vs heterogeneous+gridvolume."""
     box = dict(bottom=0.0, top=10.0, extent=50.0, profile="exponential")
     slab = dict(scale_height=5.0)
     sigma, albedo, g, passes, spp = 0.3, 0.99, 0.7, 8, 32
     plugin = S.haze_medium(sigma, albedo, g, bottom=0.0, top=10.0, extent=50.0, profile="exponential", **slab)
     # 256 cells over 10 m: linear interpolation of exp(-z/5) is off by < (dz/H)^2/8 = 1e-5.
     grid, _ = S.grid_medium(sigma, albedo, g, 0.0, 10.0, 50.0, "exponential", nz=256, **slab)
-    a = S.render_passes(mi.load_dict(S.haze_view_scene(plugin, box, spp)), passes, spp, base_seed=1000)
-    b = S.render_passes(mi.load_dict(S.haze_view_scene(grid, box, spp)), passes, spp, base_seed=2000)
+    view = dict(eye=eye, target=(0.0, 30.0, 0.0) if eye[2] > 10.0 else (0.0, 30.0, 6.0))
+    a = S.render_passes(mi.load_dict(S.haze_view_scene(plugin, box, spp, **view)), passes, spp, base_seed=1000)
+    b = S.render_passes(mi.load_dict(S.haze_view_scene(grid, box, spp, **view)), passes, spp, base_seed=2000)
     diff = (a["mean"] - b["mean"])[..., 0]
     var = (a["var"] + b["var"])[..., 0]
     noisy = var > 0
@@ -179,7 +181,7 @@ def test_plugin_matches_grid_medium_per_pixel(mi, S):
     z = diff[noisy] / np.sqrt(var[noisy])
     frac = float(np.mean(np.abs(z) < PIXEL_Z))
     mean_z = float(z.mean())
-    print(f"plugin vs grid: {noisy.sum()} noisy pixels, |z|<{PIXEL_Z} in {frac:.3f}, mean z {mean_z:+.3f}, "
+    print(f"plugin vs grid, eye {eye}: {noisy.sum()} noisy pixels, |z|<{PIXEL_Z} in {frac:.3f}, mean z {mean_z:+.3f}, "
           f"seeds {a['seeds']} / {b['seeds']}")
     ok = frac >= PIXEL_PASS and abs(mean_z) < Z_MAX * z.std(ddof=1) / math.sqrt(z.size)
     if not ok:
@@ -190,3 +192,19 @@ def test_plugin_matches_grid_medium_per_pixel(mi, S):
             write_exr(out / f"{name}.exr", {"": r["mean"], "var": r["var"]}, {"seeds": r["seeds"]})
         print(f"images written to {out}")
     assert ok
+
+
+def test_underestimated_majorant_is_detected(mi, S):
+    """Negative control: shrinking the plugin's majorant by 30 % must fail the Beer-Lambert test."""
+    slab = dict(bottom=0.0, top=10.0, profile="exponential", scale_height=4.0)
+    sigma, zenith, seed = 0.15, 40.0, 7
+    med = S.haze_medium(sigma, 0.0, 0.0, extent=50.0, **slab)
+    scene = mi.load_dict(S.transmission_scene(med, 0.0, 10.0, 50.0, zenith, 2048, looking_up=True))
+    haze = next(s.interior_medium() for s in scene.shapes() if s.interior_medium() is not None)
+    haze.bound = 0.7  # the plugin reads it when volpath is traced
+    img = np.asarray(mi.render(scene, seed=seed), dtype=np.float64)[..., 0]
+    mean, se = img.mean(), img.std(ddof=1) / math.sqrt(img.size)
+    tau = optical_depth(-1.0, 1e3, sigma, **slab) / math.cos(math.radians(zenith))
+    z = (mean - math.exp(-tau)) / se
+    print(f"majorant x0.7: T {mean:.5f} +- {se:.5f} vs exp(-tau) {math.exp(-tau):.5f}, z {z:.1f}")
+    assert abs(z) > 2 * Z_MAX
