@@ -244,8 +244,8 @@ def _per_channel(value) -> np.ndarray:
     return np.broadcast_to(np.asarray(value, dtype=np.float64), (3,)).copy()
 
 
-def sigma_tr(mfp, albedo: float, g: float) -> np.ndarray:
-    """Diffusion decay constant of a scene with mean free path ``mfp`` [m] (per channel) [1/m]."""
+def sigma_tr(mfp, albedo, g: float) -> np.ndarray:
+    """Diffusion decay constant of a scene with mean free path ``mfp`` [m] and albedo (per channel) [1/m]."""
     from .model import diffusion_sigma_tr
 
     return diffusion_sigma_tr(1.0 / np.asarray(mfp, dtype=np.float64), albedo, g)
@@ -257,7 +257,7 @@ def _scene_mfp(params: dict) -> np.ndarray:
 
 def _reference_delta(params: dict) -> float:
     """sigma_tr of the scene (channel mean), or 1/h where it vanishes (albedo 1)."""
-    st = float(np.mean(sigma_tr(_scene_mfp(params), float(params.get("albedo", C.ALBEDO)),
+    st = float(np.mean(sigma_tr(_scene_mfp(params), _per_channel(params.get("albedo", C.ALBEDO)),
                                 float(params.get("g", C.HG_G)))))
     h = float(params.get("h", C.LAYER_TOP_M))
     return float(np.clip(st if st > 0 else 1.0 / h, *C.CAL_DELTA_PRIOR_PER_M))
@@ -328,9 +328,9 @@ def _subsample(mask: np.ndarray, max_pixels: int | None, rng: np.random.Generato
     n = idx.size
     if max_pixels is None or n <= max_pixels:
         return idx
-    edges = np.arange(max_pixels) * (n / max_pixels)
-    pick = np.minimum((edges + rng.random(max_pixels) * (n / max_pixels)).astype(np.int64), n - 1)
-    return idx[np.unique(pick)]
+    edges = (np.arange(max_pixels + 1) * n) // max_pixels  # integer strata, each >= 1 pixel wide
+    pick = edges[:-1] + (rng.random(max_pixels) * np.diff(edges)).astype(np.int64)
+    return idx[pick]
 
 
 def _sub_geometry(geo, flat: np.ndarray, shape):
@@ -589,7 +589,7 @@ def _summaries(space: Space, post: Posterior, chain: np.ndarray, x_map: np.ndarr
 
 def _physical(space: Space, summ: dict, params: dict) -> dict:
     mfp_scene = _scene_mfp(params)
-    st = sigma_tr(mfp_scene, float(params.get("albedo", C.ALBEDO)), float(params.get("g", C.HG_G)))
+    st = sigma_tr(mfp_scene, _per_channel(params.get("albedo", C.ALBEDO)), float(params.get("g", C.HG_G)))
     mfp_fit = np.array([summ[space.names[i]]["median"] for i in space.mfp_idx])
     delta = summ["delta"]["median"]
     st_mean = float(np.mean(st))

@@ -135,3 +135,15 @@ if __name__ == "__main__":
     import sys
 
     print(json.dumps(bench_calibrate(progress=lambda m: print(m, file=sys.stderr)), indent=1))
+
+
+def bench_entry(args=None) -> dict:
+    """Entry for :data:`hazestudy.bench.BENCHMARKS` (``hazestudy bench calibrate``); prints its figures."""
+    out = bench_calibrate()
+    print(f"calibrate: default problem (4 synthetic {BENCH_SIZE_PX}x{BENCH_SIZE_PX} scenes + probe), "
+          f"wall time {out['wall_time_s']:.1f} s")
+    for key, f in out["fits"].items():
+        print(f"  {key:<11} {f['free']:2d} free, {f['log_prob_evals_per_s']:8.0f} log-prob evals/s, "
+              f"{f['wall_time_s']:6.1f} s, {f['n_steps']} steps = {f['n_tau']:.0f} tau, "
+              f"acceptance {f['acceptance']:.2f}, converged {f['converged']}")
+    return out
