@@ -143,18 +143,23 @@ def bench_medium(args) -> dict:
 
 
 #: name -> (function(args) -> dict, one-line help). Other parts add their entries here.
-BENCHMARKS = {
-    "medium": (bench_medium, "haze plugin vs Mitsuba's grid medium: throughput, equal-noise speed-up, cost vs tau"),
-}
-
-
 def _bench_model(args) -> dict:
     from analysis.model_bench import bench_model
 
     return bench_model(args)
 
 
-BENCHMARKS["model"] = (_bench_model, "model evaluation throughput per method (10M px) vs a copy; geometry pass 512x512")
+def _bench_calibrate(args) -> dict:
+    from analysis.calibrate_bench import bench_entry
+
+    return bench_entry(args)
+
+
+BENCHMARKS = {
+    "medium": (bench_medium, "haze plugin vs Mitsuba's grid medium: throughput, equal-noise speed-up, cost vs tau"),
+    "model": (_bench_model, "model evaluation throughput per method (10M px) vs a copy; geometry pass 512x512"),
+    "calibrate": (_bench_calibrate, "calibration: log-prob evals/s and wall time of the default problem"),
+}
 
 
 def add_arguments(parser) -> None:
