@@ -26,6 +26,9 @@ TINY = {
                   "render_settings": {"spp": 2, "passes": 2, "width": 8, "height": 8}},
 }
 
+# Calibration warnings (unconstrained parameters, short chains) are results on a tiny study.
+pytestmark = pytest.mark.filterwarnings("ignore::analysis.calibrate.CalibrationWarning")
+
 SECTIONS = ("repro", "calibration", "side", "atlas", "time", "stability", "slips")
 
 
