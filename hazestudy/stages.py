@@ -497,8 +497,10 @@ def _fan_geometry(h: float, eye_z: float, n: int = 181, distance: float = np.inf
         to_ground = np.where(s < 0, eye_z / -s, np.inf)
     dist = np.minimum(to_ground, distance)
     sky = ~np.isfinite(dist)
+    with np.errstate(invalid="ignore"):  # inf * 0 on sky rays, masked by np.where
+        z_hit = np.where(sky, np.nan, np.where(dist == to_ground, 0.0, eye_z + dist * s))
     return Geometry(layer_top=h, eye_z=eye_z, sin_phi=s[None, :], distance=dist[None, :],
-                    surface_z=np.where(sky, np.nan, np.where(dist == to_ground, 0.0, eye_z + dist * s))[None, :],
+                    surface_z=z_hit[None, :],
                     albedo=np.where(sky[..., None], 0.0, 0.3)[None, :, :] * np.ones((1, n, 3)),
                     sky=sky[None, :], sky_radiance=np.full(3, 0.05))
 
