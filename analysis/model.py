@@ -385,15 +385,24 @@ def radiance(geometry: Geometry, params: HazeParams, method: str = "exact") -> n
     (8); ``simulator``: see :class:`Simulator`. Pixels that never enter the haze are
     ``direct`` and cost no haze terms.
     """
-    m = _method(method)
+    return method_radiance(_method(method), geometry, params)
+
+
+def _pixels(m: Method, geometry: Geometry, params: HazeParams, haze_term) -> np.ndarray:
+    """``T * direct + haze_term(seg, T)`` on the pixels that enter the haze, ``direct``
+    elsewhere (no haze terms evaluated there): the common body of the images."""
     _validate(geometry)
     g = geometry
     out = direct_radiance(g, params)
     seg = _columns(haze_segment(g.eye_z, g.sin_phi, g.distance, g.layer_top))
-    direct = out[seg.entered]
     t = m.transmission(seg, params)
-    out[seg.entered] = t * direct + m.stray_term(seg, params, t)
+    out[seg.entered] = t * out[seg.entered] + haze_term(seg, t)
     return out
+
+
+def method_radiance(m: Method, geometry: Geometry, params: HazeParams) -> np.ndarray:
+    """:func:`radiance` for a :class:`Method` object (also one outside :data:`METHODS`)."""
+    return _pixels(m, geometry, params, lambda seg, t: m.stray_term(seg, params, t))
 
 
 def display(geometry: Geometry, params: HazeParams, method: str = "exact") -> np.ndarray:
@@ -407,15 +416,8 @@ def display(geometry: Geometry, params: HazeParams, method: str = "exact") -> np
     ``a delta`` in place of the paper's ``a / lambda``.
     """
     m = _method(method)
-    _validate(geometry)
-    g = geometry
-    out = direct_radiance(g, params)
-    seg = _columns(haze_segment(g.eye_z, g.sin_phi, g.distance, g.layer_top))
-    direct = out[seg.entered]
-    t = m.transmission(seg, params)
-    haze = params.n0 * m.wf_factor(m.log_stray_ratio(seg, params), params)
-    out[seg.entered] = t * direct + (1 - t) * haze
-    return out
+    return _pixels(m, geometry, params,
+                   lambda seg, t: (1 - t) * params.n0 * m.wf_factor(m.log_stray_ratio(seg, params), params))
 
 
 # --- Physical defaults ----------------------------------------------------------------------

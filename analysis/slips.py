@@ -29,15 +29,4 @@ class Unweighted(M.Exact):
         return p.mfp * super().stray_term(seg, p, t)
 
 
-def radiance_with(method: M.Method, geometry: M.Geometry, params: M.HazeParams) -> np.ndarray:
-    """:func:`analysis.model.radiance` for a method object outside the public table."""
-    g = geometry
-    out = M.direct_radiance(g, params)
-    seg = M._columns(M.haze_segment(g.eye_z, g.sin_phi, g.distance, g.layer_top))
-    direct = out[seg.entered]
-    t = method.transmission(seg, params)
-    out[seg.entered] = t * direct + method.stray_term(seg, params, t)
-    return out
-
-
 VARIANTS = {v.name: v for v in (PrintedSign(), Unweighted())}

@@ -592,7 +592,7 @@ def fit_stability(ctx: Context) -> list[dict]:
 def slips(ctx: Context) -> None:
     """Evidence on the paper's printed sign and normalisation, and on the profile shape."""
     from analysis import metrics, model
-    from analysis.slips import VARIANTS, radiance_with
+    from analysis.slips import VARIANTS
 
     rows = []
     for job in ctx.study.scene_jobs():
@@ -610,7 +610,7 @@ def slips(ctx: Context) -> None:
         down = seg.entered & (geom.sin_phi < -0.05)
         for name, img in (("paper (physical sign)", model.radiance(geom, p, "paper")),
                           ("exact (with 1/lambda)", model.radiance(geom, p, "exact")),
-                          *((n, radiance_with(v, geom, p)) for n, v in VARIANTS.items())):
+                          *((n, model.method_radiance(v, geom, p)) for n, v in VARIANTS.items())):
             rel = np.nanmean(metrics.relative_error(img, ref), -1)
             rows.append({"scene": job.label, "variant": name,
                          "rel_median_up": metrics.robust_summary(rel, up)["median"],
