@@ -809,20 +809,9 @@ def write_calibration(result: dict, out=None) -> Path:
     """Write ``calibration.json`` atomically (``hazestudy.paths.calibration_file``)."""
     from hazestudy import paths
 
-    path = paths.calibration_file(out)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(result, indent=1, default=_json_default))
-    tmp.replace(path)
-    return path
+    from .jsonio import write_json
 
-
-def _json_default(obj):
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, (np.floating, np.integer, np.bool_)):
-        return obj.item()
-    raise TypeError(type(obj).__name__)
+    return write_json(paths.calibration_file(out), result)
 
 
 def corner_plot(samples: dict, path, title: str = "") -> Path:

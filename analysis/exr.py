@@ -16,6 +16,8 @@ from pathlib import Path
 import numpy as np
 import OpenEXR
 
+from .jsonio import json_default
+
 #: Header attribute holding the JSON metadata.
 META_KEY = "hazestudy"
 _CHANNELS = ("R", "G", "B")
@@ -48,7 +50,7 @@ def write_exr(path, layers: dict[str, np.ndarray], meta: dict, dtype=np.float32)
     header = {
         "compression": OpenEXR.ZIP_COMPRESSION,
         "type": OpenEXR.scanlineimage,
-        META_KEY: json.dumps(meta, sort_keys=True, default=_json_default),
+        META_KEY: json.dumps(meta, sort_keys=True, default=json_default),
     }
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
@@ -90,13 +92,3 @@ def read_exr(path) -> tuple[dict[str, np.ndarray], dict]:
 
 def read_meta(path) -> dict:
     return read_exr(path)[1]
-
-
-def _json_default(obj):
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, (np.floating, np.integer)):
-        return obj.item()
-    if isinstance(obj, Path):
-        return str(obj)
-    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")

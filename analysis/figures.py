@@ -25,6 +25,16 @@ def _save(fig, path) -> Path:
     return path
 
 
+def _finish(fig, ax, path, title: str, xlabel: str, ylabel: str, grid_which: str = "both") -> Path:
+    """Labels, title, legend and grid shared by the line plots; writes the PNG."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3, which=grid_which)
+    return _save(fig, path)
+
+
 def tonemap(rgb: np.ndarray, exposure: float) -> np.ndarray:
     """Linear radiance to display sRGB in [0, 1] with a common exposure (no per-image scaling)."""
     x = np.clip(np.nan_to_num(rgb, nan=0.0) * exposure, 0.0, None)
@@ -84,12 +94,7 @@ def binned_error(path, title: str, xlabel: str, series: dict, thresholds=(1.0, 2
         ax.text(ax.get_xlim()[0], t, f" {t:g}", va="bottom", fontsize=7)
     if logx:
         ax.set_xscale("log")
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel(ylabel)
-    ax.set_title(title, fontsize=9)
-    ax.legend(fontsize=7)
-    ax.grid(alpha=0.3)
-    return _save(fig, path)
+    return _finish(fig, ax, path, title, xlabel, ylabel, grid_which="major")
 
 
 def error_vs_time(path, title: str, ref_time: np.ndarray, ref_err: np.ndarray, models: dict) -> Path:
@@ -103,12 +108,7 @@ def error_vs_time(path, title: str, ref_time: np.ndarray, ref_err: np.ndarray, m
     for name, (t_eval, err) in models.items():
         ax.loglog([t_eval], [err], "s", ms=7, label=f"model: {name}")
         ax.axhline(err, lw=0.6, ls="--", color=ax.lines[-1].get_color())
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("RMS relative error")
-    ax.set_title(title, fontsize=9)
-    ax.legend(fontsize=7)
-    ax.grid(alpha=0.3, which="both")
-    return _save(fig, path)
+    return _finish(fig, ax, path, title, "time [s]", "RMS relative error")
 
 
 def profile(path, title: str, depth: np.ndarray, series: dict, fits: dict) -> Path:
@@ -120,9 +120,4 @@ def profile(path, title: str, depth: np.ndarray, series: dict, fits: dict) -> Pa
     for label, fn in fits.items():
         ax.plot(z, fn(z), lw=1, label=label)
     ax.set_yscale("log")
-    ax.set_xlabel("depth below the layer top dz [m]")
-    ax.set_ylabel("mean radiance N")
-    ax.set_title(title, fontsize=9)
-    ax.legend(fontsize=7)
-    ax.grid(alpha=0.3, which="both")
-    return _save(fig, path)
+    return _finish(fig, ax, path, title, "depth below the layer top dz [m]", "mean radiance N")

@@ -14,7 +14,6 @@ restart, so a run killed at any point loses nothing already done):
 
 from __future__ import annotations
 
-import json
 import platform
 import subprocess
 import time
@@ -73,18 +72,6 @@ def environment() -> dict:
         "llvm": f"{choice.path} ({choice.major})",
         "commit": code_commit(),
     }
-
-
-def write_json(path: Path, data) -> Path:
-    """Write JSON atomically (temporary file, then rename)."""
-    from analysis.exr import _json_default
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=1, sort_keys=True, default=_json_default))
-    tmp.replace(path)
-    return path
 
 
 def run_study(study: Study, out=None, validation: bool = True, progress: Progress | None = None) -> Path:

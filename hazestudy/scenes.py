@@ -466,7 +466,7 @@ def _targets(spec: SceneSpec, k: SceneKind, zmax: float) -> None:
 def _check_panel(k, p, corners, zmax, c):
     param = "target_distances" if k.targets == "panels" else "target_columns"
     value = p[param]
-    zlo, zhi = corners[:, 2].min(), corners[:, 2].max()
+    zlo = corners[:, 2].min()
     if k.targets == "panels" and zlo <= 0:  # cannot happen after clipping; kept as a guard
         _fail(param, value, f"target column {c} reaches below the ground (z = {zlo:.3g} m)")
     if np.abs(corners[:, :2]).max() >= p["extent"]:

@@ -9,7 +9,6 @@ from __future__ import annotations
 import csv
 import hashlib
 import json
-import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -112,7 +111,7 @@ def references(ctx: Context) -> None:
 def validation(ctx: Context) -> None:
     """Slab R and T against adding-doubling; cached by its settings in the results folder."""
     from . import validation as V
-    from .pipeline import write_json
+    from analysis.jsonio import write_json
 
     settings = ctx.study.validation
     key = _digest({"settings": settings, "cases": [V.ALBEDOS, V.THICKNESSES, V.GS], "seed": ctx.study.seed})
@@ -170,9 +169,7 @@ def calibration(ctx: Context) -> None:
     result = cal.calibrate(datasets, method=ctx.study.calibration.get("method", "paper"), seed=ctx.study.seed,
                            figures_dir=paths.results_dir(ctx.out) / "calibration", progress=ctx.progress.info, **opts)
     result["inputs_digest"] = key
-    from .pipeline import write_json
-
-    write_json(target, result)
+    cal.write_calibration(result, ctx.out)
     ctx.numbers["calibration"] = result
 
 
@@ -654,7 +651,7 @@ def _write_csv(path: Path, header: list, rows: list) -> None:
 
 def report(ctx: Context) -> Path:
     from analysis import report as R
-    from .pipeline import write_json
+    from analysis.jsonio import write_json
 
     n = ctx.numbers
     out = paths.report_dir(ctx.out)
