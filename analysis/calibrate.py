@@ -565,6 +565,13 @@ def _fisher_fixes(post: Posterior, x_map: np.ndarray, already: dict) -> tuple[di
         keep.remove(free.index(name))
 
 
+def _at_prior_bound(p: Param, value: float) -> bool:
+    """Whether ``value`` lies within CAL_PRIOR_BOUND_FRACTION of the prior range of a bound."""
+    lo, hi = p.bounds
+    t = math.log(value) if p.log else float(value)
+    return min(t - lo, hi - t) < C.CAL_PRIOR_BOUND_FRACTION * (hi - lo)
+
+
 def _summaries(space: Space, post: Posterior, chain: np.ndarray, x_map: np.ndarray, notes: dict) -> dict:
     out = {}
     nat_chain = space.natural(post.full(chain))
@@ -577,6 +584,11 @@ def _summaries(space: Space, post: Posterior, chain: np.ndarray, x_map: np.ndarr
             qs = np.percentile(nat_chain[:, i], list(QUANTILES.values()))
             entry = {q: float(v) for q, v in zip(QUANTILES, qs)} | {"map": float(nat_map[i]), "fixed": False}
         entry["note"] = notes.get(p.name, "")
+        if not entry["fixed"] and p.name in space.physical and _at_prior_bound(p, entry["median"]):
+            entry["at_prior_bound"] = True
+            entry["note"] = (entry["note"] + "; " if entry["note"] else "") + (
+                f"posterior median at the prior bound [{p.lo:g}, {p.hi:g}]: the data do not constrain it here "
+                "(a degenerate combination with other parameters)")
         out[p.name] = entry
     # derived: the product a perceptual data constrain
     prod = nat_chain[:, space.index["a"]] * nat_chain[:, space.index["delta"]]

@@ -13,8 +13,8 @@ render:
   width: 96
   height: 96
 validation:               # slab R, T against adding-doubling (8 cases)
-  spp: 65536
-  seeds: 4
+  spp: 16384             # 16 seeds: the standard error of heavy-tailed estimates needs many
+  seeds: 16
 calibration:
   method: paper           # the model whose parameters are tuned (the shader's)
   max_pixels: 1500         # per scene, deterministic stratified subsample (documented in calibrate.py)

@@ -13,8 +13,8 @@ render:
   width: 32
   height: 32
 validation:               # slab R, T against adding-doubling (8 cases)
-  spp: 4096
-  seeds: 4
+  spp: 2048              # 16 seeds: the standard error of heavy-tailed estimates needs many
+  seeds: 16
 calibration:
   method: paper           # the model whose parameters are tuned (the shader's)
   max_pixels: 600         # per scene, deterministic stratified subsample (documented in calibrate.py)

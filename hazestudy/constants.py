@@ -152,6 +152,9 @@ CAL_MIN_WALKERS = 24
 #: A parameter whose Laplace posterior sd exceeds this fraction of its prior sd is
 #: not constrained by the data: it is fixed and reported as such [1].
 CAL_UNCONSTRAINED_RATIO = 0.5
+#: A posterior median closer to a prior bound than this fraction of the prior range
+#: (in the sampled, log or linear, coordinate) is flagged as unconstrained [1].
+CAL_PRIOR_BOUND_FRACTION = 0.02
 #: Acceptance fractions outside this range are flagged [1].
 CAL_ACCEPTANCE_RANGE = (0.1, 0.9)
 #: Floor of the linear likelihood's variance, relative to the mean reference squared

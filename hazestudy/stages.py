@@ -110,11 +110,15 @@ def references(ctx: Context) -> None:
 
 def validation(ctx: Context) -> None:
     """Slab R and T against adding-doubling; cached by its settings in the results folder."""
+    from plugins import haze_medium
+
+    from . import slabscenes
     from . import validation as V
     from analysis.jsonio import write_json
 
     settings = ctx.study.validation
-    key = _digest({"settings": settings, "cases": [V.ALBEDOS, V.THICKNESSES, V.GS], "seed": ctx.study.seed})
+    key = _digest({"settings": settings, "cases": [V.ALBEDOS, V.THICKNESSES, V.GS], "seed": ctx.study.seed,
+                   "code": _code_digest(V.__file__, slabscenes.__file__, haze_medium.__file__)})
     target = paths.cache_dir(ctx.out) / "validation.json"
     if target.exists():
         old = json.loads(target.read_text())
@@ -148,14 +152,20 @@ def _digest(obj) -> str:
     return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()
 
 
+def _code_digest(*files) -> str:
+    """Hash of source files: a cached result is redone when the code that made it changes."""
+    return _digest([(Path(f).name, hashlib.sha256(Path(f).read_bytes()).hexdigest()) for f in files])
+
+
 def calibration(ctx: Context) -> None:
     """Calibrate on the study's scenes (not sweeps); reuse calibration.json for the same inputs."""
     from analysis import calibrate as cal
+    from analysis import model, perception
 
     jobs = [j for j in ctx.study.scene_jobs() if j.id in ctx.renders]
     inputs = {j.label: str(ctx.renders[j.id]) for j in jobs}
     key = _digest({"inputs": {k: Path(v).name for k, v in inputs.items()}, "config": ctx.study.calibration,
-                   "seed": ctx.study.seed})
+                   "seed": ctx.study.seed, "code": _code_digest(cal.__file__, model.__file__, perception.__file__)})
     target = paths.calibration_file(ctx.out)
     if target.exists():
         old = json.loads(target.read_text())
@@ -221,7 +231,8 @@ def evaluate_image(ref, var, geom, params, n0_white, method: str) -> dict:
     eval_s = time.perf_counter() - t0
     rel = metrics.relative_error(img, ref)
     labels = metrics.attribute(np.nanmean(img, -1), np.nanmean(ref, -1), np.nanmean(var, -1) / 3)
-    de00 = perception.delta_e_map(ref, disp / n0_white, n0_white)
+    # the display is in units of the model's own rgb_light (its N0): decode v = disp / N0
+    de00 = perception.delta_e_map(ref, disp / params.n0, n0_white)
     de00_lin = perception.delta_e_2000(perception.reference_lab(img, n0_white), perception.reference_lab(ref, n0_white))
     return {"image": img, "display": disp, "rel": rel, "labels": labels, "de00": de00, "de00_linear": de00_lin,
             "eval_s": eval_s}
@@ -274,7 +285,10 @@ def evaluation(ctx: Context) -> None:
         phys = model.physical_params(meta.get("params"))
         base_key = job.label if job.group == "scene" else (ctx.study.sweeps[job.sweep]["base"] if job.sweep else None)
         cal, cal_source = calibrated_params(ctx, base_key)
-        white = (cal or phys).n0
+        # CIELAB white: the scene's own light at the layer top (a white Lambertian surface
+        # there, model.physical_params), the same for every fit; a single scene's fit can
+        # leave N0 unconstrained (eye at one depth) and must not set the colour scale.
+        white = phys.n0
         entry = {"kind": job.kind, "group": job.group, "label": job.label, "physical": params_to_dict(phys),
                  "calibrated": params_to_dict(cal) if cal else None, "calibration_source": cal_source, "methods": {}}
         seg = model.haze_segment(geom.eye_z, geom.sin_phi, geom.distance, geom.layer_top)
@@ -541,7 +555,7 @@ def stability(ctx: Context) -> None:
         for method in model.METHODS:
             t0 = time.perf_counter()
             try:
-                with np.errstate(all="raise"):
+                with np.errstate(over="raise", invalid="raise", divide="raise", under="ignore"):
                     img = model.radiance(geom, p, method)
                     disp = model.display(geom, p, method)
                 dt = time.perf_counter() - t0
@@ -649,6 +663,60 @@ def _write_csv(path: Path, header: list, rows: list) -> None:
         w.writerows(rows)
 
 
+def _glance(n: dict) -> str:
+    """The headline findings, each sentence built from the pipeline's numbers."""
+    from analysis import report as R
+
+    items = []
+    val = n.get("validation") or {}
+    if val.get("rows"):
+        ok = sum(r["pass"] for r in val["rows"])
+        items.append(f"Renderer against adding-doubling: {ok} of {len(val['rows'])} slab R/T values agree "
+                     f"({R.esc(val.get('criterion', ''))}).")
+    joint = (n.get("calibration") or {}).get("joint") or {}
+    jp, phys = joint.get("params") or {}, joint.get("physical") or {}
+    if jp:
+        def iv(name):
+            v = jp.get(name, {})
+            return f"{R.fmt(v.get('median'))} [{R.fmt(v.get('p16'))}, {R.fmt(v.get('p84'))}]"
+        mfp_key = "mfp" if "mfp" in jp else next((k for k in jp if k.startswith("mfp")), None)
+        conv = (joint.get("convergence") or {}).get("converged")
+        items.append(
+            f"Joint calibration ({'converged' if conv else 'NOT converged'}): lambda = {iv(mfp_key)} m against the "
+            f"medium's 1/sigma_t = {R.fmt(np.mean(phys.get('inv_sigma_t', [np.nan])))} m; delta = {iv('delta')} /m, "
+            f"{R.fmt(phys.get('ratio_delta_to_sigma_tr'))} x the diffusion sigma_tr "
+            f"({R.fmt(phys.get('sigma_tr'))} /m) and {R.fmt(phys.get('ratio_delta_to_inv_mfp'))} x 1/lambda "
+            f"(the paper suggests 1); a = {iv('a')} (the simulator uses 0.1).")
+    ev = [e for e in (n.get("evaluation") or {}).values() if e["group"] == "scene"]
+    if ev:
+        rows = []
+        for method in ev[0]["methods"]:
+            for which in ("physical", "calibrated"):
+                rel = [e["methods"][method][which]["haze"]["rel"]["median"] for e in ev if which in e["methods"][method]]
+                de = [e["methods"][method][which]["haze"]["de00"]["median"] for e in ev if which in e["methods"][method]]
+                if rel:
+                    rows.append([method, which, float(np.nanmedian(rel)), float(np.nanmedian(de))])
+        items.append("Model error over the pixels whose path enters the haze, median over the study's scenes:"
+                     + R.table(["method", "parameters", "median |relative error|", "median CIEDE2000"], rows, left=2))
+    prof = (n.get("light_profile") or {})
+    for key, f in prof.items():
+        items.append(f"Light profile ({R.esc(key)}, albedo {R.esc(f['albedo'])}): the {f['better']} profile fits "
+                     f"better (chi^2/dof {R.fmt(f['exp_chi2_dof'])} exponential, {R.fmt(f['lin_chi2_dof'])} linear); "
+                     f"fitted delta = {R.fmt(f['delta'])} /m = {R.fmt(f['delta_over_sigma_tr'])} sigma_tr = "
+                     f"{R.fmt(f['delta_over_inv_mfp'])} / lambda.")
+    times = [m["crossover_render_time_s"] for t in (n.get("error_vs_time") or {}).values()
+             for name, m in t["models"].items() if name == "paper"]
+    times = [t for t in times if t is not None and np.isfinite(t)]
+    if times:
+        items.append(f"Brute force matches the paper's approximation after a median {R.fmt(float(np.median(times)))} s "
+                     f"of rendering per scene at this resolution (range {R.fmt(min(times))}-{R.fmt(max(times))} s), "
+                     f"against milliseconds for the model.")
+    bad = [r for r in (n.get("stability") or []) if not r.get("finite")]
+    items.append(f"Stability audit: {len(n.get('stability') or []) - len(bad)} of {len(n.get('stability') or [])} "
+                 f"stiff or extreme cases finite" + (": not finite: " + R.esc(", ".join(r["case"] for r in bad)) if bad else "."))
+    return "<ul>" + "".join(f"<li>{i}</li>" for i in items) + "</ul>"
+
+
 def report(ctx: Context) -> Path:
     from analysis import report as R
     from analysis.jsonio import write_json
@@ -656,6 +724,8 @@ def report(ctx: Context) -> Path:
     n = ctx.numbers
     out = paths.report_dir(ctx.out)
     sections = []
+
+    sections.append(("glance", "At a glance", _glance(n)))
 
     # 1. reproducibility
     env_rows = [[k, str(v)] for k, v in n["environment"].items()]

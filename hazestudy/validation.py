@@ -13,36 +13,41 @@ import numpy as np
 ALBEDOS = (0.9, 0.99)
 THICKNESSES = (1.0, 10.0)
 GS = (0.0, 0.85)
-#: Quadrature points of adding-doubling (iadpython is reliable for 8..24, STUDY.md).
+#: Quadrature points of adding-doubling (iadpython is reliable for 8..24, STUDY.md); the
+#: difference to IAD_QUAD_PTS_CHECK is the reference's own quadrature error.
 IAD_QUAD_PTS = 16
-#: Pass criterion: |Mitsuba - AD| <= Z_MAX * s.e. + EDGE_TOL (finite-slab edges lose light).
-Z_MAX = 3.0
-EDGE_TOL = 0.005
+IAD_QUAD_PTS_CHECK = 24
+#: Pass criterion: |Mitsuba - AD| < Z_MAX * s.e. + RT_TOLERANCE + |AD(16) - AD(24)|.
+Z_MAX = 4.0  #: two-sided, p ~ 6e-5 per value under H0
+RT_TOLERANCE = 2e-3  #: finite-slab edge loss allowed in R and T [1]
 
 
-def adding_doubling_rt(albedo: float, optical_thickness: float, g: float) -> tuple[float, float]:
+def adding_doubling_rt(albedo: float, optical_thickness: float, g: float,
+                       quad_pts: int = IAD_QUAD_PTS) -> tuple[float, float]:
     """Total (R, T) of a slab, collimated normal incidence, index-matched boundaries."""
     import iadpython as iad
 
-    s = iad.Sample(a=albedo, b=optical_thickness, g=g, n=1.0, n_above=1.0, n_below=1.0, quad_pts=IAD_QUAD_PTS)
+    s = iad.Sample(a=albedo, b=optical_thickness, g=g, n=1.0, n_above=1.0, n_below=1.0, quad_pts=quad_pts)
     r, t, *_ = s.rt()
     return float(r), float(t)
 
 
 def compare(albedo, optical_thickness, g, spp: int, seeds) -> list[dict]:
-    """Mitsuba mean, standard error, AD value, z-score and pass flag for R and T."""
+    """Mitsuba mean, standard error, AD value, z-score, tolerance and pass flag for R and T."""
     from .slabscenes import measure_slab_rt
 
     mc = measure_slab_rt(optical_thickness, albedo, g, spp=spp, seeds=seeds)
     ref = dict(zip(("R", "T"), adding_doubling_rt(albedo, optical_thickness, g)))
+    check = dict(zip(("R", "T"), adding_doubling_rt(albedo, optical_thickness, g, IAD_QUAD_PTS_CHECK)))
     rows = []
     for q in ("R", "T"):
         v = np.asarray(mc[q], float)
         mean, se = float(v.mean()), float(v.std(ddof=1) / np.sqrt(v.size))
         diff = mean - ref[q]
+        tol = RT_TOLERANCE + abs(ref[q] - check[q])
         rows.append({"albedo": albedo, "b": optical_thickness, "g": g, "quantity": q, "mitsuba": mean, "se": se,
-                     "reference": ref[q], "z": diff / se if se > 0 else float("inf"),
-                     "pass": abs(diff) <= Z_MAX * se + EDGE_TOL, "spp": spp, "seeds": list(map(int, seeds))})
+                     "reference": ref[q], "z": diff / se if se > 0 else float("inf"), "tolerance": tol,
+                     "pass": abs(diff) < Z_MAX * se + tol, "spp": spp, "seeds": list(map(int, seeds))})
     return rows
 
 
@@ -55,5 +60,6 @@ def validate(spp: int, seeds, cases=None, progress=None) -> dict:
             progress(f"[{i}/{len(cases)}] albedo {a}, b {b}, g {g}: R {rows[-2]['mitsuba']:.4f} (AD {rows[-2]['reference']:.4f}),"
                      f" T {rows[-1]['mitsuba']:.4f} (AD {rows[-1]['reference']:.4f})")
     return {"rows": rows, "all_pass": all(r["pass"] for r in rows),
-            "criterion": f"pass: |Mitsuba - adding-doubling| <= {Z_MAX} s.e. + {EDGE_TOL} (finite-slab edge allowance); "
-                         f"{len(seeds)} independent seeds of {spp} samples each; iadpython quad_pts {IAD_QUAD_PTS}"}
+            "criterion": f"pass: |Mitsuba - adding-doubling| < {Z_MAX} s.e. + {RT_TOLERANCE} (finite-slab edge "
+                         f"allowance) + |AD({IAD_QUAD_PTS}) - AD({IAD_QUAD_PTS_CHECK})| (quadrature); {len(seeds)} "
+                         f"independent seeds of {spp} samples each"}

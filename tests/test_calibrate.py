@@ -283,3 +283,14 @@ def test_cli_turns_input_errors_into_usage_errors(tmp_path):
     assert main(["calibrate", "--scenes", f"x={tmp_path / 'none.exr'}", "--out", str(tmp_path)]) == 2
     assert main(["calibrate", "--scenes", "nofile", "--out", str(tmp_path)]) == 2
     assert main(["calibrate", "--out", str(tmp_path)]) == 2  # no renders at all
+
+
+def test_median_at_a_prior_bound_is_flagged():
+    from analysis.calibrate import Param, _at_prior_bound
+
+    p = Param("n0_r", True, 1e-6, 1e3, 0.2)
+    assert _at_prior_bound(p, 999.0)
+    assert _at_prior_bound(p, 1.1e-6)
+    assert not _at_prior_bound(p, 0.2)
+    lin = Param("a", False, 0.0, 1.0, 0.1)
+    assert _at_prior_bound(lin, 0.995) and not _at_prior_bound(lin, 0.3)

@@ -20,8 +20,6 @@ from plugins.haze_medium import extinction_field, optical_depth
 
 #: Two-sided significance of every scalar z-test: |z| < Z_MAX (p ~ 6e-5 under H0).
 Z_MAX = 4.0
-#: Finite-slab edge loss plus adding-doubling quadrature error allowed in R and T [1].
-RT_TOLERANCE = 2e-3
 #: Per-pixel test: |z| < PIXEL_Z in at least PIXEL_PASS of the pixels.
 PIXEL_Z = 3.0
 PIXEL_PASS = 0.97
@@ -123,14 +121,6 @@ def test_ray_restart_offset_negligible_near_origin_and_visible_far(mi, S):
 
 
 # --- Slab reflectance and transmittance vs adding-doubling ---------------------------
-def _iad(albedo, b, g, quad_pts):
-    import iadpython as iad
-
-    s = iad.Sample(a=albedo, b=b, g=g, n=1.0, n_above=1.0, n_below=1.0, quad_pts=quad_pts)
-    r, t, _, _ = s.rt()
-    return float(r), float(t)
-
-
 RT_CASES = [
     pytest.param(a, b, g, marks=[pytest.mark.slow] if b > 1 else [], id=f"a{a}-b{b}-g{g}")
     for a in (0.9, 0.99) for b in (1.0, 10.0) for g in (0.0, 0.85)
@@ -139,24 +129,23 @@ RT_CASES = [
 
 @pytest.mark.parametrize("albedo, b, g", RT_CASES)
 def test_slab_rt_matches_adding_doubling(S, albedo, b, g):
-    r16, t16 = _iad(albedo, b, g, 16)
-    r24, t24 = _iad(albedo, b, g, 24)
+    from hazestudy import validation as V
+
     # Thin forward-scattering slabs have heavy-tailed T estimates: more (cheap) seeds there.
     seeds = range(100, 106) if b > 1 else range(100, 112)
-    m = S.measure_slab_rt(b, albedo, g, spp=8192, seeds=seeds)
-    for name, x, ref, ref24 in (("R", m["R"], r16, r24), ("T", m["T"], t16, t24)):
-        mean, se = x.mean(), x.std(ddof=1) / math.sqrt(len(x))
-        tol = RT_TOLERANCE + abs(ref - ref24)
-        print(f"a={albedo} b={b} g={g} {name}: {mean:.4f} +- {se:.4f}, adding-doubling {ref:.4f} "
-              f"(quad 24: {ref24:.4f}), seeds {m['seeds']}")
-        assert abs(mean - ref) < Z_MAX * se + tol
+    for row in V.compare(albedo, b, g, spp=8192, seeds=seeds):
+        print(f"a={albedo} b={b} g={g} {row['quantity']}: {row['mitsuba']:.4f} +- {row['se']:.4f}, "
+              f"adding-doubling {row['reference']:.4f} (tolerance {row['tolerance']:.4f}), seeds {row['seeds']}")
+        assert row["pass"]
 
 
 def test_adding_doubling_reference_itself():
     """Sanity check of the iadpython call: albedo 0 gives Beer-Lambert, energy is conserved at albedo 1."""
-    r, t = _iad(0.0, 1.0, 0.0, 16)
+    from hazestudy.validation import adding_doubling_rt
+
+    r, t = adding_doubling_rt(0.0, 1.0, 0.0)
     assert r == pytest.approx(0.0, abs=1e-9) and t == pytest.approx(math.exp(-1.0), rel=1e-5)
-    r, t = _iad(1.0, 4.0, 0.5, 16)
+    r, t = adding_doubling_rt(1.0, 4.0, 0.5)
     assert r + t == pytest.approx(1.0, rel=1e-6)
 
 
