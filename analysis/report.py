@@ -61,10 +61,11 @@ def table(header: list, rows: list, classes: list | None = None, left: int = 1) 
     return "\n".join(out)
 
 
-def figure(path, caption: str, made_by: str) -> str:
-    """Embed a PNG (base64) with a caption naming the function that made it."""
+def figure(path, caption: str, made_by: str, width: str = "100%") -> str:
+    """Embed a PNG (base64) with a caption naming the function that made it; ``width``
+    is its largest display width (CSS)."""
     data = base64.b64encode(Path(path).read_bytes()).decode()
-    return (f'<figure><img alt="{esc(caption)}" src="data:image/png;base64,{data}">'
+    return (f'<figure><img style="max-width:{esc(width)}" alt="{esc(caption)}" src="data:image/png;base64,{data}">'
             f"<figcaption>{esc(caption)} <span class=small>[{esc(Path(path).name)}, made by "
             f"<code>{esc(made_by)}</code>]</span></figcaption></figure>")
 

@@ -1,17 +1,17 @@
-# The full sweep: larger renders and denser sweeps, sized for about two hours on 2 cores.
+# The full sweep: larger renders and denser sweeps, sized for about 1-2 hours on 2 cores.
 # Scene parameters use the names of `hazestudy render --set` (see hazestudy/scenes.py);
 # anything not given takes the scene's default (hazestudy/constants.py).
 name: full
 description: >
-  Default study: the four eye/object cases and the light-profile probe at the default
+  Full study: the four eye/object cases and the light-profile probe at the default
   layer (h = 100 m, lambda = 10 m, albedo 0.99, g 0.7), one-parameter sweeps for the
   failure atlas, and the stiff/extreme cases of the stability audit.
 seed: 20111004            # base seed of every render and of the calibration
 render:
   spp: 64                 # samples per pixel per pass
-  passes: 16              # independent passes (seeds): variance image, error vs time
-  width: 96
-  height: 96
+  passes: 12              # independent passes (seeds): variance image, error vs time
+  width: 40
+  height: 40
 validation:               # slab R, T against adding-doubling (8 cases)
   spp: 16384             # 16 seeds: the standard error of heavy-tailed estimates needs many
   seeds: 16
@@ -22,7 +22,7 @@ calibration:
 # The scenes that are calibrated and shown side by side.
 scenes:
   inside:      {kind: inside}
-  inside_up:   {kind: inside_up}
+  inside_up:   {kind: inside_up, set: {eye_z: 90}}   # one lambda below the top: the sky shows through
   above_down:  {kind: above_down}
   above:       {kind: above}
   probe:       {kind: probe, set: {width: 32, height: 8}}   # per depth: width x height pixels
@@ -32,7 +32,7 @@ sweeps:
   optical_thickness:      # layer optical thickness h / lambda (h varied, lambda fixed)
     base: inside
     param: h
-    values: [30, 60, 100, 300, 600]
+    values: [30, 60, 100, 200, 300]
   albedo:
     base: inside
     param: albedo

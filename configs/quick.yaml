@@ -8,10 +8,10 @@ description: >
   failure atlas, and the stiff/extreme cases of the stability audit.
 seed: 20111004            # base seed of every render and of the calibration
 render:
-  spp: 32                 # samples per pixel per pass
-  passes: 6               # independent passes (seeds): variance image, error vs time
-  width: 32
-  height: 32
+  spp: 64                 # samples per pixel per pass
+  passes: 8               # independent passes (seeds): variance image, error vs time
+  width: 24
+  height: 24
 validation:               # slab R, T against adding-doubling (8 cases)
   spp: 2048              # 16 seeds: the standard error of heavy-tailed estimates needs many
   seeds: 16
@@ -22,7 +22,7 @@ calibration:
 # The scenes that are calibrated and shown side by side.
 scenes:
   inside:      {kind: inside}
-  inside_up:   {kind: inside_up}
+  inside_up:   {kind: inside_up, set: {eye_z: 90}}   # one lambda below the top: the sky shows through
   above_down:  {kind: above_down}
   above:       {kind: above}
   probe:       {kind: probe, set: {width: 16, height: 4}}   # per depth: width x height pixels
@@ -56,7 +56,7 @@ sweeps:
   eye_height:             # eye height relative to the layer top (h = 100 m)
     base: inside_up
     param: eye_z
-    values: [50, 90, 99]
+    values: [50, 80, 95, 99]
 
 # Stability audit: stiff and extreme cases for the renderer, the model and the fit.
 stability:

@@ -211,14 +211,37 @@ def params_to_dict(p) -> dict:
     return {"mfp": list(map(float, p.mfp)), "delta": float(p.delta), "n0": list(map(float, p.n0)), "a": float(p.a)}
 
 
-def calibrated_params(ctx: Context, key: str | None):
+#: Parameter sets the model is evaluated with: the physics, the scene's own fit, the
+#: joint fit (one set for the whole layer: what a shader would ship). Figures show the
+#: first of SHOWN_ORDER that exists.
+SHOWN_ORDER = ("joint", "calibrated", "physical")
+
+
+def parameter_sets(ctx: Context, key: str | None, phys) -> dict:
     cal = ctx.numbers.get("calibration") or {}
+    sets = {"physical": phys}
     entry = (cal.get("scenes") or {}).get(key) if key else None
     if entry and entry.get("map"):
-        return params_from_map(entry["map"]), f"calibrated on {key}"
+        sets["calibrated"] = params_from_map(entry["map"])
     if (cal.get("joint") or {}).get("map"):
-        return params_from_map(cal["joint"]["map"]), "calibrated jointly"
-    return None, "no calibration"
+        sets["joint"] = params_from_map(cal["joint"]["map"])
+    return sets
+
+
+def shown_set(sets) -> str:
+    return next(w for w in SHOWN_ORDER if w in sets)
+
+
+def reference_noise(ref, var, white, mask) -> dict:
+    """The reference's own uncertainty in the units of the error maps: relative standard
+    error, and the CIEDE2000 of a one-standard-error change of every pixel (the noise
+    floor below which no model difference can be seen in these references)."""
+    from analysis import metrics, perception
+
+    rel = metrics.relative_std(np.nanmean(ref, -1), np.nanmean(var, -1) / 3)
+    de = perception.delta_e_2000(perception.reference_lab(ref + np.sqrt(np.maximum(var, 0)), white),
+                                 perception.reference_lab(ref, white))
+    return {"rel_std": metrics.robust_summary(rel, mask), "de00_one_se": metrics.robust_summary(de, mask)}
 
 
 def evaluate_image(ref, var, geom, params, n0_white, method: str) -> dict:
@@ -284,36 +307,37 @@ def evaluation(ctx: Context) -> None:
         geom = ctx.geometry[job.id]
         phys = model.physical_params(meta.get("params"))
         base_key = job.label if job.group == "scene" else (ctx.study.sweeps[job.sweep]["base"] if job.sweep else None)
-        cal, cal_source = calibrated_params(ctx, base_key)
+        sets = parameter_sets(ctx, base_key, phys)
+        shown = shown_set(sets)
         # CIELAB white: the scene's own light at the layer top (a white Lambertian surface
         # there, model.physical_params), the same for every fit; a single scene's fit can
         # leave N0 unconstrained (eye at one depth) and must not set the colour scale.
         white = phys.n0
-        entry = {"kind": job.kind, "group": job.group, "label": job.label, "physical": params_to_dict(phys),
-                 "calibrated": params_to_dict(cal) if cal else None, "calibration_source": cal_source, "methods": {}}
+        entry = {"kind": job.kind, "group": job.group, "label": job.label, "calibration_key": base_key,
+                 **{w: params_to_dict(sets[w]) if w in sets else None for w in SHOWN_ORDER}, "shown": shown,
+                 "methods": {}}
         seg = model.haze_segment(geom.eye_z, geom.sin_phi, geom.distance, geom.layer_top)
         d_haze = np.zeros(geom.sin_phi.shape)
         d_haze[seg.entered] = seg.length
         d_over_mfp = d_haze / float(np.mean(phys.mfp))
         haze_mask = seg.entered & np.isfinite(np.nanmean(ref, -1))
         entry["haze_pixel_fraction"] = float(np.mean(seg.entered))
+        entry["reference_noise"] = reference_noise(ref, var, white, haze_mask)
         images = {}
         for method in model.METHODS:
             entry["methods"][method] = {}
-            for which, p in (("physical", phys), ("calibrated", cal)):
-                if p is None:
-                    continue
+            for which, p in sets.items():
                 ev = evaluate_image(ref, var, geom, p, white, method)
                 entry["methods"][method][which] = {"all": _summaries(ev, np.ones_like(haze_mask)),
                                                    "haze": _summaries(ev, haze_mask)}
-                if which == ("calibrated" if cal is not None else "physical"):
+                if which == shown:
                     images[method] = ev
         ev_numbers[job.id] = entry
         if job.group == "scene":
             undecided = np.asarray(images["paper"]["labels"] == "reference too noisy")
             path = figures.side_by_side(
                 out_fig / f"scene_{job.label}.png",
-                f"{job.label}: reference vs model ({'calibrated' if cal is not None else 'physical'} parameters)",
+                f"{job.label}: reference vs model ({shown} parameters)",
                 ref, {m: images[m]["image"] for m in images}, {m: images[m]["rel"] for m in images},
                 {m: images[m]["de00"] for m in images}, undecided)
             ctx.figures[f"scene_{job.label}"] = (path, f"Scene {job.label}", "analysis.figures.side_by_side")
@@ -383,7 +407,7 @@ def _sweep_atlas(ctx: Context, out_fig) -> dict:
         if numeric:
             series = {}
             for method in dict.fromkeys(r["method"] for r in rows):
-                for which in ("physical", "calibrated"):
+                for which in SHOWN_ORDER:
                     pts = sorted((r["x"], r["de00_median"]) for r in rows if r["method"] == method and r["params"] == which)
                     if pts:
                         xs, ys = zip(*pts)
@@ -440,7 +464,7 @@ def error_vs_time(ctx: Context) -> None:
             source = "variance image scaled by K/k"
         models, rows = {}, {}
         for method, r in e["methods"].items():
-            s = r.get("calibrated") or r.get("physical")
+            s = r[e["shown"]]
             model_err = s["all"]["rel"]["rms"]
             models[method] = (max(s["all"]["eval_time_s"], 1e-6), model_err)
             rows[method] = {"eval_time_s": s["all"]["eval_time_s"], "rms_rel_error": model_err,
@@ -612,7 +636,7 @@ def slips(ctx: Context) -> None:
         layers, _ = ctx.read(job.id)
         ref = layers[""]
         e = ctx.numbers["evaluation"][job.id]
-        p = params_from_map(e["calibrated"] or e["physical"])
+        p = params_from_map(e[e["shown"]])
         geom = ctx.geometry[job.id]
         seg = model.haze_segment(geom.eye_z, geom.sin_phi, geom.distance, geom.layer_top)
         if not seg.entered.any():
@@ -691,13 +715,18 @@ def _glance(n: dict) -> str:
     if ev:
         rows = []
         for method in ev[0]["methods"]:
-            for which in ("physical", "calibrated"):
+            for which in SHOWN_ORDER[::-1]:
                 rel = [e["methods"][method][which]["haze"]["rel"]["median"] for e in ev if which in e["methods"][method]]
                 de = [e["methods"][method][which]["haze"]["de00"]["median"] for e in ev if which in e["methods"][method]]
                 if rel:
                     rows.append([method, which, float(np.nanmedian(rel)), float(np.nanmedian(de))])
+        noise_rel = float(np.nanmedian([e["reference_noise"]["rel_std"]["median"] for e in ev]))
+        noise_de = float(np.nanmedian([e["reference_noise"]["de00_one_se"]["median"] for e in ev]))
         items.append("Model error over the pixels whose path enters the haze, median over the study's scenes:"
-                     + R.table(["method", "parameters", "median |relative error|", "median CIEDE2000"], rows, left=2))
+                     + R.table(["method", "parameters", "median |relative error|", "median CIEDE2000"], rows, left=2)
+                     + f"The references' own noise on those pixels: median relative standard error "
+                       f"{R.fmt(noise_rel)}, CIEDE2000 of one standard error {R.fmt(noise_de)}; errors near these "
+                       f"values are mostly the references' noise (section 3 separates them pixel by pixel).")
     prof = (n.get("light_profile") or {})
     for key, f in prof.items():
         items.append(f"Light profile ({R.esc(key)}, albedo {R.esc(f['albedo'])}): the {f['better']} profile fits "
@@ -762,14 +791,23 @@ def report(ctx: Context) -> Path:
         phys = entry.get("physical", {})
         body += (f"<h3>{R.esc(key)}</h3>" + R.table(["parameter", "median", "16–84 %", "2.5–97.5 %", "MAP", "", "note"],
                                                     prow, left=1)
-                 + f"<p class=small>Convergence: {R.esc(conv)}. Physics: {R.esc(phys)}</p>")
+                 + "<p class=small>Convergence: " + ", ".join(
+                     f"{k} {R.fmt(conv.get(k))}" for k in ("converged", "n_steps", "n_tau", "acceptance") if k in conv)
+                 + ". Against the physics: " + ", ".join(
+                     f"{k} {R.fmt(np.mean(v)) if isinstance(v, list) else R.fmt(v)}" for k, v in phys.items()
+                     if k != "note" and not k.endswith("per_channel")) + ".</p>")
         cp = paths.results_dir(ctx.out) / "calibration" / f"corner_{key}.png"
         if cp.exists():
-            body += R.figure(cp, f"Posterior of the {key} calibration", "analysis.calibrate (corner plot)")
+            body += R.figure(cp, f"Posterior of the {key} calibration", "analysis.calibrate.corner_plot", width="55%")
     sections.append(("calibration", "2. Calibrated parameters against their physical counterparts", body or "<p>No calibration.</p>"))
 
     # 3. side by side
-    body = ""
+    body = ("<p>Parameter sets: <b>physical</b> = the scene's physics as the paper suggests (lambda = 1/sigma_t, "
+            "delta = 1/lambda, a = 0.1, N0 = a white Lambertian surface at the top); <b>calibrated</b> = this "
+            "scene's own fit; <b>joint</b> = the joint fit over the study's scenes (one set for the whole layer, what "
+            "a shader would use). Figures show the joint set where it exists. Error shares: a pixel's error is the "
+            "model's only where it exceeds 3 standard errors of the reference; 'undecided' pixels had references too "
+            "noisy to tell.</p>")
     for jid, e in n.get("evaluation", {}).items():
         if e["group"] != "scene":
             continue
