@@ -394,7 +394,7 @@ class BatchModel:
             lin[:, e] = t * direct[:, e] + m.stray_term(seg, p, t)
         if perceptual:
             disp = direct.copy()
-            disp[:, e] = t * direct[:, e] + (1 - t) * p.n0 * m.wf_factor(m.log_stray_ratio(seg, p), p)
+            disp[:, e] = t * direct[:, e] + m.display_term(seg, p, t)
         return lin, disp
 
 

@@ -250,6 +250,10 @@ class Method:
     def a(self, p):
         return p.a
 
+    def display_term(self, seg, p, t):
+        """The additive display term ``(1 - T) N0 max(1 + a ln(N_stray/N0), clamp)``, (9)."""
+        return (1 - t) * p.n0 * self.wf_factor(self.log_stray_ratio(seg, p), p)
+
     def wf_factor(self, log_ratio, p):
         """Eq. (9): ``max(1 + a ln(N_stray/N0), clamp)``; never negative."""
         # ln(N_stray/N0) = -inf (light underflowed) with a = 0 is a factor of 1, not NaN
@@ -416,8 +420,7 @@ def display(geometry: Geometry, params: HazeParams, method: str = "exact") -> np
     ``a delta`` in place of the paper's ``a / lambda``.
     """
     m = _method(method)
-    return _pixels(m, geometry, params,
-                   lambda seg, t: (1 - t) * params.n0 * m.wf_factor(m.log_stray_ratio(seg, params), params))
+    return _pixels(m, geometry, params, lambda seg, t: m.display_term(seg, params, t))
 
 
 # --- Physical defaults ----------------------------------------------------------------------
