@@ -267,10 +267,8 @@ def _reference_n0(datasets) -> np.ndarray:
     for d in datasets:
         if d.is_probe:
             return np.maximum(d.radiance[int(np.argmin(d.depths))].mean(axis=0), 1e-6)
-    # no probe: the scene's own light at the layer top (a white Lambertian surface there)
-    from .model import physical_params
-
-    return np.maximum(physical_params(datasets[0].params).n0, 1e-6)
+    stack = np.concatenate([d.radiance.reshape(-1, 3) for d in datasets])
+    return np.maximum(np.percentile(stack, 90, axis=0), 1e-6)
 
 
 class Space:

@@ -118,6 +118,6 @@ def profile(path, title: str, depth: np.ndarray, series: dict, fits: dict) -> Pa
         ax.errorbar(depth, n, yerr=err, fmt="o", ms=3, capsize=2, label=label)
     z = np.linspace(0, max(depth) * 1.02, 200)
     for label, fn in fits.items():
-        ax.plot(z, fn(z), lw=1, label=label)
+        ax.plot(z, fn(z), lw=1, ls="--" if "linear" in label else "-", label=label)
     ax.set_yscale("log")
     return _finish(fig, ax, path, title, "depth below the layer top dz [m]", "mean radiance N")

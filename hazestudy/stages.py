@@ -232,16 +232,16 @@ def shown_set(sets) -> str:
     return next(w for w in SHOWN_ORDER if w in sets)
 
 
-def reference_noise(ref, var, white, mask) -> dict:
-    """The reference's own uncertainty in the units of the error maps: relative standard
-    error, and the CIEDE2000 of a one-standard-error change of every pixel (the noise
-    floor below which no model difference can be seen in these references)."""
+def reference_noise(ref, var, white) -> dict:
+    """The reference's own uncertainty in the units of the error maps (per pixel): relative
+    standard error, and the CIEDE2000 of a one-standard-error change of the pixel (the
+    noise floor below which no model difference can be seen in these references)."""
     from analysis import metrics, perception
 
     rel = metrics.relative_std(np.nanmean(ref, -1), np.nanmean(var, -1) / 3)
     de = perception.delta_e_2000(perception.reference_lab(ref + np.sqrt(np.maximum(var, 0)), white),
                                  perception.reference_lab(ref, white))
-    return {"rel_std": metrics.robust_summary(rel, mask), "de00_one_se": metrics.robust_summary(de, mask)}
+    return {"abs_rel": rel, "de00": de}
 
 
 def evaluate_image(ref, var, geom, params, n0_white, method: str) -> dict:
@@ -297,7 +297,7 @@ def _binned(x, y, mask, bins, log: bool) -> dict:
 
 
 def evaluation(ctx: Context) -> None:
-    from analysis import figures, model
+    from analysis import figures, metrics, model
 
     out_fig = paths.report_dir(ctx.out)
     ev_numbers, atlas_pixels = {}, []
@@ -322,7 +322,9 @@ def evaluation(ctx: Context) -> None:
         d_over_mfp = d_haze / float(np.mean(phys.mfp))
         haze_mask = seg.entered & np.isfinite(np.nanmean(ref, -1))
         entry["haze_pixel_fraction"] = float(np.mean(seg.entered))
-        entry["reference_noise"] = reference_noise(ref, var, white, haze_mask)
+        noise = reference_noise(ref, var, white)
+        entry["reference_noise"] = {"rel_std": metrics.robust_summary(noise["abs_rel"], haze_mask),
+                                    "de00_one_se": metrics.robust_summary(noise["de00"], haze_mask)}
         images = {}
         for method in model.METHODS:
             entry["methods"][method] = {}
@@ -344,39 +346,49 @@ def evaluation(ctx: Context) -> None:
             cases = pixel_cases(geom)
             phi = np.degrees(np.arcsin(np.clip(geom.sin_phi, -1, 1)))
             for m, ev in images.items():
-                atlas_pixels.append((m, cases, d_over_mfp, phi, ev["de00"], np.abs(np.nanmean(ev["rel"], -1)),
-                                     haze_mask))
+                atlas_pixels.append({"method": m, "case": cases, "d_over_mfp": d_over_mfp, "phi_deg": phi,
+                                     "de00": ev["de00"], "abs_rel": np.abs(np.nanmean(ev["rel"], -1)),
+                                     "mask": haze_mask, "noise": noise})
     ctx.numbers["evaluation"] = ev_numbers
     ctx.numbers["atlas"] = {"pixels": _pixel_atlas(ctx, atlas_pixels, out_fig), "sweeps": _sweep_atlas(ctx, out_fig)}
 
 
-def _pixel_atlas(ctx: Context, pixels, out_fig) -> dict:
-    """Error against d/lambda and view elevation, per case and method, pooled over scenes."""
+def _pixel_atlas(ctx: Context, pixels: list[dict], out_fig) -> dict:
+    """Error against d/lambda and view elevation, per case and method, pooled over scenes,
+    with the references' own noise (one standard error, same units) in the same bins."""
     from analysis import figures
 
+    def cat(rows, key, metric=None):
+        return np.concatenate([(r[key][metric] if metric else r[key]).ravel() for r in rows])
+
     result = {}
-    for quantity, xlabel, col, bins, logx in (("d_over_mfp", "in-haze path length d / lambda", 2, ATLAS_D_BINS, True),
-                                              ("phi_deg", "view elevation phi [deg]", 3, ATLAS_PHI_BINS, False)):
-        for metric, mcol, ylabel in (("de00", 4, "CIEDE2000"), ("abs_rel", 5, "|relative error|")):
+    for quantity, xlabel, bins, logx in (("d_over_mfp", "in-haze path length d / lambda", ATLAS_D_BINS, True),
+                                         ("phi_deg", "view elevation phi [deg]", ATLAS_PHI_BINS, False)):
+        for metric, ylabel in (("de00", "CIEDE2000"), ("abs_rel", "|relative error|")):
             series, table = {}, {}
-            for case in CASES:
-                for method in dict.fromkeys(p[0] for p in pixels):
-                    rows = [p for p in pixels if p[0] == method]
-                    x = np.concatenate([r[col].ravel() for r in rows])
-                    y = np.concatenate([r[mcol].ravel() for r in rows])
-                    mask = np.concatenate([(r[1] == case).ravel() & r[6].ravel() for r in rows])
+            for method in dict.fromkeys(p["method"] for p in pixels):
+                rows = [p for p in pixels if p["method"] == method]
+                x, y, noise = cat(rows, quantity), cat(rows, metric), cat(rows, "noise", metric)
+                for case in CASES:
+                    mask = cat(rows, "case") == case
+                    mask &= cat(rows, "mask").astype(bool)
                     b = _binned(x, y, mask, bins, logx)
                     if b["x"]:
+                        b["noise_median"] = _binned(x, noise, mask, bins, logx)["median"]
                         table[f"{case} | {method}"] = b
                         if method == "paper" or case == CASES[0]:
                             series[f"{case} | {method}"] = (b["x"], b["median"], b["p16"], b["p84"])
+                if method == "paper":
+                    nb = _binned(x, noise, cat(rows, "mask").astype(bool), bins, logx)
+                    series["reference noise, 1 s.e. (all cases)"] = (nb["x"], nb["median"], nb["median"], nb["median"])
             name = f"atlas_{metric}_vs_{quantity}"
             if series:
                 path = figures.binned_error(out_fig / f"{name}.png", f"{ylabel} against {xlabel}", xlabel, series,
                                             thresholds=(1.0, 2.0) if metric == "de00" else (0.05,), ylabel=ylabel,
                                             logx=logx)
                 ctx.figures[name] = (path, f"Failure atlas: {ylabel} against {xlabel} (pixels pooled over the "
-                                           f"study's scenes; median and 16-84 % band)", "analysis.figures.binned_error")
+                                           f"study's scenes; median and 16-84 % band; the references' own noise of "
+                                           f"one standard error for comparison)", "analysis.figures.binned_error")
             result[name] = table
     return result
 
@@ -406,12 +418,14 @@ def _sweep_atlas(ctx: Context, out_fig) -> dict:
         numeric = all(isinstance(r["x"], (int, float)) for r in rows)
         if numeric:
             series = {}
-            for method in dict.fromkeys(r["method"] for r in rows):
-                for which in SHOWN_ORDER:
-                    pts = sorted((r["x"], r["de00_median"]) for r in rows if r["method"] == method and r["params"] == which)
-                    if pts:
-                        xs, ys = zip(*pts)
-                        series[f"{method} ({which})"] = (list(xs), list(ys), list(ys), list(ys))
+            # every method with the shipped (joint) parameters, and the paper's own physical guess
+            shown = next((w for w in SHOWN_ORDER if any(r["params"] == w for r in rows)), "physical")
+            curves = [(m, shown) for m in dict.fromkeys(r["method"] for r in rows)] + [("paper", "physical")]
+            for method, which in dict.fromkeys(curves):
+                pts = sorted((r["x"], r["de00_median"]) for r in rows if r["method"] == method and r["params"] == which)
+                if pts:
+                    xs, ys = zip(*pts)
+                    series[f"{method} ({which})"] = (list(xs), list(ys), list(ys), list(ys))
             label = "layer optical thickness h / lambda" if name == "optical_thickness" else sw["param"]
             path = figures.binned_error(out_fig / f"sweep_{name}.png", f"median CIEDE2000 of haze pixels vs {label}",
                                         label, series, ylabel="median CIEDE2000",
@@ -511,9 +525,11 @@ def light_profiles(ctx: Context) -> None:
         result[job.label] = fit
         series[job.label] = (n.mean(-1) if n.ndim > 1 else n, n_err.mean(-1) if n_err.ndim > 1 else n_err)
         fits[f"{job.label}: exp fit"] = (lambda z, f=fit: f["n0"] * np.exp(-f["delta"] * z))
+        fits[f"{job.label}: linear fit"] = (lambda z, f=fit: f["lin_c0"] - f["lin_c1"] * z)
     if result:
         path = figures.profile(out_fig / "light_profile.png", "light profile inside the layer", depth, series, fits)
-        ctx.figures["light_profile"] = (path, "Mean radiance N against depth below the top, with exponential fits",
+        ctx.figures["light_profile"] = (path, "Mean radiance N against depth below the top (probe, direct sun "
+                                              "included), with exponential (6) and linear fits",
                                         "analysis.figures.profile")
     ctx.numbers["light_profile"] = result
 
@@ -657,16 +673,27 @@ def slips(ctx: Context) -> None:
 # ------------------------------------------------------------------ 6. report
 
 
+#: Just-noticeable colour difference the atlas judges by (CIEDE2000) and the factor by
+#: which a larger error must exceed the references' own noise to be called a failure.
+HOLDS_DE00 = 2.0
+FAIL_OVER_NOISE = 3.0
+
+
 def _holds_table(ctx: Context) -> list[list]:
-    """'The approximation holds within X where ..., fails where ...', from the pixel atlas."""
+    """'The approximation holds within X where ..., fails where ...', from the pixel atlas:
+    a d/lambda bin holds where the median CIEDE2000 <= HOLDS_DE00, fails where it is larger
+    and exceeds FAIL_OVER_NOISE x the references' noise there, else is undecided."""
     rows = []
     atlas = ctx.numbers.get("atlas", {}).get("pixels", {}).get("atlas_de00_vs_d_over_mfp", {})
     for key, b in atlas.items():
         case, method = key.split(" | ")
-        holds = [x for x, m in zip(b["x"], b["median"]) if m <= 2.0]
-        fails = [x for x, m in zip(b["x"], b["median"]) if m > 2.0]
+        holds, fails, undecided = [], [], []
+        for x, m, nz in zip(b["x"], b["median"], b["noise_median"]):
+            (holds if m <= HOLDS_DE00 else fails if m > FAIL_OVER_NOISE * nz else undecided).append(x)
         rng = lambda xs: f"d/λ ≈ {min(xs):.2g}–{max(xs):.2g}" if xs else "nowhere"  # noqa: E731
-        rows.append([method, case, f"{min(b['median']):.2g}–{max(b['median']):.2g}", rng(holds), rng(fails)])
+        rows.append([method, case, f"{min(b['median']):.2g}–{max(b['median']):.2g}",
+                     f"{min(b['noise_median']):.2g}–{max(b['noise_median']):.2g}", rng(holds), rng(fails),
+                     rng(undecided)])
     return sorted(rows)
 
 
@@ -825,8 +852,10 @@ def report(ctx: Context) -> Path:
     # 4. atlas
     body = "".join(_fig(ctx, k) for k in ctx.figures if k.startswith("atlas_"))
     body += "".join(_fig(ctx, k) for k in ctx.figures if k.startswith("sweep_"))
-    body += ("<h3>Where the approximation holds (median CIEDE2000 ≤ 2) and where it fails</h3>"
-             + R.table(["method", "case", "median ΔE00 range", "holds where", "fails where"], _holds_table(ctx), left=5))
+    body += (f"<h3>Where the approximation holds (median CIEDE2000 ≤ {HOLDS_DE00:g}) and where it fails (above "
+             f"that and above {FAIL_OVER_NOISE:g} x the references' own noise)</h3>"
+             + R.table(["method", "case", "median ΔE00 range", "reference noise ΔE00 (1 s.e.)", "holds where",
+                        "fails where", "references too noisy where"], _holds_table(ctx), left=7))
     sections.append(("atlas", "4. Failure atlas", body))
 
     # 5. error vs time
