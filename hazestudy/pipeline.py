@@ -42,11 +42,13 @@ def main(args) -> int:
 
 
 def code_commit() -> str:
-    """The git commit of the code (with ``-dirty`` if the work tree differs)."""
+    """The git commit of the code (with ``-dirty`` if the code in the work tree differs)."""
     try:
         sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=paths.ROOT, capture_output=True,
                              text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=paths.ROOT,
+        # the results the pipeline writes are tracked too; only code makes the commit dirty
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".", ":!results"],
+                               cwd=paths.ROOT,
                                capture_output=True, text=True, check=True).stdout.strip()
         return sha + ("-dirty" if dirty else "")
     except (OSError, subprocess.CalledProcessError):
