@@ -30,7 +30,7 @@ def _finish(fig, ax, path, title: str, xlabel: str, ylabel: str, grid_which: str
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title, fontsize=9)
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, framealpha=0.6)
     ax.grid(alpha=0.3, which=grid_which)
     return _save(fig, path)
 
@@ -87,6 +87,9 @@ def binned_error(path, title: str, xlabel: str, series: dict, thresholds=(1.0, 2
     ``thresholds`` (just-noticeable differences)."""
     fig, ax = plt.subplots(figsize=(5.2, 3.4))
     for label, (x, med, lo, hi) in series.items():
+        if "noise" in label:  # the references' own noise: a reference line, not a result
+            ax.plot(x, med, color="0.4", ls=":", lw=1.5, label=label)
+            continue
         line, = ax.plot(x, med, marker="o", ms=3, label=label)
         ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.15)
     for t in thresholds or ():
