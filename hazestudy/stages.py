@@ -789,7 +789,8 @@ def report(ctx: Context) -> Path:
     body = R.table(["item", "value"], env_rows, left=2)
     body += (f"<p>Study <b>{R.esc(st['name'])}</b> ({R.esc(st['source'])}): {R.esc(st['description'])} "
              f"Base seed {st['seed']}; {st['n_renders']} renders taking "
-             f"{R.fmt(sum(r.get('wall_time_s') or 0 for r in n.get('renders', {}).values()))} s of rendering in all; "
+             f"{R.fmt(sum({r['file']: r.get('wall_time_s') or 0 for r in n.get('renders', {}).values()}.values()))} s "
+             f"of rendering in all (each distinct render once); "
              f"this run's wall time {R.fmt(n.get('wall_time_s'))} s (work already on disk is reused).</p>")
     rrows = [[jid, r["kind"], r["spp"], r["passes"], ", ".join(map(str, (r.get("seeds") or [])[:3])) + " …",
               r.get("wall_time_s")] for jid, r in n.get("renders", {}).items()]
