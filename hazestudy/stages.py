@@ -10,6 +10,7 @@ import csv
 import hashlib
 import json
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -264,7 +265,9 @@ def evaluate_image(ref, var, geom, params, n0_white, method: str) -> dict:
 def _summaries(ev: dict, mask) -> dict:
     from analysis import metrics
 
-    rel = np.nanmean(ev["rel"], -1)
+    with warnings.catch_warnings():  # pixels whose reference is 0 have no relative error: NaN, not a warning
+        warnings.simplefilter("ignore", RuntimeWarning)
+        rel = np.nanmean(ev["rel"], -1)
     return {
         "rel": metrics.robust_summary(rel, mask),
         "de00": metrics.robust_summary(ev["de00"], mask),
