@@ -5,19 +5,52 @@ Data and likelihood
 A :class:`Dataset` is one scene: a reference image (mean radiance ``m`` and the
 variance ``v`` of that mean, per pixel and channel) with its per-pixel
 :class:`~analysis.model.Geometry`, or a light-profile probe (rows = depths ``dz`` below
-the layer top). Two kinds of data enter the likelihood:
+the layer top). The log-likelihood is a sum of independent Gaussian terms:
 
-* linear radiance, Gaussian per pixel and channel with variance
+* linear radiance, per pixel and channel, with variance
   ``v + (s * model)^2 + (CAL_VAR_FLOOR_REL * mean(m))^2``: the Monte Carlo variance
   plus a relative model-discrepancy scale ``s`` (a free parameter per scene). Image
   pixels are compared with :func:`analysis.model.radiance`, probe rows with eq. (6)
   ``N(dz) = N0 exp(-delta dz)``. This pins lambda, delta and N0.
 * perceptual, for image scenes: the CIELAB difference vector between the model's
   Weber-Fechner display (eqs. 9/10, :func:`analysis.model.display`) and the reference,
-  both relative to N0 (:mod:`analysis.perception`), Gaussian per component with
-  variance ``CAL_PERCEPTUAL_SIGMA_DE^2 + t^2`` (stated scale: one CIELAB unit, plus a
-  free perceptual discrepancy ``t``). a enters only as ``a * delta``: this data
-  pins a once the linear data pin delta.
+  Gaussian per component with variance ``CAL_PERCEPTUAL_SIGMA_DE^2 + t^2`` (stated
+  scale: one CIELAB unit, plus a free perceptual discrepancy ``t``). One frame per
+  scene (:mod:`analysis.perception`): the scene white
+  ``W = (E_sun sin(sun_elevation) + pi L_sky) / pi`` per channel
+  (:func:`analysis.perception.scene_white`, the radiance of a white Lambertian
+  surface under the scene's sun and sky above the layer), fixed by the scene and
+  never by a fit parameter. The reference is ``Lab(m / W)``; the model display (in
+  radiance units) is ``v = display / W``, decoded as ``L* = 100 v``. The fitted N0
+  enters the display as the model's light at the layer top, never the frame (a frame
+  that followed N0 let a fit move the white instead of matching the image). a enters
+  only as ``a * delta``: this data pins a once the linear data pin delta.
+
+A dataset with both kinds selected (the default for renders) puts the same reference
+pixels into both terms. The perceptual scale is a stated tolerance, not the
+reference's noise, so this term is a second, perceptual criterion on the same data,
+not independent information.
+
+Channels. A dataset whose three channels are copies of one (mean and variance equal
+to ``CAL_GREY_RTOL``, :attr:`Dataset.is_grey`: a grey scene, whose renders carry the
+same noise in R, G and B) is ONE observation per pixel, not three: the linear term
+uses one channel (the model's channel mean, which in a grey fit is every channel),
+the perceptual term L* only (a* = b* = 0 under a grey white). Counting three would
+make the posterior sqrt(3) too narrow. A fit of grey datasets only is a grey fit:
+one shared ``n0`` and one ``mfp`` (``map`` still reports ``n0`` and ``mfp`` as three
+equal numbers). Coloured datasets keep three channels and three CIELAB components
+per pixel with a diagonal noise covariance: the renders carry one variance per
+channel and no cross-channel covariance. The channels of one path sampler share
+their paths, so their errors are correlated; where that correlation is strong a
+coloured posterior is too narrow (up to sqrt(3), as in the grey case). This is
+not corrected here.
+
+Reference N0. One definition: the scene white ``W`` above, per channel; it is the
+start value of N0 and its value when the fit fixes it. N0 itself stays a free
+parameter (the model's mean light at the layer top); the result reports
+``n0_over_white`` = fitted N0 / W per channel, the number that transfers to other
+lighting. (The probe's shallowest depth measures the mean radiance, fluence / 4 pi,
+which is a different quantity.)
 
 Priors (:mod:`hazestudy.constants`, ``CAL_*``): log-uniform lambda, delta, N0, s, t;
 uniform a in [0, 1]. Sampling is in ``log`` of the log-uniform parameters.
@@ -28,7 +61,12 @@ a; an image in which no pixel enters the haze says nothing about lambda, delta, 
 perceptual data without linear data leave ``a * delta`` only, so delta is fixed at
 its physical reference ``sigma_tr``); (ii) from the Fisher information at the MAP:
 a parameter whose Laplace posterior sd (prior precision added) exceeds
-``CAL_UNCONSTRAINED_RATIO`` of its prior sd is fixed at its reference value.
+``CAL_UNCONSTRAINED_RATIO`` of its prior sd is fixed at its reference value. A ratio
+in ``physical`` of a parameter the fit fixed is None (``not_measured`` says why).
+Every fitted parameter (discrepancy scales included) whose median lies within
+``CAL_PRIOR_BOUND_FRACTION`` of a prior bound is flagged ``at_prior_bound``; pairs of
+fitted parameters with posterior ``|rho| > CAL_DEGENERATE_RHO`` are listed in
+``degenerate`` and both carry ``degenerate_with``.
 
 Pixel subsampling (the only reduction of the data): at most ``max_pixels`` valid
 pixels per scene, one per stratum of ``n_valid / max_pixels`` consecutive valid pixels
@@ -36,7 +74,8 @@ in raster order, jittered within the stratum by the calibration's seeded generat
 Each pixel keeps its own variance, so the posterior stays unbiased and only widens;
 ``tests/test_calibrate.py`` checks that full and subsampled medians agree.
 
-Sampling: MAP by scipy.optimize (Powell, then L-BFGS-B) from physical start values;
+Sampling: MAP by scipy.optimize (Powell with the prior box as a barrier, then
+L-BFGS-B; :func:`_find_map`) from physical start values (N0 = W, delta = sigma_tr);
 walkers started around it with the Laplace covariance; emcee ``EnsembleSampler``
 with ``vectorize=True`` (the model is evaluated for each walker, each image at once);
 its random state seeded explicitly from ``seed`` (recorded). Burn-in is discarded;
@@ -67,7 +106,7 @@ CHANNELS = ("r", "g", "b")
 JOINT_SHARED_KEYS = ("h", "mfp", "albedo", "g", "sun_elevation", "sun_azimuth", "sun_irradiance",
                      "sky_radiance", "ground_albedo", "profile", "scale_height", "edge_width")
 #: Order in which unconstrained physical parameters are fixed (one at a time).
-FIX_PRIORITY = ("delta", "mfp", "mfp_r", "mfp_g", "mfp_b", "n0_r", "n0_g", "n0_b", "a")
+FIX_PRIORITY = ("delta", "mfp", "mfp_r", "mfp_g", "mfp_b", "n0", "n0_r", "n0_g", "n0_b", "a")
 #: Quantiles reported for every parameter [percent].
 QUANTILES = {"p2.5": 2.5, "p16": 16.0, "median": 50.0, "p84": 84.0, "p97.5": 97.5}
 
@@ -152,6 +191,12 @@ class Dataset:
     def is_probe(self) -> bool:
         return self.depths is not None
 
+    @property
+    def is_grey(self) -> bool:
+        """True when the three channels are copies of one (mean and variance equal to
+        ``CAL_GREY_RTOL``): a grey scene, whose channels are one observation, not three."""
+        return _channels_equal(self.radiance) and _channels_equal(self.variance)
+
     def valid_mask(self) -> np.ndarray:
         """Pixels to use: not flagged mixed by the geometry, and ``valid`` if given."""
         mask = np.ones(self.radiance.shape[:2], dtype=bool)
@@ -173,6 +218,13 @@ class Dataset:
         with np.errstate(invalid="ignore"):
             below = np.asarray(geo.surface_z) < geo.layer_top
         return bool(np.any(~sky & below & self.valid_mask()))
+
+
+def _channels_equal(x: np.ndarray) -> bool:
+    """Whether every channel of ``x`` (..., 3) equals the first to ``CAL_GREY_RTOL`` (relative)."""
+    ref = x[..., :1]
+    tol = C.CAL_GREY_RTOL * np.maximum(np.abs(x), np.abs(ref))
+    return bool(np.all(np.abs(x - ref) <= tol))
 
 
 def combine_renders(items: list[tuple[dict, dict, str]], key: str):
@@ -263,28 +315,33 @@ def _reference_delta(params: dict) -> float:
     return float(np.clip(st if st > 0 else 1.0 / h, *C.CAL_DELTA_PRIOR_PER_M))
 
 
-def _reference_n0(datasets) -> np.ndarray:
-    for d in datasets:
-        if d.is_probe:
-            return np.maximum(d.radiance[int(np.argmin(d.depths))].mean(axis=0), 1e-6)
-    stack = np.concatenate([d.radiance.reshape(-1, 3) for d in datasets])
-    return np.maximum(np.percentile(stack, 90, axis=0), 1e-6)
+def _reference_n0(params: dict) -> np.ndarray:
+    """The one reference N0 of the calibration (start value, value when fixed): the scene
+    white ``W`` (:func:`analysis.perception.scene_white`), per channel."""
+    return perception.scene_white(params)
 
 
 class Space:
-    """Names, priors and layout of the parameter vector of one fit."""
+    """Names, priors and layout of the parameter vector of one fit.
 
-    def __init__(self, datasets, per_channel_mfp: bool, lin_groups: dict, perc_groups: dict):
+    ``grey``: one shared ``n0`` (and, with ``per_channel_mfp`` false, one ``mfp``) for a
+    fit of grey datasets; else ``n0_r, n0_g, n0_b``.
+    """
+
+    def __init__(self, datasets, per_channel_mfp: bool, lin_groups: dict, perc_groups: dict, grey: bool = False):
         p0 = datasets[0].params
         mfp_ref = _scene_mfp(p0)
-        n0_ref = _reference_n0(datasets)
+        n0_ref = _reference_n0(p0)
         ps = []
         if per_channel_mfp:
             ps += [Param(f"mfp_{c}", True, *C.CAL_MFP_PRIOR_M, mfp_ref[i]) for i, c in enumerate(CHANNELS)]
         else:
             ps.append(Param("mfp", True, *C.CAL_MFP_PRIOR_M, float(mfp_ref.mean())))
         ps.append(Param("delta", True, *C.CAL_DELTA_PRIOR_PER_M, _reference_delta(p0)))
-        ps += [Param(f"n0_{c}", True, *C.CAL_N0_PRIOR, n0_ref[i]) for i, c in enumerate(CHANNELS)]
+        if grey:
+            ps.append(Param("n0", True, *C.CAL_N0_PRIOR, float(n0_ref.mean())))
+        else:
+            ps += [Param(f"n0_{c}", True, *C.CAL_N0_PRIOR, n0_ref[i]) for i, c in enumerate(CHANNELS)]
         ps.append(Param("a", False, *C.CAL_A_PRIOR, C.SIMULATOR_A))
         self.lin_groups = lin_groups  #: dataset key -> group name (one s per group)
         self.perc_groups = perc_groups
@@ -296,7 +353,8 @@ class Space:
         self.names = [p.name for p in ps]
         self.index = {n: i for i, n in enumerate(self.names)}
         self.mfp_idx = [self.index[f"mfp_{c}"] for c in CHANNELS] if per_channel_mfp else [self.index["mfp"]] * 3
-        self.n0_idx = [self.index[f"n0_{c}"] for c in CHANNELS]
+        self.n0_idx = [self.index["n0"]] * 3 if grey else [self.index[f"n0_{c}"] for c in CHANNELS]
+        self.grey = grey
         lo, hi = np.array([p.bounds for p in ps]).T
         self.lo, self.hi = lo, hi
         self.physical = [n for n in self.names if not n.startswith(("s[", "t["))]
@@ -397,16 +455,31 @@ class BatchModel:
 
 
 class _Term:
-    """The selected data of one dataset and its log-likelihood for a batch of walkers."""
+    """The selected data of one dataset and its log-likelihood for a batch of walkers.
+
+    A grey dataset (:attr:`Dataset.is_grey`) keeps one channel: its three channels are
+    one observation (same mean, same noise), so the linear term compares the model's
+    channel mean (the value of every channel in a grey fit) with channel 0, and the
+    perceptual term compares L* only (a* = b* = 0 in the reference under a grey white,
+    no independent information). Coloured datasets keep all three channels (linear)
+    and all three CIELAB components (perceptual), with a diagonal noise covariance.
+    """
 
     def __init__(self, ds: Dataset, flat: np.ndarray, space: Space, method: str, model):
         self.ds = ds
         h, w = ds.radiance.shape[:2]
-        self.m = ds.radiance.reshape(-1, 3)[flat]
+        self.grey = ds.is_grey
+        self.channels = 1 if self.grey else 3
+        m = ds.radiance.reshape(-1, 3)[flat]
         floor = (C.CAL_VAR_FLOOR_REL * max(float(np.mean(np.abs(ds.radiance))), 1e-300)) ** 2
-        self.v = ds.variance.reshape(-1, 3)[flat] + floor
+        v = ds.variance.reshape(-1, 3)[flat] + floor
+        self.m, self.v = m[:, :self.channels], v[:, :self.channels]
+        #: the scene's perceptual frame, fixed by the scene (never by a fit parameter)
+        self.white = perception.scene_white(ds.params)
         self.s_idx = space.index[f"s[{space.lin_groups[ds.key]}]"] if ds.linear else None
         self.t_idx = space.index[f"t[{space.perc_groups[ds.key]}]"] if ds.perceptual else None
+        if ds.perceptual:
+            self.lab_ref = perception.reference_lab(m, self.white)[:, :self.channels]
         if ds.is_probe:
             self.dz = np.repeat(ds.depths, w)[flat][:, None]
         else:
@@ -414,28 +487,48 @@ class _Term:
         self.space = space
         self.n_values = self.m.size * (int(ds.linear) + int(ds.perceptual))
 
-    def __call__(self, theta: np.ndarray) -> np.ndarray:
-        """Log-likelihood of walkers ``theta`` (n, K) -> (n,)."""
+    def _one_channel(self, x):
+        return x.mean(axis=2, keepdims=True) if self.grey else x
+
+    def residuals(self, theta: np.ndarray) -> dict:
+        """Residuals and their likelihood variances for walkers ``theta`` (n, K).
+
+        ``{"linear": (model - m, var), "perceptual": (Lab_model - Lab_ref, var)}``, each
+        array (n, n_pixels, channels) (perceptual variance (n, 1, 1)); a kind the dataset
+        does not use is absent. ``channels`` is 1 for a grey dataset.
+        """
         sp = self.space
         nat = sp.natural(theta)
         p = _Batch(mfp=nat[:, sp.mfp_idx][:, None, :], delta=nat[:, [sp.index["delta"]]][:, None, :],
                    n0=nat[:, sp.n0_idx][:, None, :], a=nat[:, [sp.index["a"]]][:, None, :])
-        out = np.zeros(len(theta))
+        out = {}
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             if self.ds.is_probe:
                 lin, disp = p.n0 * np.exp(-p.delta * self.dz[None]), None  # eq. (6)
             else:
                 lin, disp = self.batch_model.images(p, self.ds.linear, self.ds.perceptual)
             if lin is not None:
+                lin = self._one_channel(lin)
                 var = self.v[None] + (nat[:, self.s_idx][:, None, None] * lin) ** 2
-                out += -0.5 * np.sum((lin - self.m[None]) ** 2 / var + np.log(2 * np.pi * var), axis=(1, 2))
+                out["linear"] = (lin - self.m[None], var)
             if disp is not None:
-                # display is in units of N0 (rgb_light): v = display / N0
-                lab_m = perception.display_lab(disp / p.n0)
-                lab_r = perception.reference_lab(self.m[None], p.n0)
-                var = C.CAL_PERCEPTUAL_SIGMA_DE**2 + nat[:, self.t_idx] ** 2
-                chi2 = np.sum(perception.lab_residual(lab_m, lab_r, 1.0) ** 2, axis=(1, 2))
-                out += -0.5 * (chi2 / var + self.m.size * np.log(2 * np.pi * var))
+                # one frame: the model display (radiance units) over the scene white W,
+                # decoded as L* = 100 v; the reference is m / W (precomputed)
+                lab_m = perception.display_lab(disp / self.white)[..., :self.channels]
+                var = C.CAL_PERCEPTUAL_SIGMA_DE**2 + nat[:, self.t_idx][:, None, None] ** 2
+                out["perceptual"] = (perception.lab_residual(lab_m, self.lab_ref[None], 1.0), var)
+        return out
+
+    def __call__(self, theta: np.ndarray) -> np.ndarray:
+        """Log-likelihood of walkers ``theta`` (n, K) -> (n,)."""
+        out = np.zeros(len(theta))
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            for res, var in self.residuals(theta).values():
+                if var.shape[1:] == (1, 1):  # one variance per walker (perceptual)
+                    var = var[:, 0, 0]
+                    out += -0.5 * (np.sum(res**2, axis=(1, 2)) / var + res[0].size * np.log(2 * np.pi * var))
+                else:
+                    out += -0.5 * np.sum(res**2 / var + np.log(2 * np.pi * var), axis=(1, 2))
         return np.where(np.isfinite(out), out, -np.inf)
 
 
@@ -483,6 +576,15 @@ class Posterior:
 
 
 def _find_map(post: Posterior, x0: np.ndarray) -> np.ndarray:
+    """MAP: Powell with the prior box as a barrier, then an L-BFGS-B polish; the best
+    point seen, the start included.
+
+    Powell runs without scipy's ``bounds``: its unbounded line searches bracket from the
+    current point and never end worse than they began. With ``bounds`` every line is
+    searched over the whole prior interval and a narrow peak can be missed: measured on
+    the known-answer problem, bounded Powell started AT the truth ended far below it
+    (log-posterior 1575 against 2165 at the start; the optimum is 2216).
+    """
     lo, hi = post.space.lo[post.free], post.space.hi[post.free]
     bounds = list(zip(lo + 1e-9, hi - 1e-9))
 
@@ -490,10 +592,12 @@ def _find_map(post: Posterior, x0: np.ndarray) -> np.ndarray:
         v = post(x)[0]
         return -v if np.isfinite(v) else 1e300
 
-    best = optimize.minimize(f, x0, method="Powell", bounds=bounds,
-                             options={"xtol": 1e-6, "ftol": 1e-10, "maxfev": 20000})
-    polish = optimize.minimize(f, best.x, method="L-BFGS-B", bounds=bounds)
-    return polish.x if polish.fun <= best.fun else best.x
+    x0 = np.asarray(x0, dtype=np.float64)
+    best = optimize.minimize(f, x0, method="Powell", options={"xtol": 1e-6, "ftol": 1e-10, "maxfev": 20000})
+    start = np.clip(best.x, lo + 1e-9, hi - 1e-9)
+    polish = optimize.minimize(f, start, method="L-BFGS-B", bounds=bounds)
+    cands = [(f(x0), 0, x0), (best.fun, 1, best.x), (polish.fun, 2, polish.x)]
+    return min(cands, key=lambda c: (c[0], -c[1]))[2]
 
 
 def _hessian(post: Posterior, x: np.ndarray, step: float = 1e-4) -> np.ndarray:
@@ -572,7 +676,19 @@ def _at_prior_bound(p: Param, value: float) -> bool:
     return min(t - lo, hi - t) < C.CAL_PRIOR_BOUND_FRACTION * (hi - lo)
 
 
+def _bound_note(p: Param, space: Space) -> str:
+    """Why a posterior median at a prior bound matters, for a physical parameter or a
+    discrepancy scale."""
+    if p.name in space.physical:
+        return (f"posterior median at the prior bound [{p.lo:g}, {p.hi:g}]: the data do not constrain it here "
+                "(a degenerate combination with other parameters)")
+    side = "floor" if p.name.startswith(("s[", "t[")) else "bound"
+    return (f"posterior median at the prior {side} [{p.lo:g}, {p.hi:g}]: no model discrepancy is detected above "
+            "the noise (or the stated perceptual scale); the value is the prior's, not a measurement")
+
+
 def _summaries(space: Space, post: Posterior, chain: np.ndarray, x_map: np.ndarray, notes: dict) -> dict:
+    """Quantiles, MAP and flags of every parameter (fixed, at_prior_bound) plus ``a_delta``."""
     out = {}
     nat_chain = space.natural(post.full(chain))
     nat_map = space.natural(post.full(x_map))[0]
@@ -584,11 +700,10 @@ def _summaries(space: Space, post: Posterior, chain: np.ndarray, x_map: np.ndarr
             qs = np.percentile(nat_chain[:, i], list(QUANTILES.values()))
             entry = {q: float(v) for q, v in zip(QUANTILES, qs)} | {"map": float(nat_map[i]), "fixed": False}
         entry["note"] = notes.get(p.name, "")
-        if not entry["fixed"] and p.name in space.physical and _at_prior_bound(p, entry["median"]):
+        # every fitted parameter, the discrepancy scales s[..] and t[..] included
+        if not entry["fixed"] and _at_prior_bound(p, entry["median"]):
             entry["at_prior_bound"] = True
-            entry["note"] = (entry["note"] + "; " if entry["note"] else "") + (
-                f"posterior median at the prior bound [{p.lo:g}, {p.hi:g}]: the data do not constrain it here "
-                "(a degenerate combination with other parameters)")
+            entry["note"] = (entry["note"] + "; " if entry["note"] else "") + _bound_note(p, space)
         out[p.name] = entry
     # derived: the product a perceptual data constrain
     prod = nat_chain[:, space.index["a"]] * nat_chain[:, space.index["delta"]]
@@ -599,21 +714,77 @@ def _summaries(space: Space, post: Posterior, chain: np.ndarray, x_map: np.ndarr
     return out
 
 
-def _physical(space: Space, summ: dict, params: dict) -> dict:
+def _degeneracies(names: list[str], corr: np.ndarray, summ: dict) -> list[dict]:
+    """Pairs of fitted parameters with posterior ``|rho| > CAL_DEGENERATE_RHO`` (sampled,
+    log or linear, coordinates); marks both entries of ``summ`` with ``degenerate_with``."""
+    out = []
+    for i in range(len(names)):
+        for j in range(i + 1, len(names)):
+            rho = float(corr[i, j])
+            if abs(rho) > C.CAL_DEGENERATE_RHO:
+                out.append({"params": [names[i], names[j]], "rho": rho})
+                for a, b in ((names[i], names[j]), (names[j], names[i])):
+                    summ[a].setdefault("degenerate_with", []).append(b)
+    for name, entry in summ.items():
+        if entry.get("degenerate_with"):
+            others = ", ".join(entry["degenerate_with"])
+            entry["note"] = (entry["note"] + "; " if entry["note"] else "") + (
+                f"degenerate with {others} (|posterior correlation| > {C.CAL_DEGENERATE_RHO}): only a "
+                "combination is measured, the marginal interval includes that trade-off")
+    return out
+
+
+def _n0_over_white(space: Space, summ: dict, white: np.ndarray) -> dict:
+    """Fitted N0 / W per channel (quantiles); None for a channel whose N0 was fixed (at W)."""
+    names = [space.names[i] for i in space.n0_idx]
+    return {q: [None if summ[n]["fixed"] else summ[n][q] / float(w) for n, w in zip(names, white)]
+            for q in ("median", "p16", "p84", "map")}
+
+
+def _physical(space: Space, summ: dict, params: dict, white: np.ndarray) -> dict:
+    """The fitted physical parameters against the scene's physics (posterior medians).
+
+    A ratio whose fitted parameter was fixed by the fit (``fixed: true``) would only
+    restate the reference it was fixed at: it is None and ``not_measured`` says why.
+    """
     mfp_scene = _scene_mfp(params)
     st = sigma_tr(mfp_scene, _per_channel(params.get("albedo", C.ALBEDO)), float(params.get("g", C.HG_G)))
-    mfp_fit = np.array([summ[space.names[i]]["median"] for i in space.mfp_idx])
+    mfp_names = [space.names[i] for i in space.mfp_idx]
+    mfp_fixed = any(summ[n]["fixed"] for n in mfp_names)
+    delta_fixed = bool(summ["delta"]["fixed"])
+    n0_fixed = any(summ[space.names[i]]["fixed"] for i in space.n0_idx)
+    mfp_fit = np.array([summ[n]["median"] for n in mfp_names])
     delta = summ["delta"]["median"]
     st_mean = float(np.mean(st))
+    not_measured = {}
+    if mfp_fixed:
+        not_measured["ratio_mfp"] = "lambda fixed by the fit (at the scene's mean free path): not measured"
+    if delta_fixed:
+        not_measured["ratio_delta_to_sigma_tr"] = ("delta fixed by the fit (at its reference, the scene's sigma_tr): "
+                                                   "not measured")
+        not_measured["ratio_delta_to_inv_mfp"] = "delta fixed by the fit: not measured"
+    elif mfp_fixed:
+        not_measured["ratio_delta_to_inv_mfp"] = ("lambda fixed by the fit: delta * lambda would use the scene's "
+                                                  "lambda, not a fitted one")
+    if st_mean <= 0:
+        not_measured.setdefault("ratio_delta_to_sigma_tr", "sigma_tr = 0 (albedo 1): no ratio")
+    ratios = {
+        "ratio_mfp": (mfp_fit / mfp_scene).tolist(),
+        "ratio_delta_to_sigma_tr": delta / st_mean if st_mean > 0 else None,
+        "ratio_delta_to_inv_mfp": float(delta * np.mean(mfp_fit)),
+    }
+    ratios = {k: (None if k in not_measured else v) for k, v in ratios.items()}
     return {
         "inv_sigma_t": mfp_scene.tolist(),
         "sigma_tr": st_mean,
         "sigma_tr_per_channel": st.tolist(),
-        "ratio_mfp": (mfp_fit / mfp_scene).tolist(),
-        "ratio_delta_to_sigma_tr": delta / st_mean if st_mean > 0 else None,
-        "ratio_delta_to_inv_mfp": float(delta * np.mean(mfp_fit)),
+        **ratios,
+        "fixed": {"mfp": mfp_fixed, "delta": delta_fixed, "n0": n0_fixed},
+        "not_measured": not_measured,
+        "white_per_channel": [float(w) for w in white],
         "note": "sigma_tr = sqrt(3 sigma_a (sigma_a + sigma_s (1 - g))) of the scene, channel mean; "
-                "ratios use posterior medians; ratio_delta_to_inv_mfp = delta * mean fitted lambda",
+                "ratios use posterior medians; ratio_delta_to_inv_mfp = delta * mean fitted lambda; a ratio "
+                "of a parameter the fit fixed is None (not_measured); white = (E_sun sin(elev) + pi L_sky)/pi",
     }
 
 
@@ -644,21 +815,24 @@ def _run_chain(post: Posterior, x_map: np.ndarray, cov: np.ndarray, rng: np.rand
         n = min(check_every, max_steps - steps)
         st = sampler.run_mcmc(st, n, progress=False)
         steps += n
-        try:
-            tau = sampler.get_autocorr_time(tol=n_tau)
-            converged = True
-        except emcee.autocorr.AutocorrError as err:
-            tau = err.tau
+        # a walker that has not moved yet has a zero autocovariance: emcee returns NaN for
+        # tau (and warns) without raising; that is not convergence
+        with np.errstate(invalid="ignore", divide="ignore"):
+            try:
+                tau = sampler.get_autocorr_time(tol=n_tau)
+                converged = bool(np.all(np.isfinite(tau)))
+            except emcee.autocorr.AutocorrError as err:
+                tau = err.tau
+        tau_max = float(np.max(tau[np.isfinite(tau)])) if np.any(np.isfinite(tau)) else math.inf
         if progress:
-            progress(f"    {steps} steps, tau_max {np.nanmax(tau):.1f}, "
-                     f"n/tau {steps / np.nanmax(tau):.0f} (need {n_tau})")
+            progress(f"    {steps} steps, tau_max {tau_max:.1f}, n/tau {steps / tau_max:.0f} (need {n_tau})")
         if converged:
             break
     acc = float(np.mean(sampler.acceptance_fraction))
-    thin = max(1, int(np.nanmin(tau) / 2)) if np.all(np.isfinite(tau)) else 1
+    thin = max(1, int(np.min(tau) / 2)) if np.all(np.isfinite(tau)) else 1
     chain = sampler.get_chain(flat=True, thin=thin)
     conv = {"tau": [float(t) for t in tau], "n_steps": steps, "n_burn": burn, "n_walkers": nwalkers,
-            "n_tau": float(steps / np.nanmax(tau)), "n_tau_required": n_tau, "acceptance": acc,
+            "n_tau": float(steps / tau_max), "n_tau_required": n_tau, "acceptance": acc,
             "converged": bool(converged and C.CAL_ACCEPTANCE_RANGE[0] <= acc <= C.CAL_ACCEPTANCE_RANGE[1]),
             "emcee_seed": emcee_seed, "thin": thin}
     return chain, conv
@@ -686,11 +860,21 @@ def fit(datasets, *, method: str = "paper", seed: int, max_pixels: int | None = 
     if not datasets:
         raise CalibrationInputError(f"{name or 'fit'}: no datasets", key=name)
     rng = np.random.default_rng(seed)
-    per_channel = any(len(set(_scene_mfp(d.params).tolist())) > 1 for d in datasets)
+    # N0 is shared by the datasets of a fit: they must share the light above the layer
+    white = perception.scene_white(datasets[0].params)
+    for d in datasets[1:]:
+        w = perception.scene_white(d.params)
+        if not np.allclose(w, white, rtol=1e-12, atol=0.0):
+            raise MixedScenesError(f"{name or 'fit'}: {d.key} has the scene white {w.tolist()}, "
+                                   f"{datasets[0].key} {white.tolist()}: a shared N0 needs the same sun and sky",
+                                   key=name, whites={datasets[0].key: white.tolist(), d.key: w.tolist()})
+    # a grey fit (every dataset's channels are copies of one): one shared n0 and lambda
+    grey = all(d.is_grey for d in datasets)
+    per_channel = not grey and any(len(set(_scene_mfp(d.params).tolist())) > 1 for d in datasets)
     group = (lambda d: "probe" if d.is_probe else "images") if joint_groups else (lambda d: d.key)
     space = Space(datasets, per_channel,
                   lin_groups={d.key: group(d) for d in datasets if d.linear},
-                  perc_groups={d.key: group(d) for d in datasets if d.perceptual})
+                  perc_groups={d.key: group(d) for d in datasets if d.perceptual}, grey=grey)
     terms = []
     n_pixels = {}
     for d in datasets:
@@ -733,6 +917,9 @@ def fit(datasets, *, method: str = "paper", seed: int, max_pixels: int | None = 
     summ = _summaries(space, post, chain, x_map, notes)
     nat_map = space.natural(post.full(x_map))[0]
     free_names = [space.names[i] for i in post.free]
+    corr = np.corrcoef(chain.T) if len(free_names) > 1 else np.ones((1, 1))
+    degenerate = _degeneracies(free_names, corr, summ)
+    n0_w = _n0_over_white(space, summ, white)
     wall = time.perf_counter() - t_start
     return {
         "kind": "+".join(sorted({d.kind for d in datasets})),
@@ -744,16 +931,23 @@ def fit(datasets, *, method: str = "paper", seed: int, max_pixels: int | None = 
                 "n0": nat_map[space.n0_idx].tolist(), "a": float(nat_map[space.index["a"]])},
         "fixed": sorted(notes),
         "fisher_ratio": ratios,
-        "correlation": {"names": free_names, "matrix": np.corrcoef(chain.T).tolist() if len(free_names) > 1
-                        else [[1.0]]},
+        "correlation": {"names": free_names, "matrix": corr.tolist()},
+        "degenerate": degenerate,
         "convergence": conv,
-        "physical": _physical(space, summ, datasets[0].params),
+        "white": white.tolist(),
+        "n0_over_white": n0_w["median"],
+        "n0_over_white_interval": {q: n0_w[q] for q in ("p16", "p84", "map")},
+        "physical": _physical(space, summ, datasets[0].params, white),
         "pixels": n_pixels,
         "subsample": "stratified: one pixel per run of n_valid/max_pixels valid pixels (raster order), "
                      "jittered by the seeded generator",
-        "likelihood": {"linear": "Gaussian, var = MC var + (s * model)^2 + floor",
-                       "perceptual": f"Gaussian per CIELAB component, var = {C.CAL_PERCEPTUAL_SIGMA_DE}^2 + t^2 "
-                                     "(CIELAB units)",
+        "likelihood": {"linear": "Gaussian, var = MC var + (s * model)^2 + floor; one channel for a grey "
+                                 "dataset, else three with a diagonal covariance",
+                       "perceptual": f"Gaussian per CIELAB component (L* only for a grey dataset), var = "
+                                     f"{C.CAL_PERCEPTUAL_SIGMA_DE}^2 + t^2 (CIELAB units); frame: the scene "
+                                     "white W for the reference (m / W) and the model display (display / W, "
+                                     "L* = 100 v)",
+                       "grey": {d.key: d.is_grey for d in datasets},
                        "n_values": int(sum(t.n_values for t in terms))},
         "log_prob_evals_per_s": post.n_evals / post.eval_time if post.eval_time > 0 else None,
         "wall_time_s": wall,
@@ -766,12 +960,16 @@ class CalibrationWarning(UserWarning):
 
 
 def joint_compatible(datasets) -> list[str]:
-    """Scene parameters (``JOINT_SHARED_KEYS``) on which the datasets disagree."""
+    """Scene parameters (``JOINT_SHARED_KEYS``) on which the datasets disagree, and
+    ``"white"`` when their scene whites differ (a key one dataset leaves at its default)."""
     diff = []
     for k in JOINT_SHARED_KEYS:
         vals = {json.dumps(d.params[k], sort_keys=True) for d in datasets if k in d.params}
         if len(vals) > 1:
             diff.append(k)
+    whites = [perception.scene_white(d.params) for d in datasets]
+    if any(not np.allclose(w, whites[0], rtol=1e-12, atol=0.0) for w in whites[1:]):
+        diff.append("white")
     return diff
 
 

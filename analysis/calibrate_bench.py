@@ -16,7 +16,7 @@ import numpy as np
 from hazestudy import constants as C
 from .calibrate import Dataset, calibrate
 from .model import Geometry, HazeParams, display, light_profile, radiance
-from .perception import display_relative_rgb
+from .perception import display_relative_rgb, scene_white
 
 #: Eye heights of the synthetic scene kinds [m] and their elevation ranges [deg].
 SYNTH_KINDS = {
@@ -68,23 +68,26 @@ def scene_params(truth: HazeParams, h: float = C.LAYER_TOP_M) -> dict:
 
 def synthetic_dataset(kind: str, truth: HazeParams, rng: np.random.Generator, *, shape=(16, 16),
                       method: str = "paper", rel_noise: float = SYNTH_REL_NOISE, target: str = "linear",
-                      key: str | None = None) -> Dataset:
-    """A synthetic image dataset with known answer.
+                      key: str | None = None, scene: dict | None = None) -> Dataset:
+    """A synthetic image dataset with known answer (``scene``: its scene parameters,
+    default :func:`scene_params` of the truth; they set the perceptual white).
 
     ``target="linear"``: the reference is ``radiance(truth)`` plus Gaussian noise of
     relative sd ``rel_noise`` (its variance image says so); only the linear
     likelihood is used. ``target="perceptual"``: the reference is the truth's display
-    decoded to linear (``N0 * display_relative_rgb(display(truth))``) with the same
+    decoded to linear in the scene's white ``W`` (``W * display_relative_rgb(display(truth) / W)``) with the same
     noise; only the perceptual likelihood is used, so ``a`` has a true value.
     """
     geo = synthetic_geometry(kind, shape)
     if target == "linear":
         clean = radiance(geo, truth, method)
-    else:
-        clean = truth.n0 * display_relative_rgb(display(geo, truth, method) / truth.n0)
+    else:  # the display in the scene's one perceptual frame, its white (analysis.perception)
+        white = scene_white(scene if scene is not None else scene_params(truth))
+        clean = white * display_relative_rgb(display(geo, truth, method) / white)
     var = (rel_noise * clean) ** 2
     mean = clean + np.sqrt(var) * rng.standard_normal(clean.shape)
-    return Dataset(key or f"{kind}_{target}", kind, scene_params(truth), mean, var, geometry=geo,
+    return Dataset(key or f"{kind}_{target}", kind, scene if scene is not None else scene_params(truth), mean, var,
+                   geometry=geo,
                    linear=target == "linear", perceptual=target == "perceptual")
 
 

@@ -12,8 +12,10 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 #: Common scales of the error maps.
-REL_ERR_RANGE = 0.5  #: signed relative error shown in [-0.5, 0.5]
-DE00_RANGE = 10.0  #: CIEDE2000 shown in [0, 10]
+REL_ERR_RANGE = 0.5  #: signed relative error shown at least in [-0.5, 0.5] ...
+DE00_RANGE = 10.0  #: ... CIEDE2000 at least in [0, 10]; wider where the data reach further
+#: Percentile of the maps' values the colour scales reach, so that they do not saturate [%].
+MAP_SCALE_PERCENTILE = 99.5
 DPI = 110
 
 
@@ -43,12 +45,12 @@ def tonemap(rgb: np.ndarray, exposure: float) -> np.ndarray:
 
 
 def side_by_side(path, title: str, reference: np.ndarray, models: dict, rel_err: dict, de00: dict,
-                 undecided: np.ndarray | None = None) -> Path:
+                 undecided: np.ndarray | None = None, excluded: np.ndarray | None = None) -> Path:
     """Reference and model images (common exposure), signed relative error and CIEDE2000
     maps (common scales). ``undecided`` pixels (reference too noisy) are hatched grey."""
     names = list(models)
     ncol = len(names) + 1
-    fig, axes = plt.subplots(3, ncol, figsize=(2.3 * ncol, 7.2), squeeze=False)
+    fig, axes = plt.subplots(3, ncol, figsize=(3.0 * ncol, 9.3), squeeze=False)
     ref_lum = np.nanmean(reference, axis=-1)
     exposure = 1.0 / max(np.nanpercentile(ref_lum, 90), 1e-12)
     panels = [("reference", reference)] + [(n, models[n]) for n in names]
@@ -56,18 +58,25 @@ def side_by_side(path, title: str, reference: np.ndarray, models: dict, rel_err:
         ax.imshow(tonemap(img, exposure), interpolation="nearest")
         ax.set_title(name, fontsize=9)
     rel_im = de_im = None
+    rel_all = np.concatenate([np.abs(np.nanmean(rel_err[n], axis=-1)).ravel() for n in names]) if names else [0]
+    de_all = np.concatenate([np.asarray(de00[n]).ravel() for n in names]) if names else [0]
+    rel_max = max(REL_ERR_RANGE, float(np.nanpercentile(rel_all, MAP_SCALE_PERCENTILE)))
+    de_max = max(DE00_RANGE, float(np.nanpercentile(de_all, MAP_SCALE_PERCENTILE)))
     for j, name in enumerate(names, 1):
-        rel_im = axes[1, j].imshow(np.nanmean(rel_err[name], axis=-1), cmap="RdBu_r", vmin=-REL_ERR_RANGE,
-                                   vmax=REL_ERR_RANGE, interpolation="nearest")
-        de_im = axes[2, j].imshow(de00[name], cmap="magma", vmin=0, vmax=DE00_RANGE, interpolation="nearest")
+        rel_im = axes[1, j].imshow(np.nanmean(rel_err[name], axis=-1), cmap="RdBu_r", vmin=-rel_max,
+                                   vmax=rel_max, interpolation="nearest")
+        de_im = axes[2, j].imshow(de00[name], cmap="magma", vmin=0, vmax=de_max, interpolation="nearest")
         axes[1, j].set_title(f"{name}: rel. error", fontsize=8)
         axes[2, j].set_title(f"{name}: CIEDE2000", fontsize=8)
         if undecided is not None and np.any(undecided):
             for ax in (axes[1, j], axes[2, j]):
                 ax.contourf(undecided.astype(float), levels=[0.5, 1.5], colors="none", hatches=["////"])
-    axes[1, 0].text(0.5, 0.5, "signed relative error\n(model - ref) / ref\nhatched: reference\ntoo noisy to decide",
+        if excluded is not None and np.any(excluded):
+            for ax in (axes[1, j], axes[2, j]):
+                ax.contourf(excluded.astype(float), levels=[0.5, 1.5], colors="none", hatches=["xx"])
+    axes[1, 0].text(0.5, 0.5, "signed relative error\n(model - ref) / ref\nhatched: reference\ntoo noisy to decide\ncrossed: left out\n(edges, finite box)",
                     ha="center", va="center", fontsize=8, transform=axes[1, 0].transAxes)
-    axes[2, 0].text(0.5, 0.5, "CIEDE2000\nwhite = light at\nthe layer top\n1 = just noticeable",
+    axes[2, 0].text(0.5, 0.5, "CIEDE2000 of the\nWeber-Fechner display\nwhite = scene white\n1 = just noticeable",
                     ha="center", va="center", fontsize=8, transform=axes[2, 0].transAxes)
     for ax in axes.ravel():
         ax.set_xticks([])
@@ -80,7 +89,7 @@ def side_by_side(path, title: str, reference: np.ndarray, models: dict, rel_err:
 
 
 def binned_error(path, title: str, xlabel: str, series: dict, thresholds=(1.0, 2.0), ylabel="CIEDE2000",
-                 logx: bool = False) -> Path:
+                 logx: bool = False, categories: list | None = None) -> Path:
     """Error (median and 16-84 % band) against a binned quantity, one line per series.
 
     ``series``: label -> (x_centres, median, p16, p84). Horizontal lines at
@@ -97,21 +106,26 @@ def binned_error(path, title: str, xlabel: str, series: dict, thresholds=(1.0, 2
         ax.text(ax.get_xlim()[0], t, f" {t:g}", va="bottom", fontsize=7)
     if logx:
         ax.set_xscale("log")
+    if categories:
+        ax.set_xticks(range(len(categories)), categories)
+        ax.set_xlim(-0.5, len(categories) - 0.5)
     return _finish(fig, ax, path, title, xlabel, ylabel, grid_which="major")
 
 
 def error_vs_time(path, title: str, ref_time: np.ndarray, ref_err: np.ndarray, models: dict) -> Path:
-    """Reference error against render time (log-log, with a t^-1/2 line through the last
-    point) and each model's (evaluation time, error) on the same axes."""
-    fig, ax = plt.subplots(figsize=(5.2, 3.6))
-    ax.loglog(ref_time, ref_err, "o-", label="reference (path tracing)")
-    if len(ref_time):
-        t = np.geomspace(min(ref_time) / 3, max(max(ref_time) * 100, 1), 50)
-        ax.loglog(t, ref_err[-1] * np.sqrt(ref_time[-1] / t), "k:", lw=1, label=r"$\propto t^{-1/2}$")
-    for name, (t_eval, err) in models.items():
-        ax.loglog([t_eval], [err], "s", ms=7, label=f"model: {name}")
-        ax.axhline(err, lw=0.6, ls="--", color=ax.lines[-1].get_color())
-    return _finish(fig, ax, path, title, "time [s]", "RMS relative error")
+    """The path tracer's measured error against render time (log-log) and each model's
+    (evaluation time, error); ``models``: name -> (time, error, crossover dict of
+    :func:`analysis.metrics.crossover_measured`). Crossovers inside the measured range are
+    drawn where the model's error line meets the path tracer's curve."""
+    fig, ax = plt.subplots(figsize=(5.6, 3.8))
+    ax.loglog(ref_time, ref_err, "o-", label="path tracer, k passes")
+    for name, (t_eval, err, cross) in models.items():
+        line, = ax.loglog([t_eval], [err], "s", ms=7, label=f"model: {name}")
+        ax.axhline(err, lw=0.6, ls="--", color=line.get_color())
+        if cross.get("status") == "crossed":
+            ax.loglog([cross["time_s"]], [err], "D", ms=7, mfc="none", color=line.get_color())
+    return _finish(fig, ax, path, title, "time [s] (model: evaluation; path tracer: rendering)",
+                   "RMS relative error vs discrete ordinates")
 
 
 def profile(path, title: str, depth: np.ndarray, series: dict, fits: dict) -> Path:
@@ -124,3 +138,82 @@ def profile(path, title: str, depth: np.ndarray, series: dict, fits: dict) -> Pa
         ax.plot(z, fn(z), lw=1, ls="--" if "linear" in label else "-", label=label)
     ax.set_yscale("log")
     return _finish(fig, ax, path, title, "depth below the layer top dz [m]", "mean radiance N")
+
+
+def agreement(path, rows: list[dict], chi2_range=(0.8, 1.25)) -> Path:
+    """Two panels over the agreement cases: normalised chi^2/dof (accepted band shaded) and
+    the mean relative difference with one standard error."""
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10.5, 0.28 * len(rows) + 1.6), sharey=True)
+    y = np.arange(len(rows))
+    labels = [r["case"] for r in rows]
+    chi2 = np.array([r["chi2_dof"] for r in rows], float)
+    a1.axvspan(*chi2_range, color="0.85")
+    a1.plot(chi2, y, "o", ms=4)
+    a1.set_xscale("log")
+    a1.set_xlabel("chi^2/dof / (nu/(nu-2))")
+    a2.axvline(0, color="k", lw=0.8)
+    a2.errorbar([r["mean_rel_diff"] for r in rows], y, xerr=[r["mean_rel_diff_se"] for r in rows], fmt="o", ms=4)
+    a2.set_xlabel("mean (Mitsuba - DISORT) / DISORT")
+    a1.set_yticks(y, labels, fontsize=6)
+    a1.invert_yaxis()
+    for ax in (a1, a2):
+        ax.grid(alpha=0.3)
+    fig.suptitle("path tracer against discrete ordinates (pixels where the latter is exact)", fontsize=9)
+    return _save(fig, path)
+
+
+def panel_approximation(path, panels: list[dict]) -> Path:
+    """Relative difference on target panels against the panel width in mean free paths."""
+    fig, ax = plt.subplots(figsize=(5.2, 3.4))
+    for case in dict.fromkeys(p["case"] for p in panels):
+        ps = [p for p in panels if p["case"] == case]
+        ax.errorbar([p["size_mfp"] for p in ps], [p["rel_diff"] for p in ps], yerr=[p["rel_diff_se"] for p in ps],
+                    fmt="o", ms=3, capsize=2, label=case)
+    ax.axhline(0, color="k", lw=0.8)
+    ax.set_xscale("log")
+    return _finish(fig, ax, path, "panel approximation", "panel width / lambda",
+                   "(Mitsuba - plane-parallel) / plane-parallel")
+
+
+def verdict_map(path, grid: dict, xlabel: str, ylabel: str) -> Path:
+    """A 2-D map of bin verdicts: colour = the cell's statistic (CIEDE2000, a colour map
+    that does not saturate below 4x the threshold), letter = verdict, n = pixels."""
+    xe = np.asarray(grid.get("x_edges") or np.arange(len(grid["x_labels"]) + 1), float)
+    ye = np.asarray(grid.get("y_edges") or np.arange(len(grid["y_labels"]) + 1), float)
+    vals = np.full((len(ye) - 1, len(xe) - 1), np.nan)
+    for c in grid["cells"]:
+        vals[c["j"], c["i"]] = c["stat"]
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    vmax = max(4 * grid["threshold"], float(np.nanmax(vals)) if np.isfinite(vals).any() else 1.0)
+    im = ax.imshow(vals, origin="lower", cmap="viridis", vmin=0, vmax=vmax, aspect="auto")
+    letter = {"holds": "H", "fails": "F", "undecided": "?"}
+    for c in grid["cells"]:
+        ax.text(c["i"], c["j"], f"{letter[c['verdict']]}\n{c['stat']:.2g}\nn={c['n']}", ha="center", va="center",
+                fontsize=6, color="w" if c["stat"] < 0.6 * vmax else "k")
+    fmt_edge = lambda v: "∞" if not np.isfinite(v) else f"{v:g}"  # noqa: E731
+    xl = grid.get("x_labels") or [f"{fmt_edge(a)}–{fmt_edge(b)}" for a, b in zip(xe[:-1], xe[1:])]
+    yl = grid.get("y_labels") or [f"{a:g}–{b:g}" for a, b in zip(ye[:-1], ye[1:])]
+    ax.set_xticks(np.arange(len(xl)), xl, fontsize=7, rotation=30)
+    ax.set_yticks(np.arange(len(yl)), yl, fontsize=7)
+    fig.colorbar(im, ax=ax, label="median CIEDE2000 (noise removed)")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(f"paper's method: H holds (<= {grid['threshold']:g}), F fails, ? undecided", fontsize=9)
+    return _save(fig, path)
+
+
+def contrast(path, rows: list[dict], koschmieder: dict) -> Path:
+    """|apparent contrast| of target panels against distance in mean free paths (log y)."""
+    fig, ax = plt.subplots(figsize=(5.4, 3.6))
+    d = np.linspace(0, max(r["distance_mfp"] for r in rows) * 1.1, 100)
+    for row in dict.fromkeys(r["row"] for r in rows):
+        rs = sorted((r for r in rows if r["row"] == row), key=lambda r: r["distance_mfp"])
+        x = [r["distance_mfp"] for r in rs]
+        line, = ax.semilogy(x, [abs(r["reference"]) for r in rs], "o-", label=f"reference, panel row {row}")
+        ax.semilogy(x, [abs(r["model"]) for r in rs], "s--", color=line.get_color(), mfc="none",
+                    label=f"paper's method, row {row}")
+        k = koschmieder[str(row)]
+        ax.semilogy(d, abs(k["c0"]) * np.exp(-d), ":", color=line.get_color(), lw=1, label=f"Koschmieder, row {row}")
+    ax.axhline(0.02, color="k", lw=0.7, ls=":")
+    ax.axvline(next(iter(koschmieder.values()))["visibility_mfp"], color="k", lw=0.7, ls=":")
+    return _finish(fig, ax, path, "target contrast against distance", "distance d / lambda", "|C| = |L - L_bg| / L_bg")

@@ -1,21 +1,31 @@
-"""The perceptual side of the comparison: CIE L*a*b* relative to the light at the layer top.
+"""The perceptual side of the comparison: CIE L*a*b* in one frame per scene, the scene white.
 
-Two images are compared in CIELAB (CIE 1976 L*a*b*), both relative to ``N0``, the
-mean radiance at the layer top (the paper's ``rgb_light``):
+The frame. Both images are expressed relative to one white ``W`` per scene, fixed by
+the scene and never by a fit parameter: the radiance of a white Lambertian surface
+lit by the scene's sun and sky above the layer (:func:`scene_white`)::
+
+    W = (E_sun sin(sun_elevation) + pi L_sky) / pi      per channel
+
+(:func:`analysis.model.physical_params` gives the same number as its ``n0``). A frame
+that moved with the model's fitted ``N0`` would let a fit change the white instead
+of matching the image (a fit reached ``N0`` = 28 W that way); the model's ``N0``
+enters the model's display, never the frame.
 
 * The reference (linear radiance, Rec.709/sRGB primaries) is divided channel by
-  channel by ``N0`` (a von Kries white balance to the light at the layer top), taken
-  to XYZ with the sRGB matrix and to L*a*b* with the white ``(1, 1, 1)`` -> D65. A
-  pixel as bright as ``N0`` in every channel is ``L* = 100, a* = b* = 0``.
-* The model's display value ``v = rgb_haze / rgb_light`` (eqs. 9/10, one value per
-  channel) is a *perceptual lightness*: the Weber-Fechner law makes equal steps of
-  ``v`` equal perceived steps. It is decoded as ``L* = 100 v`` per channel with the
-  inverse CIE lightness function (CIE 15:2004, eq. 8.1 inverted)::
+  channel by ``W`` (a von Kries white balance to the scene's light), taken to XYZ
+  with the sRGB matrix and to L*a*b* with the white ``(1, 1, 1)`` -> D65. A pixel
+  as bright as ``W`` in every channel is ``L* = 100, a* = b* = 0``.
+* The model's display image (eqs. 9/10, in radiance units: ``T direct + (1 - T) N0
+  max(1 + a ln(N_stray/N0), clamp)``) is divided by the same ``W``; the value
+  ``v = display / W`` (one value per channel) is a *perceptual lightness*: the
+  Weber-Fechner law makes equal steps of ``v`` equal perceived steps. It is decoded
+  as ``L* = 100 v`` per channel with the inverse CIE lightness function (CIE
+  15:2004, eq. 8.1 inverted)::
 
       Y / Yn = ((L* + 16) / 116)^3          for L* > 8
       Y / Yn = L* / kappa, kappa = 24389/27  for L* <= 8   (linear, also below 0)
 
-  giving a linear value relative to ``N0``, which then goes through the same
+  giving a linear value relative to ``W``, which then goes through the same
   XYZ -> L*a*b* conversion as the reference. A grey display value ``v`` therefore
   decodes to exactly ``L* = 100 v``.
 
@@ -35,15 +45,29 @@ from __future__ import annotations
 import colour
 import numpy as np
 
+from .model import physical_params
+
 #: sRGB / Rec.709 primaries, D65 white: linear RGB -> CIE XYZ (Y of white = 1).
 RGB_TO_XYZ = np.asarray(colour.RGB_COLOURSPACES["sRGB"].matrix_RGB_to_XYZ, dtype=np.float64)
-#: XYZ of the white ``rgb = (1, 1, 1)``, i.e. of ``N0`` after the white balance.
+#: XYZ of the white ``rgb = (1, 1, 1)``, i.e. of the scene white ``W`` after the white balance.
 WHITE_XYZ = RGB_TO_XYZ.sum(axis=1)
 #: CIE constants of the lightness function: epsilon = (6/29)^3, kappa = (29/3)^3.
 CIE_EPSILON = 216.0 / 24389.0
 CIE_KAPPA = 24389.0 / 27.0
 #: CIELAB units per unit of display value v (L* = 100 v).
 LIGHTNESS_PER_DISPLAY = 100.0
+
+
+def scene_white(scene_params: dict | None = None) -> np.ndarray:
+    """The scene's perceptual white ``W`` (3,) [radiance units]: one frame per scene.
+
+    ``W = (E_sun max(sin(sun_elevation), 0) + pi L_sky) / pi`` per channel, the radiance
+    of a white Lambertian surface under the scene's sun (irradiance ``sun_irradiance``
+    on a plane normal to it, elevation ``sun_elevation`` [deg]) and uniform sky
+    (``sky_radiance``) above the layer; missing keys take the study's defaults. The same
+    number as ``analysis.model.physical_params(scene_params).n0``, which computes it.
+    """
+    return np.asarray(physical_params(scene_params).n0, dtype=np.float64)
 
 
 def _f(t: np.ndarray) -> np.ndarray:
@@ -61,7 +85,7 @@ def luminance_from_lightness(lstar: np.ndarray) -> np.ndarray:
 def lab_from_relative_rgb(rgb_rel: np.ndarray) -> np.ndarray:
     """CIE L*a*b* of linear sRGB values relative to the white (..., 3) -> (..., 3).
 
-    ``rgb_rel`` is linear radiance divided channel by channel by ``N0``; the white
+    ``rgb_rel`` is linear radiance divided channel by channel by the white ``W``; the white
     is ``rgb_rel = (1, 1, 1)`` (D65 XYZ). Broadcasts over leading axes.
     """
     rgb_rel = np.asarray(rgb_rel, dtype=np.float64)
@@ -70,18 +94,22 @@ def lab_from_relative_rgb(rgb_rel: np.ndarray) -> np.ndarray:
     return np.stack([116.0 * fy - 16.0, 500.0 * (fx - fy), 200.0 * (fy - fz)], axis=-1)
 
 
-def reference_lab(radiance: np.ndarray, n0: np.ndarray) -> np.ndarray:
-    """L*a*b* of a linear reference (..., 3) relative to the layer-top light ``n0`` (..., 3)."""
-    return lab_from_relative_rgb(np.asarray(radiance, dtype=np.float64) / np.asarray(n0, dtype=np.float64))
+def reference_lab(radiance: np.ndarray, white: np.ndarray) -> np.ndarray:
+    """L*a*b* of a linear reference (..., 3) relative to the white ``white`` (..., 3).
+
+    ``white`` is the scene white :func:`scene_white` (calibration and report), in the
+    units of ``radiance``.
+    """
+    return lab_from_relative_rgb(np.asarray(radiance, dtype=np.float64) / np.asarray(white, dtype=np.float64))
 
 
 def display_relative_rgb(display: np.ndarray) -> np.ndarray:
-    """Decode display values ``v`` (eqs. 9/10) per channel to linear values relative to N0."""
+    """Decode display values ``v = display / W`` (eqs. 9/10) per channel to linear values relative to W."""
     return luminance_from_lightness(LIGHTNESS_PER_DISPLAY * np.asarray(display, dtype=np.float64))
 
 
 def display_lab(display: np.ndarray) -> np.ndarray:
-    """L*a*b* of the model's display image (..., 3), decoded as in the module docstring."""
+    """L*a*b* of display values ``v = display / W`` (..., 3), decoded as in the module docstring."""
     return lab_from_relative_rgb(display_relative_rgb(display))
 
 
@@ -99,6 +127,8 @@ def delta_e_2000(lab_model: np.ndarray, lab_ref: np.ndarray) -> np.ndarray:
     return np.asarray(colour.delta_E(np.asarray(lab_model), np.asarray(lab_ref), method="CIE 2000"))
 
 
-def delta_e_map(radiance: np.ndarray, display: np.ndarray, n0: np.ndarray) -> np.ndarray:
-    """CIEDE2000 map between a linear reference and a model display image, both relative to n0."""
-    return delta_e_2000(display_lab(display), reference_lab(radiance, n0))
+def delta_e_map(radiance: np.ndarray, display: np.ndarray, white: np.ndarray) -> np.ndarray:
+    """CIEDE2000 map between a linear reference and display values ``display`` (already
+    divided by the frame's white, ``v = display / W``); the reference is taken relative to
+    ``white``. One frame: pass ``v = display / white``."""
+    return delta_e_2000(display_lab(display), reference_lab(radiance, white))

@@ -4,6 +4,12 @@ exponential (6) against the linear profile that ``grad^2 N = 0`` really gives in
 from __future__ import annotations
 
 import numpy as np
+from scipy import stats
+
+#: A shape fits a noise-free profile when its largest relative residual is below this [1].
+PROFILE_FIT_TOL = 0.02
+#: A shape fits a noisy profile when its chi^2 p-value exceeds this [1].
+PROFILE_FIT_P = 0.01
 
 #: Depths shallower than this many mean free paths are "near the top edge", where a
 #: single exponential is not expected to hold (STUDY.md); fits are also made without them.
@@ -41,11 +47,24 @@ def fit_profile(depth: np.ndarray, n: np.ndarray, n_err: np.ndarray, mfp: float 
     design = np.stack([np.ones_like(depth), -depth], axis=1)
     coef_e, cov_e, chi2_e, dof_e = _wls(depth[ok], np.log(y[ok]), s[ok] / y[ok], design[ok])
     coef_l, _, chi2_l, dof_l = _wls(depth, y, s, design)
+    noise_free = not np.any(np.asarray(n_err, float) > 0)
+    res_e = float(np.max(np.abs(np.exp(design[ok] @ coef_e) - y[ok]) / y[ok])) if ok.any() else float("nan")
+    res_l = float(np.max(np.abs(design @ coef_l - y) / np.abs(y)))
+    if noise_free:
+        fit_e, fit_l = res_e <= PROFILE_FIT_TOL, res_l <= PROFILE_FIT_TOL
+        test = f"largest relative residual <= {PROFILE_FIT_TOL:g} (noise-free profile)"
+    else:
+        fit_e = bool(stats.chi2.sf(chi2_e, dof_e) > PROFILE_FIT_P)
+        fit_l = bool(stats.chi2.sf(chi2_l, dof_l) > PROFILE_FIT_P)
+        test = f"chi^2 p-value > {PROFILE_FIT_P:g}"
+    better = ("exponential" if fit_e and not fit_l else "linear" if fit_l and not fit_e else
+              "both fit" if fit_e else "neither fits")
     out = {
         "n0": float(np.exp(coef_e[0])), "delta": float(coef_e[1]), "delta_se": float(np.sqrt(cov_e[1, 1])),
         "exp_chi2_dof": chi2_e / dof_e, "lin_chi2_dof": chi2_l / dof_l,
         "lin_c0": float(coef_l[0]), "lin_c1": float(coef_l[1]), "n_depths": int(len(depth)),
-        "better": "exponential" if chi2_e < chi2_l else "linear",
+        "better": better, "exp_fits": bool(fit_e), "lin_fits": bool(fit_l), "fit_test": test,
+        "exp_max_rel_resid": res_e, "lin_max_rel_resid": res_l,
     }
     if mfp is not None:
         deep = ok & (depth >= EDGE_MFP * mfp)

@@ -12,6 +12,9 @@ render:
   passes: 12              # independent passes (seeds): variance image, error vs time
   width: 40
   height: 40
+truth:                    # noise-free discrete-ordinates images of the plane-parallel scenes and sweeps
+  width: 128
+  height: 128
 validation:               # slab R, T against adding-doubling (8 cases)
   spp: 16384             # 16 seeds: the standard error of heavy-tailed estimates needs many
   seeds: 16
@@ -45,6 +48,10 @@ sweeps:
     base: inside
     param: sun_elevation
     values: [5, 10, 20, 30, 60, 80]
+  sun_azimuth:            # view azimuth from the sun: toward (0), across (90), away (180)
+    base: inside
+    param: sun_azimuth
+    values: [0, 90, 180]
   profile:
     base: inside
     param: profile
@@ -61,6 +68,39 @@ sweeps:
     base: inside_up
     param: eye_z
     values: [10, 30, 50, 70, 90, 99]
+
+# Two-parameter maps of the model's error on discrete-ordinates references (cheap: no noise).
+maps:
+  size: {width: 48, height: 48}
+  maps:
+    thickness_albedo:     # layer optical thickness (h, lambda = 10 m) x single-scattering albedo
+      base: inside
+      x: {param: h, values: [30, 60, 100, 200, 300, 1000]}
+      y: {param: albedo, values: [0.8, 0.9, 0.97, 0.99, 0.999]}
+    sun_position:         # view azimuth from the sun x sun elevation
+      base: inside
+      x: {param: sun_azimuth, values: [0, 45, 90, 135, 180]}
+      y: {param: sun_elevation, values: [5, 10, 20, 45, 60, 80]}
+
+# The path tracer against the discrete-ordinates solution, per pixel, over the regimes
+# (besides every study scene, which is checked too): one parameter at a time from the default.
+agreement:
+  render_settings: {spp: 64, passes: 16, width: 24, height: 24}
+  cases:
+    - {name: "panels of albedo 1 (control)", kind: inside, set: {target_albedo: 1}}
+    - {name: "default, horizon view", kind: inside_up, set: {view_elevation: 10}}
+    - {name: "tau 100", kind: inside_up, set: {view_elevation: 10, h: 1000, eye_z: 900}}
+    - {name: "tau 100, albedo 0.999", kind: inside_up, set: {view_elevation: 10, h: 1000, eye_z: 900, albedo: 0.999}}
+    - {name: "albedo 0.9", kind: inside_up, set: {view_elevation: 10, albedo: 0.9}}
+    - {name: "albedo 0.999", kind: inside_up, set: {view_elevation: 10, albedo: 0.999}}
+    - {name: "g 0", kind: inside_up, set: {view_elevation: 10, g: 0.0}}
+    - {name: "g 0.85", kind: inside_up, set: {view_elevation: 10, g: 0.85}}
+    - {name: "sun 10 deg", kind: inside_up, set: {view_elevation: 10, sun_elevation: 10}}
+    - {name: "sun 80 deg", kind: inside_up, set: {view_elevation: 10, sun_elevation: 80}}
+    - {name: "looking across the sun", kind: inside_up, set: {view_elevation: 10, sun_azimuth: 90}}
+    - {name: "looking away from the sun", kind: inside_up, set: {view_elevation: 10, sun_azimuth: 180}}
+    - {name: "eye above, toward", kind: above_down, set: {view_elevation: -30, target_rows: 1, target_columns: 1}}
+    - {name: "eye above, away, sun 10 deg", kind: above_down, set: {view_elevation: -30, target_rows: 1, target_columns: 1, sun_azimuth: 180, sun_elevation: 10}}
 
 # Stability audit: stiff and extreme cases for the renderer, the model and the fit.
 stability:

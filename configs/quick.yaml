@@ -1,4 +1,4 @@
-# The default study: small renders, every report section supported, < 15 min on 2 cores.
+# The default study: small renders, every report section supported, about 5 min on 2 cores.
 # Scene parameters use the names of `hazestudy render --set` (see hazestudy/scenes.py);
 # anything not given takes the scene's default (hazestudy/constants.py).
 name: quick
@@ -7,17 +7,21 @@ description: >
   layer (h = 100 m, lambda = 10 m, albedo 0.99, g 0.7), one-parameter sweeps for the
   failure atlas, and the stiff/extreme cases of the stability audit.
 seed: 20111004            # base seed of every render and of the calibration
-render:
-  spp: 64                 # samples per pixel per pass
+render:                   # the path-traced references of the study's scenes
+  spp: 32                 # samples per pixel per pass
   passes: 8               # independent passes (seeds): variance image, error vs time
   width: 24
   height: 24
+truth:                    # noise-free discrete-ordinates images of the plane-parallel scenes and sweeps
+  width: 64
+  height: 64
 validation:               # slab R, T against adding-doubling (8 cases)
   spp: 2048              # 16 seeds: the standard error of heavy-tailed estimates needs many
   seeds: 16
 calibration:
   method: paper           # the model whose parameters are tuned (the shader's)
-  max_pixels: 600         # per scene, deterministic stratified subsample (documented in calibrate.py)
+  max_pixels: 400         # per scene, deterministic stratified subsample (documented in calibrate.py)
+  max_steps: 2000         # most production steps per chain (an unconverged chain is flagged)
 
 # The scenes that are calibrated and shown side by side.
 scenes:
@@ -45,6 +49,10 @@ sweeps:
     base: inside
     param: sun_elevation
     values: [10, 80]
+  sun_azimuth:            # view azimuth from the sun: toward (0), across (90), away (180)
+    base: inside
+    param: sun_azimuth
+    values: [0, 90, 180]
   profile:
     base: inside
     param: profile
@@ -57,6 +65,32 @@ sweeps:
     base: inside_up
     param: eye_z
     values: [50, 80, 95, 99]
+
+# Two-parameter maps of the model's error on discrete-ordinates references (cheap: no noise).
+maps:
+  size: {width: 24, height: 24}
+  maps:
+    thickness_albedo:     # layer optical thickness (h, lambda = 10 m) x single-scattering albedo
+      base: inside
+      x: {param: h, values: [30, 100, 300]}
+      y: {param: albedo, values: [0.9, 0.99, 0.999]}
+    sun_position:         # view azimuth from the sun x sun elevation
+      base: inside
+      x: {param: sun_azimuth, values: [0, 90, 180]}
+      y: {param: sun_elevation, values: [10, 45, 80]}
+
+# The path tracer against the discrete-ordinates solution, per pixel, over the regimes
+# (besides every study scene, which is checked too): one parameter at a time from the default.
+agreement:
+  render_settings: {spp: 32, passes: 12, width: 20, height: 20}
+  cases:
+    - {name: "panels of albedo 1 (control)", kind: inside, set: {target_albedo: 1}}
+    - {name: "default, horizon view", kind: inside_up, set: {view_elevation: 10}}
+    - {name: "tau 100", kind: inside_up, set: {view_elevation: 10, h: 1000, eye_z: 900}}
+    - {name: "albedo 0.9", kind: inside_up, set: {view_elevation: 10, albedo: 0.9}}
+    - {name: "g 0.85, sun 10 deg", kind: inside_up, set: {view_elevation: 10, g: 0.85, sun_elevation: 10}}
+    - {name: "looking away from the sun", kind: inside_up, set: {view_elevation: 10, sun_azimuth: 180}}
+    - {name: "eye above, across", kind: above_down, set: {view_elevation: -30, target_rows: 1, target_columns: 1, sun_azimuth: 90}}
 
 # Stability audit: stiff and extreme cases for the renderer, the model and the fit.
 stability:

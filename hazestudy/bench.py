@@ -155,10 +155,17 @@ def _bench_calibrate(args) -> dict:
     return bench_entry(args)
 
 
+def _bench_disort(args) -> dict:
+    from .disort_bench import bench_disort
+
+    return bench_disort(args)
+
+
 BENCHMARKS = {
     "medium": (bench_medium, "haze plugin vs Mitsuba's grid medium: throughput, equal-noise speed-up, cost vs tau"),
     "model": (_bench_model, "model evaluation throughput per method (10M px) vs a copy; geometry pass 512x512"),
     "calibrate": (_bench_calibrate, "calibration: log-prob evals/s and wall time of the default problem"),
+    "disort": (_bench_disort, "discrete-ordinates image seconds (128, 512 px) vs path tracing to 1 % median s.e."),
 }
 
 

@@ -160,3 +160,11 @@ CAL_ACCEPTANCE_RANGE = (0.1, 0.9)
 #: Floor of the linear likelihood's variance, relative to the mean reference squared
 #: (keeps noise-free pixels, e.g. clear sky, finite) [1].
 CAL_VAR_FLOOR_REL = 1.0e-6
+#: A dataset's three channels count as identical (a grey scene: one channel carries all
+#: the information, the others are copies of it, noise included) when its mean and
+#: variance images agree across channels to this relative tolerance (float32 renders
+#: stored and combined in float64) [1].
+CAL_GREY_RTOL = 1.0e-6
+#: Two fitted parameters whose posterior correlation exceeds this in absolute value are
+#: reported as a degenerate pair (``degenerate`` in the result) [1].
+CAL_DEGENERATE_RHO = 0.95

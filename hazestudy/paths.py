@@ -33,8 +33,9 @@ def cache_dir(out=None) -> Path:
     return results_dir(out) / "cache"
 
 
-def calibration_file(out=None) -> Path:
-    return results_dir(out) / "calibration.json"
+def calibration_file(out=None, tag: str = "") -> Path:
+    """``calibration.json`` (the shipped fit), or ``calibration-<tag>.json`` beside it."""
+    return results_dir(out) / (f"calibration-{tag}.json" if tag else "calibration.json")
 
 
 def report_dir(out=None) -> Path:

@@ -5,9 +5,11 @@ restart, so a run killed at any point loses nothing already done):
 
 1. references   reference renders of every scene, sweep value and stability case;
 2. validation   renderer vs adding-doubling (slab R and T);
+   (path tracing, and the noise-free discrete-ordinates images of plane-parallel scenes);
 3. geometry     per-pixel geometry of every scene (Mitsuba ray casts, cached);
 4. calibration  emcee fit of the paper's model to the references;
-5. evaluation   model images (exact, paper, simulator), error maps, failure atlas,
+5. evaluation   the path tracer against discrete ordinates per pixel; model images
+                (exact, paper, simulator), error maps, failure atlas,
                 error against run time, stability audit;
 6. report       ``<out>/report/index.html`` with figures (PNG) and numbers (JSON, CSV).
 """
@@ -76,6 +78,15 @@ def environment() -> dict:
     }
 
 
+def _relative(source: str) -> str:
+    """A preset path relative to the project (no machine's absolute path in a report)."""
+    p = Path(source)
+    try:
+        return str(p.resolve().relative_to(paths.ROOT))
+    except ValueError:
+        return p.name
+
+
 def run_study(study: Study, out=None, validation: bool = True, progress: Progress | None = None) -> Path:
     """Run every stage of ``study``; return the path of the report page."""
     from . import stages
@@ -87,7 +98,8 @@ def run_study(study: Study, out=None, validation: bool = True, progress: Progres
     ctx = stages.Context(study=study, out=out, progress=progress)
     ctx.numbers["environment"] = environment()
     ctx.numbers["study"] = {
-        "name": study.name, "description": study.description, "source": study.source, "seed": study.seed,
+        "name": study.name, "description": study.description, "source": _relative(study.source),
+        "seed": study.seed,
         "render": vars(study.settings), "n_renders": len(study.jobs),
     }
     progress.stage(f"1/6 references ({len(study.jobs)} renders, study {study.name!r})")
@@ -102,9 +114,13 @@ def run_study(study: Study, out=None, validation: bool = True, progress: Progres
     progress.stage("4/6 calibration")
     stages.calibration(ctx)
     progress.stage("5/6 evaluation")
+    progress.info("path tracer against discrete ordinates")
+    stages.agreement(ctx)
     stages.evaluation(ctx)
+    stages.error_maps(ctx)
     stages.error_vs_time(ctx)
     stages.light_profiles(ctx)
+    ctx.numbers["recommended"] = stages.recommended(ctx)
     stages.slips(ctx)
     progress.info("stability audit")
     stages.stability(ctx)

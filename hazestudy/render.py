@@ -26,10 +26,15 @@ from analysis import exr
 from . import constants as C
 from . import paths
 from .cli import UsageError
+from . import disort_render
+from .renderfiles import cached_digest, output_path
 from .scenes import KINDS, SceneError, SceneSpec, describe, resolve
 
 #: The integrator every reference uses.
 INTEGRATOR = "volpath"
+#: Reference engines of ``--engine``: the path tracer, and the discrete-ordinates
+#: solution of plane-parallel scenes (:mod:`hazestudy.disort_render`).
+ENGINES = ("mitsuba", "disort")
 
 
 # ----------------------------------------------------------------- command line
@@ -44,6 +49,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--out", default=None, help="output .exr file or folder (default results/renders/)")
     parser.add_argument("--force", action="store_true", help="render even if a cached result exists")
     parser.add_argument("--list", action="store_true", help="list scene kinds and parameters, then exit")
+    parser.add_argument("--engine", choices=ENGINES, default=ENGINES[0],
+                        help="mitsuba: volumetric path tracing (default, any scene); disort: the noise-free "
+                             "discrete-ordinates solution of plane-parallel scenes (no noise)")
 
 
 def parse_sets(items: list[str]) -> dict[str, str]:
@@ -77,6 +85,13 @@ def main(args) -> int:
         spec = resolve(args.scene, overrides)
     except SceneError as exc:
         raise UsageError(str(exc)) from exc
+    if args.engine == "disort":
+        try:
+            path = disort_render.render(spec, out=args.out, force=args.force)
+        except SceneError as exc:
+            raise UsageError(str(exc)) from exc
+        print(path)
+        return 0
     check_settings(args.spp, args.passes, args.seed)
     path = render(spec, spp=args.spp, passes=args.passes, seed=args.seed, out=args.out, force=args.force)
     print(path)
@@ -100,15 +115,6 @@ def render_settings(spp: int, passes: int, seed: int) -> dict:
             "integrator": {"type": INTEGRATOR, "max_depth": C.MAX_DEPTH, "rr_depth": C.RR_DEPTH}}
 
 
-def output_path(spec: SceneSpec, digest: str, out=None) -> Path:
-    """``out`` an ``.exr`` path, a folder, or None (:func:`hazestudy.paths.renders_dir`)."""
-    name = f"{spec.kind}-{digest[:12]}.exr"
-    if out is None:
-        return paths.renders_dir() / name
-    out = Path(out)
-    return out if out.suffix.lower() == ".exr" else out / name
-
-
 def render(spec: SceneSpec, spp: int = C.SPP, passes: int = C.PASSES, seed: int = C.BASE_SEED, out=None,
            force: bool = False, partial_dir=None, stream=None) -> Path:
     """Render ``spec`` (``passes`` x ``spp``), write the EXR, return its path (reused if cached)."""
@@ -117,7 +123,7 @@ def render(spec: SceneSpec, spp: int = C.SPP, passes: int = C.PASSES, seed: int 
     settings = render_settings(spp, passes, seed)
     digest = spec.digest(settings)
     path = output_path(spec, digest, out)
-    if path.is_file() and not force and _cached_digest(path) == digest:
+    if path.is_file() and not force and cached_digest(path) == digest:
         print(f"render {spec.kind}: reusing {path} (same digest {digest[:12]})", file=stream, flush=True)
         return path
 
@@ -189,13 +195,6 @@ def versions(mi) -> dict:
         llvm_text = "unknown"
     return {"mitsuba": mi.__version__, "drjit": dr.__version__, "llvm": llvm_text,
             "python": sys.version.split()[0]}
-
-
-def _cached_digest(path: Path) -> str | None:
-    try:
-        return exr.read_meta(path).get("digest")
-    except (exr.ExrError, OSError, ValueError):
-        return None
 
 
 def _load_partial(path: Path, digest: str) -> dict | None:

@@ -49,6 +49,8 @@ class RenderJob:
     label: str = ""  #: human-readable description
     sweep: str | None = None  #: sweep name, for group "sweep"
     value: object = None  #: swept value, for group "sweep"
+    engine: str = "mitsuba"  #: "mitsuba" (path tracing) or "disort" (plane-parallel, noise-free)
+    twin_of: str | None = None  #: for a discrete-ordinates twin: the id of the path-traced job it checks
 
 
 @dataclass(frozen=True)
@@ -63,11 +65,25 @@ class Study:
     stability: list
     stability_settings: RenderSettings
     validation: dict = field(default_factory=lambda: {"spp": 4096, "seeds": 4})
+    truth_settings: RenderSettings | None = None  #: size of the discrete-ordinates images
+    agreement: list = field(default_factory=list)  #: path tracer vs discrete ordinates: extra cases
+    agreement_settings: RenderSettings | None = None
+    maps: dict = field(default_factory=dict)  #: name -> {"base", "x": {param, values}, "y": {param, values}}
+    map_settings: RenderSettings | None = None
     source: str = ""
     jobs: list = field(default_factory=list)
 
     def scene_jobs(self) -> list[RenderJob]:
+        """The study's scenes on their converged reference (discrete ordinates where plane-parallel)."""
         return [j for j in self.jobs if j.group == "scene"]
+
+    def pathtraced_scene_jobs(self) -> list[RenderJob]:
+        """The study's scenes as the path tracer renders them (the calibration beside)."""
+        return [j for j in self.jobs if j.group in ("scene", "mitsuba") and j.engine == "mitsuba"]
+
+    def twins(self) -> list[RenderJob]:
+        """Discrete-ordinates twins of path-traced jobs (pixel-aligned, for the agreement)."""
+        return [j for j in self.jobs if j.twin_of]
 
     def job(self, job_id: str) -> RenderJob:
         for j in self.jobs:
@@ -119,6 +135,25 @@ def study_from_dict(raw: dict, source: str = "<dict>") -> Study:
     stab = raw.get("stability") or {}
     stability = list(stab.get("render") or [])
     stab_settings = RenderSettings.from_dict(stab.get("render_settings") or raw["render"], f"{where}: stability")
+    truth = raw.get("truth") or {}
+    truth_settings = RenderSettings.from_dict({**raw["render"], **truth}, f"{where}: truth")
+    agr = raw.get("agreement") or {}
+    agreement = list(agr.get("cases") or [])
+    for case in agreement:
+        if not isinstance(case, dict) or "name" not in case or "kind" not in case:
+            raise StudyError(f"{where}: agreement case {case!r} needs 'name' and 'kind'")
+    agr_settings = RenderSettings.from_dict(agr.get("render_settings") or raw["render"], f"{where}: agreement")
+    mp = raw.get("maps") or {}
+    maps = {}
+    for name, entry in (mp.get("maps") or {}).items():
+        ok = isinstance(entry, dict) and entry.get("base") in scenes and all(
+            isinstance(entry.get(a), dict) and "param" in entry[a] and list(entry[a].get("values") or [])
+            for a in ("x", "y"))
+        if not ok:
+            raise StudyError(f"{where}: map {name!r} needs a 'base' scene of the study and 'x', 'y' with 'param' "
+                             f"and 'values'")
+        maps[name] = {"base": entry["base"], "x": dict(entry["x"]), "y": dict(entry["y"])}
+    map_settings = RenderSettings.from_dict({**raw["render"], **(mp.get("size") or {})}, f"{where}: maps")
     study = Study(
         name=str(raw["name"]),
         description=str(raw.get("description", "")).strip(),
@@ -130,6 +165,11 @@ def study_from_dict(raw: dict, source: str = "<dict>") -> Study:
         stability=stability,
         stability_settings=stab_settings,
         validation=dict(raw.get("validation") or {"spp": 4096, "seeds": 4}),
+        truth_settings=truth_settings,
+        agreement=agreement,
+        agreement_settings=agr_settings,
+        maps=maps,
+        map_settings=map_settings,
         source=source,
     )
     study.jobs.extend(_expand(study))
@@ -140,23 +180,58 @@ def _size(settings: RenderSettings) -> dict:
     return {"width": settings.width, "height": settings.height}
 
 
+def plane_parallel(overrides: dict) -> bool:
+    """A scene without density noise is plane-parallel: the discrete-ordinates engine solves it."""
+    try:
+        return float(overrides.get("noise_amplitude", 0.0) or 0.0) == 0.0
+    except (TypeError, ValueError):
+        return False  # the scene layer refuses it with its own message
+
+
 def _expand(study: Study) -> list[RenderJob]:
+    """Every job of the study. Scenes and sweeps stand on the converged reference: the
+    discrete-ordinates image (at the ``truth`` size) where the scene is plane-parallel,
+    else the path tracer. Every study scene is also path traced (group ``mitsuba``, the
+    calibration beside), and every plane-parallel path-traced job gets a pixel-aligned
+    discrete-ordinates twin for the per-pixel agreement."""
     jobs = []
+    truth = study.truth_settings or study.settings
     for sid, entry in study.scenes.items():
-        jobs.append(
-            RenderJob(f"scene/{sid}", "scene", entry["kind"], {**_size(study.settings), **entry["set"]},
-                      study.settings, label=sid)
-        )
+        over = entry["set"]
+        if plane_parallel(over):
+            jobs.append(RenderJob(f"scene/{sid}", "scene", entry["kind"], {**_size(truth), **over}, truth,
+                                  label=sid, engine="disort"))
+            jobs.append(RenderJob(f"mitsuba/{sid}", "mitsuba", entry["kind"], {**_size(study.settings), **over},
+                                  study.settings, label=sid))
+        else:
+            jobs.append(RenderJob(f"scene/{sid}", "scene", entry["kind"], {**_size(study.settings), **over},
+                                  study.settings, label=sid))
     for name, sw in study.sweeps.items():
         base = study.scenes[sw["base"]]
         for value in sw["values"]:
+            over = {**base["set"], sw["param"]: value}
+            pp = plane_parallel(over)
+            s = truth if pp else study.settings
             jobs.append(
                 RenderJob(
-                    f"sweep/{name}/{value}", "sweep", base["kind"],
-                    {**_size(study.settings), **base["set"], sw["param"]: value},
-                    study.settings, label=f"{name} = {value}", sweep=name, value=value,
+                    f"sweep/{name}/{value}", "sweep", base["kind"], {**_size(s), **over},
+                    s, label=f"{name} = {value}", sweep=name, value=value, engine="disort" if pp else "mitsuba",
                 )
             )
+    for name, mp in study.maps.items():
+        base = study.scenes[mp["base"]]
+        for xv in mp["x"]["values"]:
+            for yv in mp["y"]["values"]:
+                over = {**base["set"], mp["x"]["param"]: xv, mp["y"]["param"]: yv}
+                pp = plane_parallel(over)
+                s = study.map_settings if pp else study.settings
+                jobs.append(RenderJob(f"map/{name}/{xv}/{yv}", "map", base["kind"], {**_size(s), **over}, s,
+                                      label=f"{name}: {mp['x']['param']} = {xv}, {mp['y']['param']} = {yv}",
+                                      value=(name, xv, yv), engine="disort" if pp else "mitsuba"))
+    for case in study.agreement:
+        jobs.append(RenderJob(f"agreement/{case['name']}", "agreement", case["kind"],
+                              {**_size(study.agreement_settings), **(case.get("set") or {})},
+                              study.agreement_settings, label=case["name"]))
     for case in study.stability:
         if "name" not in case or "kind" not in case:
             raise StudyError(f"{study.source}: stability case {case!r} needs 'name' and 'kind'")
@@ -167,6 +242,9 @@ def _expand(study: Study) -> list[RenderJob]:
                 study.stability_settings, label=case["name"],
             )
         )
+    jobs += [RenderJob(f"disort:{j.id}", "twin", j.kind, j.overrides, j.settings, label=j.label, engine="disort",
+                       twin_of=j.id)
+             for j in list(jobs) if j.engine == "mitsuba" and plane_parallel(j.overrides)]
     ids = [j.id for j in jobs]
     dup = {i for i in ids if ids.count(i) > 1}
     if dup:

@@ -11,11 +11,11 @@ import json
 import colour
 import numpy as np
 import pytest
-from scipy import stats
+from scipy import optimize, stats
 
 from analysis import calibrate as cal
 from analysis import model, perception
-from analysis.calibrate_bench import (SYNTH_KINDS, synthetic_dataset, synthetic_geometry, synthetic_probe,
+from analysis.calibrate_bench import (SYNTH_KINDS, scene_params, synthetic_dataset, synthetic_geometry, synthetic_probe,
                                       true_params)
 from analysis.exr import write_exr
 
@@ -31,11 +31,21 @@ def _warned(records, text):
     return any(text in str(r.message) for r in records)
 
 
+def _lighting(white) -> dict:
+    """Scene parameters whose scene white ``(E_sun sin(elev) + pi L_sky)/pi`` is ``white``:
+    an overhead sun of irradiance ``pi * white``, no sky."""
+    return {"sun_elevation": 90.0, "sun_irradiance": (np.pi * np.asarray(white, float)).tolist(),
+            "sky_radiance": 0.0}
+
+
 def _known_answer_sets(seed=1, shape=(12, 12)):
+    """A linear and a perceptual dataset of the truth, in a scene lit so that its white W
+    equals the true N0 (the model's light at the top is then the scene's light)."""
     rng = np.random.default_rng(seed)
     truth = true_params()
-    lin = synthetic_dataset("inside", truth, rng, shape=shape, target="linear")
-    perc = synthetic_dataset("inside", truth, rng, shape=shape, target="perceptual")
+    lit = scene_params(truth) | _lighting(truth.n0)
+    lin = synthetic_dataset("inside", truth, rng, shape=shape, target="linear", scene=lit)
+    perc = synthetic_dataset("inside", truth, rng, shape=shape, target="perceptual", scene=lit)
     return truth, lin, perc
 
 
@@ -70,13 +80,146 @@ def test_lightness_inverse_and_grey_display():
     np.testing.assert_allclose(lab[:, 1:], 0.0, atol=1e-9)
 
 
-def test_reference_white_is_n0_and_delta_e():
-    n0 = np.array([0.3, 0.4, 0.5])
-    np.testing.assert_allclose(perception.reference_lab(n0, n0), [100.0, 0.0, 0.0], atol=1e-9)
-    lab = perception.reference_lab(np.array([[0.1, 0.2, 0.3], [0.3, 0.4, 0.5]]), n0)
+def test_reference_white_is_100_and_delta_e():
+    white = np.array([0.3, 0.4, 0.5])
+    np.testing.assert_allclose(perception.reference_lab(white, white), [100.0, 0.0, 0.0], atol=1e-9)
+    lab = perception.reference_lab(np.array([[0.1, 0.2, 0.3], [0.3, 0.4, 0.5]]), white)
     np.testing.assert_allclose(perception.delta_e_2000(lab, lab), 0.0, atol=TOL)
     assert np.all(perception.delta_e_2000(lab, lab + [1.0, 0.0, 0.0]) > 0)
-    assert np.isnan(perception.reference_lab(np.array([np.nan, 0.1, 0.1]), n0)).any()
+    assert np.isnan(perception.reference_lab(np.array([np.nan, 0.1, 0.1]), white)).any()
+
+
+def test_scene_white_is_the_white_lambertian_radiance():
+    p = {"sun_elevation": 30.0, "sun_irradiance": 2.0, "sky_radiance": 0.1}
+    expected = (2.0 * 0.5 + np.pi * 0.1) / np.pi
+    np.testing.assert_allclose(perception.scene_white(p), [expected] * 3, rtol=TOL)
+    np.testing.assert_allclose(perception.scene_white(p), model.physical_params(p).n0, rtol=TOL)
+    np.testing.assert_allclose(perception.scene_white(_lighting([0.3, 0.32, 0.35])), [0.3, 0.32, 0.35], rtol=TOL)
+
+
+def _theta(space, **values):
+    """A parameter vector (sampled coordinates) at the reference, with ``values`` (natural units) set."""
+    th = space.reference_theta()
+    for name, v in values.items():
+        p = space.params[space.index[name]]
+        th[space.index[name]] = np.log(v) if p.log else v
+    return th
+
+
+def test_perceptual_frame_does_not_move_with_n0():
+    # Old behaviour: the reference's white and the display's decoding were each walker's N0,
+    # so raising N0 raised the white with it. Measured on this dataset: the perceptual
+    # log-likelihood, maximised over lambda, delta and a, rose from -462 at the true N0 to
+    # -450 at 3 N0 and -446 at 28 N0 (a fit can move the white instead of matching the
+    # image). With the scene's white W as the one frame it must fall instead.
+    truth = true_params(mfp=(10.0, 10.0, 10.0), n0=tuple(perception.scene_white({})))
+    perc = synthetic_dataset("inside", truth, np.random.default_rng(1), shape=(12, 12), target="perceptual")
+    space = cal.Space([perc], False, {}, {perc.key: perc.key})
+    term = cal._Term(perc, np.flatnonzero(perc.valid_mask().ravel()), space, "paper", model)
+    np.testing.assert_allclose(term.white, perception.scene_white(perc.params), rtol=TOL)
+    free = [space.index[n] for n in ("mfp", "delta", "a")]
+
+    def profile(k):
+        base = _theta(space, mfp=10.0, delta=truth.delta, a=truth.a, **{f"t[{perc.key}]": 0.5})
+        base[space.n0_idx] = np.log(truth.n0 * k)
+
+        def nll(x):
+            th = base.copy()
+            th[free] = x
+            v = term(th[None])[0] if 0.0 <= x[2] <= 1.0 else -np.inf
+            return -v if np.isfinite(v) else 1e30
+
+        starts = [base[free], base[free] + [0.0, 1.0, 0.3], base[free] + [0.0, 2.0, 0.5]]
+        return -min(optimize.minimize(nll, x, method="Nelder-Mead",
+                                      options={"maxfev": 2000, "xatol": 1e-6, "fatol": 1e-6}).fun for x in starts)
+
+    at_truth = profile(1.0)
+    for k in (3.0, 28.0):
+        assert profile(k) < at_truth, k
+
+
+def test_fit_records_the_scene_white(known_answer):
+    truth, result = known_answer
+    np.testing.assert_allclose(result["white"], truth.n0, rtol=TOL)  # the scene is lit so that W = N0_true
+    names = ["n0_r", "n0_g", "n0_b"]
+    np.testing.assert_allclose(result["n0_over_white"],
+                               [result["params"][n]["median"] / w for n, w in zip(names, result["white"])], rtol=TOL)
+    np.testing.assert_allclose(result["n0_over_white"], 1.0, atol=0.1)
+
+
+# ------------------------------------------------------------------ grey scenes
+
+
+def _grey_probe(rng, *, n0=0.275, delta=0.04, depths=None, cols=10, rel_noise=0.02, key="grey_probe"):
+    """A probe-like grey dataset: eq. (6) at ``depths`` (rows) x ``cols``, one Gaussian draw
+    of sd ``rel_noise * N`` per pixel, copied to R, G and B (a grey render's channels)."""
+    depths = np.linspace(2.0, 80.0, 60) if depths is None else np.asarray(depths, float)
+    clean = n0 * np.exp(-delta * depths)[:, None] * np.ones((1, cols))
+    sigma = rel_noise * clean
+    mean = clean + sigma * rng.standard_normal(clean.shape)
+    params = {"h": 100.0, "mfp": 10.0, "albedo": 0.99, "g": 0.7}
+    ds = cal.Dataset(key, "probe", params, np.repeat(mean[..., None], 3, 2), np.repeat(sigma[..., None] ** 2, 3, 2),
+                     depths=depths)
+    return ds, clean, sigma
+
+
+def test_grey_posterior_width_matches_the_noise():
+    # Old behaviour: the three identical channels counted as three observations, so the
+    # posterior was too narrow (measured on this problem: sd / analytic sd 0.68 for ln N0,
+    # 0.54 for ln delta; 1/sqrt(3) = 0.58).
+    delta = 0.04
+    ds, clean, sigma = _grey_probe(np.random.default_rng(21), delta=delta)
+    assert ds.is_grey
+    with pytest.warns(cal.CalibrationWarning):  # lambda and a fixed: a probe sees neither
+        res = cal.fit([ds], seed=3, name="grey", max_pixels=None)
+    assert res["convergence"]["converged"], res["convergence"]
+    p = res["params"]
+    assert "n0" in p and "n0_g" not in p  # one shared N0 for a grey fit
+    assert res["map"]["n0"] == [p["n0"]["map"]] * 3  # the file format keeps three numbers
+    assert res["likelihood"]["n_values"] == ds.radiance[..., 0].size  # one value per pixel
+    # analytic (Fisher) sd in the sampled coordinates (ln N0, ln delta), one channel
+    dz = np.repeat(ds.depths, clean.shape[1])
+    mu, sd_pix = clean.ravel(), sigma.ravel()
+    jac = np.stack([mu, -mu * delta * dz], axis=1)
+    sd_analytic = np.sqrt(np.diag(np.linalg.inv(jac.T @ (jac / sd_pix[:, None] ** 2))))
+    _, sd = _posterior_stats(res, ["n0", "delta"])
+    np.testing.assert_allclose(sd / sd_analytic, 1.0, atol=0.15)
+
+
+def test_grey_residuals_are_one_standard_normal_per_pixel():
+    # many pixels: the fraction of |z| > 3 is 0.27 % +- its binomial error
+    truth = true_params(mfp=(10.0, 10.0, 10.0), n0=tuple(perception.scene_white({})))
+    geo = synthetic_geometry("inside", (300, 300))
+    clean = model.radiance(geo, truth, "paper")
+    sigma = 0.05 * clean[..., :1]
+    rng = np.random.default_rng(31)
+    mean = clean + sigma * rng.standard_normal(sigma.shape)  # the same draw in R, G, B
+    ds = cal.Dataset("grey", "inside", {"mfp": 10.0}, mean, np.broadcast_to(sigma**2, clean.shape), geometry=geo)
+    assert ds.is_grey and not synthetic_dataset("inside", truth, rng, shape=(4, 4)).is_grey
+    flat = np.flatnonzero(ds.valid_mask().ravel())
+    space = cal.Space([ds], False, {ds.key: ds.key}, {ds.key: ds.key}, grey=True)
+    term = cal._Term(ds, flat, space, "paper", model)
+    th = _theta(space, mfp=10.0, delta=truth.delta, n0=float(truth.n0[0]), a=truth.a,
+                **{f"s[{ds.key}]": 1e-4, f"t[{ds.key}]": 0.01})
+    res = term.residuals(th[None])
+    lin, var = res["linear"]
+    assert lin.shape == (1, flat.size, 1) and res["perceptual"][0].shape == (1, flat.size, 1)  # L* only
+    assert term.n_values == 2 * flat.size
+    z = (lin / np.sqrt(var)).ravel()
+    p3 = 2 * stats.norm.sf(3.0)
+    frac = np.mean(np.abs(z) > 3)
+    assert abs(frac - p3) < 3 * np.sqrt(p3 * (1 - p3) / z.size), (frac, p3, z.size)
+    # a grey reference under a grey white: a* = b* = 0, no information beyond L*
+    np.testing.assert_allclose(perception.reference_lab(mean.reshape(-1, 3)[flat], term.white)[:, 1:], 0.0, atol=1e-9)
+
+
+def test_coloured_dataset_keeps_three_channels():
+    _, lin, perc = _known_answer_sets(shape=(6, 6))
+    assert not lin.is_grey
+    space = cal.Space([lin, perc], True, {lin.key: lin.key}, {perc.key: perc.key})
+    assert [n for n in space.names if n.startswith("n0")] == ["n0_r", "n0_g", "n0_b"]
+    term = cal._Term(perc, np.arange(36), space, "paper", model)
+    assert term.residuals(space.reference_theta()[None])["perceptual"][0].shape == (1, 36, 3)
 
 
 # ------------------------------------------------------------------ batched model
@@ -157,6 +300,64 @@ def test_subsampling_keeps_the_result(known_answer):
 
 
 # ------------------------------------------------------------------ degeneracies
+
+
+def test_fixed_parameters_are_not_reported_as_measured():
+    # Old behaviour: delta fixed at sigma_tr was reported as "ratio_delta_to_sigma_tr = 1".
+    rng = np.random.default_rng(3)
+    above = synthetic_dataset("above", true_params(), rng, shape=(8, 8))
+    with pytest.warns(cal.CalibrationWarning):
+        res = cal.fit([above], seed=2, name="above", **SHORT)
+    phys = res["physical"]
+    assert res["params"]["delta"]["fixed"] and phys["fixed"]["delta"] and phys["fixed"]["mfp"]
+    for key in ("ratio_mfp", "ratio_delta_to_sigma_tr", "ratio_delta_to_inv_mfp"):
+        assert phys[key] is None and "fixed" in phys["not_measured"][key], key
+    probe = synthetic_probe(true_params(), np.random.default_rng(8))
+    with pytest.warns(cal.CalibrationWarning):
+        res = cal.fit([probe], seed=2, name="probe", **SHORT)
+    phys = res["physical"]
+    assert not phys["fixed"]["delta"] and phys["fixed"]["mfp"]
+    assert phys["ratio_delta_to_sigma_tr"] == pytest.approx(res["params"]["delta"]["median"] / phys["sigma_tr"])
+    assert phys["ratio_mfp"] is None and phys["ratio_delta_to_inv_mfp"] is None
+    assert "ratio_delta_to_sigma_tr" not in phys["not_measured"]
+
+
+def test_degenerate_pairs_are_reported():
+    # a probe seen only 60-62 m deep: N0 and delta trade off (ln N(61 m) is what is measured)
+    ds, _, _ = _grey_probe(np.random.default_rng(5), depths=np.linspace(60.0, 62.0, 20), key="deep")
+    with pytest.warns(cal.CalibrationWarning):
+        res = cal.fit([ds], seed=2, name="deep", **SHORT)
+    pairs = {frozenset(d["params"]): d["rho"] for d in res["degenerate"]}
+    assert abs(pairs[frozenset(("n0", "delta"))]) > cal.C.CAL_DEGENERATE_RHO
+    assert "delta" in res["params"]["n0"]["degenerate_with"] and "n0" in res["params"]["delta"]["degenerate_with"]
+    assert all(abs(r) > cal.C.CAL_DEGENERATE_RHO for r in pairs.values())
+
+
+def test_discrepancy_scales_at_their_floor_are_flagged():
+    # Old behaviour: only physical parameters were checked against their prior bounds.
+    _, lin, perc = _known_answer_sets(shape=(6, 6))
+    space = cal.Space([lin, perc], True, {lin.key: lin.key}, {perc.key: perc.key})
+    post = cal.Posterior([], space, {})
+    rng = np.random.default_rng(0)
+    chain = space.reference_theta()[None] + 1e-3 * rng.standard_normal((400, len(space.names)))
+    t, s_ = space.index[f"t[{perc.key}]"], space.index[f"s[{lin.key}]"]
+    chain[:, t] = np.log(0.0101) + 1e-3 * rng.standard_normal(400)  # t on its 0.01 floor
+    summ = cal._summaries(space, post, chain, np.median(chain, axis=0), {})
+    assert summ[f"t[{perc.key}]"]["at_prior_bound"] and "floor" in summ[f"t[{perc.key}]"]["note"]
+    assert "at_prior_bound" not in summ[f"s[{lin.key}]"]  # s at 0.05: well inside
+    chain[:, s_] = np.log(1.02e-4)
+    summ = cal._summaries(space, post, chain, np.median(chain, axis=0), {})
+    assert summ[f"s[{lin.key}]"]["at_prior_bound"]
+
+
+def test_reference_n0_is_the_scene_white():
+    # Old behaviour: the probe's shallowest value or the image's 90th percentile.
+    probe = synthetic_probe(true_params(), np.random.default_rng(8))
+    _, lin, _ = _known_answer_sets(shape=(6, 6))
+    for ds in (probe, lin):
+        space = cal.Space([ds], True, {ds.key: ds.key}, {})
+        refs = [space.params[i].ref for i in space.n0_idx]
+        np.testing.assert_allclose(refs, perception.scene_white(ds.params), rtol=TOL)
 
 
 def test_perceptual_alone_is_detected_not_fitted():

@@ -7,6 +7,7 @@ import re
 import shutil
 import subprocess
 
+import numpy as np
 import pytest
 
 from hazestudy import paths
@@ -18,6 +19,9 @@ TINY = {
     "description": "test study",
     "seed": 7,
     "render": {"spp": 4, "passes": 3, "width": 12, "height": 12},
+    "truth": {"width": 16, "height": 16},
+    "agreement": {"render_settings": {"spp": 4, "passes": 4, "width": 8, "height": 8},
+                  "cases": [{"name": "horizon", "kind": "inside_up", "set": {"view_elevation": 10}}]},
     "validation": {"spp": 256, "seeds": 2, "cases": [[0.9, 1.0, 0.0]]},
     "calibration": {"method": "paper", "max_pixels": 100, "max_steps": 400},
     "scenes": {"inside": {"kind": "inside"}, "above_down": {"kind": "above_down"}, "probe": {"kind": "probe"}},
@@ -29,7 +33,8 @@ TINY = {
 # Calibration warnings (unconstrained parameters, short chains) are results on a tiny study.
 pytestmark = pytest.mark.filterwarnings("ignore::analysis.calibrate.CalibrationWarning")
 
-SECTIONS = ("repro", "calibration", "side", "atlas", "time", "stability", "slips")
+SECTIONS = ("glance", "recommended", "repro", "references", "calibration", "side", "atlas", "time", "stability",
+            "slips")
 
 
 @pytest.fixture(scope="module")
@@ -49,8 +54,8 @@ def test_report_has_every_section_and_figure(tiny_run):
     images = re.findall(r'src="data:image/png;base64,([A-Za-z0-9+/=]+)"', text)
     assert len(images) >= 5
     numbers = json.loads((paths.report_dir(out) / "numbers.json").read_text())
-    for key in ("environment", "renders", "validation", "calibration", "evaluation", "atlas", "error_vs_time",
-                "stability", "slips", "light_profile"):
+    for key in ("environment", "renders", "validation", "calibration", "calibration_pathtraced", "agreement",
+                "evaluation", "atlas", "error_vs_time", "stability", "slips", "light_profile", "recommended"):
         assert numbers.get(key), key
     assert (paths.report_dir(out) / "stability.csv").exists()
 
@@ -63,6 +68,54 @@ def test_report_numbers_match_calibration_json(tiny_run):
     assert numbers["calibration"] == cal
     ev = numbers["evaluation"]["scene/inside"]
     assert ev["calibrated"] == {k: cal["scenes"]["inside"]["map"][k] for k in ("mfp", "delta", "n0", "a")}
+
+
+def _leaves(x):
+    if isinstance(x, dict):
+        for v in x.values():
+            yield from _leaves(v)
+    elif isinstance(x, list):
+        for v in x:
+            yield from _leaves(v)
+    else:
+        yield x
+
+
+@pytest.mark.slow
+def test_every_number_in_the_tables_is_in_numbers_json(tiny_run):
+    """No number is typed into the report: every numeric table cell is the formatted value
+    of a number the pipeline wrote to numbers.json."""
+    from analysis.report import fmt
+
+    out, page = tiny_run
+    numbers = json.loads((paths.report_dir(out) / "numbers.json").read_text())
+    known = {fmt(v) for v in _leaves(numbers) if isinstance(v, (int, float)) and not isinstance(v, bool)}
+    known |= {fmt(float(np.mean(v))) for v in _walk_lists(numbers)}
+    known |= {v for v in _leaves(numbers) if isinstance(v, str)}  # versions such as 3.9.1
+    cells = re.findall(r"<td[^>]*>([^<]*)</td>", page.read_text())
+    numeric = [c for c in cells if re.fullmatch(r"[−-]?[0-9][0-9.e+−-]*", c)]
+    assert numeric
+    missing = sorted({c for c in numeric if c not in known})
+    assert not missing, missing[:20]
+
+
+def _walk_lists(x):
+    """Numeric lists (per-channel values are shown as their mean)."""
+    if isinstance(x, dict):
+        for v in x.values():
+            yield from _walk_lists(v)
+    elif isinstance(x, list):
+        if x and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in x):
+            yield x
+        else:
+            for v in x:
+                yield from _walk_lists(v)
+
+
+@pytest.mark.slow
+def test_report_prints_no_machine_path(tiny_run):
+    out, page = tiny_run
+    assert str(paths.ROOT) not in page.read_text()
 
 
 @pytest.mark.slow
