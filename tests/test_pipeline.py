@@ -20,6 +20,9 @@ TINY = {
     "seed": 7,
     "render": {"spp": 4, "passes": 3, "width": 12, "height": 12},
     "truth": {"width": 16, "height": 16},
+    "maps": {"size": {"width": 8, "height": 8},
+             "maps": {"sun": {"base": "inside", "x": {"param": "sun_azimuth", "values": [0, 180]},
+                              "y": {"param": "sun_elevation", "values": [30]}}}},
     "agreement": {"render_settings": {"spp": 4, "passes": 4, "width": 8, "height": 8},
                   "cases": [{"name": "horizon", "kind": "inside_up", "set": {"view_elevation": 10}}]},
     "validation": {"spp": 256, "seeds": 2, "cases": [[0.9, 1.0, 0.0]]},
@@ -55,7 +58,7 @@ def test_report_has_every_section_and_figure(tiny_run):
     assert len(images) >= 5
     numbers = json.loads((paths.report_dir(out) / "numbers.json").read_text())
     for key in ("environment", "renders", "validation", "calibration", "calibration_pathtraced", "agreement",
-                "evaluation", "atlas", "error_vs_time", "stability", "slips", "light_profile", "recommended"):
+                "evaluation", "atlas", "error_vs_time", "stability", "slips", "light_profile", "recommended", "maps"):
         assert numbers.get(key), key
     assert (paths.report_dir(out) / "stability.csv").exists()
 
