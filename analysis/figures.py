@@ -32,7 +32,7 @@ def _finish(fig, ax, path, title: str, xlabel: str, ylabel: str, grid_which: str
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title, fontsize=9)
-    ax.legend(fontsize=7, framealpha=0.6)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))  # beside the axes: hides no data
     ax.grid(alpha=0.3, which=grid_which)
     return _save(fig, path)
 
@@ -171,8 +171,12 @@ def panel_approximation(path, panels: list[dict]) -> Path:
                     fmt="o", ms=3, capsize=2, label=case)
     ax.axhline(0, color="k", lw=0.8)
     ax.set_xscale("log")
-    return _finish(fig, ax, path, "panel approximation", "panel width / lambda",
-                   "(Mitsuba - plane-parallel) / plane-parallel")
+    ax.set_xlabel("panel width / lambda")
+    ax.set_ylabel("(Mitsuba - plane-parallel) / plane-parallel")
+    ax.set_title("panel approximation", fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))  # beside the axes: hides no point
+    return _save(fig, path)
 
 
 def verdict_map(path, grid: dict, xlabel: str, ylabel: str) -> Path:

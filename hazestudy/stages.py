@@ -142,14 +142,15 @@ def validation(ctx: Context) -> None:
 
 
 def geometry(ctx: Context) -> None:
-    """Per-pixel geometry of every image render; pixels the finite medium box cuts short
-    (:func:`box_clipped`) join the geometry's ``mixed`` pixels, left out everywhere."""
+    """Per-pixel geometry of every image render. In a path-traced render, pixels the finite
+    medium box cuts short (:func:`box_clipped`) join the geometry's ``mixed`` pixels, left
+    out everywhere; the discrete-ordinates slab is laterally infinite, as the model's."""
     targets = [j for j in ctx.study.jobs if j.id in ctx.renders and j.kind != "probe"]
     clipped = {}
     for i, job in enumerate(targets, 1):
         t0 = time.perf_counter()
         geom = geometry_of(ctx.specs[job.id], ctx.out)
-        cut = box_clipped(ctx.specs[job.id], geom)
+        cut = box_clipped(ctx.specs[job.id], geom) if job.engine == "mitsuba" else np.zeros(geom.sin_phi.shape, bool)
         mixed = cut if geom.mixed is None else (np.asarray(geom.mixed, bool) | cut)
         ctx.geometry[job.id] = replace(geom, mixed=mixed)
         clipped[job.id] = int(np.count_nonzero(cut))
@@ -188,7 +189,11 @@ def _calibrate(ctx: Context, jobs: list, target: Path, tag: str) -> dict:
 
     jobs = [j for j in jobs if j.id in ctx.renders]
     inputs = {j.label: str(ctx.renders[j.id]) for j in jobs}
-    key = _digest({"inputs": {k: Path(v).name for k, v in inputs.items()}, "config": ctx.study.calibration,
+    # the pixels left out (geometry's mixed, finite box) are inputs too
+    masks = {j.label: hashlib.sha256(np.packbits(np.asarray(ctx.geometry[j.id].mixed, bool)).tobytes()).hexdigest()
+             for j in jobs if j.id in ctx.geometry and ctx.geometry[j.id].mixed is not None}
+    key = _digest({"inputs": {k: Path(v).name for k, v in inputs.items()}, "masks": masks,
+                   "config": ctx.study.calibration,
                    "seed": ctx.study.seed, "code": _code_digest(cal.__file__, model.__file__, perception.__file__)})
     if target.exists():
         old = json.loads(target.read_text())
@@ -1447,9 +1452,11 @@ def report(ctx: Context) -> Path:
                      "χ²/dof ÷ ν/(ν−2)", "|z| > 3", "mean rel. diff.", "± s.e.", "box-cut pixels", "verdict"],
                     [[r["case"], r["tau"], r["albedo"], r["g"], r["sun_elevation"], r["eye"], r["view"], r["pixels"],
                       r["passes"], r["chi2_dof"], r["frac_z_gt_3"], r["mean_rel_diff"], r["mean_rel_diff_se"],
-                      r["excluded_box"], r["verdict"] + (f": {r['cause']}" if r.get("cause") else "")]
-                     for r in agr.get("rows", [])],
+                      r["excluded_box"], r["verdict"]] for r in agr.get("rows", [])],
                     classes=["good" if r["verdict"] == "agree" else "bad" for r in agr.get("rows", [])], left=1)
+    causes = [f"<li><b>{R.esc(r['case'])}</b>: {R.esc(r['cause'])}</li>" for r in agr.get("rows", []) if r.get("cause")]
+    if causes:
+        body += "<p>Why the disagreeing cases disagree:</p><ul>" + "".join(causes) + "</ul>"
     body += _fig(ctx, "panel_approximation")
     sections.append(("references", "1b. The path tracer against the discrete-ordinates solution", body))
 
@@ -1459,13 +1466,13 @@ def report(ctx: Context) -> Path:
     for key, entry in list((cal.get("scenes") or {}).items()) + ([("joint", cal["joint"])] if cal.get("joint") else []):
         prow, classes = [], []
         for pname, v in (entry.get("params") or {}).items():
-            status = ("fixed (not measured)" if v.get("fixed") else
+            status = ("derived" if pname == "a_delta" else "fixed (not measured)" if v.get("fixed") else
                       "on a prior bound" if v.get("at_prior_bound") else
                       f"degenerate with {', '.join(v['degenerate_with'])}" if v.get("degenerate_with") else "fitted")
             prow.append([pname, v.get("median"), f"{R.fmt(v.get('p16'))} – {R.fmt(v.get('p84'))}",
                          f"{R.fmt(v.get('p2.5'))} – {R.fmt(v.get('p97.5'))}", v.get("map"), R.esc(v.get("note", "")),
                          status])
-            classes.append("good" if status == "fitted" else "warn")
+            classes.append("good" if status in ("fitted", "derived") else "warn")
         conv = entry.get("convergence", {})
         phys = entry.get("physical", {})
         measured = [f"{k} {R.fmt(np.mean(v)) if isinstance(v, list) else R.fmt(v)}" for k, v in phys.items()
