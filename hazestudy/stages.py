@@ -15,6 +15,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
+from scipy import stats
 
 from . import paths
 from .progress import Progress
@@ -864,6 +865,8 @@ AGREE_MIN_PIXELS = 256
 #: A disagreement whose median z-score lies below this (the typical pixel low, a few far
 #: high) is the signature of heavy-tailed path weights, and is named so [1].
 HEAVY_TAIL_MEDIAN_Z = -0.3
+#: A mean relative difference within this many standard errors of 0 shows no bias [1].
+AGREE_BIAS_SE = 3.0
 
 
 def _regime(params: dict, kind: str) -> dict:
@@ -924,6 +927,9 @@ def agreement(ctx: Context) -> None:
         verdict = ("too few passes" if not np.isfinite(chi2) else "too few pixels" if n < AGREE_MIN_PIXELS else
                    "agree" if lo <= chi2 <= hi else "DISAGREE")
         median_z = float(np.median(z[sel])) if n else float("nan")
+        # median z^2 against its Student-t expectation: insensitive to a few extreme pixels
+        robust = float(np.median(z[sel] ** 2) / stats.f.median(1, nu)) if n and nu > 0 else float("nan")
+        unbiased = bool(np.isfinite(bias_se) and abs(bias) <= AGREE_BIAS_SE * bias_se)
         cause = ""
         if verdict == "DISAGREE":
             if ctx.specs.get(src) is not None and ctx.specs[src].targets:
@@ -935,11 +941,15 @@ def agreement(ctx: Context) -> None:
                 cause = (f"heavy-tailed path weights: the median pixel lies low (median z = {median_z:.2g}) while a "
                          f"few lie far high, so the per-pass variance misses the rare large contributions; a "
                          f"convergence, not a bias, question (more samples move it toward agreement)")
+            elif unbiased and lo <= robust <= hi:
+                cause = (f"no bias (mean relative difference {bias:+.2%} ± {bias_se:.2%}) and the typical pixel as "
+                         f"expected (median z^2 / its expectation = {robust:.2f}): the excess chi^2 comes from a few "
+                         f"pixels whose variance, estimated from {K} passes of heavy-tailed path weights, is too small")
             else:
                 cause = "not explained"
         row = {"case": src, "kind": twin.kind, **_regime(meta["params"], twin.kind), "pixels": n, "passes": K,
                "cause": cause,
-               "chi2_dof": chi2, "median_z": median_z, "frac_z_gt_3": float(np.mean(np.abs(z[sel]) > 3)) if n else float("nan"),
+               "chi2_dof": chi2, "median_z": median_z, "robust_chi2": robust, "frac_z_gt_3": float(np.mean(np.abs(z[sel]) > 3)) if n else float("nan"),
                "mean_rel_diff": bias, "mean_rel_diff_se": bias_se, "verdict": verdict,
                "excluded_box": int(ctx.numbers.get("box_clipped_pixels", {}).get(src, 0))}
         rows.append(row)
@@ -1449,9 +1459,11 @@ def report(ctx: Context) -> Path:
             "cuts short are left out and counted).</p>")
     body += _fig(ctx, "agreement")
     body += R.table(["case", "tau", "albedo", "g", "sun [deg]", "eye", "view", "pixels", "passes",
-                     "χ²/dof ÷ ν/(ν−2)", "|z| > 3", "mean rel. diff.", "± s.e.", "box-cut pixels", "verdict"],
+                     "χ²/dof ÷ ν/(ν−2)", "median z² ÷ its expectation", "|z| > 3", "mean rel. diff.", "± s.e.",
+                     "box-cut pixels", "verdict"],
                     [[r["case"], r["tau"], r["albedo"], r["g"], r["sun_elevation"], r["eye"], r["view"], r["pixels"],
-                      r["passes"], r["chi2_dof"], r["frac_z_gt_3"], r["mean_rel_diff"], r["mean_rel_diff_se"],
+                      r["passes"], r["chi2_dof"], r["robust_chi2"], r["frac_z_gt_3"], r["mean_rel_diff"],
+                      r["mean_rel_diff_se"],
                       r["excluded_box"], r["verdict"]] for r in agr.get("rows", [])],
                     classes=["good" if r["verdict"] == "agree" else "bad" for r in agr.get("rows", [])], left=1)
     causes = [f"<li><b>{R.esc(r['case'])}</b>: {R.esc(r['cause'])}</li>" for r in agr.get("rows", []) if r.get("cause")]
