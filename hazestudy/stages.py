@@ -1322,10 +1322,19 @@ def _calibrations_compared(n: dict) -> str:
         overlap = va["p2.5"] <= vb["p97.5"] and vb["p2.5"] <= va["p97.5"]
         rows.append([name, va["median"], f"{R.fmt(va['p2.5'])} – {R.fmt(va['p97.5'])}", vb["median"],
                      f"{R.fmt(vb['p2.5'])} – {R.fmt(vb['p97.5'])}", "yes" if overlap else "NO"])
+    apart = [r[0] for r in rows if r[-1] == "NO"]
+    panels = [r["case"] for r in (n.get("agreement") or {}).get("rows", []) if "panels" in (r.get("cause") or "")]
+    why = ""
+    if apart:
+        why = (f"<p>The fits differ beyond their 95 % intervals in {R.esc(', '.join(apart))}. "
+               + (f"A likely cause, not tested by a separate fit: the path-traced references are not the "
+                  f"plane-parallel slab where target panels darken the field around them ({R.esc(', '.join(panels))}, "
+                  f"section 1b), and the fit absorbs that difference." if panels else "No cause is established.")
+               + "</p>")
     return ("<h3>The joint fit on discrete-ordinates references against the joint fit on path-traced renders</h3>"
             + R.table(["parameter", "median (discrete ordinates)", "95 %", "median (path traced)", "95 %",
                        "95 % intervals overlap"], rows, classes=["good" if r[-1] == "yes" else "bad" for r in rows],
-                      left=1))
+                      left=1) + why)
 
 
 def _cross_text(c: dict) -> str:
