@@ -130,12 +130,16 @@ def error_vs_time(path, title: str, ref_time: np.ndarray, ref_err: np.ndarray, m
 
 def profile(path, title: str, depth: np.ndarray, series: dict, fits: dict) -> Path:
     """Light profile N(dz) with error bars and fitted curves (log y)."""
-    fig, ax = plt.subplots(figsize=(5.2, 3.6))
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    colours = dict(zip(series, plt.cm.tab20(np.linspace(0, 1, max(len(series), 1)))))
     for label, (n, err) in series.items():
-        ax.errorbar(depth, n, yerr=err, fmt="o", ms=3, capsize=2, label=label)
+        ax.errorbar(depth, n, yerr=err, fmt="o", ms=3, capsize=2, label=label, color=colours[label])
     z = np.linspace(0, max(depth) * 1.02, 200)
     for label, fn in fits.items():
-        ax.plot(z, fn(z), lw=1, ls="--" if "linear" in label else "-", label=label)
+        probe = label.rsplit(": ", 1)[0]  # the fit's probe: the same colour as its points
+        y = fn(z)
+        ax.plot(z[y > 0], y[y > 0], lw=1, ls="--" if "linear" in label else "-", color=colours.get(probe),
+                label=label if probe == next(iter(series)) else None)
     ax.set_yscale("log")
     return _finish(fig, ax, path, title, "depth below the layer top dz [m]", "mean radiance N")
 

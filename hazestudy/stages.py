@@ -610,11 +610,12 @@ def recommended(ctx: Context) -> dict:
     rng = np.random.default_rng(ctx.study.seed)
     validity = {}
     for quantity, label, bins, _ in ATLAS_AXES:
-        holds = []
+        by_case = {}
         for key, b in ctx.numbers["atlas"]["pixels"].get(f"atlas_de00_vs_{quantity}", {}).items():
-            if key.endswith("| paper"):
-                holds += [x for x, v in zip(b["x"], b.get("verdict", [])) if v["verdict"] == metrics.HOLDS]
-        validity[quantity] = {"axis": label, "holds_at_bin_centres": sorted(set(holds))}
+            case, method = key.split(" | ")
+            if method == "paper":
+                by_case[case] = [x for x, v in zip(b["x"], b.get("verdict", [])) if v["verdict"] == metrics.HOLDS]
+        validity[quantity] = {"axis": label, "holds_at_bin_centres_by_case": by_case}
     prof = ctx.numbers.get("light_profile") or {}
     law = [{"probe": k, "albedo": f["albedo"], "g": f["g"], "delta_over_sigma_tr": f["delta_over_sigma_tr"]}
            for k, f in prof.items()]
@@ -924,12 +925,13 @@ def agreement(ctx: Context) -> None:
         bias = float(np.mean(rel[relsel])) if relsel.any() else float("nan")
         bias_se = float(np.std(rel[relsel], ddof=1) / np.sqrt(relsel.sum())) if relsel.sum() > 1 else float("nan")
         lo, hi = AGREE_CHI2_RANGE
+        no_bias = bool(np.isfinite(bias_se) and abs(bias) <= AGREE_BIAS_SE * bias_se)
         verdict = ("too few passes" if not np.isfinite(chi2) else "too few pixels" if n < AGREE_MIN_PIXELS else
-                   "agree" if lo <= chi2 <= hi else "DISAGREE")
+                   "agree" if lo <= chi2 <= hi and no_bias else "DISAGREE")
         median_z = float(np.median(z[sel])) if n else float("nan")
         # median z^2 against its Student-t expectation: insensitive to a few extreme pixels
         robust = float(np.median(z[sel] ** 2) / stats.f.median(1, nu)) if n and nu > 0 else float("nan")
-        unbiased = bool(np.isfinite(bias_se) and abs(bias) <= AGREE_BIAS_SE * bias_se)
+        unbiased = no_bias
         cause = ""
         if verdict == "DISAGREE":
             if ctx.specs.get(src) is not None and ctx.specs[src].targets:
@@ -1016,7 +1018,8 @@ def light_profiles(ctx: Context) -> None:
     if result:
         path = figures.profile(out_fig / "light_profile.png", "light profile inside the layer", depth, series, fits)
         ctx.figures["light_profile"] = (path, "Mean radiance N against depth below the top (probe, direct sun "
-                                              "included), with exponential (6) and linear fits",
+                                              "included), with each probe's exponential (6, solid) and linear "
+                                              "(dashed) fits in its colour",
                                         "analysis.figures.profile")
     ctx.numbers["light_profile"] = result
 
@@ -1291,13 +1294,25 @@ def _recommended_html(n: dict) -> str:
         ["N0 / white", "light at the layer top as a ratio to the white (a white Lambertian surface under sun and "
                        "sky)", "", float(np.mean(p["n0_over_white"]))],
     ], left=3)
-    body += R.table(["atlas axis", f"bins (centres) where the paper's method stays within {rec['threshold_de00']:g} "
-                                   "CIEDE2000 (holds)"],
-                    [[v["axis"], ", ".join(f"{x:.3g}" for x in v["holds_at_bin_centres"]) or "nowhere"]
-                     for v in rec["validity"].values()], left=2)
+    body += R.table(["atlas axis", "case", f"bins (centres) where the paper's method stays within "
+                                           f"{rec['threshold_de00']:g} CIEDE2000 (holds)"],
+                    [[v["axis"], case, ", ".join(R.fmt(x) for x in xs) or "nowhere"]
+                     for v in rec["validity"].values() for case, xs in v["holds_at_bin_centres_by_case"].items()],
+                    left=3)
     law = rec["laws"]
-    body += (f"<p>Laws for another haze: the fitted lambda is {R.fmt(law['lambda_over_inv_sigma_t'])} x the physical "
-             f"mean free path 1/sigma_t; the light-profile decay delta against diffusion theory's sigma_tr:</p>"
+    lam = float(np.mean(p["mfp_m"]))
+    body = (f"<p>For the paper's method (8) with the Weber-Fechner display (9)/(10); the simulator's variant hard-codes "
+            f"a = 0.1 and is not what these values were fitted for. Read before use: the fitted lambda is not the "
+            f"haze's mean free path (it gives a Koschmieder visibility of 3.912 lambda = {R.fmt(KOSCHMIEDER * lam)} m, "
+            f"where the medium's 1/sigma_t gives {R.fmt(KOSCHMIEDER * lam / law['lambda_over_inv_sigma_t'])} m: targets "
+            f"fade far too fast, see the contrast figure); the one joint set is a compromise over scenes whose own fits "
+            f"differ widely (section 2), and it does worse than the paper's guess in some of them (section 3); a and "
+            f"delta enter the display only as their product where the data are perceptual (degenerate pairs are "
+            f"listed in section 2).</p>") + body
+    body += (f"<p>Measured relations, from this study's medium only (one optical thickness, albedo and g for lambda; "
+             f"the probes for delta), not laws: the fitted lambda is {R.fmt(law['lambda_over_inv_sigma_t'])} x the "
+             f"physical mean free path 1/sigma_t; the light-profile decay of the probes' exponential fits (which fit "
+             f"their profiles only to the residuals in section 7) against diffusion theory's sigma_tr:</p>"
              + R.table(["probe", "albedo", "g", "fitted delta / sigma_tr"],
                        [[x["probe"], str(x["albedo"]), x["g"], x["delta_over_sigma_tr"]]
                         for x in law["delta_over_sigma_tr_by_probe"]], left=2)
@@ -1341,9 +1356,9 @@ def _cross_text(c: dict) -> str:
     from analysis import report as R
 
     if c["status"] == "crossed":
-        return f"as accurate after {R.fmt(c['time_s'])} s of rendering"
+        return f"the path tracer is as accurate after {R.fmt(c['time_s'])} s of rendering"
     if c["status"] == "before the first measured point":
-        return f"more accurate already at its first pass ({R.fmt(c['time_s'])} s)"
+        return f"the path tracer is more accurate already at its first pass ({R.fmt(c['time_s'])} s)"
     return c["status"]
 
 
@@ -1554,8 +1569,9 @@ def report(ctx: Context) -> Path:
     body += (f"<p class=small>A bin holds where the whole {100 * (1 - M.BIN_ALPHA):g} % bootstrap interval (pixels resampled "
              f"{M.BIN_BOOTSTRAP} times, seeded by the study's seed) of its median CIEDE2000, "
              f"with the references' own noise removed in quadrature, lies at or below {HOLDS_DE00:g}; it fails where "
-             f"the interval lies above; else it is undecided. The images are the discrete-ordinates references of "
-             f"plane-parallel scenes (noise-free) and the path-traced ones of patchy haze.</p>")
+             f"the interval lies above; else it is undecided. References: "
+             + R.esc(", ".join(sorted({REFERENCE_NAMES[e["reference"]] for e in n.get("evaluation", {}).values()})))
+             + " (the discrete-ordinates ones are noise-free).</p>")
     sections.append(("atlas", "4. Failure atlas", body))
 
     # 5. error vs time
