@@ -315,6 +315,17 @@ def evaluate_image(ref, lum_var, geom, params, white, method: str) -> dict:
 BOX_CLIP_TAU = 30.0
 
 
+def pixel_directions(params: dict, shape: tuple) -> np.ndarray:
+    """(H, W, 3) unit view directions through the pixel centres of the scene's camera
+    (:func:`hazestudy.scenes.camera_of`, Mitsuba's perspective map)."""
+    from .scenes import camera_of
+
+    h, w = shape
+    px, py = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
+    d = camera_of(params).direction(px, py)
+    return d / np.linalg.norm(d, axis=-1, keepdims=True)
+
+
 def box_clipped(spec, geom) -> np.ndarray:
     """(H, W) bool: the render's finite medium box (``|x|, |y| <= extent``) cuts the ray's
     in-haze path after less than :data:`BOX_CLIP_TAU` optical depths (at the layer's
@@ -322,14 +333,8 @@ def box_clipped(spec, geom) -> np.ndarray:
     from analysis import model
     from plugins.haze_medium import extinction_profile
 
-    from .scenes import camera_of
-
     p = spec.params
-    cam = camera_of(p)
-    h, w = geom.sin_phi.shape
-    px, py = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
-    d = cam.direction(px, py)
-    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    d = pixel_directions(p, geom.sin_phi.shape)
     t0, t1, entered = model.haze_interval(geom.eye_z, geom.sin_phi, geom.distance, geom.layer_top)
     with np.errstate(divide="ignore"):
         t_side = np.minimum(p["extent"] / np.abs(d[..., 0]), p["extent"] / np.abs(d[..., 1]))
@@ -374,14 +379,22 @@ def bin_centres(bins: np.ndarray, log: bool) -> np.ndarray:
     return np.where(a <= 0, 0.5 * b, np.where(np.isfinite(b), c, 1.5 * a))
 
 
+def _bin_masks(x, y, mask, bins, log: bool = False) -> list[tuple[float, np.ndarray]]:
+    """(plotting position, pixel mask) of every bin of ``x`` with at least 3 finite ``y``."""
+    out = []
+    for a, b, c in zip(bins[:-1], bins[1:], bin_centres(bins, log)):
+        sel = mask & (x >= a) & (x < b) & np.isfinite(y)
+        if np.count_nonzero(sel) >= 3:
+            out.append((float(c), sel))
+    return out
+
+
 def _binned(x, y, mask, bins, log: bool) -> dict:
     """Median and 16/84 percentiles of ``y`` in bins of ``x`` (bins with < 3 pixels dropped)."""
     out = {"x": [], "median": [], "p16": [], "p84": [], "n": []}
-    for a, b, c in zip(bins[:-1], bins[1:], bin_centres(bins, log)):
-        v = y[mask & (x >= a) & (x < b) & np.isfinite(y)]
-        if v.size < 3:
-            continue
-        for k, val in zip(out, (float(c), *np.percentile(v, [50, 16, 84]).tolist(), int(v.size))):
+    for c, sel in _bin_masks(x, y, mask, bins, log):
+        v = y[sel]
+        for k, val in zip(out, (c, *np.percentile(v, [50, 16, 84]).tolist(), int(v.size))):
             out[k].append(val)
     return out
 
@@ -413,11 +426,7 @@ ATLAS_SWEEP_PARAMS = ("sun_azimuth", "sun_elevation")
 def view_azimuth(spec, geom) -> np.ndarray:
     """(H, W) azimuth of each pixel's view direction from the sun's azimuth, folded to
     [0, 180] deg (0: looking toward the sun, 90: across, 180: away)."""
-    from .scenes import camera_of
-
-    h, w = geom.sin_phi.shape
-    px, py = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
-    d = camera_of(spec.params).direction(px, py)
+    d = pixel_directions(spec.params, geom.sin_phi.shape)
     az = np.degrees(np.arctan2(d[..., 1], d[..., 0])) - float(spec.params["sun_azimuth"])
     return np.abs((az + 180.0) % 360.0 - 180.0)
 
@@ -506,7 +515,6 @@ def target_contrast(ctx: Context, out_fig) -> dict:
     from analysis import figures, model
 
     from . import disort_render
-    from .scenes import camera_of
 
     out = {}
     for job in ctx.study.scene_jobs():
@@ -518,9 +526,7 @@ def target_contrast(ctx: Context, out_fig) -> dict:
         geom = ctx.geometry[job.id]
         p = meta["params"]
         h, w = geom.sin_phi.shape
-        px, py = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
-        d = camera_of(p).direction(px, py)
-        d /= np.linalg.norm(d, axis=-1, keepdims=True)
+        d = pixel_directions(p, (h, w))
         sky = np.ones((h, w), bool)
         zero = np.zeros((h, w, 3))
         bg_ref = disort_render.ray_radiance(p, disort_render.solutions(p), np.array([0.0, 0.0, p["eye_z"]]), d,
@@ -669,7 +675,7 @@ def _pixel_atlas(ctx: Context, pixels: list[dict], out_fig) -> dict:
                         b["noise_median"] = _binned(x, noise, mask, bins, logx)["median"]
                         if metric == "de00":
                             b["verdict"] = [metrics.bin_verdict(y[sel], noise[sel], HOLDS_DE00, rng)
-                                            for sel in _bin_masks(x, y, mask, bins)]
+                                            for _, sel in _bin_masks(x, y, mask, bins)]
                         table[f"{case} | {method}"] = b
                         if method == "paper" or case == CASES[0]:
                             series[f"{case} | {method}"] = (b["x"], b["median"], b["p16"], b["p84"])
@@ -689,16 +695,6 @@ def _pixel_atlas(ctx: Context, pixels: list[dict], out_fig) -> dict:
                                            f"or 5 % relative error)", "analysis.figures.binned_error")
             result[name] = table
     return result
-
-
-def _bin_masks(x, y, mask, bins):
-    """The pixel masks of the bins :func:`_binned` keeps, in its order."""
-    out = []
-    for a, b in zip(bins[:-1], bins[1:]):
-        sel = mask & (x >= a) & (x < b) & np.isfinite(y)
-        if np.count_nonzero(sel) >= 3:
-            out.append(sel)
-    return out
 
 
 def _sweep_atlas(ctx: Context, out_fig) -> dict:
@@ -1129,22 +1125,6 @@ STABILITY_MAX_Z = 4.0
 REF_REL_TOL = 1e-4
 
 
-def _at_prior_bound(m: dict) -> list[str]:
-    """Names of MAP values within CAL_PRIOR_BOUND_FRACTION (in log) of their prior bounds."""
-    from . import constants as C
-
-    out = []
-    for name, prior in (("mfp", C.CAL_MFP_PRIOR_M), ("delta", C.CAL_DELTA_PRIOR_PER_M), ("n0", C.CAL_N0_PRIOR)):
-        v = np.asarray(m.get(name, []), float)
-        if v.size == 0 or not np.all(v > 0):
-            continue
-        lo, hi = np.log(prior)
-        f = (np.log(v) - lo) / (hi - lo)
-        if np.any((f < C.CAL_PRIOR_BOUND_FRACTION) | (f > 1 - C.CAL_PRIOR_BOUND_FRACTION)):
-            out.append(name)
-    return out
-
-
 #: Chain length of the fits in the stability audit (they test finiteness, not precision).
 STABILITY_FIT_STEPS = 300
 
@@ -1161,7 +1141,8 @@ def fit_stability(ctx: Context) -> list[dict]:
             fit = cal.fit([ds], method=ctx.study.calibration.get("method", "paper"), seed=ctx.study.seed,
                           max_pixels=ctx.study.calibration.get("max_pixels"), max_steps=STABILITY_FIT_STEPS)
             finite = all(np.isfinite(np.asarray(v, float)).all() for v in fit["map"].values())
-            bound = _at_prior_bound(fit["map"])
+            # the calibration's own flag, on the physical parameters (not the discrepancy scales)
+            bound = [k for k, v in fit["params"].items() if v.get("at_prior_bound") and not k.startswith(("s[", "t["))]
             result = "MAP " + ", ".join(f"{k}={np.round(np.asarray(v, float), 4).tolist()}" for k, v in fit["map"].items())
             if bound:  # a fit that ends on a prior bound has not found an answer: not a pass
                 finite = False
