@@ -1139,7 +1139,7 @@ def _geometry_for(meta: dict, out):
 
 def main(args) -> int:
     from hazestudy import paths
-    from hazestudy.cli import UsageError
+    from hazestudy.errors import UsageError
     from .exr import read_meta
     from .model import METHODS
 

@@ -182,7 +182,7 @@ def add_arguments(parser) -> None:
 
 
 def main(args) -> int:
-    from hazestudy.cli import UsageError
+    from hazestudy.errors import UsageError
 
     names = list(BENCHMARKS) if "all" in args.names else args.names
     unknown = [n for n in names if n not in BENCHMARKS]

@@ -10,6 +10,8 @@ import argparse
 import importlib
 import sys
 
+from .errors import UsageError
+
 #: name -> (module, one-line help)
 COMMANDS = {
     "doctor": ("hazestudy.doctor", "check that rendering can work here"),
@@ -19,10 +21,6 @@ COMMANDS = {
     "run": ("hazestudy.pipeline", "the main job: renders, model, calibration, report"),
     "bench": ("hazestudy.bench", "benchmarks that print their figures"),
 }
-
-
-class UsageError(Exception):
-    """Bad input from the user: printed without a traceback, exit status 2."""
 
 
 def build_parser() -> argparse.ArgumentParser:

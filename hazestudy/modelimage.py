@@ -23,7 +23,7 @@ from analysis import exr
 from analysis import model as M
 
 from . import paths
-from .cli import UsageError
+from .errors import UsageError
 from .render import parse_sets
 from .scenes import KINDS, SceneError, resolve
 

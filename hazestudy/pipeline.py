@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 
 from . import paths
-from .cli import UsageError
+from .errors import UsageError
 from .progress import Progress
 from .study import Study, StudyError, load_study
 

@@ -25,7 +25,7 @@ from analysis import exr
 
 from . import constants as C
 from . import paths
-from .cli import UsageError
+from .errors import UsageError
 from . import disort_render
 from .renderfiles import cached_digest, output_path
 from .scenes import KINDS, SceneError, SceneSpec, describe, resolve
