@@ -21,7 +21,7 @@ import numpy as np
 from analysis.model import Geometry
 
 #: Bump when the traced quantities change, so cached files are not reused.
-GEOMETRY_VERSION = 1
+GEOMETRY_VERSION = 2
 #: Sub-pixel offsets (in pixels) of the rays that flag mixed pixels; the centre ray
 #: (0.5, 0.5) gives the geometry itself.
 SUBPIXEL_OFFSETS = ((0.2, 0.2), (0.8, 0.2), (0.2, 0.8), (0.8, 0.8))
@@ -98,11 +98,13 @@ def mixed_pixels(rays: dict) -> np.ndarray:
 
 
 def trace_geometry(scene, *, width: int, height: int, layer_top: float, sky_radiance,
-                   offsets=SUBPIXEL_OFFSETS) -> Geometry:
+                   offsets=SUBPIXEL_OFFSETS, sun_dir=None) -> Geometry:
     """:class:`~analysis.model.Geometry` of a loaded ``mi.Scene`` (first sensor).
 
     ``layer_top`` [m] and ``sky_radiance`` (3,) come from the scene's parameters (the
     model cannot read them from the ray casts). The eye height is the sensor origin's z.
+    The optional fields for the corrected methods come from the same trace: ``view_dir``
+    (unit ``d``), ``normal`` (unit shading normal, 0 for sky) and ``sun_dir`` (3,) as given.
     """
     rays = trace(scene, width, height, ((0.5, 0.5),) + tuple(offsets))
     d, p, sky = rays["d"][0], rays["p"][0], rays["sky"][0]
@@ -118,10 +120,26 @@ def trace_geometry(scene, *, width: int, height: int, layer_top: float, sky_radi
         sky=sky,
         sky_radiance=np.broadcast_to(np.asarray(sky_radiance, dtype=np.float64), (3,)).copy(),
         mixed=mixed_pixels(rays) if len(offsets) else np.zeros(sky.shape, bool),
+        view_dir=d,
+        normal=np.where(sky[..., None], 0.0, _unit(rays["n"][0])),
+        sun_dir=None if sun_dir is None else _unit(np.asarray(sun_dir, dtype=np.float64)),
     )
 
 
+def _unit(v: np.ndarray) -> np.ndarray:
+    norm = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v / np.where(norm > 0, norm, 1.0)
+
+
+def sun_direction(params: dict) -> np.ndarray:
+    """(3,) unit vector toward the sun from a scene's ``sun_elevation``/``sun_azimuth`` [deg]."""
+    e, a = np.radians(float(params["sun_elevation"])), np.radians(float(params.get("sun_azimuth", 0.0)))
+    return np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
+
+
 _FIELDS = ("layer_top", "eye_z", "sin_phi", "distance", "surface_z", "albedo", "sky", "sky_radiance", "mixed")
+#: Optional fields: saved when present, None when absent from a file.
+_OPTIONAL = ("view_dir", "normal", "sun_dir")
 
 
 def save_geometry(path, geometry: Geometry, digest: str = "") -> Path:
@@ -131,7 +149,8 @@ def save_geometry(path, geometry: Geometry, digest: str = "") -> Path:
     tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
     try:
         np.savez(tmp, digest=np.array(digest), version=np.array(GEOMETRY_VERSION),
-                 **{k: np.asarray(getattr(geometry, k)) for k in _FIELDS})
+                 **{k: np.asarray(getattr(geometry, k)) for k in _FIELDS},
+                 **{k: np.asarray(getattr(geometry, k)) for k in _OPTIONAL if getattr(geometry, k) is not None})
         os.replace(tmp, path)
     finally:
         if tmp.exists():
@@ -142,6 +161,7 @@ def save_geometry(path, geometry: Geometry, digest: str = "") -> Path:
 def load_geometry(path) -> Geometry:
     with np.load(path) as f:
         values = {k: f[k] for k in _FIELDS}
+        values.update({k: f[k] for k in _OPTIONAL if k in f.files})
     for k in ("layer_top", "eye_z"):
         values[k] = float(values[k])
     return Geometry(**values)
@@ -165,7 +185,8 @@ def compute_geometry(spec, cache_dir=None, offsets=SUBPIXEL_OFFSETS) -> Geometry
     width, height = spec.film_size
     p = spec.params
     geometry = trace_geometry(spec.load(), width=width, height=height, layer_top=p["h"],
-                              sky_radiance=p["sky_radiance"], offsets=offsets)
+                              sky_radiance=p["sky_radiance"], offsets=offsets,
+                              sun_dir=sun_direction(p) if "sun_elevation" in p else None)
     if path is not None:
         save_geometry(path, geometry, digest=path.stem)
     return geometry

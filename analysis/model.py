@@ -51,6 +51,11 @@ class Geometry:
     #: (H, W) bool or None: the pixel footprint straddles an edge (sub-pixel rays
     #: disagree); calibration should leave these pixels out.
     mixed: np.ndarray | None = field(default=None, compare=False)
+    #: Optional, for the corrected methods (:mod:`analysis.corrected`): (H, W, 3) unit view
+    #: direction (z up), (H, W, 3) unit surface normal (0 for sky), (3,) unit vector to the sun.
+    view_dir: np.ndarray | None = field(default=None, compare=False)
+    normal: np.ndarray | None = field(default=None, compare=False)
+    sun_dir: np.ndarray | None = field(default=None, compare=False)
 
 
 @dataclass(frozen=True)
@@ -295,10 +300,11 @@ class Simulator(Paper):
 
     name = "simulator"
     wf_clamp = C.SIMULATOR_WF_CLAMP
+    t_factor, koschmieder = C.SIMULATOR_T_FACTOR, C.KOSCHMIEDER
 
     def transmission(self, seg, p):
         with np.errstate(over="ignore"):  # t -> inf is T = 0
-            t = C.SIMULATOR_T_FACTOR * seg.length / (C.KOSCHMIEDER * p.mfp)
+            t = self.t_factor * seg.length / (self.koschmieder * p.mfp)
             return np.exp(-t - t**4)
 
     def a(self, p):
@@ -306,14 +312,22 @@ class Simulator(Paper):
 
 
 #: Method name -> implementation; iterate for the names (``"exact" in METHODS``).
+#: The paper's family (HazeParams; calibration and the report iterate it).
 METHODS: dict[str, Method] = {m.name: m for m in (Exact(), Paper(), Simulator())}
+# the corrected methods need the classes above only by name (no import cycle)
+from analysis.corrected import CORRECTED_METHODS  # noqa: E402
+
+#: Every method :func:`radiance` accepts: the paper's and the corrected ones.
+ALL_METHODS: dict = {**METHODS, **CORRECTED_METHODS}
 
 
 def _method(name: str) -> Method:
     try:
         return METHODS[name]
     except KeyError:
-        raise ValueError(f"unknown method {name!r}; choose from {sorted(METHODS)}") from None
+        if name in CORRECTED_METHODS:
+            raise ValueError(f"method {name!r} has only radiance(), with ScenePhysics params") from None
+        raise ValueError(f"unknown method {name!r}; choose from {sorted(ALL_METHODS)}") from None
 
 
 # --- Images ----------------------------------------------------------------------------
@@ -382,13 +396,19 @@ def _columns(seg: Segment) -> Segment:
     return Segment(seg.entered, *(x[:, None] for x in (seg.length, seg.dz0, seg.dz_end, seg.sin_phi)))
 
 
-def radiance(geometry: Geometry, params: HazeParams, method: str = "exact") -> np.ndarray:
+def radiance(geometry: Geometry, params, method: str = "exact") -> np.ndarray:
     """Linear radiance image S + (3,): ``T * direct + (1 - T) * N_stray`` (section 4).
 
     ``exact``: ``T * direct + I`` with ``I`` from (7) (:func:`inscattered`); ``paper``:
     (8); ``simulator``: see :class:`Simulator`. Pixels that never enter the haze are
-    ``direct`` and cost no haze terms.
+    ``direct`` and cost no haze terms. The corrected methods of :data:`CORRECTED_METHODS`
+    (``table``) take an :class:`analysis.physics.ScenePhysics` as ``params`` instead.
     """
+    if method in CORRECTED_METHODS:
+        m = CORRECTED_METHODS[method]
+        if not isinstance(params, m.params_type):
+            raise ValueError(f"method {method!r} takes {m.params_type.__name__} params, not {type(params).__name__}")
+        return m.radiance(geometry, params)
     return method_radiance(_method(method), geometry, params)
 
 
