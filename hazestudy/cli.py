@@ -20,6 +20,7 @@ COMMANDS = {
     "calibrate": ("analysis.calibrate", "fit lambda, delta, a to the references with emcee"),
     "run": ("hazestudy.pipeline", "the main job: renders, model, calibration, report"),
     "bench": ("hazestudy.bench", "benchmarks that print their figures"),
+    "shader": ("hazestudy.shader", "export a model method as a GLSL 330 shader with its tables"),
 }
 
 

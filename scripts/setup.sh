@@ -15,6 +15,10 @@ need_pkgs=()
 have_llvm16 || need_pkgs+=(libllvm19)
 # Headless Chromium: the report test opens the page and checks every figure loads.
 command -v chromium >/dev/null 2>&1 || need_pkgs+=(chromium)
+# Headless OpenGL on the CPU (EGL + Mesa llvmpipe): tests/test_shader.py runs the exported shaders.
+for pkg in libegl1 libegl-mesa0 libgl1-mesa-dri; do
+  dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q 'install ok installed' || need_pkgs+=("$pkg")
+done
 if [ ${#need_pkgs[@]} -gt 0 ]; then
   if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
     echo "setup: installing system packages: ${need_pkgs[*]}"

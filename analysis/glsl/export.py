@@ -1,0 +1,99 @@
+"""Assemble and write one method's GLSL ``#version 330 core`` shader, its tables and a README."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .methods import EXPORTERS
+
+GLSL_VERSION = "#version 330 core"
+#: The per-pixel entry point every exported shader defines.
+SIGNATURE = "vec3 haze_pixel(float eye_z, vec3 view_dir, float dist, vec3 albedo, vec3 normal, vec3 sun_dir)"
+_HERE = Path(__file__).parent
+
+
+def glsl_source(name: str) -> str:
+    """Text of one of this package's ``.glsl`` files."""
+    return (_HERE / name).read_text()
+
+
+@dataclass(frozen=True)
+class ShaderExport:
+    """One method's shader: ``library`` defines :data:`SIGNATURE` (no ``main``);
+    ``textures`` maps sampler uniform names to float32 (depth, height, width, 3) tables."""
+
+    method: str
+    library: str
+    textures: dict = field(default_factory=dict)
+    notes: tuple = ()
+
+    def fragment(self) -> str:
+        """A complete fragment shader: the library plus :file:`harness.glsl` (geometry textures in)."""
+        return self.library + "\n" + glsl_source("harness.glsl")
+
+    def write(self, out_dir) -> list:
+        """Write ``haze_<method>.glsl``, one ``<sampler>.npy`` per table and ``README.md``."""
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        files = [out / f"haze_{self.method}.glsl"]
+        files[0].write_text(self.library)
+        for name, arr in self.textures.items():
+            np.save(out / f"{name}.npy", np.ascontiguousarray(arr, dtype=np.float32))
+            files.append(out / f"{name}.npy")
+        (out / "harness.glsl").write_text(glsl_source("harness.glsl"))
+        (out / "README.md").write_text(readme(self))
+        return files + [out / "harness.glsl", out / "README.md"]
+
+
+def export_shader(method: str, physics, params=None) -> ShaderExport:
+    """The shader of ``method`` (any of ``analysis.model.ALL_METHODS``) for one scene.
+
+    ``physics``: :class:`analysis.physics.ScenePhysics` (layer, sky; the tables of the
+    corrected methods); ``params``: :class:`analysis.model.HazeParams` for the paper's
+    methods (calibrated or physical), ignored by the corrected ones. ``ValueError`` for
+    an unknown method or missing parameters."""
+    if method not in EXPORTERS:
+        raise ValueError(f"no shader for method {method!r}; choose from {sorted(EXPORTERS)}")
+    part = EXPORTERS[method](method, physics, params)
+    lines = [GLSL_VERSION, f"// Haze model {method!r}, exported by analysis.glsl (hazestudy).",
+             f"// Entry point: {SIGNATURE}", "// Parameters (values as exported; units in brackets):"]
+    lines += [c.declaration() for c in part["constants"]] + [u.declaration() for u in part["uniforms"]]
+    lines += [f"// {n}" for n in part["notes"]]
+    body = "\n".join(glsl_source(s) for s in part["sources"])
+    return ShaderExport(method, "\n".join(lines) + "\n\n" + body, part["textures"], tuple(part["notes"]))
+
+
+def readme(export: ShaderExport) -> str:
+    """How to call the exported shader (README.md beside it)."""
+    tex = "".join(f"* `{n}.npy`: float32 array of shape {tuple(a.shape)} = (depth, height, width, RGB); upload as "
+                  f"an RGB32F 3-D texture (`texture3d((w, h, d), 3, arr.tobytes(), dtype='f4')` in moderngl), "
+                  f"NEAREST filtering, and bind it to the sampler uniform `{n}` (the shader interpolates itself "
+                  f"with `texelFetch`).\n" for n, a in export.textures.items()) or "* none: this method has no tables.\n"
+    return f"""# Haze shader `{export.method}`
+
+`haze_{export.method}.glsl` is GLSL `{GLSL_VERSION}` without `main`. Concatenate it in
+front of your fragment shader and call
+
+```glsl
+{SIGNATURE};
+```
+
+per pixel: `eye_z` the eye's height above the ground [m], `view_dir` the unit view
+direction (z up), `dist` the distance to the first surface along it [m] (`+inf` or
+>= 1e30 for sky), `albedo` that surface's Lambertian albedo, `normal` its unit normal
+(either side), `sun_dir` the unit vector toward the sun. It returns the pixel's linear
+colour in the scene's radiance units (before any tone mapping). Parameters are uniforms
+with their exported values as initialisers (units in the comments), so the shader runs
+as is; set them again to change them.
+
+Tables:
+{tex}
+`harness.glsl` is a complete example `main` (what the tests and `hazestudy bench shader`
+run): it reads the per-pixel geometry from RGBA32F textures and writes `haze_pixel` into
+a float framebuffer.
+
+{chr(10).join(export.notes)}
+"""

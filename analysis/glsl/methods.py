@@ -1,0 +1,71 @@
+"""What each method of ``analysis.model.ALL_METHODS`` exports: GLSL sources, parameters
+(uniforms, constants) and float tables. One exporter per method family."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from analysis.model import METHODS
+from analysis.physics import PROFILES, ScenePhysics
+
+from .uniforms import Constant, Uniform
+
+#: ``HAZE_METHOD`` of paper.glsl per method of the paper's family.
+PAPER_FAMILY = {"exact": 0, "paper": 1, "simulator": 2}
+
+
+def paper_family(method: str, physics: ScenePhysics, params) -> dict:
+    """Eqs. (2), (6), (7)/(8) with :class:`~analysis.model.HazeParams` ``params``; the
+    scene gives the layer top and the sky."""
+    if params is None:
+        raise ValueError(f"method {method!r} needs HazeParams (calibrated or physical), got None")
+    consts = [Constant("HAZE_METHOD", PAPER_FAMILY[method], f"{method}: 0 exact (7), 1 paper (8), 2 simulator",
+                       define=True)]
+    if method == "simulator":
+        sim = METHODS["simulator"]
+        consts += [Constant("HAZE_SIM_T_FACTOR", sim.t_factor, "t = factor d / V [1]"),
+                   Constant("HAZE_KOSCHMIEDER", sim.koschmieder, "V = constant * lambda [1]")]
+    uniforms = [
+        Uniform("float", "haze_layer_top", physics.layer_top, "h, height of the layer top [m]"),
+        Uniform("vec3", "haze_mfp", params.mfp, "lambda, mean free path per channel, eq. (2) [m]"),
+        Uniform("float", "haze_delta", params.delta, "delta, decay of the light profile (6) [1/m]"),
+        Uniform("vec3", "haze_n0", params.n0, "N0, mean radiance at the layer top [radiance]"),
+        Uniform("vec3", "haze_sky_radiance", physics.sky_radiance, "radiance of the sky dome [radiance]"),
+    ]
+    note = f"Weber-Fechner a = {float(params.a):g} enters only the display (eq. 9), not this linear colour."
+    return {"sources": ["common.glsl", "paper.glsl"], "constants": consts, "uniforms": uniforms,
+            "textures": {}, "notes": [note]}
+
+
+def table_family(method: str, physics: ScenePhysics, params) -> dict:
+    """The ``table`` method: profile constants and the scene's two tables."""
+    from analysis.corrected import CORRECTED_METHODS, FLAT_MU
+
+    table = CORRECTED_METHODS[method].table(physics)
+    s = physics.soft_scale
+    consts = [Constant("HAZE_PROFILE", PROFILES.index(physics.profile), f"{physics.profile}: 0 uniform, "
+                       "1 exponential, 2 soft_top", define=True),
+              Constant("HAZE_FLAT_MU", FLAT_MU, "below this |w_z| a segment's tau is local extinction x length [1]")]
+    uniforms = [
+        Uniform("float", "haze_layer_top", physics.layer_top, "h, nominal layer top [m]"),
+        Uniform("float", "haze_box_top", physics.box_top, "top of the medium (h, or soft_top's z_max) [m]"),
+        Uniform("float", "haze_scale_height", physics.scale_height, "H of the exponential profile [m]"),
+        Uniform("float", "haze_soft_scale", s, "s, logistic scale of the soft_top edge [m]"),
+        Uniform("float", "haze_soft_norm", 1.0 + math.exp(-physics.layer_top / s), "soft_top normalisation [1]"),
+        Uniform("vec3", "haze_mfp", physics.mfp, "mean free path 1/sigma_t at the ground per channel [m]"),
+        Uniform("vec3", "haze_tau_total", physics.tau_total(), "vertical optical depth of the layer [1]"),
+    ]
+    notes = [f"Tables solved for albedo {physics.albedo.tolist()}, g {physics.g:g}, sun elevation "
+             f"{physics.sun_elevation_deg:g} deg (only the sun's azimuth may change), sun irradiance "
+             f"{physics.sun_irradiance:g}, sky {physics.sky_radiance.tolist()}, ground albedo "
+             f"{physics.ground_albedo.tolist()}; resolution {table.resolution}."]
+    textures = {"haze_radiance_table": table.radiance.astype(np.float32),
+                "haze_irradiance_table": table.irradiance.astype(np.float32)}
+    return {"sources": ["common.glsl", "table.glsl"], "constants": consts, "uniforms": uniforms,
+            "textures": textures, "notes": notes}
+
+
+#: method name -> exporter(method, physics, params) -> dict.
+EXPORTERS = {**{m: paper_family for m in PAPER_FAMILY}, "table": table_family}
