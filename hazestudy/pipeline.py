@@ -21,7 +21,7 @@ import subprocess
 import time
 from pathlib import Path
 
-from . import paths
+from . import paths, stages
 from .errors import UsageError
 from .progress import Progress
 from .study import Study, StudyError, load_study
@@ -89,12 +89,9 @@ def _relative(source: str) -> str:
 
 def run_study(study: Study, out=None, validation: bool = True, progress: Progress | None = None) -> Path:
     """Run every stage of ``study``; return the path of the report page."""
-    from . import stages
-
     progress = progress or Progress()
     out = paths.results_dir(out)
     out.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
     ctx = stages.Context(study=study, out=out, progress=progress)
     ctx.numbers["environment"] = environment()
     ctx.numbers["study"] = {
@@ -102,30 +99,18 @@ def run_study(study: Study, out=None, validation: bool = True, progress: Progres
         "seed": study.seed,
         "render": vars(study.settings), "n_renders": len(study.jobs),
     }
-    progress.stage(f"1/6 references ({len(study.jobs)} renders, study {study.name!r})")
-    stages.references(ctx)
-    progress.stage("2/6 validation against adding-doubling")
-    if validation:
-        stages.validation(ctx)
-    else:
-        progress.info("skipped (--skip-validation)")
-    progress.stage("3/6 geometry")
-    stages.geometry(ctx)
-    progress.stage("4/6 calibration")
-    stages.calibration(ctx)
-    progress.stage("5/6 evaluation")
-    progress.info("path tracer against discrete ordinates")
-    stages.agreement(ctx)
-    stages.evaluation(ctx)
-    stages.error_maps(ctx)
-    stages.error_vs_time(ctx)
-    stages.light_profiles(ctx)
-    ctx.numbers["recommended"] = stages.recommended(ctx)
-    stages.slips(ctx)
-    progress.info("stability audit")
-    stages.stability(ctx)
-    progress.stage("6/6 report")
-    ctx.numbers["wall_time_s"] = time.perf_counter() - t0
-    page = stages.report(ctx)
-    progress.info(f"done in {time.perf_counter() - t0:.0f} s")
+    skip = set() if validation else {"validation"}
+    page = None
+    for i, (name, title, steps) in enumerate(stages.STAGES, 1):
+        progress.stage(f"{i}/{len(stages.STAGES)} {title}"
+                       + (f" ({len(study.jobs)} renders, study {study.name!r})" if name == "references" else ""))
+        if name in skip:
+            progress.info("skipped (--skip-validation)")
+            continue
+        for step in steps:
+            if isinstance(step, tuple):
+                progress.info(step[0])
+                step = step[1]
+            page = step(ctx)  # the last stage, the report, returns its page
+    progress.info(f"done in {time.perf_counter() - ctx.started:.0f} s")
     return page

@@ -20,7 +20,7 @@ from hazestudy import render as R
 from hazestudy import scenes
 from hazestudy.cli import main as cli_main
 from hazestudy.render import load_passes
-from hazestudy.stages import box_clipped, exact_pixels
+from hazestudy.stages.pixels import box_clipped, exact_pixels
 
 
 def _solve(spec, tmp_path):

@@ -13,7 +13,8 @@ from analysis.geometry import compute_geometry
 from analysis.profile import fit_profile
 from hazestudy import render as R
 from hazestudy import scenes
-from hazestudy.stages import box_clipped, slip_verdicts
+from hazestudy.stages.pixels import box_clipped
+from hazestudy.stages.slips import slip_verdicts
 
 
 def test_reference_and_model_agree_on_which_rays_enter_the_haze(tmp_path):

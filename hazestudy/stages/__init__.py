@@ -1,0 +1,28 @@
+"""The study's stages, in the order :func:`hazestudy.pipeline.run_study` runs them.
+
+Each stage is a function of the run's :class:`~hazestudy.stages.context.Context`: it reads
+what earlier stages put there (renders, geometry, numbers) and adds its own. Each module
+holds one step of the study's flow; :data:`STAGES` is the only place that orders them.
+"""
+
+from __future__ import annotations
+
+from . import (agreement, calibration, error_maps, error_time, evaluation, profiles, recommended,
+               references, report, slips, stability)
+from .context import Context
+
+#: (name, progress title, steps). A step is a stage function, or ``(info line, function)``
+#: to announce it first. The pipeline may skip a stage by name (``--skip-validation``).
+STAGES = (
+    ("references", "references", (references.references,)),
+    ("validation", "validation against adding-doubling", (references.validation,)),
+    ("geometry", "geometry", (references.geometry,)),
+    ("calibration", "calibration", (calibration.calibration,)),
+    ("evaluation", "evaluation", (("path tracer against discrete ordinates", agreement.agreement),
+                                  evaluation.evaluation, error_maps.error_maps, error_time.error_vs_time,
+                                  profiles.light_profiles, recommended.recommended, slips.slips,
+                                  ("stability audit", stability.stability))),
+    ("report", "report", (report.report,)),
+)
+
+__all__ = ["STAGES", "Context"]

@@ -1,0 +1,141 @@
+"""Stage 5a: model images against the references, one perceptual frame per scene, and the
+per-scene summaries and side-by-side figures."""
+
+from __future__ import annotations
+
+import time
+import warnings
+
+import numpy as np
+
+from analysis import figures, metrics, model, perception
+
+from .. import paths
+from ..render import load_passes
+from .atlas import pixel_atlas, sweep_atlas, verdict_map
+from .context import Context
+from .contrast import target_contrast
+from .parameters import PARAMETER_SETS, REFERENCE_NAMES, parameter_sets, params_to_dict, physics_params, shown_set
+from .pixels import pixel_cases, valid_pixels, view_azimuth
+
+
+def reference_noise(ref, var, white, passes=None) -> dict:
+    """The reference's own uncertainty in the units of the error maps (per pixel): the
+    relative standard error of the channel mean (channels correlated: see
+    :func:`analysis.metrics.channel_mean_variance`), its variance, and the CIEDE2000 of a
+    one-standard-error change of the pixel (the noise floor below which no model
+    difference can be seen in these references; 0 for a noise-free reference)."""
+    lum_var = metrics.channel_mean_variance(var, passes)
+    rel = metrics.relative_std(np.nanmean(ref, -1), lum_var)
+    de = perception.delta_e_2000(perception.reference_lab(ref + np.sqrt(np.maximum(var, 0)), white),
+                                 perception.reference_lab(ref, white))
+    return {"abs_rel": rel, "de00": de, "lum_var": lum_var}
+
+
+def evaluate_image(ref, lum_var, geom, params, white, method: str) -> dict:
+    """Model image and its error maps against one reference, in one perceptual frame.
+
+    ``white`` (3,) is the scene's white, a white Lambertian surface under its sun and sky
+    above the layer (:func:`analysis.model.physical_params`), fixed by the scene and never
+    by a fit parameter. CIEDE2000 compares the model's Weber-Fechner display (eqs. 9/10,
+    ``rgb_light * (1 + a ln(N_stray/N0))`` with ``rgb_light`` = N0), decoded as lightness
+    ``L* = 100 v`` with ``v = display / white``, against the reference's CIELAB relative
+    to ``white``; ``de00_linear`` compares the linear radiance of both in the same frame.
+    ``lum_var`` is the variance of the reference's channel mean (the z-scores)."""
+    t0 = time.perf_counter()
+    img = model.radiance(geom, params, method)
+    disp = model.display(geom, params, method)
+    eval_s = time.perf_counter() - t0
+    rel = metrics.relative_error(img, ref)
+    labels = metrics.attribute(np.nanmean(img, -1), np.nanmean(ref, -1), lum_var)
+    de00 = perception.delta_e_map(ref, disp / white, white)
+    de00_lin = perception.delta_e_2000(perception.reference_lab(img, white), perception.reference_lab(ref, white))
+    return {"image": img, "display": disp, "rel": rel, "labels": labels, "de00": de00, "de00_linear": de00_lin,
+            "eval_s": eval_s}
+
+
+def summaries(ev: dict, mask) -> dict:
+    with warnings.catch_warnings():  # pixels whose reference is 0 have no relative error: NaN, not a warning
+        warnings.simplefilter("ignore", RuntimeWarning)
+        rel = np.nanmean(ev["rel"], -1)
+    return {
+        "rel": metrics.robust_summary(rel, mask),
+        "de00": metrics.robust_summary(ev["de00"], mask),
+        "de00_linear": metrics.robust_summary(ev["de00_linear"], mask),
+        "attribution": metrics.fractions(ev["labels"], mask),
+        "eval_time_s": ev["eval_s"],
+    }
+
+
+#: Sweeps whose renders join the pixel atlas (they vary geometry, not the haze).
+ATLAS_SWEEP_PARAMS = ("sun_azimuth", "sun_elevation")
+
+
+def evaluation(ctx: Context) -> None:
+    out_fig = paths.report_dir(ctx.out)
+    ev_numbers, atlas_pixels = {}, []
+    for job in [j for j in ctx.study.jobs if j.id in ctx.geometry and j.group in ("scene", "sweep")]:
+        (layers, meta) = ctx.read(job.id)
+        ref, var = layers[""], layers["var"]
+        geom = ctx.geometry[job.id]
+        phys = model.physical_params(meta.get("params"))
+        base_key = job.label if job.group == "scene" else (ctx.study.sweeps[job.sweep]["base"] if job.sweep else None)
+        sets = parameter_sets(ctx, base_key, phys)
+        sets["physics"] = physics_params(meta)
+        shown = shown_set(sets)
+        # One perceptual frame per scene: a white Lambertian surface under the scene's sun
+        # and sky above the layer (model.physical_params' N0), for reference and model and
+        # every parameter set alike; no fit parameter moves it.
+        white = phys.n0
+        entry = {"kind": job.kind, "group": job.group, "label": job.label, "calibration_key": base_key,
+                 "reference": job.engine, "white": white.tolist(),
+                 **{w: params_to_dict(sets[w]) if w in sets else None for w in PARAMETER_SETS}, "shown": shown,
+                 "methods": {}}
+        seg = model.haze_segment(geom.eye_z, geom.sin_phi, geom.distance, geom.layer_top)
+        d_haze = np.zeros(geom.sin_phi.shape)
+        d_haze[seg.entered] = seg.length
+        d_over_mfp = d_haze / float(np.mean(phys.mfp))
+        valid = valid_pixels(ref, geom)
+        haze_mask = seg.entered & valid
+        entry["haze_pixel_fraction"] = float(np.mean(seg.entered))
+        entry["excluded_pixels"] = int(np.count_nonzero(~valid))
+        noise = reference_noise(ref, var, white, load_passes(layers))
+        entry["reference_noise"] = {"rel_std": metrics.robust_summary(noise["abs_rel"], haze_mask),
+                                    "de00_one_se": metrics.robust_summary(noise["de00"], haze_mask)}
+        images = {}
+        for method in model.METHODS:
+            entry["methods"][method] = {}
+            for which, p in sets.items():
+                ev = evaluate_image(ref, noise["lum_var"], geom, p, white, method)
+                entry["methods"][method][which] = {"all": summaries(ev, valid), "haze": summaries(ev, haze_mask)}
+                if which == shown:
+                    images[method] = ev
+        ev_numbers[job.id] = entry
+        if job.group == "scene":
+            undecided = np.asarray(images["paper"]["labels"] == "reference too noisy")
+            path = figures.side_by_side(
+                out_fig / f"scene_{job.label}.png",
+                f"{job.label}: {REFERENCE_NAMES[job.engine]} reference vs model ({shown} parameters)",
+                ref, {m: images[m]["image"] for m in images}, {m: images[m]["rel"] for m in images},
+                {m: images[m]["de00"] for m in images}, undecided, excluded=~valid)
+            ctx.figures[f"scene_{job.label}"] = (
+                path, f"Scene {job.label} against its {REFERENCE_NAMES[job.engine]} reference. Row 1: images with one "
+                      f"common exposure (Reinhard tone map x/(1+x) of radiance / its 90th percentile, sRGB); row 2: "
+                      f"signed relative error of the linear radiance (blue: model too dark); row 3: CIEDE2000 of the "
+                      f"Weber-Fechner display against the reference, both relative to the scene white (1 = just "
+                      f"noticeable). Grey crosses: pixels left out (edges, finite box).",
+                "analysis.figures.side_by_side")
+        if job.group == "scene" or (job.sweep and ctx.study.sweeps[job.sweep]["param"] in ATLAS_SWEEP_PARAMS):
+            cases = pixel_cases(geom)
+            phi = np.degrees(np.arcsin(np.clip(geom.sin_phi, -1, 1)))
+            az = view_azimuth(ctx.specs[job.id], geom)
+            sun_el = np.full(phi.shape, float(meta["params"]["sun_elevation"]))
+            for m, ev in images.items():
+                atlas_pixels.append({"method": m, "case": cases, "d_over_mfp": d_over_mfp, "phi_deg": phi,
+                                     "azimuth_deg": az, "sun_elevation_deg": sun_el,
+                                     "de00": ev["de00"], "abs_rel": np.abs(np.nanmean(ev["rel"], -1)),
+                                     "mask": haze_mask, "noise": noise, "group": job.group})
+    ctx.numbers["evaluation"] = ev_numbers
+    ctx.numbers["atlas"] = {"pixels": pixel_atlas(ctx, atlas_pixels, out_fig), "sweeps": sweep_atlas(ctx, out_fig),
+                            "map": verdict_map(ctx, atlas_pixels, out_fig)}
+    ctx.numbers["contrast"] = target_contrast(ctx, out_fig)

@@ -1,0 +1,54 @@
+"""The parameter set the study recommends to a shader, with its validity per case."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from analysis import metrics
+from analysis.jsonio import write_json
+
+from .. import paths
+from .atlas import ATLAS_AXES, HOLDS_DE00
+from .context import Context
+
+
+def recommended(ctx: Context) -> None:
+    """Stage: :func:`recommended_set` into the run's numbers."""
+    ctx.numbers["recommended"] = recommended_set(ctx)
+
+
+def recommended_set(ctx: Context) -> dict:
+    """The parameter set to ship (the joint fit on the converged references) with N0 as a
+    ratio to the scene white (so it transfers to other lighting), its validity range per
+    atlas axis (bins where the paper's method holds, all cases pooled), and the laws that
+    set it for another haze. Written to ``results/recommended.json``."""
+    joint = (ctx.numbers.get("calibration") or {}).get("joint") or {}
+    if not joint.get("map"):
+        return {}
+    ev = next((e for e in ctx.numbers.get("evaluation", {}).values() if e["group"] == "scene"), None)
+    white = np.asarray(ev["white"], float) if ev else np.full(3, np.nan)
+    m = joint["map"]
+    validity = {}
+    for quantity, label, bins, _ in ATLAS_AXES:
+        by_case = {}
+        for key, b in ctx.numbers["atlas"]["pixels"].get(f"atlas_de00_vs_{quantity}", {}).items():
+            case, method = key.split(" | ")
+            if method == "paper":
+                by_case[case] = [x for x, v in zip(b["x"], b.get("verdict", [])) if v["verdict"] == metrics.HOLDS]
+        validity[quantity] = {"axis": label, "holds_at_bin_centres_by_case": by_case}
+    prof = ctx.numbers.get("light_profile") or {}
+    law = [{"probe": k, "albedo": f["albedo"], "g": f["g"], "delta_over_sigma_tr": f["delta_over_sigma_tr"]}
+           for k, f in prof.items()]
+    phys = joint.get("physical") or {}
+    out = {"method": ctx.study.calibration.get("method", "paper"),
+           "params": {"mfp_m": m["mfp"], "delta_per_m": m["delta"], "a": m["a"],
+                      "n0_over_white": (np.asarray(m["n0"], float) / white).tolist()},
+           "white": white.tolist(),
+           "white_definition": "radiance of a white Lambertian surface under the scene's sun and sky above the "
+                               "layer, (E_sun sin(elevation) + pi L_sky) / pi",
+           "threshold_de00": HOLDS_DE00, "validity": validity,
+           "laws": {"lambda_over_inv_sigma_t": float(np.mean(m["mfp"])) / float(np.mean(phys.get("inv_sigma_t", [np.nan]))),
+                    "delta_over_sigma_tr_by_probe": law},
+           "source": "the joint calibration on the converged references (results/calibration.json)"}
+    write_json(paths.results_dir(ctx.out) / "recommended.json", out)
+    return out

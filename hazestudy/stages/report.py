@@ -1,0 +1,48 @@
+"""Stage 6: the report page, its figures and its numbers (JSON and CSV)."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from analysis import report as R
+from analysis.jsonio import write_json
+
+from .. import paths
+from .context import Context
+from .report_inputs import calibration_section, references_section, repro_section
+from .report_results import atlas_section, side_section, slips_section, stability_section, time_section
+from .report_sections import glance_html, recommended_html
+from .report_util import figure_html, write_csv
+
+
+def report(ctx: Context) -> Path:
+    """Stage: the report page ``index.html`` with its figures, ``numbers.json`` and CSV tables."""
+    n = ctx.numbers
+    n["wall_time_s"] = time.perf_counter() - ctx.started
+    out = paths.report_dir(ctx.out)
+    sections = [section(ctx, n) for section in SECTIONS]
+    write_json(out / "numbers.json", n)
+    write_csv(out / "stability.csv", ["part", "case", "finite", "time_s", "result"],
+               [[r["part"], r["case"], r.get("finite"), r.get("time_s"), r.get("result")] for r in n.get("stability", [])])
+    write_csv(out / "errors.csv", ["render", "method", "params", "median_abs_rel", "median_de00", "model_error_share"],
+               [[jid, m, w, s["haze"]["rel"]["median"], s["haze"]["de00"]["median"], s["haze"]["attribution"]["model error"]]
+                for jid, e in n.get("evaluation", {}).items() for m, r in e["methods"].items() for w, s in r.items()])
+    return R.write(out / "index.html", f"hazestudy: Renk (2011) haze model against path-traced and discrete-"
+                                       f"ordinates ground truth ({ctx.study.name} study)", sections, n)
+
+
+def glance_section(ctx: Context, n: dict) -> tuple[str, str, str]:
+    """The page's opening: the verdict map, the verdicts in words, the targets' contrast."""
+    return ("glance", "At a glance", figure_html(ctx, "glance_map") + glance_html(n)
+            + "".join(figure_html(ctx, k) for k in ctx.figures if k.startswith("contrast_")))
+
+
+def recommended_section(ctx: Context, n: dict) -> tuple[str, str, str]:
+    """The parameter set a shader should ship, with its validity."""
+    return ("recommended", "Recommended parameters for shaders", recommended_html(n))
+
+
+#: The report's sections, in the page's order.
+SECTIONS = (glance_section, recommended_section, repro_section, references_section, calibration_section,
+            side_section, atlas_section, time_section, stability_section, slips_section)

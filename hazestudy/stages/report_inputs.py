@@ -1,0 +1,105 @@
+"""Report sections on the study's inputs: reproducibility, the two references and the
+calibration (each a function of the run's context and numbers returning
+``(anchor, title, html)``)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from analysis import report as R
+
+from .. import paths
+from .context import Context
+from .parameters import REFERENCE_NAMES
+from .report_sections import calibrations_compared
+from .report_util import figure_html
+
+
+def repro_section(ctx: Context, n: dict) -> tuple[str, str, str]:
+    """Section 1: reproducibility."""
+    env_rows = [[k, str(v)] for k, v in n["environment"].items()]
+    st = n["study"]
+    body = R.table(["item", "value"], env_rows, left=2)
+    body += (f"<p>Study <b>{R.esc(st['name'])}</b> ({R.esc(st['source'])}): {R.esc(st['description'])} "
+             f"Base seed {st['seed']}; {st['n_renders']} renders taking "
+             f"{R.fmt(sum({r['file']: r.get('wall_time_s') or 0 for r in n.get('renders', {}).values()}.values()))} s "
+             f"of rendering in all (each distinct render once); "
+             f"this run's wall time {R.fmt(n.get('wall_time_s'))} s (work already on disk is reused).</p>")
+    rrows = [[jid, r["kind"], REFERENCE_NAMES[r.get("engine", "mitsuba")], r["spp"], r["passes"],
+              ", ".join(map(str, (r.get("seeds") or [])[:3])) + " …" if r.get("seeds") else "—",
+              r.get("wall_time_s")] for jid, r in n.get("renders", {}).items()]
+    body += "<h3>Reference renders</h3>" + R.table(["render", "scene", "engine", "spp/pass", "passes", "seeds",
+                                                    "time [s]"], rrows, left=3)
+    val = n.get("validation", {}).get("rows", [])
+    if val:
+        body += ("<h3>Renderer against adding-doubling (slab under a collimated normal sun)</h3>"
+                 + R.table(["albedo", "b", "g", "quantity", "Mitsuba", "± s.e.", "adding-doubling", "z", "pass"],
+                           [[v["albedo"], v["b"], v["g"], v["quantity"], v["mitsuba"], v["se"], v["reference"], v["z"],
+                             "yes" if v["pass"] else "NO"] for v in val],
+                           classes=["good" if v["pass"] else "bad" for v in val], left=0)
+                 + f"<p class=small>{R.esc(n['validation'].get('criterion', ''))}</p>")
+    if n.get("render_failures"):
+        body += "<p>Renders that failed or were refused: " + R.esc(n["render_failures"]) + "</p>"
+    return ("repro", "1. Reproducibility and validation of the references", body)
+
+
+def references_section(ctx: Context, n: dict) -> tuple[str, str, str]:
+    """Section 1b: the two references."""
+    agr = n.get("agreement") or {}
+    body = ("<p>Every plane-parallel scene (no density noise) has a second, noise-free reference: the discrete-"
+            "ordinates solution of the same slab (analysis/disort.py), one per channel, evaluated on the path tracer's "
+            "own camera rays. Per pixel the path tracer's mean is compared with it through the z-score of its "
+            "per-pass variance, on the pixels where the solution is exact (the probe, and rays that end on sky or "
+            "ground; target panels carry the panel approximation, measured below; pixels the finite medium box "
+            "cuts short are left out and counted).</p>")
+    body += figure_html(ctx, "agreement")
+    body += R.table(["case", "tau", "albedo", "g", "sun [deg]", "eye", "view", "pixels", "passes",
+                     "χ²/dof ÷ ν/(ν−2)", "median z² ÷ its expectation", "|z| > 3", "mean rel. diff.", "± s.e.",
+                     "box-cut pixels", "verdict"],
+                    [[r["case"], r["tau"], r["albedo"], r["g"], r["sun_elevation"], r["eye"], r["view"], r["pixels"],
+                      r["passes"], r["chi2_dof"], r["robust_chi2"], r["frac_z_gt_3"], r["mean_rel_diff"],
+                      r["mean_rel_diff_se"],
+                      r["excluded_box"], r["verdict"]] for r in agr.get("rows", [])],
+                    classes=["good" if r["verdict"] == "agree" else "bad" for r in agr.get("rows", [])], left=1)
+    causes = [f"<li><b>{R.esc(r['case'])}</b>: {R.esc(r['cause'])}</li>" for r in agr.get("rows", []) if r.get("cause")]
+    if causes:
+        body += "<p>Why the disagreeing cases disagree:</p><ul>" + "".join(causes) + "</ul>"
+    body += figure_html(ctx, "panel_approximation")
+    return ("references", "1b. The path tracer against the discrete-ordinates solution", body)
+
+
+def calibration_section(ctx: Context, n: dict) -> tuple[str, str, str]:
+    """Section 2: calibration."""
+    cal = n.get("calibration") or {}
+    body = ""
+    for key, entry in list((cal.get("scenes") or {}).items()) + ([("joint", cal["joint"])] if cal.get("joint") else []):
+        prow, classes = [], []
+        for pname, v in (entry.get("params") or {}).items():
+            status = ("derived" if pname == "a_delta" else "fixed (not measured)" if v.get("fixed") else
+                      "on a prior bound" if v.get("at_prior_bound") else
+                      f"degenerate with {', '.join(v['degenerate_with'])}" if v.get("degenerate_with") else "fitted")
+            prow.append([pname, v.get("median"), f"{R.fmt(v.get('p16'))} – {R.fmt(v.get('p84'))}",
+                         f"{R.fmt(v.get('p2.5'))} – {R.fmt(v.get('p97.5'))}", v.get("map"), R.esc(v.get("note", "")),
+                         status])
+            classes.append("good" if status in ("fitted", "derived") else "warn")
+        conv = entry.get("convergence", {})
+        phys = entry.get("physical", {})
+        measured = [f"{k} {R.fmt(np.mean(v)) if isinstance(v, list) else R.fmt(v)}" for k, v in phys.items()
+                    if k.startswith(("ratio", "sigma_tr", "inv_sigma_t")) and not k.endswith("per_channel")
+                    and v is not None]
+        unmeasured = [f"{k}: {R.esc(why)}" for k, why in (phys.get("not_measured") or {}).items()]
+        degenerate = [f"{d['params'][0]} and {d['params'][1]} (rho = {R.fmt(d['rho'])})"
+                      for d in entry.get("degenerate") or []]
+        body += (f"<h3>{R.esc(key)}</h3>" + R.table(["parameter", "median", "16–84 %", "2.5–97.5 %", "MAP", "note",
+                                                     "status"], prow, classes=classes, left=1)
+                 + "<p class=small>Convergence: " + ", ".join(
+                     f"{k} {R.fmt(conv.get(k))}" for k in ("converged", "n_steps", "n_tau", "acceptance") if k in conv)
+                 + ". Against the physics (fitted parameters only): " + ", ".join(measured) + "."
+                 + (" Not measured: " + "; ".join(unmeasured) + "." if unmeasured else "")
+                 + (" Degenerate directions (only their combination is measured): " + "; ".join(degenerate) + "."
+                    if degenerate else "") + "</p>")
+        cp = paths.results_dir(ctx.out) / "calibration" / f"corner_{key}.png"
+        if cp.exists():
+            body += R.figure(cp, f"Posterior of the {key} calibration", "analysis.calibrate.corner_plot", width="55%")
+    body += calibrations_compared(n)
+    return ("calibration", "2. Calibrated parameters against their physical counterparts", body or "<p>No calibration.</p>")

@@ -1,0 +1,105 @@
+"""Report sections on the model's verdicts: side by side, the failure atlas, error against
+run time, stability and the paper's slips (each ``(anchor, title, html)``)."""
+
+from __future__ import annotations
+
+
+from analysis import metrics as M, report as R
+
+from .atlas import ATLAS_AXES, HOLDS_DE00
+from .context import Context
+from .parameters import REFERENCE_NAMES
+from .report_sections import cross_text, holds_table
+from .report_util import figure_html
+
+
+def side_section(ctx: Context, n: dict) -> tuple[str, str, str]:
+    """Section 3: side by side."""
+    body = ("<p>Parameter sets: <b>physical</b> = the paper's guess (lambda = 1/sigma_t, delta = 1/lambda, "
+            "a = 0.1, N0 = a white Lambertian surface under the sun and sky above the layer); <b>physics</b> = what "
+            "physics alone predicts (lambda = 1/sigma_t, delta = diffusion theory's sigma_tr, N0 = the discrete-"
+            "ordinates mean radiance at the layer top, a = 0.1); <b>calibrated</b> = this scene's own fit; "
+            "<b>joint</b> = the joint fit over the study's scenes (one set for the whole layer, what a shader would "
+            "use). Figures show the joint set where it exists. Compared images: the linear radiance (relative error) "
+            "and the model's Weber-Fechner display against the perceived lightness of the reference (CIEDE2000), "
+            "both in one perceptual frame per scene: the white is a white Lambertian surface under the scene's sun "
+            "and sky above the layer, fixed by the scene, never by a fit. Each scene states its reference. Error "
+            f"shares: a pixel's error is the model's where it exceeds {M.Z_SIGNIFICANT:g} standard errors of the reference (a "
+            "noise-free reference counts as accurate to 1e-4 relative); 'undecided' pixels had references too noisy "
+            "to tell.</p>")
+    for jid, e in n.get("evaluation", {}).items():
+        if e["group"] != "scene":
+            continue
+        srows = []
+        for method, r in e["methods"].items():
+            for which, s in r.items():
+                h = s["haze"]
+                srows.append([method, which, h["rel"]["median"], h["rel"]["p90"], h["de00"]["median"], h["de00"]["p90"],
+                              h["attribution"]["model error"], h["attribution"]["reference too noisy"]])
+        body += figure_html(ctx, f"scene_{e['label']}") + R.table(
+            ["method", "parameters", "median |rel|", "p90 |rel|", "median ΔE00", "p90 ΔE00", "model-error share",
+             "undecided share"], srows, left=2)
+    return ("side", "3. Reference and model side by side", body)
+
+
+def atlas_section(ctx: Context, n: dict) -> tuple[str, str, str]:
+    """Section 4: atlas."""
+    body = "".join(figure_html(ctx, k) for k in ctx.figures if k.startswith("atlas_"))
+    body += "".join(figure_html(ctx, k) for k in ctx.figures if k.startswith("sweep_"))
+    body += "".join(figure_html(ctx, k) for k in ctx.figures if k.startswith("map_"))
+    for quantity, label, *_ in ATLAS_AXES:
+        body += (f"<h3>Where the approximation holds and fails, by {R.esc(label)} (bin centres)</h3>"
+                 + R.table(["method", "case", "median ΔE00 range", "reference noise ΔE00 (1 s.e.)", "holds",
+                            "fails", "undecided"], holds_table(ctx, quantity), left=7))
+    body += (f"<p class=small>A bin holds where the whole {100 * (1 - M.BIN_ALPHA):g} % bootstrap interval (pixels resampled "
+             f"{M.BIN_BOOTSTRAP} times, seeded by the study's seed) of its median CIEDE2000, "
+             f"with the references' own noise removed in quadrature, lies at or below {HOLDS_DE00:g}; it fails where "
+             f"the interval lies above; else it is undecided. References: "
+             + R.esc(", ".join(sorted({REFERENCE_NAMES[e["reference"]] for e in n.get("evaluation", {}).values()})))
+             + " (the discrete-ordinates ones are noise-free).</p>")
+    return ("atlas", "4. Failure atlas", body)
+
+
+def time_section(ctx: Context, n: dict) -> tuple[str, str, str]:
+    """Section 5: error vs time."""
+    body = ("<p>Like with like: the RMS relative error against the converged discrete-ordinates reference, over the "
+            "same pixels, of the path tracer after k passes (its bias and its noise together, measured) and of each "
+            "model. A crossover is stated only inside the measured range of render times.</p>")
+    trows = []
+    for scene, t in n.get("error_vs_time", {}).items():
+        body += figure_html(ctx, f"time_{scene}")
+        for method, m in t["models"].items():
+            trows.append([scene, method, t["params"], m["eval_time_s"], m["rms_rel_error"],
+                          t["ref_rms_rel_error"][0], t["ref_rms_rel_error"][-1], cross_text(m["crossover"])])
+    body += R.table(["scene", "method", "parameters", "model time [s]", "model RMS rel. error",
+                     "path tracer, first pass", "path tracer, all passes", "path tracer vs model"], trows, left=3)
+    return ("time", "5. Error against run time", body)
+
+
+def stability_section(ctx: Context, n: dict) -> tuple[str, str, str]:
+    """Section 6: stability."""
+    srows = [[r["part"], r["case"], "yes" if r.get("finite") else "NO", r.get("time_s"), R.esc(r.get("result", "")),
+              R.esc(r.get("handling", ""))] for r in n.get("stability", [])]
+    return ("stability", "6. Numerical stability on stiff and extreme cases", R.table(["part", "case", "passes", "time [s]", "result", "what the code does"], srows, left=6,
+                             classes=["good" if r.get("finite") else "bad" for r in n.get("stability", [])]))
+
+
+def slips_section(ctx: Context, n: dict) -> tuple[str, str, str]:
+    """Section 7: slips."""
+    sl = n.get("slips", {})
+    body = R.table(["scene", "variant", "median |rel| looking up", "median |rel| looking down", "median |rel| in haze"],
+                   [[r["scene"], r["variant"], r["rel_median_up"], r["rel_median_down"], r["rel_median_haze"]]
+                    for r in sl.get("variants", [])], left=2)
+    body = R.table(["slip", "verdict", "evidence"], [[v["slip"], v["verdict"], v["evidence"]]
+                                                     for v in sl.get("verdicts", [])], left=3) + body
+    prof = n.get("light_profile", {})
+    body += figure_html(ctx, "light_profile") + R.table(
+        ["probe", "albedo", "g", "delta [1/m]", "1/lambda", "sigma_tr", "delta·lambda", "delta/sigma_tr",
+         "largest rel. residual, exp", "largest rel. residual, linear", "χ²/dof exp", "χ²/dof linear", "verdict"],
+        [[k, str(v["albedo"]), v["g"], v["delta"], v["inv_mfp"], v["sigma_tr"], v["delta_over_inv_mfp"],
+          v["delta_over_sigma_tr"], v["exp_max_rel_resid"], v["lin_max_rel_resid"],
+          v["exp_chi2_dof"] if "noise-free" not in v["fit_test"] else None,
+          v["lin_chi2_dof"] if "noise-free" not in v["fit_test"] else None, v["better"]] for k, v in prof.items()], left=1)
+    body += ("<p class=small>A profile shape fits where " + R.esc(next(iter(prof.values()))["fit_test"]) + "; "
+             "χ²/dof only for noisy (path-traced) profiles.</p>" if prof else "")
+    return ("slips", "7. The paper's slips: confirmed or refuted", body)

@@ -1,0 +1,175 @@
+"""HTML sections of the report that are more than a table: the glance, the recommended
+set, the two calibrations compared."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from analysis import report as R
+
+from .context import Context
+from .contrast import KOSCHMIEDER
+from .parameters import PARAMETER_SETS, REFERENCE_NAMES
+
+
+def holds_table(ctx: Context, quantity: str = "d_over_mfp") -> list[list]:
+    """'The approximation holds within HOLDS_DE00 where ..., fails where ...', per case and
+    method, from the bins' verdicts (95 % bootstrap interval of the debiased median)."""
+    rows = []
+    atlas = ctx.numbers.get("atlas", {}).get("pixels", {}).get(f"atlas_de00_vs_{quantity}", {})
+    for key, b in atlas.items():
+        case, method = key.split(" | ")
+        by = {"holds": [], "fails": [], "undecided": []}
+        for x, v in zip(b["x"], b.get("verdict", [])):
+            by[v["verdict"]].append(x)
+        rng = lambda xs: ", ".join(R.fmt(x) for x in xs) if xs else "nowhere"  # noqa: E731
+        rows.append([method, case, f"{min(b['median']):.2g}–{max(b['median']):.2g}",
+                     f"{min(b['noise_median']):.2g}–{max(b['noise_median']):.2g}", rng(by["holds"]),
+                     rng(by["fails"]), rng(by["undecided"])])
+    return sorted(rows)
+
+
+def recommended_html(n: dict) -> str:
+    rec = n.get("recommended") or {}
+    if not rec:
+        return "<p>No joint calibration: no recommended set.</p>"
+    p = rec["params"]
+    body = R.table(["parameter", "meaning", "unit", "value"], [
+        ["lambda", "mean free path of the transmission (2)", "m", float(np.mean(p["mfp_m"]))],
+        ["delta", "decay of the light profile (6)", "1/m", p["delta_per_m"]],
+        ["a", "Weber-Fechner parameter (9)", "", p["a"]],
+        ["N0 / white", "light at the layer top as a ratio to the white (a white Lambertian surface under sun and "
+                       "sky)", "", float(np.mean(p["n0_over_white"]))],
+    ], left=3)
+    body += R.table(["atlas axis", "case", f"bins (centres) where the paper's method stays within "
+                                           f"{rec['threshold_de00']:g} CIEDE2000 (holds)"],
+                    [[v["axis"], case, ", ".join(R.fmt(x) for x in xs) or "nowhere"]
+                     for v in rec["validity"].values() for case, xs in v["holds_at_bin_centres_by_case"].items()],
+                    left=3)
+    law = rec["laws"]
+    lam = float(np.mean(p["mfp_m"]))
+    body = (f"<p>For the paper's method (8) with the Weber-Fechner display (9)/(10); the simulator's variant hard-codes "
+            f"a = 0.1 and is not what these values were fitted for. Read before use: the fitted lambda is not the "
+            f"haze's mean free path (it gives a Koschmieder visibility of 3.912 lambda = {R.fmt(KOSCHMIEDER * lam)} m, "
+            f"where the medium's 1/sigma_t gives {R.fmt(KOSCHMIEDER * lam / law['lambda_over_inv_sigma_t'])} m: targets "
+            f"fade far too fast, see the contrast figure); the one joint set is a compromise over scenes whose own fits "
+            f"differ widely (section 2), and it does worse than the paper's guess in some of them (section 3); a and "
+            f"delta enter the display only as their product where the data are perceptual (degenerate pairs are "
+            f"listed in section 2).</p>") + body
+    body += (f"<p>Measured relations, from this study's medium only (one optical thickness, albedo and g for lambda; "
+             f"the probes for delta), not laws: the fitted lambda is {R.fmt(law['lambda_over_inv_sigma_t'])} x the "
+             f"physical mean free path 1/sigma_t; the light-profile decay of the probes' exponential fits (which fit "
+             f"their profiles only to the residuals in section 7) against diffusion theory's sigma_tr:</p>"
+             + R.table(["probe", "albedo", "g", "fitted delta / sigma_tr"],
+                       [[x["probe"], str(x["albedo"]), x["g"], x["delta_over_sigma_tr"]]
+                        for x in law["delta_over_sigma_tr_by_probe"]], left=2)
+             + "<p class=small>Machine-readable in <code>results/recommended.json</code>; "
+               f"{R.esc(rec['source'])}.</p>")
+    return body
+
+
+def calibrations_compared(n: dict) -> str:
+    """The fit on the converged references against the fit on the path-traced renders:
+    the shipped parameters must not depend on which solver made the truth."""
+    a, b = (n.get("calibration") or {}).get("joint"), (n.get("calibration_pathtraced") or {}).get("joint")
+    if not a or not b:
+        return ""
+    rows = []
+    for name, va in (a.get("params") or {}).items():
+        vb = (b.get("params") or {}).get(name)
+        if not vb or va.get("fixed") or vb.get("fixed") or name.startswith(("s[", "t[")):
+            continue
+        overlap = va["p2.5"] <= vb["p97.5"] and vb["p2.5"] <= va["p97.5"]
+        rows.append([name, va["median"], f"{R.fmt(va['p2.5'])} – {R.fmt(va['p97.5'])}", vb["median"],
+                     f"{R.fmt(vb['p2.5'])} – {R.fmt(vb['p97.5'])}", "yes" if overlap else "NO"])
+    apart = [r[0] for r in rows if r[-1] == "NO"]
+    panels = [r["case"] for r in (n.get("agreement") or {}).get("rows", []) if "panels" in (r.get("cause") or "")]
+    why = ""
+    if apart:
+        why = (f"<p>The fits differ beyond their 95 % intervals in {R.esc(', '.join(apart))}. "
+               + (f"A likely cause, not tested by a separate fit: the path-traced references are not the "
+                  f"plane-parallel slab where target panels darken the field around them ({R.esc(', '.join(panels))}, "
+                  f"section 1b), and the fit absorbs that difference." if panels else "No cause is established.")
+               + "</p>")
+    return ("<h3>The joint fit on discrete-ordinates references against the joint fit on path-traced renders</h3>"
+            + R.table(["parameter", "median (discrete ordinates)", "95 %", "median (path traced)", "95 %",
+                       "95 % intervals overlap"], rows, classes=["good" if r[-1] == "yes" else "bad" for r in rows],
+                      left=1) + why)
+
+
+def cross_text(c: dict) -> str:
+    if c["status"] == "crossed":
+        return f"the path tracer is as accurate after {R.fmt(c['time_s'])} s of rendering"
+    if c["status"] == "before the first measured point":
+        return f"the path tracer is more accurate already at its first pass ({R.fmt(c['time_s'])} s)"
+    return c["status"]
+
+
+def glance_html(n: dict) -> str:
+    """The headline findings, each sentence built from the pipeline's numbers."""
+    items = []
+    val = n.get("validation") or {}
+    if val.get("rows"):
+        ok = sum(r["pass"] for r in val["rows"])
+        items.append(f"Renderer against adding-doubling: {ok} of {len(val['rows'])} slab R/T values agree "
+                     f"({R.esc(val.get('criterion', ''))}).")
+    joint = (n.get("calibration") or {}).get("joint") or {}
+    jp, phys = joint.get("params") or {}, joint.get("physical") or {}
+    if jp:
+        def iv(name):
+            v = jp.get(name, {})
+            return f"{R.fmt(v.get('median'))} [{R.fmt(v.get('p16'))}, {R.fmt(v.get('p84'))}]"
+        mfp_key = "mfp" if "mfp" in jp else next((k for k in jp if k.startswith("mfp")), None)
+        conv = (joint.get("convergence") or {}).get("converged")
+        items.append(
+            f"Joint calibration ({'converged' if conv else 'NOT converged'}): lambda = {iv(mfp_key)} m against the "
+            f"medium's 1/sigma_t = {R.fmt(np.mean(phys.get('inv_sigma_t', [np.nan])))} m; delta = {iv('delta')} /m, "
+            f"{R.fmt(phys.get('ratio_delta_to_sigma_tr'))} x the diffusion sigma_tr "
+            f"({R.fmt(phys.get('sigma_tr'))} /m) and {R.fmt(phys.get('ratio_delta_to_inv_mfp'))} x 1/lambda "
+            f"(the paper suggests 1); a = {iv('a')} (the simulator uses 0.1).")
+    ev = [e for e in (n.get("evaluation") or {}).values() if e["group"] == "scene"]
+    if ev:
+        rows = []
+        for method in ev[0]["methods"]:
+            for which in PARAMETER_SETS:
+                rel = [e["methods"][method][which]["haze"]["rel"]["median"] for e in ev if which in e["methods"][method]]
+                de = [e["methods"][method][which]["haze"]["de00"]["median"] for e in ev if which in e["methods"][method]]
+                if rel:
+                    rows.append([method, which, float(np.nanmedian(rel)), float(np.nanmedian(de))])
+        n.setdefault("glance", {})["model_error"] = rows  # the numbers of the table, in numbers.json
+        noise_rel = float(np.nanmedian([e["reference_noise"]["rel_std"]["median"] for e in ev]))
+        noise_de = float(np.nanmedian([e["reference_noise"]["de00_one_se"]["median"] for e in ev]))
+        items.append("Model error over the pixels whose path enters the haze, median over the study's scenes:"
+                     + R.table(["method", "parameters", "median |relative error|", "median CIEDE2000"], rows, left=2)
+                     + f"References: {R.esc(', '.join(sorted({REFERENCE_NAMES[e['reference']] for e in ev})))}; "
+                       f"their own noise on those pixels: median relative standard error {R.fmt(noise_rel)}, "
+                       f"CIEDE2000 of one standard error {R.fmt(noise_de)} (0 for the noise-free discrete-ordinates "
+                       f"solution; section 3 separates noise from model error pixel by pixel).")
+    prof = (n.get("light_profile") or {})
+    for key, f in prof.items():
+        verdict = {"exponential": "only the exponential (6) fits", "linear": "only the linear profile fits",
+                   "both fit": "both the exponential and the linear profile fit",
+                   "neither fits": "neither the exponential nor the linear profile fits"}[f["better"]]
+        items.append(f"Light profile ({R.esc(key)}, albedo {R.esc(f['albedo'])}): {verdict} ({R.esc(f['fit_test'])}; "
+                     f"largest relative residual {R.fmt(f['exp_max_rel_resid'])} exponential, "
+                     f"{R.fmt(f['lin_max_rel_resid'])} linear); "
+                     f"fitted delta = {R.fmt(f['delta'])} /m = {R.fmt(f['delta_over_sigma_tr'])} sigma_tr = "
+                     f"{R.fmt(f['delta_over_inv_mfp'])} / lambda.")
+    cross = [(scene, m["crossover"]) for scene, t in (n.get("error_vs_time") or {}).items()
+             for name, m in t["models"].items() if name == "paper"]
+    if cross:
+        items.append("The path tracer against the paper's approximation (RMS relative error against the "
+                     "discrete-ordinates reference, section 5): " + "; ".join(
+                         f"{R.esc(sc)}: {cross_text(c)}" for sc, c in cross) + ".")
+    agr = (n.get("agreement") or {}).get("rows") or []
+    if agr:
+        ok = [r for r in agr if r["verdict"] == "agree"]
+        items.append(f"Path tracer against discrete ordinates, per pixel: {len(ok)} of {len(agr)} cases agree "
+                     f"(chi^2/dof of the z-scores within {n['agreement']['chi2_range'][0]:g}-"
+                     f"{n['agreement']['chi2_range'][1]:g} of its expectation over at least "
+                     f"{n['agreement']['min_pixels']} pixels); the rest are listed in section 1b with their cause.")
+    bad = [r for r in (n.get("stability") or []) if not r.get("finite")]
+    items.append(f"Stability audit: {len(n.get('stability') or []) - len(bad)} of {len(n.get('stability') or [])} "
+                 f"stiff or extreme cases pass" + (": failed: " + R.esc(", ".join(f"{r['part']} {r['case']}" for r in bad))
+                                                   + " (section 6 says why)" if bad else "."))
+    return "<ul>" + "".join(f"<li>{i}</li>" for i in items) + "</ul>"

@@ -1,0 +1,27 @@
+"""Small pieces of the report page: a registered figure as HTML, a CSV table."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+from analysis import report as R
+
+from .context import Context
+
+
+def figure_html(ctx: Context, name: str) -> str:
+    """The figure registered as ``name`` in ``ctx.figures``, or nothing if none was made."""
+    if name not in ctx.figures:
+        return ""
+    path, caption, made_by = ctx.figures[name]
+    return R.figure(path, caption, made_by)
+
+
+def write_csv(path: Path, header: list, rows: list) -> None:
+    """``rows`` under ``header`` as CSV at ``path`` (folders made)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(header)
+        w.writerows(rows)
