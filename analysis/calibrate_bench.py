@@ -13,8 +13,8 @@ import time
 
 import numpy as np
 
-from hazestudy import constants as C
-from .calibrate import Dataset, calibrate
+from analysis import constants as C
+from .calibration import Dataset, calibrate
 from .model import Geometry, HazeParams, display, light_profile, radiance
 from .perception import display_relative_rgb, scene_white
 

@@ -85,7 +85,7 @@ from numpy.polynomial import chebyshev
 from scipy import fft
 from scipy.interpolate import CubicSpline
 
-#: Discrete-ordinate streams (STUDY.md: 32 were off by 0.46 % at exact backscatter with
+#: Discrete-ordinate streams (docs/PHYSICS.md: 32 were off by 0.46 % at exact backscatter with
 #: g = 0.85, 64 agreed with 128 to 7e-6) [1].
 DEFAULT_STREAMS = 64
 #: HG Legendre moments ``g^l`` are passed while ``|g|^l`` exceeds this; they give the

@@ -40,9 +40,10 @@ def trace(scene, width: int, height: int, offsets=((0.5, 0.5),)) -> dict:
     (unit direction), ``p`` (hit point), ``n`` (shading normal), ``albedo``
     (``bsdf.eval_diffuse_reflectance``), ``sky`` (bool, no real surface), all float64.
     """
-    from hazestudy.mitsuba_env import drjit, mitsuba
+    # ``scene`` exists, so Mitsuba is loaded with its variant set (by the application)
+    import drjit as dr  # noqa: PLC0415
+    import mitsuba as mi  # noqa: PLC0415
 
-    mi, dr = mitsuba(), drjit()
     sensor = scene.sensors()[0]
     n_px = width * height
     idx = dr.arange(mi.UInt32, n_px)

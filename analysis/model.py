@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hazestudy import constants as C
+from analysis import constants as C
 
 
 @dataclass(frozen=True)
@@ -81,6 +81,14 @@ class HazeParams:
         for name in ("n0", "delta", "a"):
             if np.any(getattr(self, name) < 0):
                 raise ValueError(f"HazeParams.{name} must be >= 0, got {getattr(self, name).tolist()}")
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "HazeParams":
+        """The inverse of :meth:`as_dict` (scalars broadcast to the channels; validated)."""
+        missing = {"mfp", "delta", "n0", "a"} - set(d)
+        if missing:
+            raise ValueError(f"HazeParams needs {sorted(missing)}; got keys {sorted(d)}")
+        return cls(mfp=d["mfp"], delta=d["delta"], n0=d["n0"], a=d["a"])
 
     def as_dict(self) -> dict:
         """JSON-ready ``{"mfp": [r, g, b], "delta": x, "n0": [r, g, b], "a": x}``."""
@@ -288,7 +296,7 @@ class Paper(Method):
         return -p.delta * np.maximum(dz, 0)
 
 class Simulator(Paper):
-    """The flight simulator's shaders (STUDY.md): (8) for the stray light, transmission
+    """The flight simulator's shaders (docs/PHYSICS.md): (8) for the stray light, transmission
     ``exp(-t - t^4)`` with ``t = SIMULATOR_T_FACTOR d / V``, ``V = KOSCHMIEDER lambda``,
     and the Weber-Fechner factor with the hard-coded ``a = SIMULATOR_A`` (``params.a``
     is ignored) clamped below at ``SIMULATOR_WF_CLAMP``."""
@@ -362,9 +370,8 @@ def components(geometry: Geometry, params: HazeParams, method: str = "exact") ->
     """All terms of :func:`radiance` for inspection (and the report's error maps)."""
     m = _method(method)
     _validate(geometry)
-    g = geometry
-    direct = direct_radiance(g, params)
-    seg = _columns(haze_segment(g.eye_z, g.sin_phi, g.distance, g.layer_top))
+    direct = direct_radiance(geometry, params)
+    seg = ray_segments(geometry)
     t = m.transmission(seg, params)
     log_r = m.log_stray_ratio(seg, params)
     shape = direct.shape
@@ -393,20 +400,37 @@ def radiance(geometry: Geometry, params: HazeParams, method: str = "exact") -> n
 
 
 def _pixels(m: Method, geometry: Geometry, params: HazeParams, haze_term) -> np.ndarray:
-    """``T * direct + haze_term(seg, T)`` on the pixels that enter the haze, ``direct``
-    elsewhere (no haze terms evaluated there): the common body of the images."""
+    """The image of one parameter set: :func:`compose` on the geometry's segments."""
     _validate(geometry)
     g = geometry
-    out = direct_radiance(g, params)
-    seg = _columns(haze_segment(g.eye_z, g.sin_phi, g.distance, g.layer_top))
+    seg = ray_segments(g)
+    return compose(m, seg, direct_radiance(g, params), params, haze_term)
+
+
+def ray_segments(geometry: Geometry) -> Segment:
+    """The in-haze segments of a geometry's rays as (n, 1) columns (what the methods take);
+    they depend on the geometry only, so a caller evaluating many parameter sets (the
+    calibration) computes them once."""
+    g = geometry
+    return _columns(haze_segment(g.eye_z, g.sin_phi, g.distance, g.layer_top))
+
+
+def compose(m: Method, seg: Segment, direct: np.ndarray, params, haze_term) -> np.ndarray:
+    """The pixel body of every image: ``T * direct + haze_term(seg, params, T)`` on the rays
+    that enter the haze, ``direct`` elsewhere (no haze term evaluated there).
+
+    ``direct`` is ``(..., S, 3)``: leading axes (the calibration's walkers) broadcast with
+    ``params`` arrays shaped ``(..., 1, 3)``; ``seg.entered`` has the shape ``S``."""
     t = m.transmission(seg, params)
-    out[seg.entered] = t * out[seg.entered] + haze_term(seg, t)
+    out = direct.copy()
+    e = seg.entered
+    out[..., e, :] = t * direct[..., e, :] + haze_term(seg, params, t)
     return out
 
 
 def method_radiance(m: Method, geometry: Geometry, params: HazeParams) -> np.ndarray:
     """:func:`radiance` for a :class:`Method` object (also one outside :data:`METHODS`)."""
-    return _pixels(m, geometry, params, lambda seg, t: m.stray_term(seg, params, t))
+    return _pixels(m, geometry, params, m.stray_term)
 
 
 def display(geometry: Geometry, params: HazeParams, method: str = "exact") -> np.ndarray:
@@ -420,7 +444,7 @@ def display(geometry: Geometry, params: HazeParams, method: str = "exact") -> np
     ``a delta`` in place of the paper's ``a / lambda``.
     """
     m = _method(method)
-    return _pixels(m, geometry, params, lambda seg, t: m.display_term(seg, params, t))
+    return _pixels(m, geometry, params, m.display_term)
 
 
 # --- Physical defaults ----------------------------------------------------------------------
@@ -432,7 +456,7 @@ def diffusion_sigma_tr(sigma_t, albedo, g):
     ``sigma_t`` [1/m] extinction, ``albedo`` single-scattering albedo in [0, 1], ``g``
     Henyey-Greenstein asymmetry in (-1, 1); ``sigma_a = (1 - albedo) sigma_t``,
     ``sigma_s = albedo sigma_t``. Deep in a thick layer the light falls off as
-    ``exp(-sigma_tr dz)`` (STUDY.md); 0 for albedo 1 (the profile turns linear).
+    ``exp(-sigma_tr dz)`` (docs/PHYSICS.md); 0 for albedo 1 (the profile turns linear).
     """
     sigma_t, albedo, g = (_as_float(x) for x in (sigma_t, albedo, g))
     if np.any(~np.isfinite(sigma_t) | (sigma_t < 0)):
@@ -463,7 +487,7 @@ def physical_params(scene_params: dict | None = None) -> HazeParams:
     the first (red) channel (the paper's suggestion; a scalar), ``a = SIMULATOR_A``,
     and ``N0`` = radiance of a white Lambertian surface at the layer top lit by sun and
     sky, ``(E_sun sin(sun_elev) + pi L_sky) / pi``. Missing keys take the defaults of
-    :data:`PHYSICAL_KEYS` (from :mod:`hazestudy.constants`).
+    :data:`PHYSICAL_KEYS` (from :mod:`analysis.constants`).
     """
     p = dict(PHYSICAL_KEYS)
     p.update({k: v for k, v in (scene_params or {}).items() if k in PHYSICAL_KEYS})

@@ -7,7 +7,8 @@ ufuncs are single-threaded; CPU time of the process, not wall time). Each figure
 baseline: copying the same input arrays into fresh ones. Geometry: wall time of
 :func:`analysis.geometry.compute_geometry` on a ``BENCH_GEOMETRY_PX`` square image of
 the ``inside`` scene (first call, with Mitsuba's kernel compilation, and a second,
-uncached one). Run it as ``hazestudy bench model`` or ``python -m analysis.model_bench``.
+uncached one). Run it as ``hazestudy bench model`` (with the geometry) or
+``python -m analysis.model_bench`` (throughput only).
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import time
 import numpy as np
 
 from analysis import model as M
-from hazestudy import constants as C
+from analysis import constants as C
 
 #: Pixels per method [1].
 BENCH_MODEL_PIXELS = 10_000_000
@@ -88,11 +89,12 @@ def bench_model_throughput(n: int = BENCH_MODEL_PIXELS, chunk: int = BENCH_MODEL
     return out
 
 
-def bench_geometry(width: int = BENCH_GEOMETRY_PX) -> dict:
+def bench_geometry(spec) -> dict:
+    """Geometry of the scene ``spec`` (a resolved scene, e.g. ``inside`` at
+    :data:`BENCH_GEOMETRY_PX` square), traced twice without a cache."""
     from analysis.geometry import compute_geometry
-    from hazestudy.scenes import resolve
 
-    spec = resolve("inside", {"width": str(width), "height": str(width)})
+    width = int(spec.params["width"])
     times = []
     for _ in range(2):
         t0 = time.perf_counter()
@@ -105,12 +107,14 @@ def bench_geometry(width: int = BENCH_GEOMETRY_PX) -> dict:
     return res
 
 
-def bench_model(args=None) -> dict:
-    """The ``model`` entry of :mod:`hazestudy.bench`: throughput and geometry figures."""
+def bench_model(args=None, geometry_spec=None) -> dict:
+    """The ``model`` entry of :mod:`hazestudy.bench`: throughput figures, and the geometry
+    figures of ``geometry_spec`` when the caller (which knows the scenes) hands one in."""
     n = getattr(args, "pixels", None) or BENCH_MODEL_PIXELS
     repeats = getattr(args, "model_repeats", None) or BENCH_MODEL_REPEATS
     out = {"throughput": bench_model_throughput(n=n, repeats=repeats)}
-    out["geometry"] = bench_geometry(getattr(args, "geometry_px", None) or BENCH_GEOMETRY_PX)
+    if geometry_spec is not None:
+        out["geometry"] = bench_geometry(geometry_spec)
     return out
 
 
@@ -118,7 +122,6 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--pixels", type=int, default=BENCH_MODEL_PIXELS)
     p.add_argument("--model-repeats", type=int, default=BENCH_MODEL_REPEATS)
-    p.add_argument("--geometry-px", type=int, default=BENCH_GEOMETRY_PX)
     p.add_argument("--json", default=None)
     args = p.parse_args(argv)
     res = bench_model(args)

@@ -56,6 +56,11 @@ CIE_EPSILON = 216.0 / 24389.0
 CIE_KAPPA = 24389.0 / 27.0
 #: CIELAB units per unit of display value v (L* = 100 v).
 LIGHTNESS_PER_DISPLAY = 100.0
+#: One just-noticeable difference in CIEDE2000 (the metric is scaled so that 1 is about
+#: the smallest difference an observer sees side by side) [CIEDE2000 units].
+JND_DE00 = 1.0
+#: The same threshold in the older CIELAB distance dE*ab (CIE76), about 2.3 [CIELAB units].
+JND_DEAB = 2.3
 
 
 def scene_white(scene_params: dict | None = None) -> np.ndarray:

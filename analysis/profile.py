@@ -12,18 +12,26 @@ PROFILE_FIT_TOL = 0.02
 PROFILE_FIT_P = 0.01
 
 #: Depths shallower than this many mean free paths are "near the top edge", where a
-#: single exponential is not expected to hold (STUDY.md); fits are also made without them.
+#: single exponential is not expected to hold (docs/PHYSICS.md); fits are also made without them.
 EDGE_MFP = 2.0
 
 
-def probe_profile(layers: dict, meta: dict):
-    """Depths below the top [m] (n,), mean radiance N (n, 3) including the analytic
-    direct-sun part (the probe never sees the delta sun), and its standard error (n, 3);
-    see :func:`hazestudy.scenes.probe_profile`."""
-    from hazestudy.scenes import probe_profile as _probe_profile
-
-    p = _probe_profile(layers, meta)
-    return p["depth"], p["N_total"], np.sqrt(p["N_var"])
+def probe_profile(layers: dict, meta: dict) -> dict:
+    """Mean radiance per depth from a probe render (its EXR layers and header, whose
+    ``derived.probe`` names the depths and rows per depth): ``z``, ``depth``, ``N`` (n, 3) without the
+    direct sun, ``N_var`` (its variance), ``direct_sun`` (n, 3), ``N_total`` = N + direct sun."""
+    probe = meta["derived"]["probe"]
+    rows = int(probe["rows_per_depth"])
+    img, var = np.asarray(layers[""]), np.asarray(layers["var"])
+    n = len(probe["z_m"])
+    w = img.shape[1]
+    blocks = img.reshape(n, rows * w, 3)
+    vblocks = var.reshape(n, rows * w, 3)
+    N = blocks.mean(axis=1)
+    N_var = vblocks.sum(axis=1) / (rows * w) ** 2
+    sun = np.asarray(probe["direct_sun"])
+    return {"z": np.asarray(probe["z_m"]), "depth": np.asarray(probe["depths_m"]), "N": N, "N_var": N_var,
+            "direct_sun": sun, "N_total": N + sun}
 
 
 def _wls(x, y, sigma, design):

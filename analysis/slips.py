@@ -1,5 +1,5 @@
 """Variants of the model that reproduce the paper's printed slips, for the report's
-evidence (they are not methods a user should pick). STUDY.md lists the slips."""
+evidence (they are not methods a user should pick). docs/PHYSICS.md lists the slips."""
 
 from __future__ import annotations
 

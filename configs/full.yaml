@@ -20,7 +20,7 @@ validation:               # slab R, T against adding-doubling (8 cases)
   seeds: 16
 calibration:
   method: paper           # the model whose parameters are tuned (the shader's)
-  max_pixels: 1500         # per scene, deterministic stratified subsample (documented in calibrate.py)
+  max_pixels: 1500         # per scene, deterministic stratified subsample (documented in analysis/calibration)
 
 # The scenes that are calibrated and shown side by side.
 scenes:

@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 
-from hazestudy import constants as C
+from analysis import constants as C
 
 #: Medium benchmark defaults: the study's layer scaled down to a quick image.
 BENCH_WIDTH_PX = 48
@@ -144,9 +144,12 @@ def bench_medium(args) -> dict:
 
 #: name -> (function(args) -> dict, one-line help). Other parts add their entries here.
 def _bench_model(args) -> dict:
-    from analysis.model_bench import bench_model
+    from analysis.model_bench import BENCH_GEOMETRY_PX, bench_model
 
-    return bench_model(args)
+    from .scenes import resolve
+
+    width = str(getattr(args, "geometry_px", None) or BENCH_GEOMETRY_PX)
+    return bench_model(args, geometry_spec=resolve("inside", {"width": width, "height": width}))
 
 
 def _bench_calibrate(args) -> dict:

@@ -17,7 +17,7 @@ COMMANDS = {
     "doctor": ("hazestudy.doctor", "check that rendering can work here"),
     "render": ("hazestudy.render", "render a reference image of a scene (EXR with variance)"),
     "model": ("hazestudy.modelimage", "evaluate the paper's model as an image aligned with a render"),
-    "calibrate": ("analysis.calibrate", "fit lambda, delta, a to the references with emcee"),
+    "calibrate": ("hazestudy.calibrate_cmd", "fit lambda, delta, a to the references with emcee"),
     "run": ("hazestudy.pipeline", "the main job: renders, model, calibration, report"),
     "bench": ("hazestudy.bench", "benchmarks that print their figures"),
 }

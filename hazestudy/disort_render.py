@@ -2,7 +2,7 @@
 
 Without density noise the haze slab is laterally uniform, lit by a sun, a uniform sky and
 a Lambertian ground; with albedo and g constant in height its radiance field depends on
-height only through the vertical optical depth ``tau(z)`` (STUDY.md). One
+height only through the vertical optical depth ``tau(z)`` (docs/PHYSICS.md). One
 discrete-ordinates solution per channel (:mod:`analysis.disort`) then gives every pixel
 of the same camera as the path tracer, pixel-aligned with :mod:`hazestudy.render`:
 
@@ -45,7 +45,7 @@ from .scenes import SceneError, SceneSpec
 
 #: Rays per pixel side: SUBPIXEL_RAYS^2 stratified rays average each pixel's footprint.
 SUBPIXEL_RAYS = 3
-#: Discrete-ordinates streams (STUDY.md: 64 agreed with 128 to 7e-6 at g = 0.85).
+#: Discrete-ordinates streams (docs/PHYSICS.md: 64 agreed with 128 to 7e-6 at g = 0.85).
 STREAMS = 64
 #: A ray closer to horizontal than this (|w_z|) has its segment optical depth from the
 #: local extinction times length instead of the vertical optical depth over |w_z| [1].

@@ -33,7 +33,7 @@ def mitsuba():
         raise RenderingUnavailableError(f"Mitsuba variant {VARIANT!r} is unavailable: {exc}") from exc
     import plugins  # noqa: PLC0415 - registers the Python plugins with this variant
 
-    plugins.register_all()
+    plugins.register_all(mi)
     return mi
 
 

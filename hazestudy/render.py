@@ -1,8 +1,8 @@
 """``hazestudy render``: reference renders to EXR (mean, variance of the mean, metadata).
 
 A render is ``K`` independent passes of ``volpath`` (``max_depth``, ``rr_depth`` from
-:mod:`hazestudy.constants`), pass ``k`` with seed ``seed + k``, accumulated in float64
-(one huge float32 accumulation biases low: STUDY.md). The file holds the mean (layer
+:mod:`analysis.constants`), pass ``k`` with seed ``seed + k``, accumulated in float64
+(one huge float32 accumulation biases low: docs/PHYSICS.md). The file holds the mean (layer
 ``""``) and the variance of that mean, ``var = s^2 / K`` with ``s^2`` the sample
 variance across passes (layer ``"var"``). Renders are cached by
 :meth:`hazestudy.scenes.SceneSpec.digest` (scene file, plugins, parameters, render
@@ -23,7 +23,7 @@ import numpy as np
 
 from analysis import exr
 
-from . import constants as C
+from analysis import constants as C
 from . import paths
 from .errors import UsageError
 from . import disort_render

@@ -11,13 +11,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from hazestudy import constants as C
+from analysis import constants as C
 from hazestudy.mitsuba_env import mitsuba
 from plugins.haze_medium import extinction_field, slab_box
 
 
 def integrator(rr_depth: int = C.RR_DEPTH, max_depth: int = C.MAX_DEPTH) -> dict:
-    """volpath with a large Russian-roulette depth (the default 5 is biased, STUDY.md)."""
+    """volpath with a large Russian-roulette depth (the default 5 is biased, docs/PHYSICS.md)."""
     return {"type": "volpath", "max_depth": int(max_depth), "rr_depth": int(rr_depth)}
 
 
@@ -175,7 +175,7 @@ def haze_view_scene(medium: dict, box: dict, spp, width=16, height=16, eye=(0.0,
                           box.get("edge_width", C.EDGE_WIDTH_M))
     inside = zmin < eye[2] < zmax and abs(eye[0]) < ext and abs(eye[1]) < ext
     extra = {}
-    if inside:  # a sensor inside a medium needs it attached (STUDY.md)
+    if inside:  # a sensor inside a medium needs it attached (docs/PHYSICS.md)
         extra["haze_medium"] = medium
         medium = {"type": "ref", "id": "haze_medium"}
     scene = {

@@ -13,7 +13,7 @@ import numpy as np
 ALBEDOS = (0.9, 0.99)
 THICKNESSES = (1.0, 10.0)
 GS = (0.0, 0.85)
-#: Quadrature points of adding-doubling (iadpython is reliable for 8..24, STUDY.md); the
+#: Quadrature points of adding-doubling (iadpython is reliable for 8..24, docs/PHYSICS.md); the
 #: difference to IAD_QUAD_PTS_CHECK is the reference's own quadrature error.
 IAD_QUAD_PTS = 16
 IAD_QUAD_PTS_CHECK = 24

@@ -1,7 +1,8 @@
 """Custom Mitsuba plugins written in Python, one per file.
 
-:func:`register_all` is called by :func:`hazestudy.mitsuba_env.mitsuba` after the
-variant is set; each plugin module exposes ``register()``.
+:func:`register_all` is handed the Mitsuba module once its variant is set (by the
+application, :func:`hazestudy.mitsuba_env.mitsuba`); each plugin module exposes
+``register(mi)``. Plugins never import the application: Mitsuba is handed to them.
 """
 
 from __future__ import annotations
@@ -9,7 +10,8 @@ from __future__ import annotations
 _REGISTERED = False
 
 
-def register_all() -> None:
+def register_all(mi) -> None:
+    """Register every plugin of this package with ``mi`` (once)."""
     global _REGISTERED
     if _REGISTERED:
         return
@@ -19,5 +21,5 @@ def register_all() -> None:
     for info in pkgutil.iter_modules(__path__):
         module = importlib.import_module(f"{__name__}.{info.name}")
         if hasattr(module, "register"):
-            module.register()
+            module.register(mi)
     _REGISTERED = True

@@ -34,12 +34,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hazestudy import constants as C
+from analysis import constants as C
 
 #: Profile names accepted by the ``profile`` property.
 PROFILE_NAMES = ("uniform", "exponential", "soft_top")
 #: Majorant strategies accepted by the ``majorant`` property.
 MAJORANT_MODES = ("segment", "global")
+#: soft_top: the logistic scale is s = EDGE_WIDTH / SOFT_TOP_EDGE_SCALES, so the density
+#: falls from 88 % to 12 % of its inner value across edge_width centred at top [1].
+SOFT_TOP_EDGE_SCALES = 4.0
+#: soft_top: the medium box is cut where the edge has fallen to this fraction [1].
+SOFT_TOP_CUT = 1e-6
+#: Number of plane waves in the deterministic noise [1].
+NOISE_COMPONENTS = 6
+#: Relative head-room on the segment majorant against float32 rounding [1].
+MAJORANT_SAFETY = 1e-3
 
 
 # --- Profile shapes f(z), written once for numpy and Dr.Jit -----------------------
@@ -54,7 +63,7 @@ def _exponential(xp, z, p):
 
 def _soft_top(xp, z, p):
     # Logistic edge, normalised so that f(bottom) = 1 exactly.
-    s = p.edge_width / C.SOFT_TOP_EDGE_SCALES
+    s = p.edge_width / SOFT_TOP_EDGE_SCALES
     norm = 1.0 + math.exp(-(p.top - p.bottom) / s)
     return norm / (1.0 + xp.exp((z - p.top) / s))
 
@@ -100,7 +109,7 @@ def slab_box(bottom, top, extent, profile="uniform", edge_width=C.EDGE_WIDTH_M):
 
     ``uniform`` and ``exponential`` stop at the nominal top ``top``. ``soft_top``
     extends the box above ``top`` until the logistic edge has fallen to
-    :data:`~hazestudy.constants.SOFT_TOP_CUT` of its maximum: ``zmax = top + s ln(1/cut - 1)``
+    :data:`SOFT_TOP_CUT` of its maximum: ``zmax = top + s ln(1/cut - 1)``
     with ``s = edge_width / SOFT_TOP_EDGE_SCALES``; the optical depth cut away above
     ``zmax`` is about ``sigma_t0 * s * cut`` (1e-6 of ``sigma_t0 * s``). ``extent``
     is validated but does not enter the vertical box.
@@ -108,8 +117,8 @@ def slab_box(bottom, top, extent, profile="uniform", edge_width=C.EDGE_WIDTH_M):
     p = SlabParams(bottom=float(bottom), top=float(top), extent=float(extent), profile=profile,
                    edge_width=float(edge_width))
     if p.profile == "soft_top":
-        s = p.edge_width / C.SOFT_TOP_EDGE_SCALES
-        return p.bottom, p.top + s * math.log(1.0 / C.SOFT_TOP_CUT - 1.0)
+        s = p.edge_width / SOFT_TOP_EDGE_SCALES
+        return p.bottom, p.top + s * math.log(1.0 / SOFT_TOP_CUT - 1.0)
     return p.bottom, p.top
 
 
@@ -140,7 +149,7 @@ def _antiderivative(z, p):
         return z
     if p.profile == "exponential":
         return -p.scale_height * np.exp(-(z - p.bottom) / p.scale_height)
-    s = p.edge_width / C.SOFT_TOP_EDGE_SCALES
+    s = p.edge_width / SOFT_TOP_EDGE_SCALES
     norm = 1.0 + math.exp(-(p.top - p.bottom) / s)
     # d/dz [-s log(1 + exp(-(z - top)/s))] = 1 / (1 + exp((z - top)/s))
     return -norm * s * np.logaddexp(0.0, -(z - p.top) / s)
@@ -167,7 +176,7 @@ def optical_depth(z0, z1, sigma_t=1.0, bottom=0.0, top=C.LAYER_TOP_M, profile=C.
 class Noise:
     """``n(p) = (1/K) sum_k sin(k_k . p + phi_k)``, ``|n| <= 1``, mean 0 over space.
 
-    ``K`` = :data:`~hazestudy.constants.NOISE_COMPONENTS` plane waves with isotropic
+    ``K`` = :data:`NOISE_COMPONENTS` plane waves with isotropic
     random directions, wavelengths ``scale / u`` with ``u ~ U[0.5, 2]`` and random
     phases, drawn from ``numpy.random.default_rng(seed)``: the same seed gives the
     same field in numpy (float64) and in the plugin (float32).
@@ -175,7 +184,7 @@ class Noise:
 
     def __init__(self, scale: float, seed: int):
         rng = np.random.default_rng(int(seed))
-        k = C.NOISE_COMPONENTS
+        k = NOISE_COMPONENTS
         d = rng.normal(size=(k, 3))
         d /= np.linalg.norm(d, axis=1, keepdims=True)
         self.wavevectors = d * (2.0 * math.pi / scale) * rng.uniform(0.5, 2.0, size=(k, 1))
@@ -223,20 +232,9 @@ def _float(props, name, default):
     return float(props[name]) if name in props else float(default)
 
 
-def _mitsuba_now():
-    """``mi`` with the variant already set (we run inside ``mitsuba_env.mitsuba()``)."""
-    import mitsuba as mi  # noqa: PLC0415 - variant chosen by hazestudy.mitsuba_env
-
-    if mi.variant() is None:
-        from hazestudy.mitsuba_env import mitsuba  # noqa: PLC0415
-
-        return mitsuba()
-    return mi
-
-
-def _make_class():
-    mi = _mitsuba_now()
-    import drjit as dr  # noqa: PLC0415
+def _make_class(mi):
+    """The ``hazeslab`` class for the Mitsuba module ``mi`` (its variant already set)."""
+    import drjit as dr  # noqa: PLC0415 - Dr.Jit is loaded once mi's variant is set
 
     class HazeSlab(mi.Medium):
         """See the module docstring; properties as in ``docs/DESIGN.md``."""
@@ -276,7 +274,7 @@ def _make_class():
             self.bbox = mi.BoundingBox3f(mi.ScalarPoint3f(-e, -e, self.zmin), mi.ScalarPoint3f(e, e, self.zmax))
             self._shape = PROFILES[self.slab.profile]
             # (1 + A) bounds the noise factor; MAJORANT_SAFETY absorbs float32 rounding.
-            self.bound = (1.0 + self.noise_amplitude) * (1.0 + C.MAJORANT_SAFETY)
+            self.bound = (1.0 + self.noise_amplitude) * (1.0 + MAJORANT_SAFETY)
             self.m_is_homogeneous = False
             self.m_has_spectral_extinction = len(set(self.sigma_t0)) > 1
             self._segment_shape = None  # set by intersect_aabb, read by the next two calls
@@ -346,10 +344,10 @@ def _make_class():
 _CLASS = None
 
 
-def register() -> None:
-    """Register ``hazeslab`` (called by :func:`plugins.register_all` after the variant is set)."""
+def register(mi) -> None:
+    """Register ``hazeslab`` with the Mitsuba module ``mi`` (its variant set; called by
+    :func:`plugins.register_all`)."""
     global _CLASS
-    mi = _mitsuba_now()
     if _CLASS is None:
-        _CLASS = _make_class()
+        _CLASS = _make_class(mi)
     mi.register_medium("hazeslab", lambda props: _CLASS(props))

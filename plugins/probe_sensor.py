@@ -80,11 +80,9 @@ def _make_class(mi):
     return ProbeSensor
 
 
-def register() -> None:
-    """Register ``probe``; called by :func:`plugins.register_all` after the variant is set."""
+def register(mi) -> None:
+    """Register ``probe`` with the Mitsuba module ``mi`` (its variant set; called by
+    :func:`plugins.register_all`)."""
     global ProbeSensor
-    # hazestudy.mitsuba_env.mitsuba() is the caller here: it has set the variant already
-    import mitsuba as mi  # noqa: PLC0415
-
     ProbeSensor = _make_class(mi)
     mi.register_sensor("probe", lambda props: ProbeSensor(props))

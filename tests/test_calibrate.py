@@ -1,4 +1,4 @@
-"""Calibration (analysis/calibrate.py) and its perceptual side (analysis/perception.py).
+"""Calibration (analysis/calibration/) and its perceptual side (analysis/perception.py).
 
 Synthetic problems (analysis/calibrate_bench.py): the model at known parameters plus
 Gaussian noise of known size. Fixed seeds; statistical tolerances from the posterior.
@@ -13,7 +13,9 @@ import numpy as np
 import pytest
 from scipy import optimize, stats
 
-from analysis import calibrate as cal
+from analysis import calibration as cal
+from analysis.calibration import likelihood, summary
+from analysis.calibration import settings as S
 from analysis import model, perception
 from analysis.calibrate_bench import (SYNTH_KINDS, scene_params, synthetic_dataset, synthetic_geometry, synthetic_probe,
                                       true_params)
@@ -115,7 +117,7 @@ def test_perceptual_frame_does_not_move_with_n0():
     truth = true_params(mfp=(10.0, 10.0, 10.0), n0=tuple(perception.scene_white({})))
     perc = synthetic_dataset("inside", truth, np.random.default_rng(1), shape=(12, 12), target="perceptual")
     space = cal.Space([perc], False, {}, {perc.key: perc.key})
-    term = cal._Term(perc, np.flatnonzero(perc.valid_mask().ravel()), space, "paper", model)
+    term = likelihood.Term(perc, np.flatnonzero(perc.valid_mask().ravel()), space, "paper", model)
     np.testing.assert_allclose(term.white, perception.scene_white(perc.params), rtol=TOL)
     free = [space.index[n] for n in ("mfp", "delta", "a")]
 
@@ -198,7 +200,7 @@ def test_grey_residuals_are_one_standard_normal_per_pixel():
     assert ds.is_grey and not synthetic_dataset("inside", truth, rng, shape=(4, 4)).is_grey
     flat = np.flatnonzero(ds.valid_mask().ravel())
     space = cal.Space([ds], False, {ds.key: ds.key}, {ds.key: ds.key}, grey=True)
-    term = cal._Term(ds, flat, space, "paper", model)
+    term = likelihood.Term(ds, flat, space, "paper", model)
     th = _theta(space, mfp=10.0, delta=truth.delta, n0=float(truth.n0[0]), a=truth.a,
                 **{f"s[{ds.key}]": 1e-4, f"t[{ds.key}]": 0.01})
     res = term.residuals(th[None])
@@ -218,7 +220,7 @@ def test_coloured_dataset_keeps_three_channels():
     assert not lin.is_grey
     space = cal.Space([lin, perc], True, {lin.key: lin.key}, {perc.key: perc.key})
     assert [n for n in space.names if n.startswith("n0")] == ["n0_r", "n0_g", "n0_b"]
-    term = cal._Term(perc, np.arange(36), space, "paper", model)
+    term = likelihood.Term(perc, np.arange(36), space, "paper", model)
     assert term.residuals(space.reference_theta()[None])["perceptual"][0].shape == (1, 36, 3)
 
 
@@ -230,7 +232,7 @@ def test_coloured_dataset_keeps_three_channels():
 def test_batch_model_equals_model(kind, method):
     geo = synthetic_geometry(kind, (8, 8))
     ps = [true_params(), true_params(mfp=(3.0, 4.0, 5.0), delta=0.1, a=0.05)]
-    batch = cal._Batch(mfp=np.array([p.mfp for p in ps])[:, None], delta=np.array([p.delta for p in ps])[:, None, None],
+    batch = likelihood.Batch(mfp=np.array([p.mfp for p in ps])[:, None], delta=np.array([p.delta for p in ps])[:, None, None],
                        n0=np.array([p.n0 for p in ps])[:, None], a=np.array([p.a for p in ps])[:, None, None])
     lin, disp = cal.BatchModel(geo, method, model).images(batch, True, True)
     for i, p in enumerate(ps):
@@ -278,8 +280,8 @@ def test_known_answer_output_layout(known_answer):
         assert set(cal.QUANTILES) | {"map", "fixed", "note"} <= set(entry)
         assert entry["p2.5"] <= entry["p16"] <= entry["median"] <= entry["p84"] <= entry["p97.5"]
     conv = result["convergence"]
-    assert conv["n_steps"] >= cal.C.CAL_N_TAU * max(conv["tau"])
-    assert cal.C.CAL_ACCEPTANCE_RANGE[0] <= conv["acceptance"] <= cal.C.CAL_ACCEPTANCE_RANGE[1]
+    assert conv["n_steps"] >= S.CAL_N_TAU * max(conv["tau"])
+    assert S.CAL_ACCEPTANCE_RANGE[0] <= conv["acceptance"] <= S.CAL_ACCEPTANCE_RANGE[1]
     m = np.asarray(result["correlation"]["matrix"])
     np.testing.assert_allclose(np.diag(m), 1.0, atol=TOL)
     json.dumps({k: v for k, v in result.items() if k != "samples"})  # JSON-ready (samples: plots)
@@ -328,9 +330,9 @@ def test_degenerate_pairs_are_reported():
     with pytest.warns(cal.CalibrationWarning):
         res = cal.fit([ds], seed=2, name="deep", **SHORT)
     pairs = {frozenset(d["params"]): d["rho"] for d in res["degenerate"]}
-    assert abs(pairs[frozenset(("n0", "delta"))]) > cal.C.CAL_DEGENERATE_RHO
+    assert abs(pairs[frozenset(("n0", "delta"))]) > S.CAL_DEGENERATE_RHO
     assert "delta" in res["params"]["n0"]["degenerate_with"] and "n0" in res["params"]["delta"]["degenerate_with"]
-    assert all(abs(r) > cal.C.CAL_DEGENERATE_RHO for r in pairs.values())
+    assert all(abs(r) > S.CAL_DEGENERATE_RHO for r in pairs.values())
 
 
 def test_discrepancy_scales_at_their_floor_are_flagged():
@@ -342,11 +344,11 @@ def test_discrepancy_scales_at_their_floor_are_flagged():
     chain = space.reference_theta()[None] + 1e-3 * rng.standard_normal((400, len(space.names)))
     t, s_ = space.index[f"t[{perc.key}]"], space.index[f"s[{lin.key}]"]
     chain[:, t] = np.log(0.0101) + 1e-3 * rng.standard_normal(400)  # t on its 0.01 floor
-    summ = cal._summaries(space, post, chain, np.median(chain, axis=0), {})
+    summ = summary.summaries(space, post, chain, np.median(chain, axis=0), {})
     assert summ[f"t[{perc.key}]"]["at_prior_bound"] and "floor" in summ[f"t[{perc.key}]"]["note"]
     assert "at_prior_bound" not in summ[f"s[{lin.key}]"]  # s at 0.05: well inside
     chain[:, s_] = np.log(1.02e-4)
-    summ = cal._summaries(space, post, chain, np.median(chain, axis=0), {})
+    summ = summary.summaries(space, post, chain, np.median(chain, axis=0), {})
     assert summ[f"s[{lin.key}]"]["at_prior_bound"]
 
 
@@ -413,7 +415,7 @@ def test_short_chain_flagged_not_converged():
         res = cal.fit([lin], seed=2, name="short", burn=10, max_steps=40, check_every=40)
     assert _warned(rec, "not converged")
     conv = res["convergence"]
-    assert conv["converged"] is False and conv["n_tau"] < cal.C.CAL_N_TAU and conv["n_steps"] == 40
+    assert conv["converged"] is False and conv["n_tau"] < S.CAL_N_TAU and conv["n_steps"] == 40
 
 
 def test_same_seed_same_result():
@@ -438,7 +440,7 @@ def test_calibrate_writes_json_and_corner_plots(tmp_path):
         res = cal.calibrate([lin, other], seed=3, figures_dir=tmp_path / "calibration", **SHORT)
     assert "mfp" in res["joint"]["skipped"]  # different haze: no joint fit
     assert (tmp_path / "calibration" / "corner_inside.png").is_file()
-    path = cal.write_calibration(res, tmp_path)
+    path = cal.write_calibration(res, tmp_path / "calibration.json")
     doc = json.loads(path.read_text())
     assert doc["seed"] == 3 and set(doc["scenes"]) == {"inside", "up"}
     assert set(doc["scenes"]["up"]["map"]) == {"mfp", "delta", "n0", "a"}
@@ -487,11 +489,12 @@ def test_cli_turns_input_errors_into_usage_errors(tmp_path):
 
 
 def test_median_at_a_prior_bound_is_flagged():
-    from analysis.calibrate import Param, _at_prior_bound
+    from analysis.calibration.identifiability import at_prior_bound
+    from analysis.calibration.parameters import Param
 
     p = Param("n0_r", True, 1e-6, 1e3, 0.2)
-    assert _at_prior_bound(p, 999.0)
-    assert _at_prior_bound(p, 1.1e-6)
-    assert not _at_prior_bound(p, 0.2)
+    assert at_prior_bound(p, 999.0)
+    assert at_prior_bound(p, 1.1e-6)
+    assert not at_prior_bound(p, 0.2)
     lin = Param("a", False, 0.0, 1.0, 0.1)
-    assert _at_prior_bound(lin, 0.995) and not _at_prior_bound(lin, 0.3)
+    assert at_prior_bound(lin, 0.995) and not at_prior_bound(lin, 0.3)

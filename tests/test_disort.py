@@ -1,7 +1,7 @@
 """The discrete-ordinates reference (analysis/disort.py) against independent references.
 
 Closed forms (Beer-Lambert, single scattering), published adding-doubling slab R and T
-(STUDY.md; iadpython 0.5.3 and van de Hulst 1980), energy conservation, the solver
+(docs/PHYSICS.md; iadpython 0.5.3 and van de Hulst 1980), energy conservation, the solver
 itself at directions off the module's table (interpolation error), the mean intensity
 against a quadrature of the radiance, and the irradiance quadrature. The layered-slab
 check of the brief does not apply: the module exposes one homogeneous layer only.

@@ -13,6 +13,7 @@ from scipy.special import expn
 
 from analysis import disort
 from analysis.exr import read_exr
+from analysis.profile import probe_profile
 from analysis.geometry import compute_geometry
 from analysis.metrics import channel_mean_variance
 from hazestudy import disort_render as D
@@ -62,7 +63,7 @@ def test_pure_absorber_probe_is_the_closed_form(tmp_path):
                                     "sky_radiance": sky, "probe_depths": ",".join(map(str, depths)),
                                     "width": 2, "height": 1})
     layers, meta = read_exr(_solve(spec, tmp_path))
-    prof = scenes.probe_profile(layers, meta)
+    prof = probe_profile(layers, meta)
     want = np.array([sky / 2 * expn(2, d / mfp) for d in depths])
     np.testing.assert_allclose(prof["N"][:, 0], want, rtol=1e-4)
 

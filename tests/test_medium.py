@@ -9,14 +9,16 @@ import pytest
 from scipy import integrate
 
 from plugins.haze_medium import (
+    MAJORANT_SAFETY,
     PROFILE_NAMES,
+    SOFT_TOP_CUT,
+    SOFT_TOP_EDGE_SCALES,
     Noise,
     extinction_field,
     extinction_profile,
     optical_depth,
     slab_box,
 )
-from hazestudy import constants as C
 
 #: One tolerance for deterministic float64 maths (quadrature vs closed form).
 RTOL = 1e-8
@@ -77,12 +79,12 @@ def test_soft_top_cut_is_negligible():
     """Above slab_box's zmax the truncated optical depth is < SOFT_TOP_CUT x the edge's."""
     bottom, top, w = 0.0, 100.0, 5.0
     zmax = slab_box(bottom, top, 1.0, "soft_top", w)[1]
-    s = w / C.SOFT_TOP_EDGE_SCALES
+    s = w / SOFT_TOP_EDGE_SCALES
     f = lambda z: 1.0 / (1.0 + math.exp((z - top) / s))  # noqa: E731 - the untruncated edge
     cut = integrate.quad(f, zmax, zmax + 60 * s)[0]
     edge = integrate.quad(f, top - 10 * s, zmax)[0]
-    assert cut / edge < C.SOFT_TOP_CUT
-    assert f(zmax) == pytest.approx(C.SOFT_TOP_CUT, rel=1e-6)
+    assert cut / edge < SOFT_TOP_CUT
+    assert f(zmax) == pytest.approx(SOFT_TOP_CUT, rel=1e-6)
 
 
 def test_noise_is_bounded_and_seeded():
@@ -188,7 +190,7 @@ def test_segment_majorant_is_tight_upward(mi):
     ray = mi.Ray3f(mi.Point3f(0.0, 0.0, mi.Float(z)), mi.Vector3f(0.0, 0.0, 1.0))
     med.intersect_aabb(ray)
     maj = np.asarray(med.get_majorant(dr.zeros(mi.MediumInteraction3f, len(z)))[0])
-    expected = 0.1 * np.exp(-z / 20.0) * (1 + C.MAJORANT_SAFETY)
+    expected = 0.1 * np.exp(-z / 20.0) * (1 + MAJORANT_SAFETY)
     np.testing.assert_allclose(maj, expected, rtol=1e-5)
 
 

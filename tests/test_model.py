@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 from scipy.integrate import quad
 
 from analysis import model as M
-from hazestudy import constants as C
+from analysis import constants as C
 
 #: One tolerance for deterministic float64 maths against quadrature.
 RTOL_QUAD = 1e-9

@@ -34,7 +34,7 @@ TINY = {
 }
 
 # Calibration warnings (unconstrained parameters, short chains) are results on a tiny study.
-pytestmark = pytest.mark.filterwarnings("ignore::analysis.calibrate.CalibrationWarning")
+pytestmark = pytest.mark.filterwarnings("ignore::analysis.calibration.errors.CalibrationWarning")
 
 SECTIONS = ("glance", "recommended", "repro", "references", "calibration", "side", "atlas", "time", "stability",
             "slips")

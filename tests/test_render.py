@@ -10,6 +10,7 @@ import pytest
 from scipy.special import expn
 
 from analysis.exr import read_exr
+from analysis.profile import probe_profile
 from hazestudy import render as R
 from hazestudy import scenes
 
@@ -124,7 +125,7 @@ def test_probe_matches_pure_absorber_under_uniform_sky(tmp_path):
                                     "sky_radiance": sky, "extent": 50, "probe_depths": ",".join(map(str, depths)),
                                     "width": 32, "height": 8})
     layers, meta = read_exr(_render(spec, tmp_path, spp=16, passes=4))
-    prof = scenes.probe_profile(layers, meta)
+    prof = probe_profile(layers, meta)
     want = np.array([sky / 2 * expn(2, d / mfp) for d in depths])
     z = (prof["N"][:, 0] - want) / np.sqrt(prof["N_var"][:, 0])
     assert np.all(np.abs(z) < 4), (prof["N"][:, 0], want, z)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from hazestudy import cli, scenes
-from hazestudy import constants as C
+from analysis import constants as C
 
 #: One shared tolerance for deterministic maths.
 TOL = 1e-9

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hazestudy import constants as C
+from analysis import constants as C
 from plugins.haze_medium import extinction_field, optical_depth
 
 #: Two-sided significance of every scalar z-test: |z| < Z_MAX (p ~ 6e-5 under H0).

@@ -7,8 +7,19 @@ holds one step of the study's flow; :data:`STAGES` is the only place that orders
 
 from __future__ import annotations
 
-from . import (agreement, calibration, error_maps, error_time, evaluation, profiles, recommended,
-               references, report, slips, stability)
+from . import (
+    agreement,
+    calibration,
+    error_maps,
+    error_time,
+    evaluation,
+    profiles,
+    recommended,
+    references,
+    report,
+    slips,
+    stability,
+)
 from .context import Context
 
 #: (name, progress title, steps). A step is a stage function, or ``(info line, function)``

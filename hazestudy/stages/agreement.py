@@ -14,21 +14,14 @@ from ..render import load_passes
 from .context import Context
 from .pixels import exact_pixels, valid_pixels
 
-
 #: The agreement test: chi^2/dof of the per-pixel z-scores, divided by its expectation
 #: nu/(nu - 2) for z with a variance estimated from K passes (Student t, nu = K - 1), must
 #: lie in this range over at least AGREE_MIN_PIXELS pixels.
 AGREE_CHI2_RANGE = (0.8, 1.25)
-
-
 AGREE_MIN_PIXELS = 256
-
-
 #: A disagreement whose median z-score lies below this (the typical pixel low, a few far
 #: high) is the signature of heavy-tailed path weights, and is named so [1].
 HEAVY_TAIL_MEDIAN_Z = -0.3
-
-
 #: A mean relative difference within this many standard errors of 0 shows no bias [1].
 AGREE_BIAS_SE = 3.0
 
@@ -62,7 +55,6 @@ def agreement(ctx: Context) -> None:
         m = np.nanmean(layers[""], -1)
         var = metrics.channel_mean_variance(layers["var"], passes)
         K = len(passes) if passes is not None else int(meta.get("passes") or 2)
-        nu = K - 1
         if src in ctx.geometry:
             geom = ctx.geometry[src]
             ok = valid_pixels(layers[""], geom)
@@ -70,63 +62,84 @@ def agreement(ctx: Context) -> None:
             panel = ok & ~exact
         else:  # the probe: every pixel
             exact, panel = np.isfinite(m), np.zeros(m.shape, bool)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            z = (m - det) / np.sqrt(var)
-            rel = (m - det) / det
-        sel = exact & np.isfinite(z) & (var > 0)
-        n = int(np.count_nonzero(sel))
-        expect = nu / (nu - 2) if nu > 2 else float("nan")
-        chi2 = float(np.mean(z[sel] ** 2)) / expect if n else float("nan")
-        relsel = sel & np.isfinite(rel)
-        bias = float(np.mean(rel[relsel])) if relsel.any() else float("nan")
-        bias_se = float(np.std(rel[relsel], ddof=1) / np.sqrt(relsel.sum())) if relsel.sum() > 1 else float("nan")
-        lo, hi = AGREE_CHI2_RANGE
-        no_bias = bool(np.isfinite(bias_se) and abs(bias) <= AGREE_BIAS_SE * bias_se)
-        verdict = ("too few passes" if not np.isfinite(chi2) else "too few pixels" if n < AGREE_MIN_PIXELS else
-                   "agree" if lo <= chi2 <= hi and no_bias else "DISAGREE")
-        median_z = float(np.median(z[sel])) if n else float("nan")
-        # median z^2 against its Student-t expectation: insensitive to a few extreme pixels
-        robust = float(np.median(z[sel] ** 2) / stats.f.median(1, nu)) if n and nu > 0 else float("nan")
-        unbiased = no_bias
-        cause = ""
-        if verdict == "DISAGREE":
-            if ctx.specs.get(src) is not None and ctx.specs[src].targets:
-                cause = (f"target panels (albedo {R.fmt(np.mean(meta['params']['target_albedo']))}, black backs: "
-                         f"Mitsuba's diffuse BSDF is one-sided) absorb light within the diffusion length 1/sigma_tr of "
-                         f"the eye and darken the field around them; the plane-parallel solution has no panels (the "
-                         f"control with panels of albedo 1 shows how much of it is their front)")
-            elif median_z < HEAVY_TAIL_MEDIAN_Z:
-                cause = (f"heavy-tailed path weights: the median pixel lies low (median z = {median_z:.2g}) while a "
-                         f"few lie far high, so the per-pass variance misses the rare large contributions; a "
-                         f"convergence, not a bias, question (more samples move it toward agreement)")
-            elif unbiased and lo <= robust <= hi:
-                cause = (f"no bias (mean relative difference {bias:+.2%} ± {bias_se:.2%}) and the typical pixel as "
-                         f"expected (median z^2 / its expectation = {robust:.2f}): the excess chi^2 comes from a few "
-                         f"pixels whose variance, estimated from {K} passes of heavy-tailed path weights, is too small")
-            else:
-                cause = "not explained"
-        row = {"case": src, "kind": twin.kind, **_regime(meta["params"], twin.kind), "pixels": n, "passes": K,
-               "cause": cause,
-               "chi2_dof": chi2, "median_z": median_z, "robust_chi2": robust, "frac_z_gt_3": float(np.mean(np.abs(z[sel]) > 3)) if n else float("nan"),
-               "mean_rel_diff": bias, "mean_rel_diff_se": bias_se, "verdict": verdict,
-               "excluded_box": int(ctx.numbers.get("box_clipped_pixels", {}).get(src, 0))}
-        rows.append(row)
+        stat = pixel_statistics(m, det, var, exact, K)
+        has_panels = ctx.specs.get(src) is not None and bool(ctx.specs[src].targets)
+        rows.append({"case": src, "kind": twin.kind, **_regime(meta["params"], twin.kind), **stat,
+                     "cause": cause(stat, has_panels, meta["params"]) if stat["verdict"] == "DISAGREE" else "",
+                     "excluded_box": int(ctx.numbers.get("box_clipped_pixels", {}).get(src, 0))})
         spec = ctx.specs.get(src)
-        for t in (spec.targets if spec is not None else []):
-            x0, x1, y0, y1 = t["pixels"]
-            blk = np.zeros(m.shape, bool)
-            blk[y0:y1, x0:x1] = True
-            blk &= panel
-            if not blk.any():
-                continue
-            size = float(np.linalg.norm(np.subtract(t["corners"][1], t["corners"][0])))
-            mfp = float(np.mean(meta["params"]["mfp"]))
-            d = float(np.mean(m[blk] - det[blk]) / np.mean(det[blk]))
-            se = float(np.sqrt(np.sum(var[blk])) / blk.sum() / np.mean(det[blk]))
-            panels.append({"case": src, "panel": [t["row"], t["column"]], "size_mfp": size / mfp,
-                           "distance_mfp": t["distance_mfp"], "rel_diff": d, "rel_diff_se": se})
+        panels += panel_rows(src, spec.targets if spec is not None else [], m, det, var, panel,
+                             float(np.mean(meta["params"]["mfp"])))
     ctx.numbers["agreement"] = {"rows": rows, "panels": panels, "chi2_range": list(AGREE_CHI2_RANGE),
                                 "min_pixels": AGREE_MIN_PIXELS}
+    _figures(ctx, rows, panels)
+
+
+def pixel_statistics(m, det, var, exact, passes: int) -> dict:
+    """The agreement of a path-traced channel-mean image ``m`` (variance ``var`` of the
+    mean, from ``passes`` passes) with the noise-free ``det`` on the ``exact`` pixels."""
+    nu = passes - 1
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z = (m - det) / np.sqrt(var)
+        rel = (m - det) / det
+    sel = exact & np.isfinite(z) & (var > 0)
+    n = int(np.count_nonzero(sel))
+    expect = nu / (nu - 2) if nu > 2 else float("nan")
+    chi2 = float(np.mean(z[sel] ** 2)) / expect if n else float("nan")
+    relsel = sel & np.isfinite(rel)
+    bias = float(np.mean(rel[relsel])) if relsel.any() else float("nan")
+    bias_se = float(np.std(rel[relsel], ddof=1) / np.sqrt(relsel.sum())) if relsel.sum() > 1 else float("nan")
+    lo, hi = AGREE_CHI2_RANGE
+    no_bias = bool(np.isfinite(bias_se) and abs(bias) <= AGREE_BIAS_SE * bias_se)
+    verdict = ("too few passes" if not np.isfinite(chi2) else "too few pixels" if n < AGREE_MIN_PIXELS else
+               "agree" if lo <= chi2 <= hi and no_bias else "DISAGREE")
+    return {"pixels": n, "passes": passes, "chi2_dof": chi2,
+            "median_z": float(np.median(z[sel])) if n else float("nan"),
+            # median z^2 against its Student-t expectation: insensitive to a few extreme pixels
+            "robust_chi2": float(np.median(z[sel] ** 2) / stats.f.median(1, nu)) if n and nu > 0 else float("nan"),
+            "frac_z_gt_3": float(np.mean(np.abs(z[sel]) > 3)) if n else float("nan"),
+            "mean_rel_diff": bias, "mean_rel_diff_se": bias_se, "no_bias": no_bias, "verdict": verdict}
+
+
+def cause(stat: dict, has_panels: bool, params: dict) -> str:
+    """The named cause of a disagreement, from its statistics (or "not explained")."""
+    lo, hi = AGREE_CHI2_RANGE
+    if has_panels:
+        return (f"target panels (albedo {R.fmt(np.mean(params['target_albedo']))}, black backs: "
+                f"Mitsuba's diffuse BSDF is one-sided) absorb light within the diffusion length 1/sigma_tr of "
+                f"the eye and darken the field around them; the plane-parallel solution has no panels (the "
+                f"control with panels of albedo 1 shows how much of it is their front)")
+    if stat["median_z"] < HEAVY_TAIL_MEDIAN_Z:
+        return (f"heavy-tailed path weights: the median pixel lies low (median z = {stat['median_z']:.2g}) while a "
+                f"few lie far high, so the per-pass variance misses the rare large contributions; a "
+                f"convergence, not a bias, question (more samples move it toward agreement)")
+    if stat["no_bias"] and lo <= stat["robust_chi2"] <= hi:
+        return (f"no bias (mean relative difference {stat['mean_rel_diff']:+.2%} ± {stat['mean_rel_diff_se']:.2%}) "
+                f"and the typical pixel as expected (median z^2 / its expectation = {stat['robust_chi2']:.2f}): the "
+                f"excess chi^2 comes from a few pixels whose variance, estimated from {stat['passes']} passes of "
+                f"heavy-tailed path weights, is too small")
+    return "not explained"
+
+
+def panel_rows(case: str, targets: list, m, det, var, panel, mfp: float) -> list[dict]:
+    """Path tracer minus plane-parallel on each target panel's pixels, against its width."""
+    out = []
+    for t in targets:
+        x0, x1, y0, y1 = t["pixels"]
+        blk = np.zeros(m.shape, bool)
+        blk[y0:y1, x0:x1] = True
+        blk &= panel
+        if not blk.any():
+            continue
+        size = float(np.linalg.norm(np.subtract(t["corners"][1], t["corners"][0])))
+        d = float(np.mean(m[blk] - det[blk]) / np.mean(det[blk]))
+        se = float(np.sqrt(np.sum(var[blk])) / blk.sum() / np.mean(det[blk]))
+        out.append({"case": case, "panel": [t["row"], t["column"]], "size_mfp": size / mfp,
+                    "distance_mfp": t["distance_mfp"], "rel_diff": d, "rel_diff_se": se})
+    return out
+
+
+def _figures(ctx: Context, rows: list, panels: list) -> None:
     out_fig = paths.report_dir(ctx.out)
     if rows:
         path = figures.agreement(out_fig / "agreement.png", rows, AGREE_CHI2_RANGE)

@@ -5,12 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from analysis import figures, metrics
+from analysis import figures, metrics, perception
 
 from .context import Context
 from .parameters import SHOWN_ORDER
 from .pixels import CASES
-
 
 #: Bins of the failure atlas: in-haze path length in mean free paths, and view elevation.
 ATLAS_D_BINS = np.array([0.0, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0, np.inf])
@@ -82,7 +81,7 @@ def verdict_map(ctx: Context, pixels: list[dict], out_fig) -> dict:
             path, f"Where the paper's approximation (8) with the shipped parameters holds: colour = median CIEDE2000 "
                   f"of the Weber-Fechner display against the converged reference (noise removed in quadrature), per "
                   f"cell of in-haze path length and view elevation, pixels pooled over the study's scenes; letters: H "
-                  f"holds (95 % interval <= {HOLDS_DE00:g}), F fails (interval above), ? undecided; n = pixels.",
+                  f"holds ({100 * (1 - metrics.BIN_ALPHA):g} % interval <= {HOLDS_DE00:g}), F fails (interval above), ? undecided; n = pixels.",
             "analysis.figures.verdict_map")
     return result
 
@@ -132,7 +131,7 @@ def pixel_atlas(ctx: Context, pixels: list[dict], out_fig) -> dict:
             name = f"atlas_{metric}_vs_{quantity}"
             if series:
                 path = figures.binned_error(out_fig / f"{name}.png", f"{ylabel} against {xlabel}", xlabel, series,
-                                            thresholds=(1.0, HOLDS_DE00) if metric == "de00" else (0.05,),
+                                            thresholds=(perception.JND_DE00, HOLDS_DE00) if metric == "de00" else (0.05,),
                                             ylabel=ylabel, logx=logx)
                 ctx.figures[name] = (path, f"Failure atlas: {ylabel} against {xlabel} (pixels whose path enters the "
                                            f"haze, pooled over the study's scenes on their converged references; "
@@ -187,4 +186,4 @@ def sweep_atlas(ctx: Context, out_fig) -> dict:
 
 #: The atlas's threshold: a bin holds where its (noise-debiased) median CIEDE2000 is
 #: significantly at or below this, fails where significantly above (metrics.bin_verdict).
-HOLDS_DE00 = 2.0
+HOLDS_DE00 = 2.0 * perception.JND_DE00

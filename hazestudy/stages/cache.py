@@ -13,8 +13,13 @@ def digest(obj) -> str:
 
 
 def code_digest(*files) -> str:
-    """Hash of source files: a cached result is redone when the code that made it changes."""
-    return digest([(Path(f).name, hashlib.sha256(Path(f).read_bytes()).hexdigest()) for f in files])
+    """Hash of source files: a cached result is redone when the code that made it changes.
+
+    A package's ``__init__.py`` (``package.__file__``) stands for every module of it."""
+    sources = []
+    for f in map(Path, files):
+        sources += sorted(f.parent.glob("*.py")) if f.name == "__init__.py" else [f]
+    return digest([(f"{f.parent.name}/{f.name}", hashlib.sha256(f.read_bytes()).hexdigest()) for f in sources])
 
 
 def reusable(target: Path, field: str, key: str, progress, what: str) -> dict | None:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis import calibrate as cal, model, perception
+from analysis import calibration as cal, model, perception
 from analysis.jsonio import write_json
 
 from .. import paths

@@ -12,9 +12,9 @@ from analysis.geometry import compute_geometry
 
 from .. import disort_render, paths
 from ..progress import Progress
-from ..study import RenderJob, Study
 from ..render import render
 from ..scenes import resolve as _resolve
+from ..study import RenderJob, Study
 
 
 def resolve(job: RenderJob):

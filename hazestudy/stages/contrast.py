@@ -7,16 +7,15 @@ from dataclasses import replace
 
 import numpy as np
 
-from analysis import figures, model
+from analysis import constants as C, figures, model
+from analysis.model import HazeParams
 
 from .. import disort_render
 from .context import Context
-from .parameters import params_from_map
 from .pixels import pixel_directions
 
-
-#: Koschmieder's visibility in mean free paths, V = 3.912 lambda (2 % contrast) [1].
-KOSCHMIEDER = 3.912
+#: Koschmieder's visibility in mean free paths, V = KOSCHMIEDER lambda (2 % contrast) [1].
+KOSCHMIEDER = C.KOSCHMIEDER
 
 
 def target_contrast(ctx: Context, out_fig) -> dict:
@@ -47,7 +46,7 @@ def target_contrast(ctx: Context, out_fig) -> dict:
         geom_bg = replace(geom, distance=dist_bg, sky=~down, surface_z=np.where(down, 0.0, np.nan),
                           albedo=np.where(down[..., None], np.asarray(p["ground_albedo"], float), 0.0))
         e = ctx.numbers["evaluation"][job.id]
-        params = params_from_map(e[e["shown"]])
+        params = HazeParams.from_dict(e[e["shown"]])
         img = model.radiance(geom, params, "paper").mean(-1)
         bg_model = model.radiance(geom_bg, params, "paper").mean(-1)
         rows = []
@@ -63,7 +62,7 @@ def target_contrast(ctx: Context, out_fig) -> dict:
             path, f"Target contrast against distance ({job.label}): |C| = |L - L_bg| / L_bg of each panel against the "
                   f"background its ray would see without it, reference (discrete ordinates) and the paper's method "
                   f"({e['shown']} parameters), with Koschmieder's law C0 exp(-d/lambda) through the nearest panel; "
-                  f"dotted: 2 % contrast and V = 3.912 lambda.", "analysis.figures.contrast")
+                  f"dotted: 2 % contrast and V = {KOSCHMIEDER:g} lambda.", "analysis.figures.contrast")
     return out
 
 

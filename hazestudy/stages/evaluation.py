@@ -15,7 +15,7 @@ from ..render import load_passes
 from .atlas import pixel_atlas, sweep_atlas, verdict_map
 from .context import Context
 from .contrast import target_contrast
-from .parameters import PARAMETER_SETS, REFERENCE_NAMES, parameter_sets, params_to_dict, physics_params, shown_set
+from .parameters import PARAMETER_SETS, REFERENCE_NAMES, parameter_sets, physics_params, shown_set
 from .pixels import pixel_cases, valid_pixels, view_azimuth
 
 
@@ -89,7 +89,7 @@ def evaluation(ctx: Context) -> None:
         white = phys.n0
         entry = {"kind": job.kind, "group": job.group, "label": job.label, "calibration_key": base_key,
                  "reference": job.engine, "white": white.tolist(),
-                 **{w: params_to_dict(sets[w]) if w in sets else None for w in PARAMETER_SETS}, "shown": shown,
+                 **{w: sets[w].as_dict() if w in sets else None for w in PARAMETER_SETS}, "shown": shown,
                  "methods": {}}
         seg = model.haze_segment(geom.eye_z, geom.sin_phi, geom.distance, geom.layer_top)
         d_haze = np.zeros(geom.sin_phi.shape)

@@ -11,16 +11,6 @@ from analysis.model import HazeParams
 from .. import disort_render
 from .context import Context
 
-
-def params_from_map(m: dict):
-    return HazeParams(mfp=np.broadcast_to(np.asarray(m["mfp"], float), (3,)).copy(), delta=float(m["delta"]),
-                      n0=np.broadcast_to(np.asarray(m["n0"], float), (3,)).copy(), a=float(m["a"]))
-
-
-def params_to_dict(p) -> dict:
-    return {"mfp": list(map(float, p.mfp)), "delta": float(p.delta), "n0": list(map(float, p.n0)), "a": float(p.a)}
-
-
 #: Parameter sets the model is evaluated with: the physics, the scene's own fit, the
 #: joint fit (one set for the whole layer: what a shader would ship). Figures show the
 #: first of SHOWN_ORDER that exists.
@@ -38,9 +28,9 @@ def parameter_sets(ctx: Context, key: str | None, phys) -> dict:
     sets = {"physical": phys}
     entry = (cal.get("scenes") or {}).get(key) if key else None
     if entry and entry.get("map"):
-        sets["calibrated"] = params_from_map(entry["map"])
+        sets["calibrated"] = HazeParams.from_dict(entry["map"])
     if (cal.get("joint") or {}).get("map"):
-        sets["joint"] = params_from_map(cal["joint"]["map"])
+        sets["joint"] = HazeParams.from_dict(cal["joint"]["map"])
     return sets
 
 
@@ -51,7 +41,7 @@ def shown_set(sets) -> str:
 def physics_params(meta: dict):
     """What physics alone predicts for the model's parameters: lambda = 1/sigma_t, delta =
     diffusion theory's sigma_tr (channel mean), N0 = the discrete-ordinates mean radiance
-    at the layer top (sun included), a = the simulator's 0.1 (physics has no a)."""
+    at the layer top (sun included), a = the simulator's ``SIMULATOR_A`` (physics has no a)."""
     p = meta["params"]
     phys = model.physical_params(p)
     sigma_tr = float(np.mean(model.diffusion_sigma_tr(1.0 / np.asarray(p["mfp"], float),

@@ -11,7 +11,6 @@ from plugins.haze_medium import extinction_profile
 from .. import disort_render
 from ..scenes import camera_of
 
-
 #: Pixel case labels (eye in/out of the haze x object or sky in/out).
 CASES = ("eye in, object in", "eye in, object/sky above", "eye above, object in", "eye above, object above")
 

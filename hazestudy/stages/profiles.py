@@ -18,7 +18,8 @@ def light_profiles(ctx: Context) -> None:
     result, series, fits = {}, {}, {}
     for job in [j for j in ctx.study.jobs if j.kind == "probe" and j.id in ctx.renders and j.group in ("scene", "sweep")]:
         layers, meta = ctx.read(job.id)
-        depth, n, n_err = probe_profile(layers, meta)
+        prof = probe_profile(layers, meta)
+        depth, n, n_err = prof["depth"], prof["N_total"], np.sqrt(prof["N_var"])
         p = meta["params"]
         mfp = float(np.mean(np.atleast_1d(p["mfp"])))
         fit = fit_profile(depth, n, n_err, mfp=mfp)

@@ -16,7 +16,6 @@ from .cache import code_digest, digest, reusable
 from .context import Context, geometry_of, render_job, resolve
 from .pixels import box_clipped
 
-
 #: The adding-doubling renders' seeds start this far above the study's seed, so they
 #: never repeat a reference render's passes (seeds seed, seed + 1, ...) [1].
 VALIDATION_SEED_OFFSET = 1000

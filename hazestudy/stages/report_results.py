@@ -3,8 +3,7 @@ run time, stability and the paper's slips (each ``(anchor, title, html)``)."""
 
 from __future__ import annotations
 
-
-from analysis import metrics as M, report as R
+from analysis import constants as C, metrics as M, report as R
 
 from .atlas import ATLAS_AXES, HOLDS_DE00
 from .context import Context
@@ -16,9 +15,9 @@ from .report_util import figure_html
 def side_section(ctx: Context, n: dict) -> tuple[str, str, str]:
     """Section 3: side by side."""
     body = ("<p>Parameter sets: <b>physical</b> = the paper's guess (lambda = 1/sigma_t, delta = 1/lambda, "
-            "a = 0.1, N0 = a white Lambertian surface under the sun and sky above the layer); <b>physics</b> = what "
+            f"a = {C.SIMULATOR_A:g}, N0 = a white Lambertian surface under the sun and sky above the layer); <b>physics</b> = what "
             "physics alone predicts (lambda = 1/sigma_t, delta = diffusion theory's sigma_tr, N0 = the discrete-"
-            "ordinates mean radiance at the layer top, a = 0.1); <b>calibrated</b> = this scene's own fit; "
+            f"ordinates mean radiance at the layer top, a = {C.SIMULATOR_A:g}); <b>calibrated</b> = this scene's own fit; "
             "<b>joint</b> = the joint fit over the study's scenes (one set for the whole layer, what a shader would "
             "use). Figures show the joint set where it exists. Compared images: the linear radiance (relative error) "
             "and the model's Weber-Fechner display against the perceived lightness of the reference (CIEDE2000), "

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from analysis import report as R
+from analysis import constants as C, report as R
 
 from .context import Context
 from .contrast import KOSCHMIEDER
@@ -50,7 +50,7 @@ def recommended_html(n: dict) -> str:
     lam = float(np.mean(p["mfp_m"]))
     body = (f"<p>For the paper's method (8) with the Weber-Fechner display (9)/(10); the simulator's variant hard-codes "
             f"a = 0.1 and is not what these values were fitted for. Read before use: the fitted lambda is not the "
-            f"haze's mean free path (it gives a Koschmieder visibility of 3.912 lambda = {R.fmt(KOSCHMIEDER * lam)} m, "
+            f"haze's mean free path (it gives a Koschmieder visibility of {KOSCHMIEDER:g} lambda = {R.fmt(KOSCHMIEDER * lam)} m, "
             f"where the medium's 1/sigma_t gives {R.fmt(KOSCHMIEDER * lam / law['lambda_over_inv_sigma_t'])} m: targets "
             f"fade far too fast, see the contrast figure); the one joint set is a compromise over scenes whose own fits "
             f"differ widely (section 2), and it does worse than the paper's guess in some of them (section 3); a and "
@@ -126,7 +126,7 @@ def glance_html(n: dict) -> str:
             f"medium's 1/sigma_t = {R.fmt(np.mean(phys.get('inv_sigma_t', [np.nan])))} m; delta = {iv('delta')} /m, "
             f"{R.fmt(phys.get('ratio_delta_to_sigma_tr'))} x the diffusion sigma_tr "
             f"({R.fmt(phys.get('sigma_tr'))} /m) and {R.fmt(phys.get('ratio_delta_to_inv_mfp'))} x 1/lambda "
-            f"(the paper suggests 1); a = {iv('a')} (the simulator uses 0.1).")
+            f"(the paper suggests 1); a = {iv('a')} (the simulator uses {C.SIMULATOR_A:g}).")
     ev = [e for e in (n.get("evaluation") or {}).values() if e["group"] == "scene"]
     if ev:
         rows = []

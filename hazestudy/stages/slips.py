@@ -5,10 +5,14 @@ from __future__ import annotations
 import numpy as np
 
 from analysis import metrics, model
+from analysis.model import HazeParams
 from analysis.slips import VARIANTS
 
 from .context import Context
-from .parameters import params_from_map
+
+#: Rays within this sine of the horizon (about 3 deg) count as neither looking up nor
+#: down when the sign slip is measured [1].
+LEVEL_SIN_PHI = 0.05
 
 
 def slips(ctx: Context) -> None:
@@ -20,13 +24,13 @@ def slips(ctx: Context) -> None:
         layers, _ = ctx.read(job.id)
         ref = layers[""]
         e = ctx.numbers["evaluation"][job.id]
-        p = params_from_map(e[e["shown"]])
+        p = HazeParams.from_dict(e[e["shown"]])
         geom = ctx.geometry[job.id]
         seg = model.haze_segment(geom.eye_z, geom.sin_phi, geom.distance, geom.layer_top)
         if not seg.entered.any():
             continue
-        up = seg.entered & (geom.sin_phi > 0.05)
-        down = seg.entered & (geom.sin_phi < -0.05)
+        up = seg.entered & (geom.sin_phi > LEVEL_SIN_PHI)
+        down = seg.entered & (geom.sin_phi < -LEVEL_SIN_PHI)
         for name, img in (("paper (physical sign)", model.radiance(geom, p, "paper")),
                           ("exact (with 1/lambda)", model.radiance(geom, p, "exact")),
                           *((n, model.method_radiance(v, geom, p)) for n, v in VARIANTS.items())):

@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from analysis import calibrate as cal, model
+from analysis import calibration as cal, constants as C, model
 from analysis.model import Geometry
 
 from .context import Context
@@ -25,8 +25,8 @@ def _fan_geometry(h: float, eye_z: float, n: int = 181, distance: float = np.inf
         z_hit = np.where(sky, np.nan, np.where(dist == to_ground, 0.0, eye_z + dist * s))
     return Geometry(layer_top=h, eye_z=eye_z, sin_phi=s[None, :], distance=dist[None, :],
                     surface_z=z_hit[None, :],
-                    albedo=np.where(sky[..., None], 0.0, 0.3)[None, :, :] * np.ones((1, n, 3)),
-                    sky=sky[None, :], sky_radiance=np.full(3, 0.05))
+                    albedo=np.where(sky[..., None], 0.0, C.GROUND_ALBEDO)[None, :, :] * np.ones((1, n, 3)),
+                    sky=sky[None, :], sky_radiance=np.full(3, C.SKY_RADIANCE))
 
 
 #: Stiff and extreme cases of the model: (name, layer top h, eye height, params change).
@@ -138,5 +138,5 @@ def fit_stability(ctx: Context) -> list[dict]:
             finite, result = False, f"{type(exc).__name__}: {exc}"
         rows.append({"part": "fit", "case": job.label, "finite": finite, "time_s": time.perf_counter() - t0,
                      "result": result, "handling": "bounded log-parameters, priors; the MAP is found by "
-                                                   "scipy.optimize from several starts (analysis/calibrate.py)"})
+                                                   "scipy.optimize from several starts (analysis/calibration/sampling.py)"})
     return rows

@@ -1,0 +1,111 @@
+"""Bayesian calibration of the paper's model with emcee: lambda, delta, N0, a.
+
+The package follows the fit's flow: :mod:`.datasets` (the data) -> :mod:`.parameters`
+(the space and priors, settings in :mod:`.settings`) -> :mod:`.likelihood` ->
+:mod:`.identifiability` (what the data cannot tell) -> :mod:`.sampling` (MAP, emcee)
+-> :mod:`.summary` -> :mod:`.fit` (the entry points); :mod:`.corner` draws posteriors.
+
+Data and likelihood
+-------------------
+A :class:`Dataset` is one scene: a reference image (mean radiance ``m`` and the
+variance ``v`` of that mean, per pixel and channel) with its per-pixel
+:class:`~analysis.model.Geometry`, or a light-profile probe (rows = depths ``dz`` below
+the layer top). The log-likelihood is a sum of independent Gaussian terms:
+
+* linear radiance, per pixel and channel, with variance
+  ``v + (s * model)^2 + (CAL_VAR_FLOOR_REL * mean(m))^2``: the Monte Carlo variance
+  plus a relative model-discrepancy scale ``s`` (a free parameter per scene). Image
+  pixels are compared with :func:`analysis.model.radiance`, probe rows with eq. (6)
+  ``N(dz) = N0 exp(-delta dz)``. This pins lambda, delta and N0.
+* perceptual, for image scenes: the CIELAB difference vector between the model's
+  Weber-Fechner display (eqs. 9/10, :func:`analysis.model.display`) and the reference,
+  Gaussian per component with variance ``CAL_PERCEPTUAL_SIGMA_DE^2 + t^2`` (stated
+  scale: one CIELAB unit, plus a free perceptual discrepancy ``t``). One frame per
+  scene (:mod:`analysis.perception`): the scene white
+  ``W = (E_sun sin(sun_elevation) + pi L_sky) / pi`` per channel
+  (:func:`analysis.perception.scene_white`, the radiance of a white Lambertian
+  surface under the scene's sun and sky above the layer), fixed by the scene and
+  never by a fit parameter. The reference is ``Lab(m / W)``; the model display (in
+  radiance units) is ``v = display / W``, decoded as ``L* = 100 v``. The fitted N0
+  enters the display as the model's light at the layer top, never the frame (a frame
+  that followed N0 let a fit move the white instead of matching the image). a enters
+  only as ``a * delta``: this data pins a once the linear data pin delta.
+
+A dataset with both kinds selected (the default for renders) puts the same reference
+pixels into both terms. The perceptual scale is a stated tolerance, not the
+reference's noise, so this term is a second, perceptual criterion on the same data,
+not independent information.
+
+Channels. A dataset whose three channels are copies of one (mean and variance equal
+to ``CAL_GREY_RTOL``, :attr:`Dataset.is_grey`: a grey scene, whose renders carry the
+same noise in R, G and B) is ONE observation per pixel, not three: the linear term
+uses one channel (the model's channel mean, which in a grey fit is every channel),
+the perceptual term L* only (a* = b* = 0 under a grey white). Counting three would
+make the posterior sqrt(3) too narrow. A fit of grey datasets only is a grey fit:
+one shared ``n0`` and one ``mfp`` (``map`` still reports ``n0`` and ``mfp`` as three
+equal numbers). Coloured datasets keep three channels and three CIELAB components
+per pixel with a diagonal noise covariance: the renders carry one variance per
+channel and no cross-channel covariance. The channels of one path sampler share
+their paths, so their errors are correlated; where that correlation is strong a
+coloured posterior is too narrow (up to sqrt(3), as in the grey case). This is
+not corrected here.
+
+Reference N0. One definition: the scene white ``W`` above, per channel; it is the
+start value of N0 and its value when the fit fixes it. N0 itself stays a free
+parameter (the model's mean light at the layer top); the result reports
+``n0_over_white`` = fitted N0 / W per channel, the number that transfers to other
+lighting. (The probe's shallowest depth measures the mean radiance, fluence / 4 pi,
+which is a different quantity.)
+
+Priors (:mod:`analysis.calibration.settings`, ``CAL_*``): log-uniform lambda, delta, N0, s, t;
+uniform a in [0, 1]. Sampling is in ``log`` of the log-uniform parameters.
+
+Parameters the data cannot constrain are detected and fixed (``fixed: true`` with a
+note), never silently fitted: (i) structurally (a probe says nothing about lambda or
+a; an image in which no pixel enters the haze says nothing about lambda, delta, a;
+perceptual data without linear data leave ``a * delta`` only, so delta is fixed at
+its physical reference ``sigma_tr``); (ii) from the Fisher information at the MAP:
+a parameter whose Laplace posterior sd (prior precision added) exceeds
+``CAL_UNCONSTRAINED_RATIO`` of its prior sd is fixed at its reference value. A ratio
+in ``physical`` of a parameter the fit fixed is None (``not_measured`` says why).
+Every fitted parameter (discrepancy scales included) whose median lies within
+``CAL_PRIOR_BOUND_FRACTION`` of a prior bound is flagged ``at_prior_bound``; pairs of
+fitted parameters with posterior ``|rho| > CAL_DEGENERATE_RHO`` are listed in
+``degenerate`` and both carry ``degenerate_with``.
+
+Pixel subsampling (the only reduction of the data): at most ``max_pixels`` valid
+pixels per scene, one per stratum of ``n_valid / max_pixels`` consecutive valid pixels
+in raster order, jittered within the stratum by the calibration's seeded generator.
+Each pixel keeps its own variance, so the posterior stays unbiased and only widens;
+``tests/test_calibrate.py`` checks that full and subsampled medians agree.
+
+Sampling: MAP by scipy.optimize (Powell with the prior box as a barrier, then
+L-BFGS-B; :func:`~analysis.calibration.sampling.find_map`) from physical start values (N0 = W, delta = sigma_tr);
+walkers started around it with the Laplace covariance; emcee ``EnsembleSampler``
+with ``vectorize=True`` (the model is evaluated for each walker, each image at once);
+its random state seeded explicitly from ``seed`` (recorded). Burn-in is discarded;
+the chain runs until it is ``CAL_N_TAU`` integrated autocorrelation times long
+(``get_autocorr_time(tol=CAL_N_TAU)``) or ``max_steps``, else ``converged: false``
+and a warning.
+"""
+
+from __future__ import annotations
+
+from .datasets import CHANNELS, Dataset, combine_renders, dataset_from_render, joint_compatible, load_dataset
+from .errors import (
+    BadPixelsError,
+    CalibrationInputError,
+    CalibrationWarning,
+    MissingRenderError,
+    MixedScenesError,
+    ShapeMismatchError,
+)
+from .fit import calibrate, fit, write_calibration
+from .likelihood import BatchModel, Posterior
+from .parameters import Param, Space
+from .summary import QUANTILES
+
+__all__ = ["CHANNELS", "Dataset", "combine_renders", "dataset_from_render", "joint_compatible", "load_dataset",
+           "BadPixelsError", "CalibrationInputError", "CalibrationWarning", "MissingRenderError", "MixedScenesError",
+           "ShapeMismatchError", "calibrate", "fit", "write_calibration", "BatchModel", "Posterior", "Param", "Space",
+           "QUANTILES"]

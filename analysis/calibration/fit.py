@@ -1,0 +1,199 @@
+"""The calibration's entry points: one fit, every scene and the joint fit, the result file."""
+
+from __future__ import annotations
+
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from .. import perception
+from ..jsonio import write_json
+from . import settings as S
+from .corner import corner_plot
+from .datasets import joint_compatible
+from .errors import CalibrationInputError, CalibrationWarning, MixedScenesError
+from .identifiability import degeneracies, fisher_fixes, hessian, laplace, structural_fixes
+from .likelihood import Posterior, Term, subsample
+from .parameters import Space, scene_mfp
+from .sampling import find_map, run_chain
+from .summary import n0_over_white, physical_ratios, summaries
+
+
+def fit(datasets, *, method: str = "paper", seed: int, max_pixels: int | None = S.CAL_MAX_PIXELS,
+        joint_groups: bool = False, burn: int = S.CAL_BURN_STEPS, max_steps: int = S.CAL_MAX_STEPS,
+        n_tau: float = S.CAL_N_TAU, check_every: int = S.CAL_CHECK_EVERY, model=None, progress=None,
+        name: str = "") -> dict:
+    """Calibrate one set of datasets with shared lambda, delta, N0, a (one result dict).
+
+    ``joint_groups``: one discrepancy scale ``s`` for all image scenes and one for the
+    probes, one ``t`` for all perceptual data (the joint fit); otherwise one per dataset.
+    ``model``: module with ``radiance``/``display`` (default :mod:`analysis.model`).
+    Returns the per-key dict of ``calibration.json`` plus ``"samples"`` (natural units,
+    free parameters) for plots.
+    """
+    if model is None:
+        from .. import model
+    t_start = time.perf_counter()
+    datasets = list(datasets)
+    if not datasets:
+        raise CalibrationInputError(f"{name or 'fit'}: no datasets", key=name)
+    rng = np.random.default_rng(seed)
+    white = _shared_white(datasets, name)
+    space, terms, n_pixels = _problem(datasets, joint_groups, max_pixels, method, model, rng)
+    post, x_map, notes, ratios = _identify(datasets, space, terms, n_pixels, name, progress)
+    cov = laplace(hessian(post, x_map), np.array([space.params[i].prior_sd for i in post.free]))
+    if progress:
+        progress(f"  {name}: sampling {len(post.free)} free parameters")
+    chain, conv = run_chain(post, x_map, cov, rng, burn=burn, max_steps=max_steps, n_tau=n_tau,
+                            check_every=check_every, progress=progress)
+    if not conv["converged"]:
+        warnings.warn(f"calibration {name}: chain not converged (n/tau = {conv['n_tau']:.1f}, need {n_tau}; "
+                      f"acceptance {conv['acceptance']:.2f})", CalibrationWarning, stacklevel=2)
+    return _result(datasets, space, post, terms, chain, x_map, notes, ratios, conv, white, n_pixels,
+                   method, seed, time.perf_counter() - t_start)
+
+
+def _shared_white(datasets, name: str) -> np.ndarray:
+    """The scene white the datasets of one fit share (N0 is shared: so must the light above
+    the layer be); :class:`MixedScenesError` if they differ."""
+    white = perception.scene_white(datasets[0].params)
+    for d in datasets[1:]:
+        w = perception.scene_white(d.params)
+        if not np.allclose(w, white, rtol=1e-12, atol=0.0):
+            raise MixedScenesError(f"{name or 'fit'}: {d.key} has the scene white {w.tolist()}, "
+                                   f"{datasets[0].key} {white.tolist()}: a shared N0 needs the same sun and sky",
+                                   key=name, whites={datasets[0].key: white.tolist(), d.key: w.tolist()})
+    return white
+
+
+def _problem(datasets, joint_groups: bool, max_pixels, method: str, model, rng):
+    """The parameter space and one likelihood term per dataset on its subsampled pixels."""
+    # a grey fit (every dataset's channels are copies of one): one shared n0 and lambda
+    grey = all(d.is_grey for d in datasets)
+    per_channel = not grey and any(len(set(scene_mfp(d.params).tolist())) > 1 for d in datasets)
+    group = (lambda d: "probe" if d.is_probe else "images") if joint_groups else (lambda d: d.key)
+    space = Space(datasets, per_channel,
+                  lin_groups={d.key: group(d) for d in datasets if d.linear},
+                  perc_groups={d.key: group(d) for d in datasets if d.perceptual}, grey=grey)
+    terms, n_pixels = [], {}
+    for d in datasets:
+        flat = subsample(d.valid_mask(), max_pixels, rng)
+        if flat.size == 0:
+            raise CalibrationInputError(f"{d.key}: no valid pixels", key=d.key)
+        n_pixels[d.key] = {"used": int(flat.size), "valid": int(d.valid_mask().sum())}
+        terms.append(Term(d, flat, space, method, model))
+    return space, terms, n_pixels
+
+
+def _identify(datasets, space: Space, terms, n_pixels: dict, name: str, progress):
+    """The posterior with what the data cannot constrain fixed (structurally, then by the
+    Fisher information at the MAP), and its MAP: ``(post, x_map, notes, fisher ratios)``."""
+    def reference(names):
+        return {n: space.params[space.index[n]].to_theta(space.params[space.index[n]].ref) for n in names}
+
+    notes = structural_fixes(datasets, space)
+    post = Posterior(terms, space, reference(notes))
+    if progress:
+        progress(f"  {name}: {len(space.names)} parameters, fixed {sorted(notes)}, pixels "
+                 f"{ {k: v['used'] for k, v in n_pixels.items()} }; finding the MAP")
+    x_map = find_map(post, post.base[post.free])
+    more, ratios = fisher_fixes(post, x_map, notes)
+    if more:
+        full_map = post.full(x_map)[0]
+        notes |= more
+        post.set_fixed(post.fixed | reference(more))
+        if progress:
+            progress(f"  {name}: Fisher information fixes {sorted(more)}; MAP again")
+        x_map = find_map(post, full_map[post.free])
+    for n, note in notes.items():
+        warnings.warn(f"calibration {name}: {n} {note}", CalibrationWarning, stacklevel=3)
+    return post, x_map, notes, ratios
+
+
+def _result(datasets, space, post, terms, chain, x_map, notes, ratios, conv, white, n_pixels, method, seed,
+            wall) -> dict:
+    """The JSON-ready result of one fit (see :func:`fit`)."""
+    summ = summaries(space, post, chain, x_map, notes)
+    nat_map = space.natural(post.full(x_map))[0]
+    free_names = [space.names[i] for i in post.free]
+    corr = np.corrcoef(chain.T) if len(free_names) > 1 else np.ones((1, 1))
+    degenerate = degeneracies(free_names, corr, summ)
+    n0_w = n0_over_white(space, summ, white)
+    return {
+        "kind": "+".join(sorted({d.kind for d in datasets})),
+        "inputs": [p for d in datasets for p in d.inputs],
+        "method": method,
+        "seed": seed,
+        "params": summ,
+        "map": {"mfp": nat_map[space.mfp_idx].tolist(), "delta": float(nat_map[space.index["delta"]]),
+                "n0": nat_map[space.n0_idx].tolist(), "a": float(nat_map[space.index["a"]])},
+        "fixed": sorted(notes),
+        "fisher_ratio": ratios,
+        "correlation": {"names": free_names, "matrix": corr.tolist()},
+        "degenerate": degenerate,
+        "convergence": conv,
+        "white": white.tolist(),
+        "n0_over_white": n0_w["median"],
+        "n0_over_white_interval": {q: n0_w[q] for q in ("p16", "p84", "map")},
+        "physical": physical_ratios(space, summ, datasets[0].params, white),
+        "pixels": n_pixels,
+        "subsample": "stratified: one pixel per run of n_valid/max_pixels valid pixels (raster order), "
+                     "jittered by the seeded generator",
+        "likelihood": {"linear": "Gaussian, var = MC var + (s * model)^2 + floor; one channel for a grey "
+                                 "dataset, else three with a diagonal covariance",
+                       "perceptual": f"Gaussian per CIELAB component (L* only for a grey dataset), var = "
+                                     f"{S.CAL_PERCEPTUAL_SIGMA_DE}^2 + t^2 (CIELAB units); frame: the scene "
+                                     "white W for the reference (m / W) and the model display (display / W, "
+                                     "L* = 100 v)",
+                       "grey": {d.key: d.is_grey for d in datasets},
+                       "n_values": int(sum(t.n_values for t in terms))},
+        "log_prob_evals_per_s": post.n_evals / post.eval_time if post.eval_time > 0 else None,
+        "wall_time_s": wall,
+        "samples": {"names": free_names, "values": space.natural(post.full(chain))[:, post.free]},
+    }
+
+
+def calibrate(datasets, *, method: str = "paper", seed: int, joint: bool = True, progress=None,
+              max_pixels: int | None = None, figures_dir=None, **kwargs) -> dict:
+    """Fit every dataset on its own and (when they share the haze) all jointly.
+
+    Returns the JSON-ready ``{"method", "seed", "scenes": {key: result}, "joint": result}``
+    of ``calibration.json``. ``max_pixels``: pixels per scene (None: ``CAL_MAX_PIXELS``,
+    0: all). ``figures_dir``: where corner plots go (``corner_<key>.png``; None: no
+    plots). Per-scene fits use seeds ``seed + i``, the joint fit ``seed + len(datasets)``.
+    Other keywords go to :func:`fit`.
+    """
+    datasets = list(datasets)
+    if max_pixels is None:
+        max_pixels = S.CAL_MAX_PIXELS
+    kwargs["max_pixels"] = max_pixels if max_pixels > 0 else None
+    keys = [d.key for d in datasets]
+    if len(set(keys)) != len(keys):
+        raise MixedScenesError(f"duplicate dataset keys {keys}", keys=keys)
+    out = {"method": method, "seed": seed, "scenes": {}, "joint": None}
+    for i, d in enumerate(datasets):
+        if progress:
+            progress(f"calibrate {d.key} ({d.kind}, {i + 1}/{len(datasets)})")
+        out["scenes"][d.key] = fit([d], method=method, seed=seed + i, progress=progress, name=d.key, **kwargs)
+    if joint and len(datasets) > 1:
+        diff = joint_compatible(datasets)
+        if diff:
+            out["joint"] = {"skipped": f"scenes differ in {diff}: no shared lambda, delta, N0"}
+        else:
+            if progress:
+                progress(f"calibrate jointly over {keys}")
+            out["joint"] = fit(datasets, method=method, seed=seed + len(datasets), joint_groups=True,
+                               progress=progress, name="joint", **kwargs)
+    for key, res in list(out["scenes"].items()) + [("joint", out["joint"])]:
+        if res and "samples" in res:
+            samples = res.pop("samples")
+            if figures_dir is not None:
+                res["corner_plot"] = str(corner_plot(samples, Path(figures_dir) / f"corner_{key}.png", title=key))
+    return out
+
+
+def write_calibration(result: dict, path) -> Path:
+    """Write a calibration result (``calibration.json``) atomically to ``path``."""
+    return write_json(Path(path), result)

@@ -1,0 +1,120 @@
+"""What the data can and cannot tell: structural fixes, the Fisher information at the
+MAP, prior-bound flags and degenerate parameter pairs."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .. import constants as C
+from . import settings as S
+from .likelihood import Posterior
+from .parameters import FIX_PRIORITY, Param, Space
+
+
+def hessian(post: Posterior, x: np.ndarray, step: float = 1e-4) -> np.ndarray:
+    """Hessian of the log-likelihood at x (central differences, one batched call)."""
+    k = len(x)
+    e = np.eye(k) * step
+    pts = [x]
+    for i in range(k):
+        for j in range(i, k):
+            pts += [x + e[i] + e[j], x + e[i] - e[j], x - e[i] + e[j], x - e[i] - e[j]]
+    vals = post.loglike(np.array(pts))
+    hess = np.zeros((k, k))
+    it = iter(range(1, len(pts), 4))
+    for i in range(k):
+        for j in range(i, k):
+            n = next(it)
+            hess[i, j] = hess[j, i] = (vals[n] - vals[n + 1] - vals[n + 2] + vals[n + 3]) / (4 * step * step)
+    return -hess  # Fisher information (observed)
+
+
+def laplace(fisher: np.ndarray, prior_sd: np.ndarray) -> np.ndarray:
+    """Laplace covariance with the uniform priors' precision added (always invertible)."""
+    fisher = 0.5 * (fisher + fisher.T)
+    w, v = np.linalg.eigh(fisher)
+    fisher = (v * np.maximum(w, 0.0)) @ v.T  # the MAP may sit on a bound: drop negative curvature
+    return np.linalg.inv(fisher + np.diag(1.0 / prior_sd**2))
+
+
+def structural_fixes(datasets, space: Space) -> dict[str, str]:
+    """Parameters no dataset of this fit can inform, with the reason."""
+    notes = {}
+    images = [d for d in datasets if not d.is_probe]
+    informs_mfp = any(d.enters_haze() for d in images)
+    if not informs_mfp:
+        reason = "no image pixel enters the haze" if images else "a probe does not see lambda"
+        for n in space.physical:
+            if n.startswith("mfp"):
+                notes[n] = f"not constrained: {reason}; fixed at the scene's mean free path"
+    if not any(d.perceptual and d.enters_haze() for d in images):
+        notes["a"] = ("not constrained: no perceptual data inside the haze; fixed at the simulator's "
+                      f"a = {C.SIMULATOR_A}")
+    if not any(d.linear and d.enters_haze() for d in datasets):
+        if any(d.perceptual and d.enters_haze() for d in images):
+            notes["delta"] = ("degenerate: perceptual data alone constrain only a * delta; delta fixed at "
+                              "the diffusion sigma_tr of the scene, a is conditional on it")
+        else:
+            notes["delta"] = "not constrained: no pixel enters the haze; fixed at the diffusion sigma_tr"
+    return notes
+
+
+def fisher_fixes(post: Posterior, x_map: np.ndarray, already: dict) -> tuple[dict[str, str], dict]:
+    """Fix, one at a time, physical parameters the Fisher information leaves near the prior."""
+    sp = post.space
+    fisher = hessian(post, x_map)
+    free = [sp.names[i] for i in post.free]
+    prior_sd = np.array([sp.params[i].prior_sd for i in post.free])
+    keep = list(range(len(free)))
+    notes, ratios = {}, {}
+    while True:
+        cov = laplace(fisher[np.ix_(keep, keep)], prior_sd[keep])
+        r = np.sqrt(np.diag(cov)) / prior_sd[keep]
+        ratios = {free[k]: float(x) for k, x in zip(keep, r)}
+        cands = [free[k] for k, x in zip(keep, r) if x > S.CAL_UNCONSTRAINED_RATIO and free[k] in sp.physical]
+        if not cands:
+            return notes, ratios
+        name = min(cands, key=lambda n: FIX_PRIORITY.index(n) if n in FIX_PRIORITY else 99)
+        notes[name] = (f"not constrained: Fisher posterior sd / prior sd = {ratios[name]:.2f} > "
+                       f"{S.CAL_UNCONSTRAINED_RATIO}; fixed at its reference value")
+        keep.remove(free.index(name))
+
+
+def at_prior_bound(p: Param, value: float) -> bool:
+    """Whether ``value`` lies within CAL_PRIOR_BOUND_FRACTION of the prior range of a bound."""
+    lo, hi = p.bounds
+    t = math.log(value) if p.log else float(value)
+    return min(t - lo, hi - t) < S.CAL_PRIOR_BOUND_FRACTION * (hi - lo)
+
+
+def bound_note(p: Param, space: Space) -> str:
+    """Why a posterior median at a prior bound matters, for a physical parameter or a
+    discrepancy scale."""
+    if p.name in space.physical:
+        return (f"posterior median at the prior bound [{p.lo:g}, {p.hi:g}]: the data do not constrain it here "
+                "(a degenerate combination with other parameters)")
+    side = "floor" if p.name.startswith(("s[", "t[")) else "bound"
+    return (f"posterior median at the prior {side} [{p.lo:g}, {p.hi:g}]: no model discrepancy is detected above "
+            "the noise (or the stated perceptual scale); the value is the prior's, not a measurement")
+
+
+def degeneracies(names: list[str], corr: np.ndarray, summ: dict) -> list[dict]:
+    """Pairs of fitted parameters with posterior ``|rho| > CAL_DEGENERATE_RHO`` (sampled,
+    log or linear, coordinates); marks both entries of ``summ`` with ``degenerate_with``."""
+    out = []
+    for i in range(len(names)):
+        for j in range(i + 1, len(names)):
+            rho = float(corr[i, j])
+            if abs(rho) > S.CAL_DEGENERATE_RHO:
+                out.append({"params": [names[i], names[j]], "rho": rho})
+                for a, b in ((names[i], names[j]), (names[j], names[i])):
+                    summ[a].setdefault("degenerate_with", []).append(b)
+    for name, entry in summ.items():
+        if entry.get("degenerate_with"):
+            others = ", ".join(entry["degenerate_with"])
+            entry["note"] = (entry["note"] + "; " if entry["note"] else "") + (
+                f"degenerate with {others} (|posterior correlation| > {S.CAL_DEGENERATE_RHO}): only a "
+                "combination is measured, the marginal interval includes that trade-off")
+    return out

@@ -1,0 +1,137 @@
+"""The resolved scene: :func:`resolve` validates parameters into a :class:`SceneSpec`
+whose XML arguments, targets and digest make the render."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from analysis import constants as C
+
+from .. import paths
+from .camera import place_camera, sun_vector
+from .kinds import KINDS, SceneKind
+from .params import PARAMS, SceneError, floats_text
+from .probe import place_probe
+from .targets import place_targets
+
+
+@dataclass
+class SceneSpec:
+    """A validated scene: ``params`` (user-facing, JSON-able), ``xml`` (load_file args)."""
+    kind: str
+    params: dict
+    xml: dict
+    derived: dict
+    targets: list = field(default_factory=list)  #: one dict per panel (see :func:`_panels`)
+    mesh: str = ""  #: Wavefront OBJ text of the target panels ("" if none)
+
+    @property
+    def file(self) -> Path:
+        return KINDS[self.kind].file
+
+    @property
+    def film_size(self) -> tuple[int, int]:
+        return int(self.xml["width"]), int(self.xml["height"])
+
+    def load(self, **render_overrides):
+        """The ``mi.Scene`` (``render_overrides``: ``spp``, ``max_depth``, ``rr_depth``)."""
+        from ..mitsuba_env import mitsuba
+
+        mi = mitsuba()
+        args = {k: str(v) for k, v in self.xml.items()}
+        args.update({k: str(int(v)) for k, v in render_overrides.items()})
+        if not self.mesh:
+            return mi.load_file(str(self.file), **args)
+        with tempfile.TemporaryDirectory(prefix="hazestudy-targets-") as tmp:
+            mesh_path = Path(tmp) / "targets.obj"
+            mesh_path.write_text(self.mesh)
+            args["targets_file"] = str(mesh_path)
+            return mi.load_file(str(self.file), **args)
+
+    def digest(self, render: dict | None = None) -> str:
+        """Stable hash of everything that determines the image: the cache key."""
+        blob = {
+            "kind": self.kind,
+            "scene_file": _sha256(self.file.read_bytes()),
+            "plugins": {name: _sha256(p.read_bytes()) for name, p in _plugin_files().items()},
+            "params": self.params,
+            "xml": {k: v for k, v in self.xml.items() if k != "targets_file"},
+            "mesh": _sha256(self.mesh.encode()),
+            "render": render or {},
+        }
+        return _sha256(json.dumps(blob, sort_keys=True, default=str).encode())
+
+    def metadata(self) -> dict:
+        """JSON-able description for image headers."""
+        return {"scene": self.kind, "params": self.params, "derived": self.derived, "targets": self.targets}
+
+
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def _plugin_files() -> dict[str, Path]:
+    d = paths.ROOT / "plugins"
+    return {p.name: p for p in sorted(d.glob("*.py"))}
+
+
+def resolve(kind: str, overrides: dict | None = None) -> SceneSpec:
+    """Validate ``overrides`` (name -> text or number) for scene ``kind``; derive XML params."""
+    if kind not in KINDS:
+        raise SceneError(f"unknown scene {kind!r} (known: {', '.join(KINDS)})", "scene", kind)
+    k = KINDS[kind]
+    overrides = dict(overrides or {})
+    for name in overrides:
+        if name not in k.params:
+            hint = "" if name not in PARAMS else f" (scene {kind!r} does not use it)"
+            raise SceneError(f"unknown parameter {name!r}{hint}; scene {kind!r} takes: {', '.join(k.params)}",
+                             name, overrides[name])
+    p = {}
+    for name in k.params:
+        spec = PARAMS[name]
+        default = k.defaults.get(name, spec.default)
+        p[name] = spec.parse(overrides[name] if name in overrides else default)
+    return _build(k, p)
+
+
+def _build(k: SceneKind, p: dict) -> SceneSpec:
+    from plugins.haze_medium import slab_box
+
+    h = p["h"]
+    sigma_t = [1.0 / m for m in p["mfp"]]
+    mfp_mean = float(np.mean(p["mfp"]))
+    try:
+        zmin, zmax = slab_box(0.0, h, p["extent"], p["profile"], p["edge_width"])
+    except ValueError as exc:
+        raise SceneError(str(exc), "h", h) from exc
+    xml = {
+        "sigma_t": floats_text(sigma_t), "albedo": floats_text(p["albedo"]), "g": p["g"],
+        "bottom": 0.0, "top": h, "extent": p["extent"], "profile": p["profile"],
+        "scale_height": p["scale_height"], "edge_width": p["edge_width"],
+        "noise_amplitude": p["noise_amplitude"], "noise_scale": p["noise_scale"], "noise_seed": p["noise_seed"],
+        "box_center": floats_text([0.0, 0.0, 0.5 * (zmax - C.GROUND_SKIRT_M)]),
+        "box_half": floats_text([p["extent"], p["extent"], 0.5 * (zmax + C.GROUND_SKIRT_M)]),
+        "sun_direction": floats_text(-sun_vector(p["sun_elevation"], p["sun_azimuth"])),
+        "sun_irradiance": p["sun_irradiance"], "sky_radiance": floats_text(p["sky_radiance"]),
+        "ground_albedo": floats_text(p["ground_albedo"]),
+    }
+    derived = {"sigma_t": sigma_t, "mfp_mean": mfp_mean, "box_z": [-C.GROUND_SKIRT_M, zmax],
+               "sun_to": sun_vector(p["sun_elevation"], p["sun_azimuth"]).tolist()}
+    spec = SceneSpec(k.name, p, xml, derived)
+    if k.eye == "probe":
+        place_probe(spec)
+    else:
+        place_camera(spec, k, zmax)
+    if k.targets:
+        place_targets(spec, k, zmax)
+    # float32 ray restarts skip ~(1 + |p|) RAY_EPSILON_REL of medium at each box entry
+    # (docs/PHYSICS.md); near the top above the camera that is this fraction of a mean free path:
+    reach = max(abs(h), abs(p.get("eye_z", h)))
+    derived["restart_offset_mfp"] = (1.0 + reach) * C.RAY_EPSILON_REL / min(p["mfp"])
+    return spec

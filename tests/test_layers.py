@@ -1,0 +1,133 @@
+"""The code's layers, read from its imports (module level and inside functions alike).
+
+``analysis.constants`` is a leaf; ``plugins/`` (Mitsuba plugins) may use it and nothing
+else of the project; ``analysis/`` (the library: model, solvers, calibration, metrics)
+never imports ``plugins/`` or the application; ``hazestudy/`` (the application: CLI,
+scenes, stages, report) may import everything. No project module imports itself back
+through others: the import graph has no cycle.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("analysis", "plugins", "hazestudy")
+#: package (or module) -> the project packages/modules it may import.
+ALLOWED = {
+    "analysis.constants": set(),
+    "plugins": {"plugins", "analysis.constants"},
+    "analysis": {"analysis"},
+    "hazestudy": {"analysis", "plugins", "hazestudy"},
+}
+
+
+def _module_name(path: Path, root: Path = ROOT) -> str:
+    parts = path.relative_to(root).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _is_module(name: str, root: Path = ROOT) -> bool:
+    base = root / Path(*name.split("."))
+    return base.with_suffix(".py").is_file() or (base / "__init__.py").is_file()
+
+
+def _imports(path: Path, root: Path = ROOT) -> set[str]:
+    """Project modules ``path`` imports, resolved to dotted names (``from pkg import mod``
+    is ``pkg.mod``; ``from pkg import name`` is ``pkg``)."""
+    name = _module_name(path, root)
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    tree = ast.parse(path.read_text(), str(path))
+    # imports under ``if TYPE_CHECKING:`` never run (type hints only)
+    typing_only = {id(n) for block in ast.walk(tree) if isinstance(block, ast.If)
+                   and getattr(block.test, "id", getattr(block.test, "attr", None)) == "TYPE_CHECKING"
+                   for stmt in block.body for n in ast.walk(stmt)}
+    found = set()
+    for node in ast.walk(tree):
+        if id(node) in typing_only:
+            continue
+        if isinstance(node, ast.Import):
+            found |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[: len(base) - node.level + 1]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            subs = {f"{mod}.{a.name}" for a in node.names if _is_module(f"{mod}.{a.name}", root)}
+            found |= subs if len(subs) == len(node.names) else subs | {mod}
+    return {m for m in found if m.split(".")[0] in PACKAGES}
+
+
+def _graph() -> dict[str, set[str]]:
+    files = [p for pkg in PACKAGES for p in (ROOT / pkg).rglob("*.py")]
+    names = {_module_name(p): p for p in files}
+    return {n: {m for m in _imports(p) if m in names and m != n} for n, p in names.items()}
+
+
+def _layer(module: str) -> str:
+    return max((k for k in ALLOWED if module == k or module.startswith(k + ".")), key=len)
+
+
+GRAPH = _graph()
+
+
+@pytest.mark.parametrize("module", sorted(GRAPH))
+def test_no_import_runs_up_a_layer(module):
+    allowed = ALLOWED[_layer(module)]
+    bad = sorted(m for m in GRAPH[module]
+                 if not any(m == a or m.startswith(a + ".") for a in allowed))
+    assert not bad, f"{module} ({_layer(module)} layer) imports {bad}; it may import only {sorted(allowed)}"
+
+
+def find_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Cycles of a module graph (depth-first); a package's ``__init__`` that imports its
+    own modules, or a module that imports its parent package, is not a cycle."""
+    def deps(n):
+        return {m for m in graph[n] if not (m.startswith(n + ".") or n.startswith(m + "."))}
+
+    state, cycles = {}, []
+
+    def visit(n, stack):
+        state[n] = "open"
+        for m in sorted(deps(n)):
+            if state.get(m) == "open":
+                cycles.append(stack[stack.index(m):] + [m])
+            elif m not in state:
+                visit(m, stack + [m])
+        state[n] = "done"
+
+    for n in sorted(graph):
+        if n not in state:
+            visit(n, [n])
+    return cycles
+
+
+def test_the_import_graph_has_no_cycle():
+    cycles = find_cycles(GRAPH)
+    assert not cycles, "import cycles: " + "; ".join(" -> ".join(c) for c in cycles[:5])
+
+
+def test_the_cycle_finder_finds_a_cycle():
+    graph = {"p": {"p.a"}, "p.a": {"p.b", "p"}, "p.b": {"p.c"}, "p.c": {"p.a"}}
+    assert find_cycles(graph) == [["p.a", "p.b", "p.c", "p.a"]]
+    assert find_cycles({"p": {"p.a"}, "p.a": {"p"}}) == []
+
+
+def test_the_layer_test_sees_an_upward_import(tmp_path):
+    """The reader resolves relative and absolute imports, inside functions too."""
+    assert "analysis.constants" in _imports(ROOT / "analysis" / "model.py")
+    (tmp_path / "analysis" / "sub").mkdir(parents=True)
+    (tmp_path / "hazestudy").mkdir()
+    for f in ("analysis/__init__.py", "analysis/sub/__init__.py", "hazestudy/__init__.py", "hazestudy/paths.py"):
+        (tmp_path / f).write_text("")
+    src = tmp_path / "analysis" / "sub" / "x.py"
+    src.write_text("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import analysis.sub.y\n"
+                   "def f():\n    from hazestudy import paths\n    from ...hazestudy import cli\n")
+    found = _imports(src, tmp_path)
+    assert {"hazestudy.paths", "hazestudy"} <= found
+    assert not any(m.startswith("analysis") for m in found)
