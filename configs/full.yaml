@@ -1,6 +1,6 @@
 # The full sweep: larger renders and denser sweeps, sized for about 1-2 hours on 2 cores.
-# Scene parameters use the names of `hazestudy render --set` (see hazestudy/scenes.py);
-# anything not given takes the scene's default (hazestudy/constants.py).
+# Scene parameters use the names of `hazestudy render --set` (see hazestudy/scenes/params.py);
+# anything not given takes the scene's default (analysis/constants.py).
 name: full
 description: >
   Full study: the four eye/object cases and the light-profile probe at the default

@@ -1,6 +1,6 @@
 # The default study: small renders, every report section supported, about 5 min on 2 cores.
-# Scene parameters use the names of `hazestudy render --set` (see hazestudy/scenes.py);
-# anything not given takes the scene's default (hazestudy/constants.py).
+# Scene parameters use the names of `hazestudy render --set` (see hazestudy/scenes/params.py);
+# anything not given takes the scene's default (analysis/constants.py).
 name: quick
 description: >
   Default study: the four eye/object cases and the light-profile probe at the default

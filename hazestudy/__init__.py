@@ -1,13 +1,17 @@
 """hazestudy: a physically based ground-truth study of Renk's (2011) ground-haze model.
 
-Layout (only :mod:`hazestudy.paths` knows where files live):
+The application layer (docs/DESIGN.md): it may import the libraries ``analysis/`` (the
+model, solvers, calibration, metrics, figures) and ``plugins/`` (Mitsuba plugins), never
+the other way round (``tests/test_layers.py``).
 
-- :mod:`hazestudy.llvm`      finds a libLLVM >= 16 for Dr.Jit's LLVM backend.
-- :mod:`hazestudy.mitsuba_env` imports Mitsuba with the right variant and LLVM.
-- :mod:`analysis.constants` every default, a named constant with its unit.
-- :mod:`hazestudy.cli`       the ``hazestudy`` command (thin: parses, calls functions).
-- ``plugins/``   Mitsuba plugins written in Python (the haze medium).
-- ``analysis/``  the paper's model, calibration, metrics and the report.
+- :mod:`hazestudy.cli`         the ``hazestudy`` command (thin: parses, calls functions);
+  :mod:`hazestudy.errors` its error type.
+- :mod:`hazestudy.llvm`, :mod:`hazestudy.mitsuba_env`  libLLVM >= 16 and Mitsuba's variant.
+- :mod:`hazestudy.scenes`      scene kinds, parameters, cameras, targets, the probe.
+- :mod:`hazestudy.render`, :mod:`hazestudy.disort_render`  the two reference engines.
+- :mod:`hazestudy.study`       a preset as a plan of jobs; :mod:`hazestudy.pipeline` runs
+  :data:`hazestudy.stages.STAGES` over it, ending in the report.
+- :mod:`hazestudy.paths`       the only module that knows where files live.
 """
 
 __version__ = "0.1.0"

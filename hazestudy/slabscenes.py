@@ -3,7 +3,7 @@
 Used by the renderer's physical validation (``tests/test_validation.py``) and by
 ``hazestudy bench medium``. Pure builders: every function returns a scene dict; the
 only Mitsuba objects made here are transforms and the grid volume. The study's own
-scenes live in ``scenes/*.xml`` (engineer B); these are deliberately minimal so that
+scenes live in ``scenes/*.xml``; these are deliberately minimal so that
 each has an independent analytic or adding-doubling reference.
 """
 

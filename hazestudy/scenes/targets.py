@@ -104,7 +104,7 @@ def _facing(corners: np.ndarray, eye: np.ndarray) -> np.ndarray:
 
 
 def _obj(quads: list[np.ndarray]) -> str:
-    lines = ["# target panels written by hazestudy/scenes.py"]
+    lines = ["# target panels written by hazestudy/scenes/targets.py"]
     for q in quads:
         lines += [f"v {x!r} {y!r} {z!r}" for x, y, z in q.tolist()]
     for i in range(len(quads)):
