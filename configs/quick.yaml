@@ -1,6 +1,6 @@
 # The default study: small renders, every report section supported, about 5 min on 2 cores.
-# Scene parameters use the names of `hazestudy render --set` (see hazestudy/scenes.py);
-# anything not given takes the scene's default (hazestudy/constants.py).
+# Scene parameters use the names of `hazestudy render --set` (see hazestudy/scenes/params.py);
+# anything not given takes the scene's default (analysis/constants.py).
 name: quick
 description: >
   Default study: the four eye/object cases and the light-profile probe at the default
@@ -20,7 +20,7 @@ validation:               # slab R, T against adding-doubling (8 cases)
   seeds: 16
 calibration:
   method: paper           # the model whose parameters are tuned (the shader's)
-  max_pixels: 300         # per scene, deterministic stratified subsample (documented in calibrate.py)
+  max_pixels: 300         # per scene, deterministic stratified subsample (documented in analysis/calibration)
   max_steps: 2000         # most production steps per chain (an unconverged chain is flagged)
 
 # The scenes that are calibrated and shown side by side.
