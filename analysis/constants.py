@@ -86,6 +86,13 @@ SIMULATOR_T_FACTOR = 1.25
 #: scene units of medium are skipped at each entry into a medium box (float32).
 RAY_EPSILON_REL = 9e-5
 
+# --- The soft-top profile (plugins/haze_medium.py, analysis/physics.py) -------------
+#: soft_top: the logistic scale is s = EDGE_WIDTH / SOFT_TOP_EDGE_SCALES, so the density
+#: falls from 88 % to 12 % of its inner value across edge_width centred at top [1].
+SOFT_TOP_EDGE_SCALES = 4.0
+#: soft_top: the medium box is cut where the edge has fallen to this fraction [1].
+SOFT_TOP_CUT = 1e-6
+
 # --- Scenes (hazestudy/scenes/, scenes/*.xml) ---------------------------------------
 #: Target panel distances along the view, in units of the mean free path lambda [1].
 TARGET_DISTANCES_MFP = (0.5, 1.0, 2.0, 4.0)

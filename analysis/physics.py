@@ -24,12 +24,12 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from . import constants as C
+
 #: Profiles with a closed-form optical depth here (the study's three).
 PROFILES = ("uniform", "exponential", "soft_top")
-#: soft_top: logistic scale s = edge_width / SOFT_TOP_EDGE_SCALES (as ``hazestudy.constants``) [1].
-SOFT_TOP_EDGE_SCALES = 4.0
-#: soft_top: the medium box ends where the edge has fallen to this fraction (as ``hazestudy.constants``) [1].
-SOFT_TOP_CUT = 1e-6
+#: soft_top's logistic scale s = edge_width / SOFT_TOP_EDGE_SCALES and its cut (the plugin's).
+SOFT_TOP_EDGE_SCALES, SOFT_TOP_CUT = C.SOFT_TOP_EDGE_SCALES, C.SOFT_TOP_CUT
 _RGB = ("mfp", "albedo", "sky_radiance", "ground_albedo")
 _SCALAR = ("g", "layer_top", "scale_height", "edge_width", "sun_elevation_deg", "sun_azimuth_deg", "sun_irradiance")
 

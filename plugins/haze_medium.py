@@ -40,11 +40,8 @@ from analysis import constants as C
 PROFILE_NAMES = ("uniform", "exponential", "soft_top")
 #: Majorant strategies accepted by the ``majorant`` property.
 MAJORANT_MODES = ("segment", "global")
-#: soft_top: the logistic scale is s = EDGE_WIDTH / SOFT_TOP_EDGE_SCALES, so the density
-#: falls from 88 % to 12 % of its inner value across edge_width centred at top [1].
-SOFT_TOP_EDGE_SCALES = 4.0
-#: soft_top: the medium box is cut where the edge has fallen to this fraction [1].
-SOFT_TOP_CUT = 1e-6
+#: soft_top's logistic scale and cut (shared with the library's closed forms).
+SOFT_TOP_EDGE_SCALES, SOFT_TOP_CUT = C.SOFT_TOP_EDGE_SCALES, C.SOFT_TOP_CUT
 #: Number of plane waves in the deterministic noise [1].
 NOISE_COMPONENTS = 6
 #: Relative head-room on the segment majorant against float32 rounding [1].

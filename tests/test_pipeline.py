@@ -37,7 +37,7 @@ TINY = {
 pytestmark = pytest.mark.filterwarnings("ignore::analysis.calibration.errors.CalibrationWarning")
 
 SECTIONS = ("glance", "recommended", "repro", "references", "calibration", "side", "atlas", "time", "stability",
-            "slips")
+            "slips", "corrected")
 
 
 @pytest.fixture(scope="module")
@@ -58,8 +58,13 @@ def test_report_has_every_section_and_figure(tiny_run):
     assert len(images) >= 5
     numbers = json.loads((paths.report_dir(out) / "numbers.json").read_text())
     for key in ("environment", "renders", "validation", "calibration", "calibration_pathtraced", "agreement",
-                "evaluation", "atlas", "error_vs_time", "stability", "slips", "light_profile", "recommended", "maps"):
+                "evaluation", "atlas", "error_vs_time", "stability", "slips", "light_profile", "recommended", "maps",
+                "corrected_vs_pathtraced"):
         assert numbers.get(key), key
+    # the corrected method beside the paper's: in the atlas, against time, in the stability audit
+    assert {"paper", "table"} <= set(numbers["atlas"]["overall"])
+    assert all("table" in t["models"] for t in numbers["error_vs_time"].values())
+    assert any(r["case"].endswith("[table]") for r in numbers["stability"])
     assert (paths.report_dir(out) / "stability.csv").exists()
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 from . import (
     agreement,
     calibration,
+    corrected,
     error_maps,
     error_time,
     evaluation,
@@ -30,7 +31,8 @@ STAGES = (
     ("geometry", "geometry", (references.geometry,)),
     ("calibration", "calibration", (calibration.calibration,)),
     ("evaluation", "evaluation", (("path tracer against discrete ordinates", agreement.agreement),
-                                  evaluation.evaluation, error_maps.error_maps, error_time.error_vs_time,
+                                  evaluation.evaluation, corrected.corrected_against_pathtraced,
+                                  error_maps.error_maps, error_time.error_vs_time,
                                   profiles.light_profiles, recommended.recommended, slips.slips,
                                   ("stability audit", stability.stability))),
     ("report", "report", (report.report,)),

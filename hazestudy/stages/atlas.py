@@ -8,8 +8,8 @@ import numpy as np
 from analysis import figures, metrics, perception
 
 from .context import Context
-from .parameters import SHOWN_ORDER
-from .pixels import CASES
+from .parameters import SHOWN_ORDER, shown_for
+from .pixels import ALL_CASES, CASES
 
 #: Bins of the failure atlas: in-haze path length in mean free paths, and view elevation.
 ATLAS_D_BINS = np.array([0.0, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0, np.inf])
@@ -111,9 +111,10 @@ def pixel_atlas(ctx: Context, pixels: list[dict], out_fig) -> dict:
             for method in dict.fromkeys(p["method"] for p in pixels):
                 rows = [p for p in pixels if p["method"] == method]
                 x, y, noise = cat(rows, quantity), cat(rows, metric), cat(rows, "noise", metric)
-                for case in CASES:
-                    mask = cat(rows, "case") == case
-                    mask &= cat(rows, "mask").astype(bool)
+                for case in CASES + (ALL_CASES,):
+                    mask = cat(rows, "mask").astype(bool)
+                    if case != ALL_CASES:
+                        mask &= cat(rows, "case") == case
                     b = binned(x, y, mask, bins, logx)
                     if b["x"]:
                         b["noise_median"] = binned(x, noise, mask, bins, logx)["median"]
@@ -121,7 +122,8 @@ def pixel_atlas(ctx: Context, pixels: list[dict], out_fig) -> dict:
                             b["verdict"] = [metrics.bin_verdict(y[sel], noise[sel], HOLDS_DE00, rng)
                                             for _, sel in bin_masks(x, y, mask, bins)]
                         table[f"{case} | {method}"] = b
-                        if method == "paper" or case == CASES[0]:
+                        # the paper's method per case, every other method over all cases
+                        if (method == "paper") != (case == ALL_CASES):
                             series[f"{case} | {method}"] = (b["x"], b["median"], b["p16"], b["p84"])
                 if method == "paper":
                     nb = binned(x, noise, cat(rows, "mask").astype(bool), bins, logx)
@@ -139,6 +141,19 @@ def pixel_atlas(ctx: Context, pixels: list[dict], out_fig) -> dict:
                                            f"or 5 % relative error)", "analysis.figures.binned_error")
             result[name] = table
     return result
+
+
+def atlas_overall(pixels: list[dict]) -> dict:
+    """Per method, the CIEDE2000 over every atlas pixel (haze pixels of the study's scenes
+    and the sun sweeps, all cases pooled): median, 90th percentile and pixel count."""
+    out = {}
+    for method in dict.fromkeys(p["method"] for p in pixels):
+        rows = [p for p in pixels if p["method"] == method]
+        e = np.concatenate([r["de00"][r["mask"].astype(bool)].ravel() for r in rows])
+        e = e[np.isfinite(e)]
+        out[method] = {"median": float(np.median(e)) if e.size else None,
+                       "p90": float(np.percentile(e, 90)) if e.size else None, "pixels": int(e.size)}
+    return out
 
 
 def sweep_atlas(ctx: Context, out_fig) -> dict:
@@ -169,7 +184,7 @@ def sweep_atlas(ctx: Context, out_fig) -> dict:
         series = {}
         # every method with the shipped (joint) parameters, and the paper's own physical guess
         shown = next((w for w in SHOWN_ORDER if any(r["params"] == w for r in rows)), "physical")
-        curves = [(m, shown) for m in dict.fromkeys(r["method"] for r in rows)] + [("paper", "physical")]
+        curves = [(m, shown_for(m, shown)) for m in dict.fromkeys(r["method"] for r in rows)] + [("paper", "physical")]
         for method, which in dict.fromkeys(curves):
             pts = sorted((r["x"], r["de00_median"]) for r in rows if r["method"] == method and r["params"] == which)
             if pts:

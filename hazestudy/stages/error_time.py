@@ -12,7 +12,7 @@ from analysis import figures, metrics, model
 from .. import paths
 from ..render import load_passes
 from .context import Context
-from .parameters import parameter_sets, shown_set
+from .parameters import method_sets, parameter_sets, shown_for, shown_set
 from .pixels import exact_pixels, valid_pixels
 
 
@@ -41,9 +41,9 @@ def error_vs_time(ctx: Context) -> None:
         ts = [float(t) for t in times[:len(errs)]]
         sets = parameter_sets(ctx, job.label, model.physical_params(meta["params"]))
         shown = shown_set(sets)
-        p = sets[shown]
         models, rows = {}, {}
-        for method in model.METHODS:
+        for method in model.ALL_METHODS:
+            p = method_sets(method, sets, meta["params"])[shown_for(method, shown)]
             t0 = time.perf_counter()
             img = model.radiance(geom, p, method)
             t_eval = time.perf_counter() - t0
@@ -60,7 +60,7 @@ def error_vs_time(ctx: Context) -> None:
             path, f"Error against run time, scene {job.label}: RMS relative error against the discrete-ordinates "
                   f"reference over {int(mask.sum())} pixels (in the haze, ray ending on sky or ground) of the path "
                   f"tracer after 1..{len(ts)} passes (bias and noise together) and of each model ({shown} "
-                  f"parameters; squares at their evaluation time); diamonds: crossovers inside the measured range.",
+                  f"parameters; the corrected method its scene's physics; squares at their evaluation time); diamonds: crossovers inside the measured range.",
             "analysis.figures.error_vs_time")
     ctx.numbers["error_vs_time"] = result
 

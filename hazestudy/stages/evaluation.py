@@ -12,10 +12,18 @@ from analysis import figures, metrics, model, perception
 
 from .. import paths
 from ..render import load_passes
-from .atlas import pixel_atlas, sweep_atlas, verdict_map
+from .atlas import atlas_overall, pixel_atlas, sweep_atlas, verdict_map
 from .context import Context
 from .contrast import target_contrast
-from .parameters import PARAMETER_SETS, REFERENCE_NAMES, parameter_sets, physics_params, shown_set
+from .parameters import (
+    PARAMETER_SETS,
+    REFERENCE_NAMES,
+    method_sets,
+    parameter_sets,
+    physics_params,
+    shown_for,
+    shown_set,
+)
 from .pixels import pixel_cases, valid_pixels, view_azimuth
 
 
@@ -41,15 +49,20 @@ def evaluate_image(ref, lum_var, geom, params, white, method: str) -> dict:
     ``rgb_light * (1 + a ln(N_stray/N0))`` with ``rgb_light`` = N0), decoded as lightness
     ``L* = 100 v`` with ``v = display / white``, against the reference's CIELAB relative
     to ``white``; ``de00_linear`` compares the linear radiance of both in the same frame.
-    ``lum_var`` is the variance of the reference's channel mean (the z-scores)."""
+    ``lum_var`` is the variance of the reference's channel mean (the z-scores).
+
+    A corrected method (:data:`analysis.model.CORRECTED_METHODS`) computes the linear
+    radiance a display shows as it shows the reference, without a Weber-Fechner stage: its
+    display is its image and its CIEDE2000 is ``de00_linear``."""
+    corrected = method in model.CORRECTED_METHODS
     t0 = time.perf_counter()
     img = model.radiance(geom, params, method)
-    disp = model.display(geom, params, method)
+    disp = img if corrected else model.display(geom, params, method)
     eval_s = time.perf_counter() - t0
     rel = metrics.relative_error(img, ref)
     labels = metrics.attribute(np.nanmean(img, -1), np.nanmean(ref, -1), lum_var)
-    de00 = perception.delta_e_map(ref, disp / white, white)
     de00_lin = perception.delta_e_2000(perception.reference_lab(img, white), perception.reference_lab(ref, white))
+    de00 = de00_lin if corrected else perception.delta_e_map(ref, disp / white, white)
     return {"image": img, "display": disp, "rel": rel, "labels": labels, "de00": de00, "de00_linear": de00_lin,
             "eval_s": eval_s}
 
@@ -103,26 +116,26 @@ def evaluation(ctx: Context) -> None:
         entry["reference_noise"] = {"rel_std": metrics.robust_summary(noise["abs_rel"], haze_mask),
                                     "de00_one_se": metrics.robust_summary(noise["de00"], haze_mask)}
         images = {}
-        for method in model.METHODS:
+        for method in model.ALL_METHODS:
             entry["methods"][method] = {}
-            for which, p in sets.items():
+            for which, p in method_sets(method, sets, meta["params"]).items():
                 ev = evaluate_image(ref, noise["lum_var"], geom, p, white, method)
                 entry["methods"][method][which] = {"all": summaries(ev, valid), "haze": summaries(ev, haze_mask)}
-                if which == shown:
+                if which == shown_for(method, shown):
                     images[method] = ev
         ev_numbers[job.id] = entry
         if job.group == "scene":
             undecided = np.asarray(images["paper"]["labels"] == "reference too noisy")
             path = figures.side_by_side(
                 out_fig / f"scene_{job.label}.png",
-                f"{job.label}: {REFERENCE_NAMES[job.engine]} reference vs model ({shown} parameters)",
+                f"{job.label}: {REFERENCE_NAMES[job.engine]} reference vs model ({shown} parameters; corrected: physics)",
                 ref, {m: images[m]["image"] for m in images}, {m: images[m]["rel"] for m in images},
                 {m: images[m]["de00"] for m in images}, undecided, excluded=~valid)
             ctx.figures[f"scene_{job.label}"] = (
                 path, f"Scene {job.label} against its {REFERENCE_NAMES[job.engine]} reference. Row 1: images with one "
                       f"common exposure (Reinhard tone map x/(1+x) of radiance / its 90th percentile, sRGB); row 2: "
                       f"signed relative error of the linear radiance (blue: model too dark); row 3: CIEDE2000 of the "
-                      f"Weber-Fechner display against the reference, both relative to the scene white (1 = just "
+                      f"Weber-Fechner display (the corrected method's linear radiance) against the reference, both relative to the scene white (1 = just "
                       f"noticeable). Grey crosses: pixels left out (edges, finite box).",
                 "analysis.figures.side_by_side")
         if job.group == "scene" or (job.sweep and ctx.study.sweeps[job.sweep]["param"] in ATLAS_SWEEP_PARAMS):
@@ -137,5 +150,5 @@ def evaluation(ctx: Context) -> None:
                                      "mask": haze_mask, "noise": noise, "group": job.group})
     ctx.numbers["evaluation"] = ev_numbers
     ctx.numbers["atlas"] = {"pixels": pixel_atlas(ctx, atlas_pixels, out_fig), "sweeps": sweep_atlas(ctx, out_fig),
-                            "map": verdict_map(ctx, atlas_pixels, out_fig)}
+                            "map": verdict_map(ctx, atlas_pixels, out_fig), "overall": atlas_overall(atlas_pixels)}
     ctx.numbers["contrast"] = target_contrast(ctx, out_fig)

@@ -7,6 +7,7 @@ import numpy as np
 
 from analysis import model
 from analysis.model import HazeParams
+from analysis.physics import ScenePhysics
 
 from .. import disort_render
 from .context import Context
@@ -52,3 +53,21 @@ def physics_params(meta: dict):
 
 #: Names of the reference engines in the report.
 REFERENCE_NAMES = {"disort": "discrete-ordinates", "mitsuba": "path-traced"}
+
+
+#: The parameter set a corrected method is evaluated with: the scene's own physics (it has
+#: no free parameters; :class:`analysis.physics.ScenePhysics`).
+CORRECTED_SET = "physics"
+
+
+def method_sets(method: str, sets: dict, scene_params: dict) -> dict:
+    """The parameter sets ``method`` is evaluated with: the paper's methods take every
+    :class:`~analysis.model.HazeParams` set, a corrected method its scene's physics only."""
+    if method in model.CORRECTED_METHODS:
+        return {CORRECTED_SET: ScenePhysics.from_scene_params(scene_params)}
+    return sets
+
+
+def shown_for(method: str, shown: str) -> str:
+    """The set shown in figures for ``method`` (``shown`` for the paper's methods)."""
+    return CORRECTED_SET if method in model.CORRECTED_METHODS else shown

@@ -13,6 +13,8 @@ from ..scenes import camera_of
 
 #: Pixel case labels (eye in/out of the haze x object or sky in/out).
 CASES = ("eye in, object in", "eye in, object/sky above", "eye above, object in", "eye above, object above")
+#: The label of all four cases pooled.
+ALL_CASES = "all cases"
 
 
 def pixel_cases(geom) -> np.ndarray:

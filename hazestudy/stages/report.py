@@ -11,7 +11,14 @@ from analysis.jsonio import write_json
 from .. import paths
 from .context import Context
 from .report_inputs import calibration_section, references_section, repro_section
-from .report_results import atlas_section, side_section, slips_section, stability_section, time_section
+from .report_results import (
+    atlas_section,
+    corrected_section,
+    side_section,
+    slips_section,
+    stability_section,
+    time_section,
+)
 from .report_sections import glance_html, recommended_html
 from .report_util import figure_html, write_csv
 
@@ -45,4 +52,4 @@ def recommended_section(ctx: Context, n: dict) -> tuple[str, str, str]:
 
 #: The report's sections, in the page's order.
 SECTIONS = (glance_section, recommended_section, repro_section, references_section, calibration_section,
-            side_section, atlas_section, time_section, stability_section, slips_section)
+            side_section, atlas_section, time_section, stability_section, slips_section, corrected_section)

@@ -102,3 +102,36 @@ def slips_section(ctx: Context, n: dict) -> tuple[str, str, str]:
     body += ("<p class=small>A profile shape fits where " + R.esc(next(iter(prof.values()))["fit_test"]) + "; "
              "χ²/dof only for noisy (path-traced) profiles.</p>" if prof else "")
     return ("slips", "7. The paper's slips: confirmed or refuted", body)
+
+
+def corrected_section(ctx: Context, n: dict) -> tuple[str, str, str]:
+    """Section 8: the corrected cheap method beside the paper's."""
+    overall = (n.get("atlas") or {}).get("overall") or {}
+    body = ("<p><b>table</b>: the scene's own discrete-ordinates field from a small precomputed table over "
+            "(optical depth, view cosine, azimuth to the sun) and the irradiance on a surface's plane; a pixel is "
+            "<code>T L_surface + I(tau_eye, w) - T I(tau_end, w)</code> (sky: <code>I(tau_eye, w)</code>), with "
+            "the optical depth of the profile in closed form (analysis/corrected.py, docs/PHYSICS.md). It has no "
+            "free parameter, so there is nothing to calibrate; it shows its linear radiance, without a "
+            "Weber-Fechner stage, so its CIEDE2000 compares linear radiance in the scene's frame. Against the "
+            "discrete-ordinates references it is exact by construction up to its table's interpolation: there "
+            "the atlas measures the table, not the physics. The path-traced renders below are the independent "
+            "check.</p>")
+    if overall:
+        body += "<h3>Over the whole atlas</h3>" + R.table(
+            ["method", "median CIEDE2000", "p90 CIEDE2000", "pixels"],
+            [[m, o["median"], o["p90"], o["pixels"]] for m, o in overall.items()], left=1)
+    rows = [r for r in n.get("corrected_vs_pathtraced", []) if "skipped" not in r]
+    if rows:
+        body += "<h3>Against the path tracer (pixels whose path enters the haze)</h3>" + R.table(
+            ["path-traced scene", "method", "density noise", "sky/ground pixels", "χ²/dof ÷ ν/(ν−2)",
+             "mean rel. diff.", "± s.e.", "verdict", "panel pixels", "panel mean rel. diff.", "median ΔE00",
+             "p90 ΔE00"],
+            [[r["case"], r["method"], r["noise_amplitude"], r["sky_ground"]["pixels"], r["sky_ground"]["chi2_dof"],
+              r["sky_ground"]["mean_rel_diff"], r["sky_ground"]["mean_rel_diff_se"], r["sky_ground"]["verdict"],
+              r["panels"]["pixels"], r["panels"]["mean_rel_diff"], r["de00"]["median"], r["de00"]["p90"]]
+             for r in rows], classes=["good" if r["sky_ground"]["verdict"] == "agree" else "bad" for r in rows],
+            left=3)
+        body += ("<p class=small>Same test as section 1b (the path tracer's z-scores against the method's "
+                 "noise-free image); panels darken the field around them in the path tracer (section 1b), which "
+                 "neither the discrete-ordinates solution nor the table models.</p>")
+    return ("corrected", "8. A corrected cheap model", body)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from analysis import constants as C, report as R
+from analysis import constants as C, model, report as R
 
 from .context import Context
 from .contrast import KOSCHMIEDER
@@ -145,6 +145,7 @@ def glance_html(n: dict) -> str:
                        f"their own noise on those pixels: median relative standard error {R.fmt(noise_rel)}, "
                        f"CIEDE2000 of one standard error {R.fmt(noise_de)} (0 for the noise-free discrete-ordinates "
                        f"solution; section 3 separates noise from model error pixel by pixel).")
+    items += corrected_items(n)
     prof = (n.get("light_profile") or {})
     for key, f in prof.items():
         verdict = {"exponential": "only the exponential (6) fits", "linear": "only the linear profile fits",
@@ -173,3 +174,25 @@ def glance_html(n: dict) -> str:
                  f"stiff or extreme cases pass" + (": failed: " + R.esc(", ".join(f"{r['part']} {r['case']}" for r in bad))
                                                    + " (section 6 says why)" if bad else "."))
     return "<ul>" + "".join(f"<li>{i}</li>" for i in items) + "</ul>"
+
+
+def corrected_items(n: dict) -> list[str]:
+    """Glance lines on the corrected methods: their whole-atlas CIEDE2000 beside the paper's
+    method's, and how they fare against the path tracer (section 8)."""
+    overall = (n.get("atlas") or {}).get("overall") or {}
+    paper = overall.get("paper") or {}
+    out = []
+    for method in model.CORRECTED_METHODS:
+        o = overall.get(method)
+        if not o:
+            continue
+        pt = [r for r in n.get("corrected_vs_pathtraced", []) if r.get("method") == method and "skipped" not in r]
+        agree = [r for r in pt if r["sky_ground"]["verdict"] == "agree"]
+        out.append(f"Corrected method <b>{R.esc(method)}</b> (section 8, no free parameter): median CIEDE2000 "
+                   f"{R.fmt(o['median'])} (p90 {R.fmt(o['p90'])}) over the whole atlas ({o['pixels']} pixels), "
+                   f"where the paper's method with the shipped parameters has {R.fmt(paper.get('median'))} "
+                   f"(p90 {R.fmt(paper.get('p90'))}); on discrete-ordinates references this is exact by "
+                   f"construction up to the table. Against the path tracer: {len(agree)} of {len(pt)} scenes agree "
+                   f"on sky and ground pixels" + (", median CIEDE2000 " + ", ".join(
+                       f"{R.esc(r['label'])} {R.fmt(r['de00']['median'])}" for r in pt) if pt else "") + ".")
+    return out

@@ -8,6 +8,7 @@ import numpy as np
 
 from analysis import calibration as cal, constants as C, model
 from analysis.model import Geometry
+from analysis.physics import ScenePhysics
 
 from .context import Context
 
@@ -23,10 +24,12 @@ def _fan_geometry(h: float, eye_z: float, n: int = 181, distance: float = np.inf
     sky = ~np.isfinite(dist)
     with np.errstate(invalid="ignore"):  # inf * 0 on sky rays, masked by np.where
         z_hit = np.where(sky, np.nan, np.where(dist == to_ground, 0.0, eye_z + dist * s))
+    view = np.stack([np.cos(phi), np.zeros(n), s], -1)  # toward the sun's azimuth (the aureole)
+    normal = np.where(sky[:, None], 0.0, np.array([0.0, 0.0, 1.0]))
     return Geometry(layer_top=h, eye_z=eye_z, sin_phi=s[None, :], distance=dist[None, :],
                     surface_z=z_hit[None, :],
                     albedo=np.where(sky[..., None], 0.0, C.GROUND_ALBEDO)[None, :, :] * np.ones((1, n, 3)),
-                    sky=sky[None, :], sky_radiance=np.full(3, C.SKY_RADIANCE))
+                    sky=sky[None, :], sky_radiance=np.full(3, C.SKY_RADIANCE), view_dir=view[None], normal=normal[None])
 
 
 #: Stiff and extreme cases of the model: (name, layer top h, eye height, params change).
@@ -79,25 +82,52 @@ def stability(ctx: Context) -> None:
         base = model.physical_params({})
         mfp = change.get("mfp", float(base.mfp[0]))
         p = model.HazeParams(mfp=np.full(3, mfp), delta=1.0 / mfp, n0=base.n0 * change.get("n0_scale", 1.0), a=base.a)
+        physics = _case_physics(h, mfp, change)
         geom = _fan_geometry(h, eye_z, distance=change.get("distance", np.inf))
-        for method in model.METHODS:
-            t0 = time.perf_counter()
-            try:
-                with np.errstate(over="raise", invalid="raise", divide="raise", under="ignore"):
-                    img = model.radiance(geom, p, method)
-                    disp = model.display(geom, p, method)
-                dt = time.perf_counter() - t0
-                bound = max(float(np.max(p.n0)), float(np.max(geom.sky_radiance)))
-                finite = bool(np.isfinite(img).all() and np.isfinite(disp).all())
-                ok = finite and bool((img >= 0).all()) and bool((img <= bound * (1 + 1e-12)).all())
-                result = f"range [{np.min(img):.3g}, {np.max(img):.3g}], {'within' if ok else 'OUTSIDE'} [0, max(N0, sky)]"
-            except FloatingPointError as exc:
-                dt, finite, result = time.perf_counter() - t0, False, f"floating-point exception: {exc}"
-            rows.append({"part": "model", "case": f"{name} [{method}]", "finite": finite, "time_s": dt,
-                         "result": result, "handling": "log-space exponents, relexp() for k d -> 0, masks for "
-                                                      "pixels outside the haze (analysis/model.py)"})
+        for method in model.ALL_METHODS:
+            corrected = method in model.CORRECTED_METHODS
+            rows.append({"part": "model", "case": f"{name} [{method}]",
+                         **_model_case(geom, physics if corrected else p, method, corrected),
+                         "handling": ("closed-form optical depth, a table clamped to its range, T = exp(-tau) "
+                                      "(analysis/corrected.py)" if corrected else
+                                      "log-space exponents, relexp() for k d -> 0, masks for pixels outside "
+                                      "the haze (analysis/model.py)")})
     rows.extend(fit_stability(ctx))
     ctx.numbers["stability"] = rows
+
+
+def _case_physics(h: float, mfp: float, change: dict) -> ScenePhysics:
+    """The scene physics of a stiff model case (defaults elsewhere; a grazing sun for the
+    case that scales N0 by the sine of 1 degree)."""
+    sun = np.degrees(np.arcsin(change["n0_scale"])) if "n0_scale" in change else C.SUN_ELEVATION_DEG
+    return ScenePhysics.from_scene_params({
+        "mfp": [mfp] * 3, "albedo": [C.ALBEDO] * 3, "g": C.HG_G, "h": h, "profile": C.PROFILE,
+        "scale_height": C.SCALE_HEIGHT_M, "edge_width": C.EDGE_WIDTH_M, "sun_elevation": sun,
+        "sun_azimuth": C.SUN_AZIMUTH_DEG, "sun_irradiance": C.SUN_IRRADIANCE, "sky_radiance": [C.SKY_RADIANCE] * 3,
+        "ground_albedo": [C.GROUND_ALBEDO] * 3})
+
+
+def _model_case(geom, params, method: str, corrected: bool) -> dict:
+    """One method on one stiff geometry with floating-point exceptions raised: it passes
+    when every pixel is finite and within its bounds ([0, max(N0, sky)] for the paper's
+    methods, whose light never exceeds N0; >= 0 for a corrected method, whose aureole
+    toward the sun may)."""
+    t0 = time.perf_counter()
+    try:
+        with np.errstate(over="raise", invalid="raise", divide="raise", under="ignore"):
+            img = model.radiance(geom, params, method)
+            disp = img if corrected else model.display(geom, params, method)
+    except FloatingPointError as exc:
+        return {"finite": False, "time_s": time.perf_counter() - t0, "result": f"floating-point exception: {exc}"}
+    dt = time.perf_counter() - t0
+    finite = bool(np.isfinite(img).all() and np.isfinite(disp).all())
+    if corrected:
+        ok, bounds = finite and bool((img >= 0).all()), "[0, inf)"
+    else:
+        bound = max(float(np.max(params.n0)), float(np.max(geom.sky_radiance)))
+        ok, bounds = finite and bool((img >= 0).all()) and bool((img <= bound * (1 + 1e-12)).all()), "[0, max(N0, sky)]"
+    return {"finite": ok, "time_s": dt,
+            "result": f"range [{np.min(img):.3g}, {np.max(img):.3g}], {'within' if ok else 'OUTSIDE'} {bounds}"}
 
 
 #: A stability render whose mean relative noise exceeds this has not been measured: it
