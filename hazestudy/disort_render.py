@@ -27,7 +27,6 @@ noise; its stated accuracy is in the header) and no passes.
 from __future__ import annotations
 
 import datetime
-import hashlib
 import math
 import sys
 import time
@@ -40,6 +39,7 @@ from analysis import disort, exr
 from analysis.geometry import trace
 from plugins.haze_medium import extinction_profile, optical_depth
 
+from .digests import code_digest
 from .renderfiles import cached_digest, output_path
 from .scenes import SceneError, SceneSpec
 
@@ -70,7 +70,7 @@ def plane_parallel_reason(params: dict) -> str | None:
 
 def render_settings() -> dict:
     """Everything besides the scene that determines the image (part of the digest)."""
-    code = [hashlib.sha256(Path(f).read_bytes()).hexdigest() for f in (__file__, disort.__file__)]
+    code = code_digest(__file__, disort.__file__)
     return {"engine": "disort", "streams": STREAMS, "subpixel_rays": SUBPIXEL_RAYS, "code": code,
             "solver": disort.solver_version()}
 

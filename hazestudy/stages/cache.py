@@ -3,23 +3,12 @@ the code that made it are unchanged, and redone otherwise."""
 
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
 
+from ..digests import code_digest, digest
 
-def digest(obj) -> str:
-    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()
-
-
-def code_digest(*files) -> str:
-    """Hash of source files: a cached result is redone when the code that made it changes.
-
-    A package's ``__init__.py`` (``package.__file__``) stands for every module of it."""
-    sources = []
-    for f in map(Path, files):
-        sources += sorted(f.parent.glob("*.py")) if f.name == "__init__.py" else [f]
-    return digest([(f"{f.parent.name}/{f.name}", hashlib.sha256(f.read_bytes()).hexdigest()) for f in sources])
+__all__ = ["code_digest", "digest", "reusable"]
 
 
 def reusable(target: Path, field: str, key: str, progress, what: str) -> dict | None:
