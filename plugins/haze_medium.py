@@ -230,7 +230,11 @@ def _float(props, name, default):
 
 
 def _make_class(mi):
-    """The ``hazeslab`` class for the Mitsuba module ``mi`` (its variant already set)."""
+    """The ``hazeslab`` class for the Mitsuba module ``mi`` (its variant already set).
+
+    Longer than this code base's 80 lines on purpose: the class must be defined inside a
+    function, because its base ``mi.Medium`` exists only once the variant is set; its
+    methods are short and each delegates to the module-level profile functions."""
     import drjit as dr  # noqa: PLC0415 - Dr.Jit is loaded once mi's variant is set
 
     class HazeSlab(mi.Medium):
