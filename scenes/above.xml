@@ -1,8 +1,9 @@
 <?xml version="1.0" encoding="utf-8"?>
 <!-- Eye and target panels above the layer (optically thin case).
-     Parameters are resolved and validated by hazestudy/scenes.py (kind "above");
+     Parameters are resolved and validated by hazestudy/scenes/ (kind "above");
      the defaults below only make the file loadable on its own. Units: metres, 1/m. -->
 <scene version="3.0.0">
+    <default name="hazestudy_kind" value="above"/>
     <default name="spp" value="16"/>
     <default name="max_depth" value="-1"/>
     <default name="rr_depth" value="1000"/>

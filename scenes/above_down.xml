@@ -1,8 +1,9 @@
 <?xml version="1.0" encoding="utf-8"?>
 <!-- Eye above the layer looking down through it at ground targets.
-     Parameters are resolved and validated by hazestudy/scenes.py (kind "above_down");
+     Parameters are resolved and validated by hazestudy/scenes/ (kind "above_down");
      the defaults below only make the file loadable on its own. Units: metres, 1/m. -->
 <scene version="3.0.0">
+    <default name="hazestudy_kind" value="above_down"/>
     <default name="spp" value="16"/>
     <default name="max_depth" value="-1"/>
     <default name="rr_depth" value="1000"/>

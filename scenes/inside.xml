@@ -1,8 +1,9 @@
 <?xml version="1.0" encoding="utf-8"?>
 <!-- Eye inside the haze looking at Lambertian target panels at several distances.
-     Parameters are resolved and validated by hazestudy/scenes.py (kind "inside");
+     Parameters are resolved and validated by hazestudy/scenes/ (kind "inside");
      the defaults below only make the file loadable on its own. Units: metres, 1/m. -->
 <scene version="3.0.0">
+    <default name="hazestudy_kind" value="inside"/>
     <default name="spp" value="16"/>
     <default name="max_depth" value="-1"/>
     <default name="rr_depth" value="1000"/>

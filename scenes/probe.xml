@@ -1,8 +1,9 @@
 <?xml version="1.0" encoding="utf-8"?>
 <!-- Light-profile probe: film rows measure the mean radiance N(z) at depths in the layer.
-     Parameters are resolved and validated by hazestudy/scenes.py (kind "probe");
+     Parameters are resolved and validated by hazestudy/scenes/ (kind "probe");
      the defaults below only make the file loadable on its own. Units: metres, 1/m. -->
 <scene version="3.0.0">
+    <default name="hazestudy_kind" value="probe"/>
     <default name="spp" value="16"/>
     <default name="max_depth" value="-1"/>
     <default name="rr_depth" value="1000"/>

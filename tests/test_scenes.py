@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from hazestudy import cli, scenes
+from hazestudy import cli, paths, scenes
 from analysis import constants as C
 
 #: One shared tolerance for deterministic maths.
@@ -215,3 +215,39 @@ def test_digest_stable_and_sensitive():
     assert a.digest({"spp": 4}) != a.digest({"spp": 8})
     assert a.digest() != scenes.resolve("inside", {"albedo": "0.91"}).digest()
     assert a.digest() != scenes.resolve("inside", {"target_albedo": "0.4"}).digest()
+
+
+# ------------------------------------------------------------------ scene files
+
+
+def test_a_scene_file_resolves_like_its_kind(tmp_path):
+    by_file = scenes.resolve(str(paths.ROOT / "scenes" / "inside.xml"), {"width": "8", "height": "8"})
+    by_kind = scenes.resolve("inside", {"width": "8", "height": "8"})
+    assert by_file.kind == "inside" and by_file.params == by_kind.params and by_file.xml == by_kind.xml
+    assert by_file.digest() == by_kind.digest()  # the same file, the same image
+
+
+def test_an_edited_copy_renders_in_place_of_the_kind_file(tmp_path):
+    copy = tmp_path / "my_inside.xml"
+    text = (paths.ROOT / "scenes" / "inside.xml").read_text()
+    copy.write_text(text.replace("<scene version=\"3.0.0\">", "<scene version=\"3.0.0\">\n    <!-- edited -->"))
+    spec = scenes.resolve(str(copy), {"width": "4", "height": "4"})
+    assert spec.file == copy
+    assert spec.digest() != scenes.resolve("inside", {"width": "4", "height": "4"}).digest()
+    assert [int(v) for v in spec.load().sensors()[0].film().size()] == [4, 4]
+
+
+@pytest.mark.parametrize("text, message", [
+    ("<scene version=\"3.0.0\"/>", "declares no kind"),
+    ("<scene version=\"3.0.0\"><default name=\"hazestudy_kind\" value=\"volcano\"/></scene>", "unknown kind"),
+])
+def test_a_scene_file_without_a_known_kind_is_refused(tmp_path, text, message):
+    f = tmp_path / "bad.xml"
+    f.write_text(text)
+    with pytest.raises(scenes.SceneError, match=message):
+        scenes.resolve(str(f))
+
+
+def test_a_missing_scene_file_is_refused_with_its_name(tmp_path):
+    with pytest.raises(scenes.SceneError, match="nothere.xml"):
+        scenes.resolve(str(tmp_path / "nothere.xml"))

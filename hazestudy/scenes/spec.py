@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,12 +29,13 @@ class SceneSpec:
     params: dict
     xml: dict
     derived: dict
-    targets: list = field(default_factory=list)  #: one dict per panel (see :func:`_panels`)
+    targets: list = field(default_factory=list)  #: one dict per panel (see :func:`place_targets`)
     mesh: str = ""  #: Wavefront OBJ text of the target panels ("" if none)
+    scene_file: Path | None = None  #: a user's scene file of this kind (None: ``scenes/<kind>.xml``)
 
     @property
     def file(self) -> Path:
-        return KINDS[self.kind].file
+        return self.scene_file or KINDS[self.kind].file
 
     @property
     def film_size(self) -> tuple[int, int]:
@@ -81,8 +83,14 @@ def _plugin_files() -> dict[str, Path]:
     return {p.name: p for p in sorted(d.glob("*.py"))}
 
 
-def resolve(kind: str, overrides: dict | None = None) -> SceneSpec:
-    """Validate ``overrides`` (name -> text or number) for scene ``kind``; derive XML params."""
+def resolve(kind: str, overrides: dict | None = None, scene_file=None) -> SceneSpec:
+    """Validate ``overrides`` (name -> text or number) for scene ``kind``; derive XML params.
+
+    ``kind`` may also be the path of a Mitsuba scene file (``scenes/inside.xml`` or a
+    user's edited copy): its kind is the one it declares (:func:`scene_file_kind`), and it
+    is rendered in place of the kind's own file."""
+    if scene_file is None and is_scene_file(kind):
+        scene_file, kind = Path(kind), scene_file_kind(kind)
     if kind not in KINDS:
         raise SceneError(f"unknown scene {kind!r} (known: {', '.join(KINDS)})", "scene", kind)
     k = KINDS[kind]
@@ -97,7 +105,37 @@ def resolve(kind: str, overrides: dict | None = None) -> SceneSpec:
         spec = PARAMS[name]
         default = k.defaults.get(name, spec.default)
         p[name] = spec.parse(overrides[name] if name in overrides else default)
-    return _build(k, p)
+    spec = _build(k, p)
+    spec.scene_file = Path(scene_file) if scene_file is not None else None
+    return spec
+
+
+#: The line by which a scene file declares its kind (read by :func:`scene_file_kind`).
+KIND_DECLARATION = re.compile(r'<default\s+name="hazestudy_kind"\s+value="([^"]*)"\s*/>')
+
+
+def is_scene_file(name) -> bool:
+    """Whether ``name`` names a scene file (ends in ``.xml``) rather than a kind."""
+    return str(name).lower().endswith(".xml")
+
+
+def scene_file_kind(path) -> str:
+    """The kind a Mitsuba scene file declares with ``<default name="hazestudy_kind"
+    value="KIND"/>``; :class:`SceneError` names the file if it is unreadable or declares
+    none (the kind says which parameters, camera and targets the file expects)."""
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SceneError(f"scene file {p}: cannot read it ({exc.strerror or exc})", "scene", str(p)) from None
+    m = KIND_DECLARATION.search(text)
+    if not m:
+        raise SceneError(f"scene file {p} declares no kind: it needs <default name=\"hazestudy_kind\" "
+                         f"value=\"KIND\"/> with KIND one of {', '.join(KINDS)}", "scene", str(p))
+    if m.group(1) not in KINDS:
+        raise SceneError(f"scene file {p} declares the unknown kind {m.group(1)!r} (known: {', '.join(KINDS)})",
+                         "scene", str(p))
+    return m.group(1)
 
 
 def _build(k: SceneKind, p: dict) -> SceneSpec:
