@@ -10,12 +10,13 @@ is complete.
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
 import OpenEXR
 
+from .atomic import atomic_path
+from .damaged import READ_ERRORS, DamagedFileError, reason_of
 from .jsonio import json_default
 
 #: Header attribute holding the JSON metadata.
@@ -27,6 +28,10 @@ class ExrError(ValueError):
     """A file that is not a hazestudy EXR, or lacks what was asked for."""
 
 
+class DamagedExrError(ExrError, DamagedFileError):
+    """An EXR that exists but cannot be read (truncated, not an EXR, bad header)."""
+
+
 def write_exr(path, layers: dict[str, np.ndarray], meta: dict, dtype=np.float32) -> Path:
     """Write ``layers`` (name -> (H, W, 3) array) and ``meta`` atomically to ``path``.
 
@@ -34,7 +39,6 @@ def write_exr(path, layers: dict[str, np.ndarray], meta: dict, dtype=np.float32)
     in float32 too: they are estimates with far more than float32's error).
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     channels = {}
     shape = None
     for name, image in layers.items():
@@ -52,14 +56,8 @@ def write_exr(path, layers: dict[str, np.ndarray], meta: dict, dtype=np.float32)
         "type": OpenEXR.scanlineimage,
         META_KEY: json.dumps(meta, sort_keys=True, default=json_default),
     }
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with OpenEXR.File(header, channels) as f:
-            f.write(str(tmp))
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    with atomic_path(path) as tmp, OpenEXR.File(header, channels) as f:
+        f.write(str(tmp))
     return path
 
 
@@ -68,10 +66,15 @@ def read_exr(path) -> tuple[dict[str, np.ndarray], dict]:
     path = Path(path)
     if not path.is_file():
         raise ExrError(f"no such image: {path}")
-    with OpenEXR.File(str(path)) as f:
-        meta_text = f.header().get(META_KEY)
-        raw = {k: np.array(v.pixels, dtype=np.float64) for k, v in f.channels().items()}
-    meta = json.loads(meta_text) if meta_text else {}
+    try:
+        with OpenEXR.File(str(path)) as f:
+            meta_text = f.header().get(META_KEY)
+            raw = {k: np.array(v.pixels, dtype=np.float64) for k, v in f.channels().items()}
+        meta = json.loads(meta_text) if meta_text else {}
+    except READ_ERRORS as exc:
+        raise DamagedExrError(path, "EXR image", reason_of(exc)) from exc
+    if not isinstance(meta, dict):
+        raise DamagedExrError(path, "EXR image", f"its {META_KEY!r} header is not a JSON object")
     layers: dict[str, list] = {}
     for key, pixels in raw.items():
         if pixels.ndim == 3:  # the bindings merge R, G, B into one array on reading
@@ -85,7 +88,7 @@ def read_exr(path) -> tuple[dict[str, np.ndarray], dict]:
     out = {}
     for name, planes in layers.items():
         if any(p is None for p in planes):
-            raise ExrError(f"{path}: layer {name!r} lacks a channel")
+            raise DamagedExrError(path, "EXR image", f"layer {name!r} lacks a channel")
         out[name] = np.stack(planes, axis=-1)
     return out, meta
 

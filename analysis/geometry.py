@@ -13,7 +13,6 @@ scene and cached as ``.npz`` keyed by the scene digest.
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
@@ -126,16 +125,12 @@ _FIELDS = ("layer_top", "eye_z", "sin_phi", "distance", "surface_z", "albedo", "
 
 def save_geometry(path, geometry: Geometry, digest: str = "") -> Path:
     """Write ``geometry`` to an ``.npz`` (atomically: a file that exists is complete)."""
+    from .atomic import atomic_path
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
-    try:
+    with atomic_path(path) as tmp:
         np.savez(tmp, digest=np.array(digest), version=np.array(GEOMETRY_VERSION),
                  **{k: np.asarray(getattr(geometry, k)) for k in _FIELDS})
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
     return path
 
 

@@ -1,4 +1,4 @@
-"""JSON for every numbers file the study writes (one place, at the edge)."""
+"""JSON for every numbers file the study writes and reads (one place, at the edge)."""
 
 from __future__ import annotations
 
@@ -6,6 +6,9 @@ import json
 from pathlib import Path
 
 import numpy as np
+
+from .atomic import atomic_path
+from .damaged import DamagedFileError, reason_of
 
 
 def json_default(obj):
@@ -22,8 +25,25 @@ def json_default(obj):
 def write_json(path, data) -> Path:
     """Write ``data`` as JSON atomically (temporary file, then rename)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=1, sort_keys=True, default=json_default))
-    tmp.replace(path)
+    text = json.dumps(data, indent=1, sort_keys=True, default=json_default)
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
     return path
+
+
+def read_json(path, what: str, expect: type = dict):
+    """The JSON value in ``path``, which must be an ``expect`` (an object by default).
+
+    A missing file raises ``FileNotFoundError``; one that is not UTF-8 JSON of that type
+    raises :class:`~analysis.damaged.DamagedFileError` naming ``path`` and ``what``.
+    """
+    path = Path(path)
+    try:
+        value = json.loads(path.read_bytes().decode("utf-8"))
+    except FileNotFoundError:
+        raise
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise DamagedFileError(path, what, f"not valid JSON: {reason_of(exc)}") from exc
+    if not isinstance(value, expect):
+        raise DamagedFileError(path, what, f"holds a JSON {type(value).__name__}, not an {expect.__name__}")
+    return value

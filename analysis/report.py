@@ -10,6 +10,8 @@ import math
 from datetime import datetime, timezone
 from pathlib import Path
 
+from .atomic import atomic_path
+
 CSS = """
 body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;max-width:1150px;margin:2em auto;
 padding:0 1em;color:#222;line-height:1.45}
@@ -86,8 +88,7 @@ def page(title: str, sections: list[tuple[str, str, str]], numbers: dict) -> str
 
 def write(path, title: str, sections, numbers) -> Path:
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(page(title, sections, numbers), encoding="utf-8")
-    tmp.replace(path)
+    text = page(title, sections, numbers)
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
     return path
