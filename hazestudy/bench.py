@@ -7,14 +7,16 @@ JSON-able dict of its figures (also printed as it goes); ``--json PATH`` saves t
 
 from __future__ import annotations
 
-import json
 import resource
 import statistics
 import time
 
 import numpy as np
 
+from analysis.jsonio import write_json
 from hazestudy import constants as C
+from hazestudy.argtypes import int_in, positive_int
+from hazestudy.outpaths import check_output_file
 
 #: Medium benchmark defaults: the study's layer scaled down to a quick image.
 BENCH_WIDTH_PX = 48
@@ -172,10 +174,11 @@ BENCHMARKS = {
 def add_arguments(parser) -> None:
     parser.add_argument("names", nargs="*", default=["all"], metavar="NAME",
                         help=f"benchmarks to run: {', '.join(BENCHMARKS)} or all (default)")
-    parser.add_argument("--width", type=int, default=BENCH_WIDTH_PX, help="image width = height [px]")
-    parser.add_argument("--spp", type=int, default=BENCH_SPP, help="samples per pixel per pass")
-    parser.add_argument("--passes", type=int, default=BENCH_PASSES, help="independent passes per repeat")
-    parser.add_argument("--repeats", type=int, default=BENCH_REPEATS, help="repeats (the median is reported)")
+    parser.add_argument("--width", type=positive_int(4096), default=BENCH_WIDTH_PX, help="image width = height [px]")
+    parser.add_argument("--spp", type=positive_int(2**16), default=BENCH_SPP, help="samples per pixel per pass")
+    parser.add_argument("--passes", type=int_in(2, 1000), default=BENCH_PASSES, help="independent passes per repeat")
+    parser.add_argument("--repeats", type=positive_int(1000), default=BENCH_REPEATS,
+                        help="repeats (the median is reported)")
     parser.add_argument("--taus", type=float, nargs="+", default=list(BENCH_TAUS),
                         help="optical thicknesses of the cost sweep")
     parser.add_argument("--json", metavar="PATH", help="also write the figures as JSON")
@@ -191,12 +194,13 @@ def main(args) -> int:
     for k in ("width", "spp", "passes", "repeats"):
         if getattr(args, k, 1) < 1 or (k == "passes" and args.passes < 2):
             raise UsageError(f"--{k}={getattr(args, k)} is too small")
-    if any(t <= 0 for t in getattr(args, "taus", [1.0])):
-        raise UsageError(f"--taus must be > 0, got {args.taus}")
+    if any(not 0 < t < float("inf") for t in getattr(args, "taus", [1.0])):
+        raise UsageError(f"--taus must be finite and > 0, got {args.taus}")
+    if args.json is not None:
+        check_output_file(args.json, None, "--json", suffix=".json", folder_ok=False)
     results = {}
     for name in names:
         results[name] = BENCHMARKS[name][0](args)
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(results, fh, indent=1)
+        write_json(args.json, results)
     return 0

@@ -10,6 +10,8 @@ import argparse
 import importlib
 import sys
 
+from analysis.damaged import DamagedFileError
+
 from .errors import UsageError
 
 #: name -> (module, one-line help)
@@ -23,8 +25,15 @@ COMMANDS = {
 }
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """Argument errors as one line, ``hazestudy CMD: error: ...`` (no usage block)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="hazestudy", description=__doc__.splitlines()[0])
+    parser = OneLineParser(prog="hazestudy", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, (module_name, help_text) in COMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
@@ -47,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"command {args.command!r} is not available ({args._missing} is missing)")
     try:
         return int(args._main(args) or 0)
-    except UsageError as exc:
+    except (UsageError, DamagedFileError) as exc:  # a damaged file no command caught names itself
         print(f"hazestudy {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

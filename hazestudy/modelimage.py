@@ -21,9 +21,12 @@ import numpy as np
 
 from analysis import exr
 from analysis import model as M
+from analysis.damaged import DamagedFileError
+from analysis.jsonio import read_json
 
 from . import paths
 from .errors import UsageError
+from .outpaths import check_output_file
 from .render import parse_sets
 from .scenes import KINDS, SceneError, resolve
 
@@ -54,7 +57,8 @@ def main(args) -> int:
     except SceneError as exc:
         raise UsageError(str(exc)) from exc
     overrides = parse_params(args.params)
-    calibration = args.calibration if args.calibration is not None else paths.calibration_file()
+    calibration = named_calibration(args.calibration, args.calibration_key)
+    check_output_file(args.out, paths.model_dir())
     try:
         path = model_image(spec, args.method, overrides=overrides, calibration=calibration,
                            calibration_key=args.calibration_key, out=args.out)
@@ -109,14 +113,33 @@ def resolve_params(scene_params: dict, overrides: dict | None, calibration: dict
     return M.HazeParams(**values), sources
 
 
+def named_calibration(name: str | None, key: str | None) -> dict:
+    """The calibration of ``--calibration`` (default ``results/calibration.json`` if it
+    exists); a file or ``--calibration-key`` the user names must exist."""
+    if name is not None and not name.strip():
+        raise UsageError("--calibration '': empty path; give a calibration JSON file")
+    path = Path(name) if name is not None else paths.calibration_file()
+    flag = "--calibration" if name is not None else "the default calibration"
+    if name is not None and not path.is_file():
+        raise UsageError(f"--calibration {path}: no such file (run `hazestudy calibrate` or name an existing one)")
+    try:
+        cal = read_calibration(path)
+    except DamagedFileError as exc:
+        raise UsageError(f"{flag}: {exc}") from None
+    scenes = cal.get("scenes") or {}
+    if key is not None and not (isinstance(scenes, dict) and isinstance(scenes.get(key), dict)):
+        known = ", ".join(sorted(scenes)) if isinstance(scenes, dict) and scenes else "none"
+        raise UsageError(f"--calibration-key {key!r}: no such scene in {path} (known: {known})")
+    return cal
+
+
 def read_calibration(path) -> dict:
+    """A calibration JSON object, ``{}`` if ``path`` does not exist;
+    :class:`~analysis.damaged.DamagedFileError` if it is not one."""
     path = Path(path)
     if not path.is_file():
         return {}
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{path}: not valid JSON ({exc})") from exc
+    return read_json(path, "calibration")
 
 
 def model_image(spec, method: str, overrides: dict | None = None, calibration=None, calibration_key: str | None = None,
@@ -126,13 +149,14 @@ def model_image(spec, method: str, overrides: dict | None = None, calibration=No
     ``calibration`` a path or an already-read dict (or None); ``out`` an ``.exr`` path,
     a folder, or None (:func:`hazestudy.paths.model_dir`).
     """
-    from analysis.geometry import compute_geometry, geometry_digest
+    from analysis.geometry import geometry_digest
+    from analysis.geometry_cache import cached_geometry
 
     t0 = time.perf_counter()
     cal = calibration if isinstance(calibration, dict) else (read_calibration(calibration) if calibration else {})
     key = calibration_key or spec.kind
     params, sources = resolve_params(spec.params, overrides, cal, key)
-    geometry = compute_geometry(spec, cache_dir=cache_dir if cache_dir is not None else paths.cache_dir())
+    geometry = cached_geometry(spec, cache_dir=cache_dir if cache_dir is not None else paths.cache_dir())
     t_geom = time.perf_counter()
     radiance = M.radiance(geometry, params, method)
     display = M.display(geometry, params, method)
@@ -156,9 +180,6 @@ def model_image(spec, method: str, overrides: dict | None = None, calibration=No
         "model_time_s": t_model - t_geom,
     }
     name = f"{spec.kind}-{method}-{digest[:12]}.exr"
-    if out is None:
-        path = paths.model_dir() / name
-    else:
-        path = Path(out)
-        path = path if path.suffix.lower() == ".exr" else path / name
+    path = Path(out) if out is not None else paths.model_dir()
+    path = path if path.suffix.lower() == ".exr" else path / name
     return exr.write_exr(path, {"": radiance, "display": display, "mixed": mixed}, meta)

@@ -14,7 +14,6 @@ resumes; the output file is written atomically only when every pass is done.
 from __future__ import annotations
 
 import datetime
-import os
 import sys
 import time
 from pathlib import Path
@@ -22,11 +21,15 @@ from pathlib import Path
 import numpy as np
 
 from analysis import exr
+from analysis.atomic import atomic_path
+from analysis.damaged import read_cached, read_npz
 
 from . import constants as C
 from . import paths
+from .argtypes import int_in, nonnegative_int, positive_int
 from .errors import UsageError
 from . import disort_render
+from .outpaths import check_output_file
 from .renderfiles import cached_digest, output_path
 from .scenes import KINDS, SceneError, SceneSpec, describe, resolve
 
@@ -35,6 +38,11 @@ INTEGRATOR = "volpath"
 #: Reference engines of ``--engine``: the path tracer, and the discrete-ordinates
 #: solution of plane-parallel scenes (:mod:`hazestudy.disort_render`).
 ENGINES = ("mitsuba", "disort")
+#: Largest ``--spp`` and ``--passes`` (Dr.Jit indexes a pass's samples with 32 bits).
+MAX_SPP = 2**24
+MAX_PASSES = 10_000
+#: Most samples in one pass, ``spp x width x height``.
+MAX_PASS_SAMPLES = 2**32 - 1
 
 
 # ----------------------------------------------------------------- command line
@@ -42,10 +50,12 @@ def add_arguments(parser) -> None:
     parser.add_argument("scene", nargs="?", help=f"scene kind: {', '.join(KINDS)}")
     parser.add_argument("--set", dest="sets", action="append", default=[], metavar="NAME=VALUE",
                         help="scene parameter (repeatable); see --list")
-    parser.add_argument("--spp", type=int, default=C.SPP, help=f"samples per pixel per pass (default {C.SPP})")
-    parser.add_argument("--passes", type=int, default=C.PASSES,
+    parser.add_argument("--spp", type=positive_int(MAX_SPP), default=C.SPP,
+                        help=f"samples per pixel per pass, 1..{MAX_SPP} (default {C.SPP})")
+    parser.add_argument("--passes", type=int_in(2, MAX_PASSES), default=C.PASSES,
                         help=f"independent passes, >= 2 for the variance (default {C.PASSES})")
-    parser.add_argument("--seed", type=int, default=C.BASE_SEED, help="base seed; pass k uses seed + k")
+    parser.add_argument("--seed", type=nonnegative_int(2**32 - 1), default=C.BASE_SEED,
+                        help="base seed; pass k uses seed + k")
     parser.add_argument("--out", default=None, help="output .exr file or folder (default results/renders/)")
     parser.add_argument("--force", action="store_true", help="render even if a cached result exists")
     parser.add_argument("--list", action="store_true", help="list scene kinds and parameters, then exit")
@@ -65,9 +75,12 @@ def parse_sets(items: list[str]) -> dict[str, str]:
     return out
 
 
-def check_settings(spp: int, passes: int, seed: int) -> None:
-    if spp < 1:
-        raise UsageError(f"--spp {spp}: must be >= 1")
+def check_settings(spp: int, passes: int, seed: int, pixels: int = 1) -> None:
+    if not 1 <= spp <= MAX_SPP:
+        raise UsageError(f"--spp {spp}: must lie in [1, {MAX_SPP}]")
+    if spp * pixels > MAX_PASS_SAMPLES:
+        raise UsageError(f"--spp {spp}: {spp} x {pixels} pixels is more than {MAX_PASS_SAMPLES} samples in one "
+                         f"pass; lower --spp and raise --passes")
     if passes < 2:
         raise UsageError(f"--passes {passes}: must be >= 2 (the variance image needs two passes)")
     if not 0 <= seed <= 2**32 - 1 - passes:
@@ -85,6 +98,7 @@ def main(args) -> int:
         spec = resolve(args.scene, overrides)
     except SceneError as exc:
         raise UsageError(str(exc)) from exc
+    check_output_file(args.out, paths.renders_dir())
     if args.engine == "disort":
         try:
             path = disort_render.render(spec, out=args.out, force=args.force)
@@ -92,8 +106,12 @@ def main(args) -> int:
             raise UsageError(str(exc)) from exc
         print(path)
         return 0
-    check_settings(args.spp, args.passes, args.seed)
-    path = render(spec, spp=args.spp, passes=args.passes, seed=args.seed, out=args.out, force=args.force)
+    from .mitsuba_env import RenderingUnavailableError
+
+    try:
+        path = render(spec, spp=args.spp, passes=args.passes, seed=args.seed, out=args.out, force=args.force)
+    except RenderingUnavailableError as exc:
+        raise UsageError(f"cannot render here: {exc}") from None
     print(path)
     return 0
 
@@ -118,24 +136,24 @@ def render_settings(spp: int, passes: int, seed: int) -> dict:
 def render(spec: SceneSpec, spp: int = C.SPP, passes: int = C.PASSES, seed: int = C.BASE_SEED, out=None,
            force: bool = False, partial_dir=None, stream=None) -> Path:
     """Render ``spec`` (``passes`` x ``spp``), write the EXR, return its path (reused if cached)."""
-    check_settings(spp, passes, seed)
+    w, h = spec.film_size
+    check_settings(spp, passes, seed, pixels=w * h)
     stream = stream if stream is not None else sys.stderr
     settings = render_settings(spp, passes, seed)
     digest = spec.digest(settings)
     path = output_path(spec, digest, out)
-    if path.is_file() and not force and cached_digest(path) == digest:
+    if path.is_file() and not force and cached_digest(path, stream) == digest:
         print(f"render {spec.kind}: reusing {path} (same digest {digest[:12]})", file=stream, flush=True)
         return path
 
     partial = Path(partial_dir) if partial_dir is not None else paths.cache_dir() / "partial"
     partial_file = partial / f"{spec.kind}-{digest}.npz"
-    state = _load_partial(partial_file, digest) if not force else None
+    state = _load_partial(partial_file, digest, passes, stream) if not force else None
     from .mitsuba_env import mitsuba
 
     mi = mitsuba()
     t_start = time.perf_counter()
     scene = spec.load(spp=spp, max_depth=C.MAX_DEPTH, rr_depth=C.RR_DEPTH)
-    w, h = spec.film_size
     if state is None:
         state = {"images": [], "pass_times": []}
     elif state["done"]:
@@ -197,22 +215,23 @@ def versions(mi) -> dict:
             "python": sys.version.split()[0]}
 
 
-def _load_partial(path: Path, digest: str) -> dict | None:
-    if not path.is_file():
+#: Arrays of a partial render (``.npz``).
+_PARTIAL_KEYS = ("digest", "images", "pass_times")
+
+
+def _load_partial(path: Path, digest: str, passes: int, stream=None) -> dict | None:
+    """The finished passes of an interrupted render, or None (a damaged file is reported
+    in one line and removed; one of other settings is ignored)."""
+    z = read_cached(path, "partial render", lambda p: read_npz(p, "partial render", _PARTIAL_KEYS), stream)
+    if z is None or str(z["digest"]) != digest:
         return None
-    try:
-        with np.load(path) as z:
-            if str(z["digest"]) != digest:
-                return None
-            times = [float(t) for t in z["pass_times"]]
-            return {"images": list(z["images"]), "pass_times": times, "done": len(times)}
-    except (OSError, KeyError, ValueError):
+    times = [float(t) for t in z["pass_times"]]
+    if len(z["images"]) != len(times) or len(times) > passes:
         return None
+    return {"images": list(z["images"]), "pass_times": times, "done": len(times)}
 
 
 def _save_partial(path: Path, digest: str, state: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
-    np.savez(tmp, digest=np.array(digest), images=np.asarray(state["images"]),
-             pass_times=np.array(state["pass_times"], dtype=np.float64))
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        np.savez(tmp, digest=np.array(digest), images=np.asarray(state["images"]),
+                 pass_times=np.array(state["pass_times"], dtype=np.float64))

@@ -7,6 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from analysis import exr
+from analysis.damaged import read_cached
 
 from . import paths
 from .scenes import SceneSpec
@@ -21,10 +22,8 @@ def output_path(spec: SceneSpec, digest: str, out=None, prefix: str = "") -> Pat
     return out if out.suffix.lower() == ".exr" else out / name
 
 
-def cached_digest(path: Path) -> str | None:
-    try:
-        return exr.read_meta(path).get("digest")
-    except (exr.ExrError, OSError, ValueError):
-        return None
-
-
+def cached_digest(path: Path, stream=None) -> str | None:
+    """The digest recorded in the image at ``path``; None if there is none (a damaged
+    file is reported in one line on ``stream`` and removed, so it is rendered again)."""
+    meta = read_cached(path, "render", exr.read_meta, stream)
+    return None if meta is None else meta.get("digest")

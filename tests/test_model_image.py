@@ -50,7 +50,8 @@ def test_cli_writes_image_with_sources(results):
 
 
 def test_falls_back_to_physical_without_calibration(results):
-    rc = cli.main(["model", "inside", *SETS, "--calibration", str(results / "missing.json"), "--out", str(results)])
+    assert not paths.calibration_file().exists()  # no default calibration, none named
+    rc = cli.main(["model", "inside", *SETS, "--out", str(results)])
     assert rc == 0
     (path,) = results.glob("inside-exact-*.exr")
     meta = exr.read_meta(path)
