@@ -24,7 +24,7 @@ def report(test_render: bool = True) -> tuple[list[tuple[str, str]], bool]:
     ok = True
     try:
         choice = llvm.find_libllvm()
-        rows.append(("libLLVM", f"{choice.path} (version {choice.major}, from {choice.source})"))
+        rows.append(("libLLVM", f"{choice.path} (version {choice.major} read from the library, from {choice.source})"))
     except llvm.LLVMNotFoundError as exc:
         rows.append(("libLLVM", f"MISSING: {exc}"))
         return rows, False

@@ -9,7 +9,9 @@ carry several versions, so we pick the newest suitable one, unless the user has 
 from __future__ import annotations
 
 import ctypes
+import functools
 import glob
+import mmap
 import os
 import re
 from dataclasses import dataclass
@@ -53,12 +55,50 @@ class LLVMChoice:
     source: str  # "environment" or "search"
 
 
-def _major_from_name(path: str) -> int | None:
-    name = os.path.basename(path)
-    m = re.search(r"libLLVM(?:-|\.so\.)(\d+)", name)
-    if m is None:
-        m = re.search(r"llvm-(\d+)", path)
-    return int(m.group(1)) if m else None
+#: The version string every libLLVM embeds (``llvm::cl`` prints it for ``--version``).
+_VERSION_MARK = b"LLVM version "
+#: Magic numbers of shared libraries: ELF, Mach-O (32/64-bit, both byte orders, fat).
+_LIBRARY_MAGIC = (b"\x7fELF", b"\xcf\xfa\xed\xfe", b"\xce\xfa\xed\xfe", b"\xfe\xed\xfa\xcf",
+                  b"\xfe\xed\xfa\xce", b"\xca\xfe\xba\xbe")
+
+
+class NotLLVMError(ValueError):
+    """A file that is not a libLLVM shared library (or whose version cannot be read)."""
+
+
+def library_major(path: str) -> int:
+    """The major version of the libLLVM at ``path``, read from the library itself (the
+    ``LLVM version X.Y.Z`` string it embeds), not from its file name, and without
+    loading it; :class:`NotLLVMError` if it is no libLLVM."""
+    real = os.path.realpath(path)
+    st = os.stat(real)
+    return _major_in_file(real, st.st_size, st.st_mtime_ns)
+
+
+@functools.lru_cache(maxsize=None)
+def _major_in_file(real: str, size: int, mtime_ns: int) -> int:
+    try:
+        with open(real, "rb") as f:
+            if f.read(4) not in _LIBRARY_MAGIC:
+                raise NotLLVMError(f"{real} is not a shared library")
+            with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as m:
+                at = m.find(_VERSION_MARK)
+                text = m[at + len(_VERSION_MARK):at + len(_VERSION_MARK) + 16] if at >= 0 else b""
+    except (OSError, ValueError) as exc:
+        if isinstance(exc, NotLLVMError):
+            raise
+        raise NotLLVMError(f"{real} cannot be read ({exc})") from exc
+    match = re.match(rb"(\d+)\.\d+", text)
+    if match is None:
+        raise NotLLVMError(f"{real} is a shared library without an LLVM version string (not libLLVM)")
+    return int(match.group(1))
+
+
+def _major_or_none(path: str) -> int | None:
+    try:
+        return library_major(path)
+    except (OSError, NotLLVMError):
+        return None
 
 
 def candidates() -> list[tuple[str, int | None]]:
@@ -70,7 +110,7 @@ def candidates() -> list[tuple[str, int | None]]:
                 continue
             real = os.path.realpath(path)
             if real not in seen:
-                seen[real] = (path, _major_from_name(path) or _major_from_name(real))
+                seen[real] = (path, _major_or_none(real))
     return sorted(seen.values(), key=lambda pv: (pv[1] or 0, pv[0]), reverse=True)
 
 
@@ -85,25 +125,36 @@ def _loadable(path: str) -> bool:
 def find_libllvm() -> LLVMChoice:
     """Return the libLLVM Dr.Jit should use; raise :class:`LLVMNotFoundError` if none.
 
-    A user-set ``DRJIT_LIBLLVM_PATH`` wins, but is still checked for existence and
-    version, so the user gets a clear message instead of an LLVM abort.
+    A user-set ``DRJIT_LIBLLVM_PATH`` wins, but is still checked for existence, version
+    (read from the library, whatever its name) and loading, so the user gets a clear
+    message instead of an LLVM abort.
     """
     found = candidates()
     user = os.environ.get(ENV_VAR)
     if user:
-        if not os.path.isfile(user):
-            raise LLVMNotFoundError(f"{ENV_VAR}={user!r} does not exist. " + INSTALL_HINT, found)
-        major = _major_from_name(user) or _major_from_name(os.path.realpath(user))
-        if major is not None and major < MIN_LLVM_MAJOR:
-            raise LLVMNotFoundError(
-                f"{ENV_VAR}={user!r} is libLLVM {major}. " + INSTALL_HINT, found
-            )
-        return LLVMChoice(user, major, "environment")
+        return LLVMChoice(user, _check_user_library(user, found), "environment")
     for path, major in found:
         if major is not None and major >= MIN_LLVM_MAJOR and _loadable(path):
             return LLVMChoice(path, major, "search")
     seen = ", ".join(f"{p} ({v})" for p, v in found) or "none"
     raise LLVMNotFoundError(f"no libLLVM >= {MIN_LLVM_MAJOR} found (seen: {seen}). " + INSTALL_HINT, found)
+
+
+def _check_user_library(user: str, found) -> int:
+    """The major version of a user-named libLLVM; refuse one Dr.Jit cannot use."""
+    if not os.path.isfile(user):
+        raise LLVMNotFoundError(f"{ENV_VAR}={user!r} does not exist. " + INSTALL_HINT, found)
+    try:
+        major = library_major(user)
+    except NotLLVMError as exc:
+        raise LLVMNotFoundError(f"{ENV_VAR}={user!r}: {exc}. " + INSTALL_HINT, found) from None
+    if major < MIN_LLVM_MAJOR:
+        raise LLVMNotFoundError(f"{ENV_VAR}={user!r} is libLLVM {major} (read from the library). " + INSTALL_HINT,
+                                found)
+    if not _loadable(user):
+        raise LLVMNotFoundError(f"{ENV_VAR}={user!r} (libLLVM {major}) cannot be loaded here. " + INSTALL_HINT,
+                                found)
+    return major
 
 
 def configure() -> LLVMChoice:

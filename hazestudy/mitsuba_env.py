@@ -25,11 +25,11 @@ def mitsuba():
         llvm.configure()
     except llvm.LLVMNotFoundError as exc:
         raise RenderingUnavailableError(str(exc)) from exc
-    import mitsuba as mi  # noqa: PLC0415 - must follow llvm.configure()
-
     try:
+        import mitsuba as mi  # noqa: PLC0415 - must follow llvm.configure()
+
         mi.set_variant(VARIANT)
-    except (ImportError, AttributeError, ValueError) as exc:
+    except (ImportError, AttributeError, ValueError, RuntimeError, OSError) as exc:
         raise RenderingUnavailableError(f"Mitsuba variant {VARIANT!r} is unavailable: {exc}") from exc
     import plugins  # noqa: PLC0415 - registers the Python plugins with this variant
 

@@ -19,9 +19,14 @@ def test_user_setting_that_does_not_exist_is_refused(monkeypatch, tmp_path):
         llvm.find_libllvm()
 
 
+def fake_libllvm(path, version: str):
+    """A file that looks like a libLLVM of ``version`` to the version reader (ELF magic, version string)."""
+    path.write_bytes(b"\x7fELF" + b"\0" * 64 + f"LLVM version {version}".encode() + b"\0" * 16)
+    return path
+
+
 def test_user_setting_of_too_old_a_version_is_refused(monkeypatch, tmp_path):
-    old = tmp_path / "libLLVM-15.so.1"
-    old.write_bytes(b"")
+    old = fake_libllvm(tmp_path / "libLLVM-15.so.1", "15.0.6")
     monkeypatch.setenv(llvm.ENV_VAR, str(old))
     with pytest.raises(llvm.LLVMNotFoundError, match="libLLVM 15") as info:
         llvm.find_libllvm()
@@ -35,11 +40,18 @@ def test_none_found_says_what_to_install(monkeypatch):
         llvm.find_libllvm()
 
 
-@pytest.mark.parametrize("name, major", [("/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1", 19),
-                                         ("/usr/lib/x86_64-linux-gnu/libLLVM-15.so.1", 15),
-                                         ("/usr/lib/llvm-17/lib/libLLVM.so", 17)])
-def test_version_from_file_name(name, major):
-    assert llvm._major_from_name(name) == major
+@pytest.mark.parametrize("name, version, major", [("libLLVM.so", "15.0.6", 15), ("libLLVM-19.so.1", "15.0.7", 15),
+                                                  ("libfoo.so", "17.0.1", 17)])
+def test_version_is_read_from_the_library_not_its_name(tmp_path, name, version, major):
+    assert llvm.library_major(str(fake_libllvm(tmp_path / name, version))) == major
+
+
+@pytest.mark.parametrize("content, reason", [(b"", "not a shared library"), (b"\x7fELF" + b"\0" * 99, "without an LLVM")])
+def test_a_file_that_is_no_libllvm_is_refused(monkeypatch, tmp_path, content, reason):
+    (tmp_path / "libLLVM-19.so").write_bytes(content)
+    monkeypatch.setenv(llvm.ENV_VAR, str(tmp_path / "libLLVM-19.so"))
+    with pytest.raises(llvm.LLVMNotFoundError, match=reason):
+        llvm.find_libllvm()
 
 
 def test_doctor_reports_and_succeeds(capsys):
