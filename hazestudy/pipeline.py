@@ -23,8 +23,9 @@ from pathlib import Path
 
 from . import paths
 from .errors import UsageError
+from .outpaths import check_output_folder
 from .progress import Progress
-from .study import Study, StudyError, load_study
+from .study import Study, StudyError, check_refusals, load_study
 
 
 def add_arguments(parser) -> None:
@@ -36,9 +37,16 @@ def add_arguments(parser) -> None:
 def main(args) -> int:
     try:
         study = load_study(args.preset)
+        check_refusals(study)
     except StudyError as exc:
         raise UsageError(str(exc)) from exc
-    report = run_study(study, out=args.out, validation=not args.skip_validation)
+    check_output_folder(paths.results_dir(args.out), "--out")
+    from .mitsuba_env import RenderingUnavailableError
+
+    try:
+        report = run_study(study, out=args.out, validation=not args.skip_validation)
+    except RenderingUnavailableError as exc:
+        raise UsageError(f"cannot render here: {exc}") from None
     print(f"report: {report}")
     return 0
 
@@ -88,12 +96,19 @@ def _relative(source: str) -> str:
 
 
 def run_study(study: Study, out=None, validation: bool = True, progress: Progress | None = None) -> Path:
-    """Run every stage of ``study``; return the path of the report page."""
-    from . import stages
+    """Run every stage of ``study``; return the path of the report page.
 
+    A study with a part the scene layer refuses fails (:class:`StudyError`) before any
+    stage; damaged cache entries of earlier runs are reported and recomputed.
+    """
+    from . import stages
+    from .cachecheck import discard_damaged
+
+    check_refusals(study)
     progress = progress or Progress()
     out = paths.results_dir(out)
     out.mkdir(parents=True, exist_ok=True)
+    discard_damaged(out, progress.stream)
     t0 = time.perf_counter()
     ctx = stages.Context(study=study, out=out, progress=progress)
     ctx.numbers["environment"] = environment()

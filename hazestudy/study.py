@@ -95,7 +95,7 @@ class Study:
 def preset_path(preset: str) -> Path:
     """A preset name (``quick``, ``full``) or a path to a YAML file."""
     p = Path(preset)
-    if p.suffix in (".yaml", ".yml") and p.exists():
+    if p.suffix in (".yaml", ".yml") and p.is_file():
         return p
     candidate = paths.CONFIGS_DIR / f"{preset}.yaml"
     if not candidate.exists():
@@ -107,10 +107,33 @@ def preset_path(preset: str) -> Path:
 def load_study(preset: str = "quick", overrides: dict | None = None) -> Study:
     """Read and validate a study; ``overrides`` replace top-level keys (tests use it)."""
     path = preset_path(preset)
-    with open(path) as f:
-        raw = yaml.safe_load(f) or {}
+    raw = read_preset(path)
     raw.update(overrides or {})
     return study_from_dict(raw, source=str(path))
+
+
+def read_preset(path: Path) -> dict:
+    """The mapping in a preset file; :class:`StudyError` naming it if it is not YAML text
+    holding a mapping (a parse error, a binary file, a list)."""
+    try:
+        raw = yaml.safe_load(Path(path).read_bytes().decode("utf-8"))
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        reason = " ".join(str(exc).split())[:160]
+        raise StudyError(f"{path}: not a readable YAML preset ({reason}); fix it or choose another preset") from None
+    if raw is None:
+        raw = {}
+    if not isinstance(raw, dict):
+        raise StudyError(f"{path}: a preset must be a mapping (name:, render:, scenes:, ...), not a YAML "
+                         f"{type(raw).__name__}")
+    return raw
+
+
+def _mapping(raw: dict, key: str, where: str) -> dict:
+    """``raw[key]`` (a mapping, ``{}`` if absent); :class:`StudyError` if it is something else."""
+    value = raw.get(key) or {}
+    if not isinstance(value, dict):
+        raise StudyError(f"{where}: {key!r} must be a mapping, not a {type(value).__name__}")
+    return value
 
 
 def study_from_dict(raw: dict, source: str = "<dict>") -> Study:
@@ -118,32 +141,32 @@ def study_from_dict(raw: dict, source: str = "<dict>") -> Study:
     for key in ("name", "render", "scenes"):
         if key not in raw:
             raise StudyError(f"{where}: missing key {key!r}")
-    settings = RenderSettings.from_dict(raw["render"], f"{where}: render")
+    settings = RenderSettings.from_dict(_mapping(raw, "render", where), f"{where}: render")
     scenes = {}
-    for sid, entry in (raw.get("scenes") or {}).items():
+    for sid, entry in _mapping(raw, "scenes", where).items():
         if not isinstance(entry, dict) or "kind" not in entry:
             raise StudyError(f"{where}: scene {sid!r} needs a 'kind'")
         scenes[sid] = {"kind": entry["kind"], "set": dict(entry.get("set") or {})}
     sweeps = {}
-    for name, entry in (raw.get("sweeps") or {}).items():
+    for name, entry in _mapping(raw, "sweeps", where).items():
         for key in ("base", "param", "values"):
-            if key not in entry:
+            if not isinstance(entry, dict) or key not in entry:
                 raise StudyError(f"{where}: sweep {name!r} needs {key!r}")
         if entry["base"] not in scenes:
             raise StudyError(f"{where}: sweep {name!r}: base {entry['base']!r} is not a scene of the study")
         sweeps[name] = {"base": entry["base"], "param": entry["param"], "values": list(entry["values"])}
-    stab = raw.get("stability") or {}
+    stab = _mapping(raw, "stability", where)
     stability = list(stab.get("render") or [])
     stab_settings = RenderSettings.from_dict(stab.get("render_settings") or raw["render"], f"{where}: stability")
-    truth = raw.get("truth") or {}
+    truth = _mapping(raw, "truth", where)
     truth_settings = RenderSettings.from_dict({**raw["render"], **truth}, f"{where}: truth")
-    agr = raw.get("agreement") or {}
+    agr = _mapping(raw, "agreement", where)
     agreement = list(agr.get("cases") or [])
     for case in agreement:
         if not isinstance(case, dict) or "name" not in case or "kind" not in case:
             raise StudyError(f"{where}: agreement case {case!r} needs 'name' and 'kind'")
     agr_settings = RenderSettings.from_dict(agr.get("render_settings") or raw["render"], f"{where}: agreement")
-    mp = raw.get("maps") or {}
+    mp = _mapping(raw, "maps", where)
     maps = {}
     for name, entry in (mp.get("maps") or {}).items():
         ok = isinstance(entry, dict) and entry.get("base") in scenes and all(
@@ -164,7 +187,7 @@ def study_from_dict(raw: dict, source: str = "<dict>") -> Study:
         sweeps=sweeps,
         stability=stability,
         stability_settings=stab_settings,
-        validation=dict(raw.get("validation") or {"spp": 4096, "seeds": 4}),
+        validation=_validation_settings(_mapping(raw, "validation", where), where),
         truth_settings=truth_settings,
         agreement=agreement,
         agreement_settings=agr_settings,
@@ -174,6 +197,20 @@ def study_from_dict(raw: dict, source: str = "<dict>") -> Study:
     )
     study.jobs.extend(_expand(study))
     return study
+
+
+def _validation_settings(entry: dict, where: str) -> dict:
+    """The adding-doubling stage's settings: positive integers ``spp`` and ``seeds``, optional ``cases``."""
+    out = {"spp": 4096, "seeds": 4, **entry}
+    try:
+        ok = int(out["spp"]) >= 1 and int(out["seeds"]) >= 2 and all(
+            len([float(x) for x in c]) == 3 for c in out.get("cases") or [])
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise StudyError(f"{where}: validation needs integer spp >= 1, seeds >= 2 and cases of three numbers "
+                         f"(albedo, optical thickness, g), got {entry}")
+    return out
 
 
 def _size(settings: RenderSettings) -> dict:
@@ -250,3 +287,37 @@ def _expand(study: Study) -> list[RenderJob]:
     if dup:
         raise StudyError(f"{study.source}: duplicate render ids {sorted(dup)}")
     return jobs
+
+
+# ------------------------------------------------------------------ the plan against the scene layer
+
+
+def job_spec(job: RenderJob):
+    """The :class:`hazestudy.scenes.SceneSpec` of ``job``; ``ValueError`` if the scene layer refuses it."""
+    from .scenes import resolve
+
+    return resolve(job.kind, {k: _as_text(v) for k, v in job.overrides.items()})
+
+
+def _as_text(v) -> str:
+    return ",".join(str(x) for x in v) if isinstance(v, (list, tuple)) else str(v)
+
+
+def refused_parts(study: Study) -> dict[str, str]:
+    """job id -> the scene layer's reason, for every job of ``study`` it refuses."""
+    refused = {}
+    for job in (j for j in study.jobs if not j.twin_of):  # a twin repeats its job's scene
+        try:
+            job_spec(job)
+        except ValueError as exc:
+            refused[job.id] = str(exc)
+    return refused
+
+
+def check_refusals(study: Study) -> None:
+    """Raise :class:`StudyError` naming every refused part of ``study`` (run before any stage)."""
+    refused = refused_parts(study)
+    if refused:
+        parts = "; ".join(f"{job_id}: {reason}" for job_id, reason in refused.items())
+        raise StudyError(f"{study.source}: the scene layer refuses {len(refused)} part(s) of study "
+                         f"{study.name!r} ({parts}); fix them in the preset")
