@@ -46,7 +46,8 @@ def test_version_is_read_from_the_library_not_its_name(tmp_path, name, version, 
     assert llvm.library_major(str(fake_libllvm(tmp_path / name, version))) == major
 
 
-@pytest.mark.parametrize("content, reason", [(b"", "not a shared library"), (b"\x7fELF" + b"\0" * 99, "without an LLVM")])
+@pytest.mark.parametrize("content, reason", [(b"", "not a shared library"),
+                                             (b"\x7fELF" + b"\0" * 99, "without an LLVM")])
 def test_a_file_that_is_no_libllvm_is_refused(monkeypatch, tmp_path, content, reason):
     (tmp_path / "libLLVM-19.so").write_bytes(content)
     monkeypatch.setenv(llvm.ENV_VAR, str(tmp_path / "libLLVM-19.so"))
