@@ -36,7 +36,7 @@ def read_npz(path, what: str, keys=()) -> dict:
     """All arrays of an ``.npz`` (loaded, file closed); :class:`DamagedFileError` if it
     cannot be read or lacks one of ``keys``."""
     try:
-        with np.load(path, allow_pickle=False) as z:
+        with open(path, "rb") as f, np.load(f, allow_pickle=False) as z:  # np.load(path) leaks f on a bad zip
             data = {k: z[k] for k in z.files}
     except READ_ERRORS as exc:
         if isinstance(exc, FileNotFoundError):

@@ -121,7 +121,8 @@ def named_calibration(name: str | None, key: str | None) -> dict:
     path = Path(name) if name is not None else paths.calibration_file()
     flag = "--calibration" if name is not None else "the default calibration"
     if name is not None and not path.is_file():
-        raise UsageError(f"--calibration {path}: no such file (run `hazestudy calibrate` or name an existing one)")
+        problem = "is a folder, not a file" if path.is_dir() else "no such file"
+        raise UsageError(f"--calibration {path}: {problem} (run `hazestudy calibrate` or name an existing one)")
     try:
         cal = read_calibration(path)
     except DamagedFileError as exc:

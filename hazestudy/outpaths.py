@@ -21,6 +21,7 @@ def check_output_file(out, default_folder, flag: str = "--out", suffix: str = ".
     if out is None:
         return check_output_folder(default_folder, flag)
     p = _nonempty(out, flag, f"an {suffix} file or a folder")
+    _check_lengths(p, flag)
     is_file_name = p.suffix.lower() == suffix
     if not folder_ok and not (is_file_name and not p.is_dir()):
         raise UsageError(f"{flag} {p}: must name a {suffix} file (not a folder or another file type)")
@@ -41,7 +42,7 @@ def check_output_folder(folder, flag: str = "--out", shown=None) -> None:
     """``folder`` (which may not exist yet) can be created and written."""
     folder = _nonempty(folder, flag, "a folder")
     shown = shown if shown is not None else folder
-    _check_lengths(Path(os.path.abspath(shown)), flag, shown)
+    _check_lengths(shown, flag)
     ancestor = folder
     while not ancestor.exists() and ancestor != ancestor.parent:
         ancestor = ancestor.parent
@@ -62,8 +63,10 @@ def _nonempty(value, flag: str, wanted: str) -> Path:
     return Path(value)
 
 
-def _check_lengths(path: Path, flag: str, shown) -> None:
+def _check_lengths(shown, flag: str) -> None:
+    """Names of at most 255 bytes, a path of at most 4096 - 64 (room for the file name)."""
     name_max, path_max = 255, 4096
+    path = Path(os.path.abspath(shown))
     for part in path.parts:
         if len(os.fsencode(part)) > name_max:
             raise UsageError(f"{flag} {str(shown)[:60]}...: a name in it is {len(os.fsencode(part))} bytes long "

@@ -35,12 +35,12 @@ def add_arguments(parser) -> None:
 
 
 def main(args) -> int:
+    check_output_folder(args.out if args.out is not None else paths.results_dir(), "--out")
     try:
         study = load_study(args.preset)
         check_refusals(study)
     except StudyError as exc:
         raise UsageError(str(exc)) from exc
-    check_output_folder(paths.results_dir(args.out), "--out")
     from .mitsuba_env import RenderingUnavailableError
 
     try:
