@@ -278,3 +278,25 @@ def test_unusable_libllvm_is_one_line(tmp_path, content, reason):
     assert not (tmp_path / "x.exr").exists()
     doctor = _cli_subprocess(tmp_path, {"DRJIT_LIBLLVM_PATH": str(lib)}, "doctor")
     assert doctor.returncode == 1 and reason in doctor.stdout and "Traceback" not in doctor.stderr
+
+
+def test_run_reports_damaged_caches_before_its_first_stage(results, monkeypatch, capsys):
+    from hazestudy import pipeline, stages
+    from hazestudy.study import study_from_dict
+
+    class FirstStage(Exception):
+        pass
+
+    def references(ctx):
+        raise FirstStage
+
+    monkeypatch.setattr(stages, "references", references)
+    target = paths.cache_dir(results / "out") / "validation.json"
+    target.parent.mkdir(parents=True)
+    target.write_bytes(b"\x00 not json")
+    study = study_from_dict({"name": "t", "render": {"spp": 4, "passes": 2, "width": 8, "height": 8},
+                             "scenes": {"a": {"kind": "inside"}}})
+    with pytest.raises(FirstStage):
+        pipeline.run_study(study, out=results / "out")
+    _one_damage_line(capsys.readouterr().err, "validation.json")
+    assert not target.exists()
