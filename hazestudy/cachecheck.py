@@ -10,19 +10,19 @@ which is removed and so recomputed by its stage).
 from __future__ import annotations
 
 from analysis import exr
-from analysis.damaged import read_cached, read_npz
+from analysis.damaged import read_cached
 from analysis.geometry_cache import read_geometry_file
 from analysis.jsonio import read_json
 
 from . import paths
+from .render import read_partial
 
 
 def cache_entries(out=None) -> list[tuple[object, str, object]]:
     """``(path, what, reader)`` of every reusable product in the results folder ``out``."""
     cache = paths.cache_dir(out)
     found = [(p, "render", exr.read_meta) for p in sorted(paths.renders_dir(out).glob("*.exr"))]
-    found += [(p, "partial render", lambda q: read_npz(q, "partial render", ("digest", "images", "pass_times")))
-              for p in sorted((cache / "partial").glob("*.npz"))]
+    found += [(p, "partial render", read_partial) for p in sorted((cache / "partial").glob("*.npz"))]
     found += [(p, "geometry cache", read_geometry_file) for p in sorted(cache.glob("geometry-*.npz"))]
     found += [(p, "cache file", lambda q: read_json(q, "cache file")) for p in sorted(cache.glob("*.json"))]
     found += [(p, "calibration", lambda q: read_json(q, "calibration"))

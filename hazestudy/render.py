@@ -38,7 +38,8 @@ INTEGRATOR = "volpath"
 #: Reference engines of ``--engine``: the path tracer, and the discrete-ordinates
 #: solution of plane-parallel scenes (:mod:`hazestudy.disort_render`).
 ENGINES = ("mitsuba", "disort")
-#: Largest ``--spp`` and ``--passes`` (Dr.Jit indexes a pass's samples with 32 bits).
+#: Largest ``--spp`` and ``--passes`` accepted (a pass's samples, spp x pixels, must
+#: also stay below 2^32: MAX_PASS_SAMPLES).
 MAX_SPP = 2**24
 MAX_PASSES = 10_000
 #: Most samples in one pass, ``spp x width x height``.
@@ -216,13 +217,18 @@ def versions(mi) -> dict:
 
 
 #: Arrays of a partial render (``.npz``).
-_PARTIAL_KEYS = ("digest", "images", "pass_times")
+PARTIAL_KEYS = ("digest", "images", "pass_times")
+
+
+def read_partial(path) -> dict:
+    """The arrays of a partial-render file; ``DamagedFileError`` if it is not one."""
+    return read_npz(path, "partial render", PARTIAL_KEYS)
 
 
 def _load_partial(path: Path, digest: str, passes: int, stream=None) -> dict | None:
     """The finished passes of an interrupted render, or None (a damaged file is reported
     in one line and removed; one of other settings is ignored)."""
-    z = read_cached(path, "partial render", lambda p: read_npz(p, "partial render", _PARTIAL_KEYS), stream)
+    z = read_cached(path, "partial render", read_partial, stream)
     if z is None or str(z["digest"]) != digest:
         return None
     times = [float(t) for t in z["pass_times"]]
