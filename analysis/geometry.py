@@ -13,12 +13,14 @@ scene and cached as ``.npz`` keyed by the scene digest.
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 
 from analysis.model import Geometry
+
+from .atomic import atomic_path
+from .damaged import read_cached, read_npz
 
 #: Bump when the traced quantities change, so cached files are not reused.
 GEOMETRY_VERSION = 2
@@ -146,23 +148,19 @@ _OPTIONAL = ("view_dir", "normal", "sun_dir")
 def save_geometry(path, geometry: Geometry, digest: str = "") -> Path:
     """Write ``geometry`` to an ``.npz`` (atomically: a file that exists is complete)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
-    try:
+    with atomic_path(path) as tmp:
         np.savez(tmp, digest=np.array(digest), version=np.array(GEOMETRY_VERSION),
                  **{k: np.asarray(getattr(geometry, k)) for k in _FIELDS},
                  **{k: np.asarray(getattr(geometry, k)) for k in _OPTIONAL if getattr(geometry, k) is not None})
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
     return path
 
 
 def load_geometry(path) -> Geometry:
-    with np.load(path) as f:
-        values = {k: f[k] for k in _FIELDS}
-        values.update({k: f[k] for k in _OPTIONAL if k in f.files})
+    """A geometry written by :func:`save_geometry`; :class:`analysis.damaged.DamagedFileError`
+    names a truncated or foreign file."""
+    f = read_npz(path, "geometry cache", keys=_FIELDS)
+    values = {k: f[k] for k in _FIELDS}
+    values.update({k: f[k] for k in _OPTIONAL if k in f})
     for k in ("layer_top", "eye_z"):
         values[k] = float(values[k])
     return Geometry(**values)
@@ -173,16 +171,23 @@ def geometry_digest(spec, offsets=SUBPIXEL_OFFSETS) -> str:
     return spec.digest(render={"geometry": GEOMETRY_VERSION, "offsets": [list(o) for o in offsets]})
 
 
-def compute_geometry(spec, cache_dir=None, offsets=SUBPIXEL_OFFSETS) -> Geometry:
+def geometry_cache_file(spec, cache_dir, offsets=SUBPIXEL_OFFSETS) -> Path:
+    """Where :func:`compute_geometry` keeps ``spec``'s geometry in ``cache_dir``."""
+    return Path(cache_dir) / f"geometry-{geometry_digest(spec, offsets)}.npz"
+
+
+def compute_geometry(spec, cache_dir=None, offsets=SUBPIXEL_OFFSETS, stream=None) -> Geometry:
     """Geometry of a :class:`hazestudy.scenes.SceneSpec` (the render's scene and camera).
 
-    With ``cache_dir``, reuses ``geometry-<digest>.npz`` there or writes it.
+    With ``cache_dir``, reuses ``geometry-<digest>.npz`` there or writes it; a damaged
+    entry is reported in one line on ``stream``, removed and recomputed.
     """
     path = None
     if cache_dir is not None:
-        path = Path(cache_dir) / f"geometry-{geometry_digest(spec, offsets)}.npz"
-        if path.is_file():
-            return load_geometry(path)
+        path = geometry_cache_file(spec, cache_dir, offsets)
+        cached = read_cached(path, "geometry cache", load_geometry, stream)
+        if cached is not None:
+            return cached
     width, height = spec.film_size
     p = spec.params
     geometry = trace_geometry(spec.load(), width=width, height=height, layer_top=p["h"],

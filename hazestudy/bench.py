@@ -7,7 +7,6 @@ JSON-able dict of its figures (also printed as it goes); ``--json PATH`` saves t
 
 from __future__ import annotations
 
-import json
 import resource
 import statistics
 import time
@@ -15,6 +14,17 @@ import time
 import numpy as np
 
 from analysis import constants as C
+from analysis.calibrate_bench import bench_entry
+from analysis.jsonio import write_json
+from analysis.model_bench import BENCH_GEOMETRY_PX, bench_model
+from hazestudy import slabscenes as S
+from hazestudy.argtypes import int_in, positive_int
+from hazestudy.errors import UsageError
+from hazestudy.mitsuba_env import mitsuba
+from hazestudy.outpaths import check_output_file
+
+from .disort_bench import bench_disort
+from .scenes import resolve
 
 #: Medium benchmark defaults: the study's layer scaled down to a quick image.
 BENCH_WIDTH_PX = 48
@@ -66,10 +76,7 @@ def bench_medium(args) -> dict:
     per-pixel single-pass variances; the equal-noise speed-up is time ratio x variance
     ratio (efficiency 1/(variance x time)).
     """
-    from hazestudy.mitsuba_env import mitsuba
-
     mi = mitsuba()
-    from hazestudy import slabscenes as S
 
     w, spp, passes, repeats = args.width, args.spp, args.passes, args.repeats
     out = {"width_px": w, "spp": spp, "passes": passes, "repeats": repeats, "rr_depth": C.RR_DEPTH,
@@ -144,23 +151,15 @@ def bench_medium(args) -> dict:
 
 #: name -> (function(args) -> dict, one-line help). Other parts add their entries here.
 def _bench_model(args) -> dict:
-    from analysis.model_bench import BENCH_GEOMETRY_PX, bench_model
-
-    from .scenes import resolve
-
     width = str(getattr(args, "geometry_px", None) or BENCH_GEOMETRY_PX)
     return bench_model(args, geometry_spec=resolve("inside", {"width": width, "height": width}))
 
 
 def _bench_calibrate(args) -> dict:
-    from analysis.calibrate_bench import bench_entry
-
     return bench_entry(args)
 
 
 def _bench_disort(args) -> dict:
-    from .disort_bench import bench_disort
-
     return bench_disort(args)
 
 
@@ -175,18 +174,17 @@ BENCHMARKS = {
 def add_arguments(parser) -> None:
     parser.add_argument("names", nargs="*", default=["all"], metavar="NAME",
                         help=f"benchmarks to run: {', '.join(BENCHMARKS)} or all (default)")
-    parser.add_argument("--width", type=int, default=BENCH_WIDTH_PX, help="image width = height [px]")
-    parser.add_argument("--spp", type=int, default=BENCH_SPP, help="samples per pixel per pass")
-    parser.add_argument("--passes", type=int, default=BENCH_PASSES, help="independent passes per repeat")
-    parser.add_argument("--repeats", type=int, default=BENCH_REPEATS, help="repeats (the median is reported)")
+    parser.add_argument("--width", type=positive_int(4096), default=BENCH_WIDTH_PX, help="image width = height [px]")
+    parser.add_argument("--spp", type=positive_int(2**16), default=BENCH_SPP, help="samples per pixel per pass")
+    parser.add_argument("--passes", type=int_in(2, 1000), default=BENCH_PASSES, help="independent passes per repeat")
+    parser.add_argument("--repeats", type=positive_int(1000), default=BENCH_REPEATS,
+                        help="repeats (the median is reported)")
     parser.add_argument("--taus", type=float, nargs="+", default=list(BENCH_TAUS),
                         help="optical thicknesses of the cost sweep")
     parser.add_argument("--json", metavar="PATH", help="also write the figures as JSON")
 
 
 def main(args) -> int:
-    from hazestudy.errors import UsageError
-
     names = list(BENCHMARKS) if "all" in args.names else args.names
     unknown = [n for n in names if n not in BENCHMARKS]
     if unknown:
@@ -194,12 +192,13 @@ def main(args) -> int:
     for k in ("width", "spp", "passes", "repeats"):
         if getattr(args, k, 1) < 1 or (k == "passes" and args.passes < 2):
             raise UsageError(f"--{k}={getattr(args, k)} is too small")
-    if any(t <= 0 for t in getattr(args, "taus", [1.0])):
-        raise UsageError(f"--taus must be > 0, got {args.taus}")
+    if any(not 0 < t < float("inf") for t in getattr(args, "taus", [1.0])):
+        raise UsageError(f"--taus must be finite and > 0, got {args.taus}")
+    if args.json is not None:
+        check_output_file(args.json, None, "--json", suffix=".json", folder_ok=False)
     results = {}
     for name in names:
         results[name] = BENCHMARKS[name][0](args)
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(results, fh, indent=1)
+        write_json(args.json, results)
     return 0

@@ -19,8 +19,15 @@ from analysis.geometry import compute_geometry
 from analysis.model import METHODS
 
 from . import paths
+from .argtypes import nonnegative_int, positive_int
 from .errors import UsageError
+from .outpaths import check_output_folder
 from .scenes import resolve
+
+#: Largest accepted seed (numpy's generators take 32-bit seeds here) [1].
+MAX_SEED = 2**32 - 1
+#: Largest accepted number of production steps [steps].
+MAX_STEPS = 10**7
 
 
 def add_arguments(parser):
@@ -28,28 +35,31 @@ def add_arguments(parser):
                         help="renders to calibrate, one key per scene (default: every render in "
                              "results/renders, keyed by file stem)")
     parser.add_argument("--method", default="paper", help="model method (analysis.model.METHODS)")
-    parser.add_argument("--seed", type=int, default=C.BASE_SEED, help="seed of subsampling and emcee")
-    parser.add_argument("--max-pixels", type=int, default=S.CAL_MAX_PIXELS, help="pixels per scene (0: all)")
-    parser.add_argument("--max-steps", type=int, default=S.CAL_MAX_STEPS, help="most production steps")
+    parser.add_argument("--seed", type=nonnegative_int(MAX_SEED), default=C.BASE_SEED,
+                        help="seed of subsampling and emcee")
+    parser.add_argument("--max-pixels", type=nonnegative_int(), default=S.CAL_MAX_PIXELS,
+                        help="pixels per scene (0: all)")
+    parser.add_argument("--max-steps", type=positive_int(MAX_STEPS), default=S.CAL_MAX_STEPS,
+                        help="most production steps")
     parser.add_argument("--no-joint", action="store_true", help="skip the joint fit")
     parser.add_argument("--no-plots", action="store_true", help="skip corner plots")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     parser.add_argument("--out", default=None, help="results folder (default: results/)")
 
 
-def _geometry_for(meta: dict, out):
-
+def _geometry_for(meta: dict, out, path):
+    """The geometry of the scene a render's header names (a damaged cache entry recomputed)."""
+    if "scene" not in meta:
+        raise CalibrationInputError(f"{path}: not a hazestudy render (its header names no scene)", path=str(path))
     spec = resolve(meta["scene"], {k: (",".join(map(str, v)) if isinstance(v, list) else str(v))
                                    for k, v in meta.get("params", {}).items()})
     return compute_geometry(spec, cache_dir=paths.cache_dir(out))
 
 
 def main(args) -> int:
-
     if args.method not in METHODS:
-        raise UsageError(f"--method must be one of {METHODS}, not {args.method!r}")
-    if args.max_pixels < 0:
-        raise UsageError(f"--max-pixels must be >= 0 (0: all pixels), not {args.max_pixels}")
+        raise UsageError(f"--method must be one of {sorted(METHODS)}, not {args.method!r}")
+    check_output_folder(args.out if args.out is not None else paths.results_dir(), "--out")
     groups: dict[str, list[str]] = {}
     if args.scenes:
         for item in args.scenes:
@@ -73,7 +83,7 @@ def main(args) -> int:
             if missing:
                 raise MissingRenderError(f"{key}: missing renders {missing}", key=key, missing=missing)
             meta = read_meta(files[0])
-            geo = None if meta.get("scene") == "probe" else _geometry_for(meta, args.out)
+            geo = None if meta.get("scene") == "probe" else _geometry_for(meta, args.out, files[0])
             datasets.append(load_dataset(key, files, geometry=geo))
         result = calibrate(datasets, method=args.method, seed=args.seed, joint=not args.no_joint,
                            progress=None if args.quiet else say, max_pixels=args.max_pixels,

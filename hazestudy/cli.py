@@ -10,6 +10,8 @@ import argparse
 import importlib
 import sys
 
+from analysis.damaged import DamagedFileError
+
 from .errors import UsageError
 
 #: name -> (module, one-line help)
@@ -24,11 +26,22 @@ COMMANDS = {
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="hazestudy", description=__doc__.splitlines()[0])
+class OneLineParser(argparse.ArgumentParser):
+    """Argument errors as one line, ``hazestudy CMD: error: ...`` (no usage block)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The parser of every command, or with ``only`` the arguments of that one alone (the
+    others are listed but their modules not imported: a quick answer to a bad input)."""
+    parser = OneLineParser(prog="hazestudy", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, (module_name, help_text) in COMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
+        if only is not None and name != only:
+            continue
         try:
             module = importlib.import_module(module_name)
         except ModuleNotFoundError as exc:
@@ -42,13 +55,20 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    first = next((a for a in argv if not a.startswith("-")), None)
+    parser = build_parser(first if first in COMMANDS else None)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help (0) or a bad argument (2, its one line already printed)
+        return int(exc.code or 0)
     if getattr(args, "_missing", None):
-        parser.error(f"command {args.command!r} is not available ({args._missing} is missing)")
+        print(f"hazestudy: error: command {args.command!r} is not available ({args._missing} is missing)",
+              file=sys.stderr)
+        return 2
     try:
         return int(args._main(args) or 0)
-    except UsageError as exc:
+    except (UsageError, DamagedFileError) as exc:  # a damaged file no command caught names itself
         print(f"hazestudy {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -18,6 +18,7 @@ import numpy as np
 from analysis import metrics
 
 from . import disort_render
+from .mitsuba_env import mitsuba
 from .render import load_passes, mean_and_variance
 from .scenes import resolve
 
@@ -57,8 +58,6 @@ def _mitsuba_to_target(mi, kind: str, width: int, spp: int, passes: int, seed: i
 
 
 def bench_disort(args) -> dict:
-    from .mitsuba_env import mitsuba
-
     mi = mitsuba()
     out = {}
     print(f"discrete ordinates vs path tracing to {TARGET_REL_SE:.0%} median relative s.e. (wall seconds; "

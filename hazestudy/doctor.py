@@ -6,6 +6,9 @@ import os
 import platform
 import sys
 
+from . import llvm
+from .mitsuba_env import VARIANT, RenderingUnavailableError, mitsuba
+
 
 def add_arguments(parser) -> None:
     parser.add_argument("--no-render", action="store_true", help="skip the tiny test render")
@@ -13,9 +16,6 @@ def add_arguments(parser) -> None:
 
 def report(test_render: bool = True) -> tuple[list[tuple[str, str]], bool]:
     """Return ``[(label, value)]`` and whether rendering can work."""
-    from . import llvm
-    from .mitsuba_env import VARIANT, RenderingUnavailableError, mitsuba
-
     rows = [
         ("python", f"{sys.version.split()[0]} ({sys.executable})"),
         ("platform", platform.platform()),
@@ -24,7 +24,7 @@ def report(test_render: bool = True) -> tuple[list[tuple[str, str]], bool]:
     ok = True
     try:
         choice = llvm.find_libllvm()
-        rows.append(("libLLVM", f"{choice.path} (version {choice.major}, from {choice.source})"))
+        rows.append(("libLLVM", f"{choice.path} (version {choice.major} read from the library, from {choice.source})"))
     except llvm.LLVMNotFoundError as exc:
         rows.append(("libLLVM", f"MISSING: {exc}"))
         return rows, False

@@ -16,15 +16,19 @@ restart, so a run killed at any point loses nothing already done):
 
 from __future__ import annotations
 
+import os
 import platform
 import subprocess
 import time
 from pathlib import Path
 
 from . import paths, stages
+from .cachecheck import discard_damaged
 from .errors import UsageError
+from .mitsuba_env import RenderingUnavailableError, versions
+from .outpaths import check_output_folder
 from .progress import Progress
-from .study import Study, StudyError, load_study
+from .study import Study, StudyError, check_refusals, load_study
 
 
 def add_arguments(parser) -> None:
@@ -34,11 +38,17 @@ def add_arguments(parser) -> None:
 
 
 def main(args) -> int:
+    check_output_folder(args.out if args.out is not None else paths.results_dir(), "--out")
     try:
         study = load_study(args.preset)
+        check_refusals(study)
     except StudyError as exc:
         raise UsageError(str(exc)) from exc
-    report = run_study(study, out=args.out, validation=not args.skip_validation)
+
+    try:
+        report = run_study(study, out=args.out, validation=not args.skip_validation)
+    except RenderingUnavailableError as exc:
+        raise UsageError(f"cannot render here: {exc}") from None
     print(f"report: {report}")
     return 0
 
@@ -58,24 +68,8 @@ def code_commit() -> str:
 
 
 def environment() -> dict:
-    from . import llvm
-    from .mitsuba_env import VARIANT, mitsuba
-
-    mi = mitsuba()
-    import drjit as dr
-    import os
-
-    choice = llvm.find_libllvm()
-    return {
-        "python": platform.python_version(),
-        "platform": platform.platform(),
-        "cores": os.cpu_count(),
-        "mitsuba": mi.__version__,
-        "drjit": dr.__version__,
-        "variant": VARIANT,
-        "llvm": f"{choice.path} ({choice.major})",
-        "commit": code_commit(),
-    }
+    """The machine and software of this run (the report's reproducibility table)."""
+    return {**versions(), "platform": platform.platform(), "cores": os.cpu_count(), "commit": code_commit()}
 
 
 def _relative(source: str) -> str:
@@ -88,10 +82,16 @@ def _relative(source: str) -> str:
 
 
 def run_study(study: Study, out=None, validation: bool = True, progress: Progress | None = None) -> Path:
-    """Run every stage of ``study``; return the path of the report page."""
+    """Run every stage of ``study``; return the path of the report page.
+
+    A study with a part the scene layer refuses fails (:class:`StudyError`) before any
+    stage; damaged cache entries of earlier runs are reported and recomputed.
+    """
+    check_refusals(study)
     progress = progress or Progress()
     out = paths.results_dir(out)
     out.mkdir(parents=True, exist_ok=True)
+    discard_damaged(out, progress.stream)
     ctx = stages.Context(study=study, out=out, progress=progress)
     ctx.numbers["environment"] = environment()
     ctx.numbers["study"] = {

@@ -13,6 +13,9 @@ if TYPE_CHECKING:  # the spec imports this module to build itself
     from .spec import SceneSpec
 
 
+from plugins.haze_medium import optical_depth
+
+
 def place_probe(spec: SceneSpec) -> None:
     p = spec.params
     h = p["h"]
@@ -36,8 +39,6 @@ def probe_direct_sun(params: dict) -> np.ndarray:
     ``tau(z)`` is the vertical optical depth from ``z`` to the top of the medium box
     (:func:`plugins.haze_medium.optical_depth`, smooth profile: the noise is ignored).
     """
-    from plugins.haze_medium import optical_depth
-
     z = np.array([params["h"] - d for d in params["probe_depths"]], dtype=np.float64)
     sigma_t = [1.0 / m for m in params["mfp"]]
     tau = optical_depth(z, np.full_like(z, math.inf), sigma_t, 0.0, params["h"], params["profile"],

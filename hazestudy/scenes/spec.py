@@ -13,8 +13,10 @@ from pathlib import Path
 import numpy as np
 
 from analysis import constants as C
+from plugins.haze_medium import slab_box
 
 from .. import paths
+from ..mitsuba_env import mitsuba
 from .camera import place_camera, sun_vector
 from .kinds import KINDS, SceneKind
 from .params import PARAMS, SceneError, floats_text
@@ -43,8 +45,6 @@ class SceneSpec:
 
     def load(self, **render_overrides):
         """The ``mi.Scene`` (``render_overrides``: ``spp``, ``max_depth``, ``rr_depth``)."""
-        from ..mitsuba_env import mitsuba
-
         mi = mitsuba()
         args = {k: str(v) for k, v in self.xml.items()}
         args.update({k: str(int(v)) for k, v in render_overrides.items()})
@@ -139,8 +139,6 @@ def scene_file_kind(path) -> str:
 
 
 def _build(k: SceneKind, p: dict) -> SceneSpec:
-    from plugins.haze_medium import slab_box
-
     h = p["h"]
     sigma_t = [1.0 / m for m in p["mfp"]]
     mfp_mean = float(np.mean(p["mfp"]))

@@ -13,18 +13,7 @@ from analysis.geometry import compute_geometry
 from .. import disort_render, paths
 from ..progress import Progress
 from ..render import render
-from ..scenes import resolve as _resolve
 from ..study import RenderJob, Study
-
-
-def resolve(job: RenderJob):
-    return _resolve(job.kind, {k: _as_text(v) for k, v in job.overrides.items()})
-
-
-def _as_text(v) -> str:
-    if isinstance(v, (list, tuple)):
-        return ",".join(str(x) for x in v)
-    return str(v)
 
 
 def render_job(ctx: "Context", job: RenderJob, spec) -> Path:
@@ -34,8 +23,8 @@ def render_job(ctx: "Context", job: RenderJob, spec) -> Path:
                        out=paths.renders_dir(ctx.out), partial_dir=paths.cache_dir(ctx.out) / "partial"))
 
 
-def geometry_of(spec, out):
-    return compute_geometry(spec, cache_dir=paths.cache_dir(out))
+def geometry_of(spec, out, stream=None):
+    return compute_geometry(spec, cache_dir=paths.cache_dir(out), stream=stream)
 
 
 @dataclass

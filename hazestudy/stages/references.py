@@ -12,8 +12,9 @@ from analysis.jsonio import write_json
 from plugins import haze_medium
 
 from .. import paths, slabscenes, validation as V
+from ..study import job_spec
 from .cache import code_digest, digest, reusable
-from .context import Context, geometry_of, render_job, resolve
+from .context import Context, geometry_of, render_job
 from .pixels import box_clipped
 
 #: The adding-doubling renders' seeds start this far above the study's seed, so they
@@ -26,12 +27,7 @@ def references(ctx: Context) -> None:
     table = {}
     for i, job in enumerate(jobs, 1):
         t0 = time.perf_counter()
-        try:
-            spec = resolve(job)
-        except ValueError as exc:  # a study entry the scene layer refuses
-            ctx.failures[job.id] = f"refused: {exc}"
-            ctx.progress.step(i, len(jobs), f"{job.id}: REFUSED ({exc})")
-            continue
+        spec = job_spec(job)  # the study's refusals were checked before any stage (check_refusals)
         ctx.specs[job.id] = spec
         try:
             path = render_job(ctx, job, spec)
@@ -81,7 +77,7 @@ def geometry(ctx: Context) -> None:
     clipped = {}
     for i, job in enumerate(targets, 1):
         t0 = time.perf_counter()
-        geom = geometry_of(ctx.specs[job.id], ctx.out)
+        geom = geometry_of(ctx.specs[job.id], ctx.out, ctx.progress.stream)
         cut = box_clipped(ctx.specs[job.id], geom) if job.engine == "mitsuba" else np.zeros(geom.sin_phi.shape, bool)
         mixed = cut if geom.mixed is None else (np.asarray(geom.mixed, bool) | cut)
         ctx.geometry[job.id] = replace(geom, mixed=mixed)

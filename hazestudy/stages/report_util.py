@@ -6,6 +6,7 @@ import csv
 from pathlib import Path
 
 from analysis import report as R
+from analysis.atomic import atomic_path
 
 from .context import Context
 
@@ -20,8 +21,7 @@ def figure_html(ctx: Context, name: str) -> str:
 
 def write_csv(path: Path, header: list, rows: list) -> None:
     """``rows`` under ``header`` as CSV at ``path`` (folders made)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "w", newline="") as f:
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(header)
         w.writerows(rows)
