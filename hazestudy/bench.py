@@ -164,11 +164,18 @@ def _bench_disort(args) -> dict:
     return bench_disort(args)
 
 
+def _bench_shader(args) -> dict:
+    from .shader_bench import bench_shader
+
+    return bench_shader(args)
+
+
 BENCHMARKS = {
     "medium": (bench_medium, "haze plugin vs Mitsuba's grid medium: throughput, equal-noise speed-up, cost vs tau"),
     "model": (_bench_model, "model evaluation throughput per method (10M px) vs a copy; geometry pass 512x512"),
     "calibrate": (_bench_calibrate, "calibration: log-prob evals/s and wall time of the default problem"),
     "disort": (_bench_disort, "discrete-ordinates image seconds (128, 512 px) vs path tracing to 1 % median s.e."),
+    "shader": (_bench_shader, "exported GLSL shaders: px/s on the headless GL (llvmpipe) at 1024^2 vs paper, vs numpy"),
 }
 
 
@@ -181,6 +188,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--repeats", type=int, default=BENCH_REPEATS, help="repeats (the median is reported)")
     parser.add_argument("--taus", type=float, nargs="+", default=list(BENCH_TAUS),
                         help="optical thicknesses of the cost sweep")
+    parser.add_argument("--shader-px", type=int, default=None, help="shader benchmark image side [px] (1024)")
+    parser.add_argument("--frames", type=int, default=None, help="shader benchmark: timed frames per shader (7)")
     parser.add_argument("--json", metavar="PATH", help="also write the figures as JSON")
 
 

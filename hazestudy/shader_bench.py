@@ -1,0 +1,110 @@
+"""``hazestudy bench shader``: pixels per second of every exported GLSL shader on the
+headless OpenGL at hand (Mesa's llvmpipe on a CPU here), beside numpy's evaluation of the
+same method on the same pixels.
+
+Geometry: a Mitsuba trace of the ``inside`` scene (centre ray per pixel, no sub-pixel
+offsets) at ``--shader-px`` square (1024 by default; about 1.5 s). Each shader draws one
+full-screen pass per frame; a frame is timed from the draw to the end of ``glFinish``
+(wall clock), after one untimed warm-up frame (compilation, texture upload), and the
+median of ``--frames`` frames is reported. numpy evaluates
+:func:`analysis.model.radiance` in float32 on the same geometry (median of
+``--repeats``; the ``table`` method's table is built before timing). The cost ratio is a
+method's seconds per pixel over ``paper``'s on the same engine.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+
+import numpy as np
+
+from analysis import model as M
+from analysis.glsl import EXPORTERS, export_shader
+from analysis.glsl.runner import ShaderRunner, context
+from analysis.physics import ScenePhysics
+
+from .scenes import resolve
+
+#: Image side of the benchmark [px].
+SHADER_BENCH_PX = 1024
+#: Timed frames per shader (the median is reported) [1].
+SHADER_BENCH_FRAMES = 7
+#: The method the cost ratios are relative to.
+BASELINE = "paper"
+
+
+def bench_geometry(px: int):
+    """(spec, float32 Geometry) of a Mitsuba trace of ``inside`` at ``px`` x ``px``."""
+    from analysis.geometry import compute_geometry
+
+    spec = resolve("inside", {"width": str(px), "height": str(px)})
+    g = compute_geometry(spec, cache_dir=None, offsets=())
+    f32 = {k: (np.asarray(v, np.float32) if isinstance(v, np.ndarray) and v.dtype.kind == "f" else v)
+           for k, v in vars(g).items()}
+    f32.update(layer_top=np.float32(g.layer_top), eye_z=np.float32(g.eye_z))
+    return spec, type(g)(**f32)
+
+
+def time_shader(ctx, export, g, sun_dir, frames: int) -> float:
+    """Median wall seconds of one frame of ``export`` over geometry ``g`` (synced by glFinish)."""
+    h, w = g.sky.shape
+    runner = ShaderRunner(ctx, export, w, h)
+    dist = np.where(g.sky, np.inf, g.distance)
+    runner.set_geometry(g.view_dir, dist, g.albedo, g.eye_z, g.normal, sun_dir)
+    runner.draw()
+    runner.read()  # warm-up: compilation and uploads
+    times = []
+    for _ in range(frames):
+        t0 = time.perf_counter()
+        runner.draw()
+        ctx.finish()
+        times.append(time.perf_counter() - t0)
+    runner.read()
+    return statistics.median(times)
+
+
+def time_numpy(g, params, method: str, repeats: int) -> float:
+    """Median wall seconds of :func:`analysis.model.radiance` (after one untimed call)."""
+    M.radiance(g, params, method)
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        M.radiance(g, params, method)
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def bench_shader(args) -> dict:
+    """The figures of ``hazestudy bench shader`` (printed as they come)."""
+    px = int(getattr(args, "shader_px", None) or SHADER_BENCH_PX)
+    frames = max(5, int(getattr(args, "frames", None) or SHADER_BENCH_FRAMES))
+    repeats = max(3, int(getattr(args, "repeats", 3)))
+    t0 = time.perf_counter()
+    spec, g = bench_geometry(px)
+    trace_s = time.perf_counter() - t0
+    physics = ScenePhysics.from_scene_params(spec.params)
+    hp = M.physical_params(spec.params)
+    hp32 = M.HazeParams(mfp=hp.mfp.astype(np.float32), delta=np.float32(hp.delta), n0=hp.n0.astype(np.float32),
+                        a=np.float32(hp.a))
+    ctx = context()
+    renderer = ctx.info.get("GL_RENDERER", "?")
+    n = px * px
+    print(f"shader: inside scene traced at {px}x{px} ({trace_s:.1f} s, {g.sky.mean():.0%} sky), "
+          f"GL renderer {renderer}; median of {frames} frames (glFinish), numpy float32 median of {repeats}")
+    rows = {}
+    for method in EXPORTERS:
+        export = export_shader(method, physics, hp)
+        gl_s = time_shader(ctx, export, g, physics.sun_dir, frames)
+        np_s = time_numpy(g, hp32 if method in M.METHODS else physics, method, repeats)
+        rows[method] = {"shader_s": gl_s, "shader_px_per_s": n / gl_s, "numpy_s": np_s, "numpy_px_per_s": n / np_s}
+    base = rows[BASELINE]
+    for method, r in rows.items():
+        r["shader_cost_vs_paper"] = r["shader_s"] / base["shader_s"]
+        r["numpy_cost_vs_paper"] = r["numpy_s"] / base["numpy_s"]
+        print(f"  {method:10s} shader {r['shader_px_per_s'] / 1e6:8.2f} Mpx/s  (x{r['shader_cost_vs_paper']:.2f} "
+              f"paper's cost/px)   numpy {r['numpy_px_per_s'] / 1e6:7.2f} Mpx/s  (x{r['numpy_cost_vs_paper']:.2f})"
+              f"   shader/numpy speed x{r['numpy_s'] / r['shader_s']:.1f}")
+    ctx.release()
+    return {"px": px, "frames": frames, "repeats": repeats, "geometry": "mitsuba trace of inside, centre rays",
+            "trace_s": trace_s, "gl_renderer": renderer, "methods": rows}
