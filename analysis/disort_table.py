@@ -178,8 +178,11 @@ def build_table(physics: ScenePhysics, resolution: TableResolution = TableResolu
 # ----------------------------------------------------------------- fetching
 def trilinear(table: np.ndarray, c0, c1, c2) -> np.ndarray:
     """Trilinear fetch of ``table`` (n0, n1, n2, 3) at fractional indices ``c0, c1, c2``
-    (1-D, same length; clamped to the table), in the type of the coordinates: the
-    texel-fetch interpolation of the shaders, weights ``(1 - f) a + f b`` per axis."""
+    (1-D, same length; clamped to the table), in the type of the coordinates, weights
+    ``(1 - f) a + f b`` per axis: what the shaders' filtered fetch (LINEAR, CLAMP_TO_EDGE)
+    computes where the sampler filters with float weights (Mesa's llvmpipe does: 3.5e-6
+    relative at most on the study's scenes; hardware with 8-bit weights differs by up to
+    1/512 of a neighbour difference)."""
     coords = [np.asarray(c) for c in (c0, c1, c2)]
     dt = coords[0].dtype
     tab = table.astype(dt, copy=False)

@@ -165,7 +165,7 @@ def test_cli_writes_files_and_names_bad_params(tmp_path, capsys):
 
     assert main(["shader", "--method", "table", "--scene", "inside", "--out", str(tmp_path / "t")]) == 0
     tab = np.load(tmp_path / "t" / "haze_radiance_table.npy")
-    assert tab.dtype == np.float32 and tab.ndim == 4 and tab.shape[-1] == 3
+    assert tab.dtype == np.float32 and tab.ndim == 4 and tab.shape[-1] == 4
     assert (tmp_path / "t" / "README.md").read_text().count("haze_pixel") >= 1
     assert main(["shader", "--method", "paper", "--params", str(tmp_path / "none.json"), "--out", str(tmp_path)]) == 2
     assert "no such file" in capsys.readouterr().err

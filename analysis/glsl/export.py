@@ -23,7 +23,8 @@ def glsl_source(name: str) -> str:
 @dataclass(frozen=True)
 class ShaderExport:
     """One method's shader: ``library`` defines :data:`SIGNATURE` (no ``main``);
-    ``textures`` maps sampler uniform names to float32 (depth, height, width, 3) tables."""
+    ``textures`` maps sampler uniform names to float32 (depth, height, width, 4) RGBA tables
+    (uploaded LINEAR, CLAMP_TO_EDGE)."""
 
     method: str
     library: str
@@ -68,10 +69,13 @@ def export_shader(method: str, physics, params=None) -> ShaderExport:
 
 def readme(export: ShaderExport) -> str:
     """How to call the exported shader (README.md beside it)."""
-    tex = "".join(f"* `{n}.npy`: float32 array of shape {tuple(a.shape)} = (depth, height, width, RGB); upload as "
-                  f"an RGB32F 3-D texture (`texture3d((w, h, d), 3, arr.tobytes(), dtype='f4')` in moderngl), "
-                  f"NEAREST filtering, and bind it to the sampler uniform `{n}` (the shader interpolates itself "
-                  f"with `texelFetch`).\n" for n, a in export.textures.items()) or "* none: this method has no tables.\n"
+    tex = "".join(f"* `{n}.npy`: float32 array of shape {tuple(a.shape)} = (depth, height, width, RGBA); upload as "
+                  f"an RGBA32F 3-D texture (`texture3d((w, h, d), 4, arr.tobytes(), dtype='f4')` in moderngl) "
+                  f"with LINEAR filtering and CLAMP_TO_EDGE wrapping on all three axes, and bind it to the "
+                  f"sampler uniform `{n}`. The shader interpolates by the sampler: where the hardware filters "
+                  f"with low-precision weights (8-bit fractions on many GPUs) the result differs from the "
+                  f"float32 interpolation by up to 1/512 of a neighbour difference.\n"
+                  for n, a in export.textures.items()) or "* none: this method has no tables.\n"
     return f"""# Haze shader `{export.method}`
 
 `haze_{export.method}.glsl` is GLSL `{GLSL_VERSION}` without `main`. Concatenate it in

@@ -61,10 +61,28 @@ def table_family(method: str, physics: ScenePhysics, params) -> dict:
              f"{physics.sun_elevation_deg:g} deg (only the sun's azimuth may change), sun irradiance "
              f"{physics.sun_irradiance:g}, sky {physics.sky_radiance.tolist()}, ground albedo "
              f"{physics.ground_albedo.tolist()}; resolution {table.resolution}."]
-    textures = {"haze_radiance_table": table.radiance.astype(np.float32),
-                "haze_irradiance_table": table.irradiance.astype(np.float32)}
+    textures = {"haze_radiance_table": rgba(radiance_texture(table.radiance)),
+                "haze_irradiance_table": rgba(table.irradiance)}
     return {"sources": ["common.glsl", "table.glsl"], "constants": consts, "uniforms": uniforms,
             "textures": textures, "notes": notes}
+
+
+def radiance_texture(radiance: np.ndarray) -> np.ndarray:
+    """The radiance table (n_x, 2 n_mu, n_phi, 3) with two guard rows between its
+    hemispheres (n_x, 2 n_mu + 2, n_phi, 3): rows ``[down block, its last row, the up
+    block's first row, up block]``, so that a filtered fetch at the edge of either block
+    (a weight of a few ulp on the neighbouring row) reads a copy of the edge, never the
+    other hemisphere (table.glsl's ``haze_view_coord``)."""
+    n_mu = radiance.shape[1] // 2
+    down, up = radiance[:, :n_mu], radiance[:, n_mu:]
+    return np.concatenate([down, down[:, -1:], up[:, :1], up], axis=1)
+
+
+def rgba(table: np.ndarray) -> np.ndarray:
+    """float32 (..., 4) with the RGB table and alpha 0 (RGBA32F is filterable everywhere)."""
+    out = np.zeros(table.shape[:-1] + (4,), np.float32)
+    out[..., :3] = table
+    return out
 
 
 #: method name -> exporter(method, physics, params) -> dict.

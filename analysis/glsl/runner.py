@@ -36,10 +36,11 @@ class ShaderRunner:
         self.textures = []
         unit = 3
         for name, arr in export.textures.items():
-            d, h, w, _ = arr.shape
-            tex = ctx.texture3d((w, h, d), 3, np.ascontiguousarray(arr, "f4").tobytes(), dtype="f4")
-            tex.filter = (ctx.NEAREST, ctx.NEAREST)
-            self.prog[name].value = unit
+            d, h, w, c = arr.shape
+            tex = ctx.texture3d((w, h, d), c, np.ascontiguousarray(arr, "f4").tobytes(), dtype="f4")
+            tex.filter = (ctx.LINEAR, ctx.LINEAR)  # the shaders interpolate by the sampler
+            tex.repeat_x = tex.repeat_y = tex.repeat_z = False  # CLAMP_TO_EDGE
+            self._set(name, unit)
             self.textures.append((tex, unit))
             unit += 1
 

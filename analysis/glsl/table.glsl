@@ -1,10 +1,12 @@
 // The corrected "table" method (analysis/corrected.py): the scene slab's discrete-ordinates
-// field from two small float tables (analysis/disort_table.py, same axes and the same
-// trilinear texel-fetch interpolation as numpy's).
+// field from two small float tables (analysis/disort_table.py, same axes; trilinear
+// interpolation by the texture unit, which numpy's analysis.disort_table.trilinear mirrors).
 //   sky:     L = I(tau_eye, w)
 //   surface: L = T albedo/pi E(tau_end, n) + I(tau_eye, w) - T I(tau_end, w)
-// Textures (RGB32F, NEAREST; texel (i, j, k) = table[k, j, i] of the .npy files):
-//   haze_radiance_table   width n_phi, height 2 n_mu, depth n_x   I [E per sr]
+// Textures (RGBA32F, LINEAR, CLAMP_TO_EDGE; texel (i, j, k) = table[k, j, i] of the .npy
+// files, alpha unused):
+//   haze_radiance_table   width n_phi, height 2 n_mu + 2, depth n_x   I [E per sr]
+//                         (rows: looking down, 2 guard rows, looking up)
 //   haze_irradiance_table width n_az,  height n_theta, depth n_xe  E [E]
 uniform sampler3D haze_radiance_table;
 uniform sampler3D haze_irradiance_table;
@@ -51,24 +53,12 @@ vec2 haze_sun_horizontal(vec3 sun_dir) {
     return r == 0.0 ? vec2(1.0, 0.0) : sun_dir.xy / r;
 }
 
-// Trilinear fetch at fractional indices c (x: width axis, y: height, z: depth) inside the
-// block of rows [row0, row0 + rows) (numpy's analysis.disort_table.trilinear).
-vec3 haze_trilinear(sampler3D tab, vec3 c, int row0, int rows) {
-    ivec3 size = textureSize(tab, 0);
-    ivec3 n = ivec3(size.x, rows, size.z);
-    vec3 cc = clamp(c, vec3(0.0), vec3(n - 1));
-    ivec3 i = min(ivec3(floor(cc)), n - 2);
-    vec3 f = cc - vec3(i);
-    i.y += row0;
-    vec3 r[2];
-    for (int a = 0; a < 2; ++a) {
-        vec3 lo = texelFetch(tab, ivec3(i.x, i.y, i.z + a), 0).rgb * (1.0 - f.x)
-                + texelFetch(tab, ivec3(i.x + 1, i.y, i.z + a), 0).rgb * f.x;
-        vec3 hi = texelFetch(tab, ivec3(i.x, i.y + 1, i.z + a), 0).rgb * (1.0 - f.x)
-                + texelFetch(tab, ivec3(i.x + 1, i.y + 1, i.z + a), 0).rgb * f.x;
-        r[a] = lo * (1.0 - f.y) + hi * f.y;
-    }
-    return r[0] * (1.0 - f.z) + r[1] * f.z;
+// Trilinear lookup at fractional node indices c (x: width axis, y: height, z: depth) by
+// the texture unit's own filtering (RGBA32F, LINEAR, CLAMP_TO_EDGE): texel centres sit at
+// (i + 0.5) / size, so index c maps to (c + 0.5) / size; the clamp to the edge nodes is
+// the sampler's. One filtered fetch instead of eight texel fetches.
+vec3 haze_lookup(sampler3D tab, vec3 c) {
+    return texture(tab, (c + 0.5) / vec3(textureSize(tab, 0))).rgb;
 }
 
 float haze_depth_coord(float x, int n) {
@@ -77,13 +67,20 @@ float haze_depth_coord(float x, int n) {
     return (xc <= 0.5 ? half_angle : HAZE_PI - half_angle) * (float(n - 1) / HAZE_PI);
 }
 
-// I(tau, w): relative depth x, view cosine mu, azimuth from the sun phi [rad].
-vec3 haze_field(float x, float mu, float phi) {
+// Width and height coordinates of the radiance table for view cosine mu and azimuth from
+// the sun phi [rad]: the row inside its hemisphere's block (clamped to it), plus the
+// block's first row (0 looking down, n_mu + 2 looking up: two guard rows between the
+// blocks repeat their edge rows, so the filter never mixes the hemispheres).
+vec2 haze_view_coord(float mu, float phi) {
     ivec3 size = textureSize(haze_radiance_table, 0);
-    int n_mu = size.y / 2;
+    int n_mu = (size.y - 2) / 2;
     float j = haze_asin(min(abs(mu), 1.0)) * (float(n_mu - 1) / (0.5 * HAZE_PI));
-    vec3 c = vec3(phi * (float(size.x - 1) / HAZE_PI), j, haze_depth_coord(x, size.z));
-    return haze_trilinear(haze_radiance_table, c, mu >= 0.0 ? n_mu : 0, n_mu);
+    return vec2(phi * (float(size.x - 1) / HAZE_PI), min(j, float(n_mu - 1)) + (mu >= 0.0 ? float(n_mu + 2) : 0.0));
+}
+
+// I(tau, w) at relative depth x, view coordinates vc (haze_view_coord).
+vec3 haze_field(float x, vec2 vc) {
+    return haze_lookup(haze_radiance_table, vec3(vc, haze_depth_coord(x, textureSize(haze_radiance_table, 0).z)));
 }
 
 // E(tau, n): relative depth x, normal z-component nz, normal azimuth from the sun naz [rad].
@@ -92,15 +89,15 @@ vec3 haze_irradiance(float x, float nz, float naz) {
     float theta = haze_acos(clamp(nz, -1.0, 1.0));
     vec3 c = vec3(naz * (float(size.x - 1) / HAZE_PI), theta * (float(size.y - 1) / HAZE_PI),
                   haze_depth_coord(x, size.z));
-    return haze_trilinear(haze_irradiance_table, c, 0, size.y);
+    return haze_lookup(haze_irradiance_table, c);
 }
 
 vec3 haze_pixel(float eye_z, vec3 view_dir, float dist, vec3 albedo, vec3 normal, vec3 sun_dir) {
     vec2 sun_h = haze_sun_horizontal(sun_dir);
     float mu = clamp(view_dir.z, -1.0, 1.0);
-    float phi = haze_folded_azimuth(view_dir.xy, sun_h);
+    vec2 vc = haze_view_coord(mu, haze_folded_azimuth(view_dir.xy, sun_h));
     float x_eye = haze_rel_depth(eye_z);
-    vec3 L = haze_field(x_eye, mu, phi);
+    vec3 L = haze_field(x_eye, vc);
     if (haze_is_sky(dist)) return L;
     vec3 n = dot(normal, view_dir) > 0.0 ? -normal : normal;  // the side facing the eye
     float z_end = max(eye_z + dist * mu, 0.0);
@@ -109,5 +106,5 @@ vec3 haze_pixel(float eye_z, vec3 view_dir, float dist, vec3 albedo, vec3 normal
                                       : abs(x_eye - x_end) * haze_tau_total / abs(mu);
     vec3 T = exp(-tau);
     vec3 E = haze_irradiance(x_end, n.z, haze_folded_azimuth(n.xy, sun_h));
-    return L + T * (albedo * (1.0 / HAZE_PI) * E - haze_field(x_end, mu, phi));
+    return L + T * (albedo * (1.0 / HAZE_PI) * E - haze_field(x_end, vc));
 }
