@@ -85,16 +85,33 @@ def pixel_inputs(geometry, physics: ScenePhysics) -> dict:
             "eye_z": dt.type(g.eye_z), "sun": sun / np.linalg.norm(sun), "shape": shape}
 
 
-def segment_transmission(physics: ScenePhysics, eye_z, z_end, x_eye, x_end, dist, mu):
-    """(n, 3) ``T = exp(-tau_segment)`` of the straight segments from the eye to heights
-    ``z_end`` [m] (relative depths ``x_eye``, ``x_end``, length ``dist`` [m], view cosine
-    ``mu``): vertical optical depth over ``|mu|``, or local extinction times length
-    below :data:`FLAT_MU`."""
+def segment_depths(physics: ScenePhysics, eye_z, x_eye, dist, mu):
+    """Relative depth ``x_end`` (n,) at the end of the in-medium part of each segment from
+    the eye (length ``dist`` [m], view cosine ``mu``), and its vertical optical depth
+    ``tau_v`` (n, 3) [1], both from the cancellation-free ``F(z_eye + dz) - F(z_eye)``
+    (:meth:`~analysis.physics.ScenePhysics.antiderivative_step`) rather than from two
+    heights: an eye inside the medium takes ``dz = dist mu`` clamped to it."""
     dt = np.asarray(mu).dtype
-    tau_total = physics.tau_total(dt)
+    zt = dt.type(physics.box_top)
+    z_a = np.clip(eye_z, 0, zt).astype(dt)
+    if 0 <= eye_z <= zt:
+        dz = np.clip(dist * mu, -z_a, zt - z_a)
+    else:
+        dz = np.clip(eye_z + dist * mu, 0, zt) - z_a
+    total = physics.antiderivative_step(dt.type(0), zt)
+    step = physics.antiderivative_step(np.full(np.shape(mu), z_a, dt), dz.astype(dt)) / total
+    x_end = np.clip(x_eye - step, 0, 1)
+    return x_end, np.abs(step)[:, None] * physics.tau_total(dt)
+
+
+def segment_transmission(physics: ScenePhysics, eye_z, tau_v, dist, mu):
+    """(n, 3) ``T = exp(-tau_segment)`` of the straight segments from the eye (vertical
+    optical depth ``tau_v`` (n, 3), length ``dist`` [m], view cosine ``mu``): ``tau_v /
+    |mu|``, or local extinction times length below :data:`FLAT_MU`."""
+    dt = np.asarray(mu).dtype
     flat = (np.abs(mu) < FLAT_MU)[:, None]
     with np.errstate(divide="ignore", invalid="ignore"):
-        vertical = np.abs(x_eye - x_end)[:, None] * tau_total / np.where(flat, 1, np.abs(mu)[:, None])
+        vertical = tau_v / np.where(flat, 1, np.abs(mu)[:, None])
     local = np.stack([physics.extinction(np.full(np.shape(mu), eye_z, dt), c) for c in range(3)], -1)
     return np.exp(-np.where(flat, local * dist[:, None], vertical))
 
@@ -111,9 +128,8 @@ def table_radiance(geometry, physics: ScenePhysics, table: DT.DisortTable) -> np
     if np.any(s):
         n = q["n"][s]
         n = np.where((np.sum(n * d[s], axis=-1) > 0)[:, None], -n, n)  # the side facing the eye
-        z_end = np.maximum(q["eye_z"] + q["dist"][s] * mu[s], 0)
-        x_end = physics.relative_depth(z_end)
-        t = segment_transmission(physics, q["eye_z"], z_end, x_eye[s], x_end, q["dist"][s], mu[s])
+        x_end, tau_v = segment_depths(physics, q["eye_z"], x_eye[s], q["dist"][s], mu[s])
+        t = segment_transmission(physics, q["eye_z"], tau_v, q["dist"][s], mu[s])
         e = DT.irradiance_at(table, x_end, n[:, 2], DT.folded_azimuth(n[:, 0], n[:, 1], q["sun"]))
         l_surf = q["albedo"][s] * dt.type(1 / math.pi) * e
         out[s] = out[s] + t * (l_surf - DT.radiance_at(table, x_end, mu[s], phi[s]))

@@ -131,22 +131,54 @@ class ScenePhysics:
         x = (self.layer_top - z) * (one / s)  # softplus(x) = max(x, 0) + log1p(exp(-|x|))
         return -norm * s * (np.maximum(x, 0) + np.log1p(np.exp(-np.abs(x)))) * one
 
+    def antiderivative_step(self, z, delta):
+        """``F(z + delta) - F(z)`` [m] without subtracting two values of ``F`` (``delta``
+        of either sign; ``z`` and ``z + delta`` inside the medium), in the type of ``z``.
+
+        The segment of a ray from an eye deep in a thick layer is a tiny difference of two
+        large heights: ``F(z_end) - F(z_eye)`` in float32 keeps only ``ulp(z_eye) ~ 2e-4 m``
+        of it at 3 km. Written from the lower end ``z_lo`` and the length ``D = |delta|``:
+        uniform ``D``; exponential ``exp(-z_lo/H) D relexp(D/H)``; soft_top ``c s
+        (sp(a) - sp(a - d))``, ``a = (h - z_lo)/s``, ``d = D/s``, ``sp`` = softplus, as
+        ``log1p(sigma(a - d) expm1(d))`` for ``d < 1``, else ``d + sp(-a) - sp(d - a)``
+        where ``a - d > 0``, else the plain difference (no cancellation there).
+        ``tests/test_shader.py``'s deep layer is what needs it."""
+        z, delta = np.asarray(z), np.asarray(delta)
+        one = z.dtype.type(1) if np.issubdtype(z.dtype, np.floating) else 1.0
+        d_abs = np.abs(delta) * one
+        sign = np.where(delta < 0, -one, one)
+        if self.profile == "uniform":
+            return sign * d_abs
+        z_lo = (z + np.minimum(delta, 0)) * one
+        if self.profile == "exponential":
+            x = d_abs * (one / self.scale_height)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                rel = np.where(x == 0, one, -np.expm1(-x) / np.where(x == 0, one, x))
+            return sign * np.exp(-z_lo * (one / self.scale_height)) * d_abs * rel
+        s = self.soft_scale
+        norm = 1.0 + math.exp(-self.layer_top / s)
+        a, d = (self.layer_top - z_lo) * (one / s), d_abs * (one / s)
+        b = a - d
+        with np.errstate(over="ignore"):
+            small = np.log1p(np.expm1(np.minimum(d, one)) / (1 + np.exp(-b)))
+        diff = np.where(b > 0, d + _softplus(-a) - _softplus(-b), _softplus(a) - _softplus(b))
+        return sign * (norm * s) * np.where(d < 1, small, diff) * one
+
     def tau_of_z(self, z, channel: int):
         """Vertical optical depth from height ``z`` [m] up to the top of the medium [1]
         (0 above it, the total at and below the ground), in the type of ``z``."""
         z = np.asarray(z)
-        zt = self.box_top
-        zc = np.clip(z, 0, zt)
-        return (self.antiderivative(np.asarray(zt, zc.dtype)) - self.antiderivative(zc)) / self.mfp[channel]
+        zc = np.clip(z, 0, self.box_top)
+        return self.antiderivative_step(zc, np.asarray(self.box_top, zc.dtype) - zc) / self.mfp[channel]
 
     def relative_depth(self, z):
         """``x = tau(z) / tau(0)`` in [0, 1], the same for every channel (only ``mfp``
-        differs between them), in the type of ``z``."""
+        differs between them), in the type of ``z``; both from :meth:`antiderivative_step`
+        (an eye 3 m below the top of a 3 km exponential layer keeps its depth in float32)."""
         z = np.asarray(z)
         zc = np.clip(z, 0, self.box_top)
-        top = self.antiderivative(np.asarray(self.box_top, zc.dtype))
-        total = top - self.antiderivative(np.asarray(0, zc.dtype))
-        return (top - self.antiderivative(zc)) / total
+        zt = np.asarray(self.box_top, zc.dtype)
+        return self.antiderivative_step(zc, zt - zc) / self.antiderivative_step(np.zeros((), zc.dtype), zt)
 
     def tau_total(self, dtype=np.float64) -> np.ndarray:
         """(3,) vertical optical depth of the whole layer per channel [1]."""
@@ -180,6 +212,11 @@ class ScenePhysics:
         """Hashable identity (for caches)."""
         return tuple((f.name, tuple(np.atleast_1d(getattr(self, f.name)).tolist())
                       if f.name in _RGB else getattr(self, f.name)) for f in fields(self))
+
+
+def _softplus(x):
+    """``log(1 + exp(x))`` without overflow, in the type of ``x``."""
+    return np.maximum(x, 0) + np.log1p(np.exp(-np.abs(x)))
 
 
 def _show(v):

@@ -189,7 +189,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--taus", type=float, nargs="+", default=list(BENCH_TAUS),
                         help="optical thicknesses of the cost sweep")
     parser.add_argument("--shader-px", type=int, default=None, help="shader benchmark image side [px] (1024)")
-    parser.add_argument("--frames", type=int, default=None, help="shader benchmark: timed frames per shader (7)")
+    parser.add_argument("--frames", type=int, default=None, help="shader benchmark: timed frames per shader (15)")
     parser.add_argument("--json", metavar="PATH", help="also write the figures as JSON")
 
 

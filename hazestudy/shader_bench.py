@@ -5,8 +5,8 @@ same method on the same pixels.
 Geometry: a Mitsuba trace of the ``inside`` scene (centre ray per pixel, no sub-pixel
 offsets) at ``--shader-px`` square (1024 by default; about 1.5 s). Each shader draws one
 full-screen pass per frame; a frame is timed from the draw to the end of ``glFinish``
-(wall clock), after one untimed warm-up frame (compilation, texture upload), and the
-median of ``--frames`` frames is reported. numpy evaluates
+(wall clock), after one untimed warm-up frame (compilation, texture upload); the shaders
+take turns frame by frame and the median of ``--frames`` frames (15) is reported. numpy evaluates
 :func:`analysis.model.radiance` in float32 on the same geometry (median of
 ``--repeats``; the ``table`` method's table is built before timing). The cost ratio is a
 method's seconds per pixel over ``paper``'s on the same engine.
@@ -29,7 +29,7 @@ from .scenes import resolve
 #: Image side of the benchmark [px].
 SHADER_BENCH_PX = 1024
 #: Timed frames per shader (the median is reported) [1].
-SHADER_BENCH_FRAMES = 7
+SHADER_BENCH_FRAMES = 15
 #: The method the cost ratios are relative to.
 BASELINE = "paper"
 
@@ -46,22 +46,26 @@ def bench_geometry(px: int):
     return spec, type(g)(**f32)
 
 
-def time_shader(ctx, export, g, sun_dir, frames: int) -> float:
-    """Median wall seconds of one frame of ``export`` over geometry ``g`` (synced by glFinish)."""
+def time_shaders(ctx, exports: dict, g, sun_dir, frames: int) -> dict:
+    """Median wall seconds of one frame of each export over geometry ``g`` (synced by
+    glFinish). The methods take turns frame by frame, so a change in the load of shared
+    cores falls on all of them alike."""
     h, w = g.sky.shape
-    runner = ShaderRunner(ctx, export, w, h)
     dist = np.where(g.sky, np.inf, g.distance)
-    runner.set_geometry(g.view_dir, dist, g.albedo, g.eye_z, g.normal, sun_dir)
-    runner.draw()
-    runner.read()  # warm-up: compilation and uploads
-    times = []
+    runners = {}
+    for method, export in exports.items():
+        runners[method] = ShaderRunner(ctx, export, w, h)
+        runners[method].set_geometry(g.view_dir, dist, g.albedo, g.eye_z, g.normal, sun_dir)
+        runners[method].draw()
+        runners[method].read()  # warm-up: compilation and uploads
+    times = {m: [] for m in exports}
     for _ in range(frames):
-        t0 = time.perf_counter()
-        runner.draw()
-        ctx.finish()
-        times.append(time.perf_counter() - t0)
-    runner.read()
-    return statistics.median(times)
+        for method, runner in runners.items():
+            t0 = time.perf_counter()
+            runner.draw()
+            ctx.finish()
+            times[method].append(time.perf_counter() - t0)
+    return {m: statistics.median(t) for m, t in times.items()}
 
 
 def time_numpy(g, params, method: str, repeats: int) -> float:
@@ -92,10 +96,9 @@ def bench_shader(args) -> dict:
     n = px * px
     print(f"shader: inside scene traced at {px}x{px} ({trace_s:.1f} s, {g.sky.mean():.0%} sky), "
           f"GL renderer {renderer}; median of {frames} frames (glFinish), numpy float32 median of {repeats}")
+    gl = time_shaders(ctx, {m: export_shader(m, physics, hp) for m in EXPORTERS}, g, physics.sun_dir, frames)
     rows = {}
-    for method in EXPORTERS:
-        export = export_shader(method, physics, hp)
-        gl_s = time_shader(ctx, export, g, physics.sun_dir, frames)
+    for method, gl_s in gl.items():
         np_s = time_numpy(g, hp32 if method in M.METHODS else physics, method, repeats)
         rows[method] = {"shader_s": gl_s, "shader_px_per_s": n / gl_s, "numpy_s": np_s, "numpy_px_per_s": n / np_s}
     base = rows[BASELINE]

@@ -125,24 +125,27 @@ def _stiff_rays(physics, eye_z, n=16):
 
 
 STIFF = {
-    # name: (layer top [m], mfp [m], eye height as a fraction of the top)
-    "eye_at_top": (100.0, 10.0, 1.0),
-    "deep_layer": (3000.0, 1.0, 0.999),  # 3 mfp below the top of a 3000-mfp layer
-    "eye_above": (100.0, 10.0, 1.5),
-    "eye_near_ground": (100.0, 10.0, 1e-3),
+    # name: (layer top [m], mfp [m], eye height as a fraction of the top, profile)
+    "eye_at_top": (100.0, 10.0, 1.0, "uniform"),
+    # 3 mfp below the top of a 3000-mfp layer: the segments of the near surfaces are tiny
+    # differences of heights of 3 km (float32 ulp 2.4e-4 m); the table method takes them
+    # from ScenePhysics.antiderivative_step (before that, float32 numpy agreed with float64
+    # on 81 % of the values: T and the end depth came from z_end - z_eye)
+    "deep_layer": (3000.0, 1.0, 0.999, "uniform"),
+    "deep_exponential": (3000.0, 1.0, 0.999, "exponential"),
+    "deep_soft_top": (3000.0, 1.0, 0.999, "soft_top"),
+    "eye_above": (100.0, 10.0, 1.5, "uniform"),
+    "eye_near_ground": (100.0, 10.0, 1e-3, "uniform"),
 }
 
 
 @pytest.mark.parametrize("method", sorted(M.ALL_METHODS))
 @pytest.mark.parametrize("case", sorted(STIFF))
 def test_shader_stiff_cases_are_finite_and_match(ctx, method, case):
-    if (case, method) == ("deep_layer", "table"):
-        # measured: float32 numpy agrees with float64 on only 81 % of the values here (the
-        # field falls by e^-7 between the first two depth nodes); not yet understood
-        pytest.xfail("table in a 3000-mfp layer: float32 conditioning below MIN_COMPARABLE (open)")
-    top, mfp, frac = STIFF[case]
+    top, mfp, frac, profile = STIFF[case]
     physics = ScenePhysics(mfp=mfp, albedo=0.99, g=0.7, layer_top=top, sun_elevation_deg=45.0, sun_irradiance=1.0,
-                           sky_radiance=0.05, ground_albedo=0.3)
+                           sky_radiance=0.05, ground_albedo=0.3, profile=profile, scale_height=0.3 * top,
+                           edge_width=0.01 * top)
     hp = M.HazeParams(mfp=np.full(3, mfp), delta=1.0 / mfp, n0=np.full(3, 0.275), a=0.1)
     _compare(ctx, method, physics, hp, _stiff_rays(physics, frac * top))
 
