@@ -56,6 +56,8 @@ def table_family(method: str, physics: ScenePhysics, params) -> dict:
         Uniform("float", "haze_soft_norm", 1.0 + math.exp(-physics.layer_top / s), "soft_top normalisation [1]"),
         Uniform("vec3", "haze_mfp", physics.mfp, "mean free path 1/sigma_t at the ground per channel [m]"),
         Uniform("vec3", "haze_tau_total", physics.tau_total(), "vertical optical depth of the layer [1]"),
+        Uniform("float", "haze_F_total", physics.antiderivative_step(0.0, physics.box_top),
+                "F(box top) - F(0), the profile's integral [m]"),
     ]
     notes = [f"Tables solved for albedo {physics.albedo.tolist()}, g {physics.g:g}, sun elevation "
              f"{physics.sun_elevation_deg:g} deg (only the sun's azimuth may change), sun irradiance "

@@ -53,7 +53,7 @@ float haze_F_step(float z, float dz) {
 // Relative optical depth x = tau(z) / tau(0) in [0, 1].
 float haze_rel_depth(float z) {
     float zc = clamp(z, 0.0, haze_box_top);
-    return haze_F_step(zc, haze_box_top - zc) / haze_F_step(0.0, haze_box_top);
+    return haze_F_step(zc, haze_box_top - zc) / haze_F_total;
 }
 
 // Azimuth in [0, pi] between the horizontal part of v and the sun's (0 where v is vertical).
@@ -120,7 +120,7 @@ vec3 haze_pixel(float eye_z, vec3 view_dir, float dist, vec3 albedo, vec3 normal
     float z_a = clamp(eye_z, 0.0, haze_box_top);
     float dz = (eye_z >= 0.0 && eye_z <= haze_box_top) ? clamp(dist * mu, -z_a, haze_box_top - z_a)
                                                        : clamp(eye_z + dist * mu, 0.0, haze_box_top) - z_a;
-    float step = haze_F_step(z_a, dz) / haze_F_step(0.0, haze_box_top);
+    float step = haze_F_step(z_a, dz) / haze_F_total;
     float x_end = clamp(x_eye - step, 0.0, 1.0);
     vec3 tau = abs(mu) < HAZE_FLAT_MU ? haze_f(eye_z) / haze_mfp * dist : abs(step) * haze_tau_total / abs(mu);
     vec3 T = exp(-tau);
