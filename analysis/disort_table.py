@@ -224,3 +224,35 @@ def irradiance_at(table: DisortTable, x, nz, naz_rad) -> np.ndarray:
     theta = np.arccos(np.clip(nz, -one, one))
     return trilinear(table.irradiance, depth_coord(x, r.n_xe), azimuth_coord(theta, r.n_theta),
                      azimuth_coord(naz_rad, r.n_az))
+
+
+# ----------------------------------------------------------------- accuracy
+def interpolation_error(physics: ScenePhysics, resolution: TableResolution = TableResolution(), depths: int = 16,
+                        directions: int = 200, seed: int = 0) -> dict:
+    """Relative error of the table against the solver asked directly (channel 0), at
+    ``depths`` random relative depths (uniform, plus cubed toward the top where the
+    field changes fastest) x ``directions`` random view directions (uniform on the
+    sphere) and as many random normals: ``{"radiance": r, "irradiance": e}``, each the
+    (depths * directions,) array of ``|table - solver| / solver`` where the solver's value
+    is positive. Costs one solver run per depth (about 50-75 ms each) plus the table."""
+    from analysis import disort
+
+    rng = np.random.default_rng(seed)
+    table = build_table(physics, resolution)
+    sol = disort.solve(physics.slab(0))
+    u = rng.uniform(0, 1, depths)
+    x = np.repeat(np.where(np.arange(depths) % 2 == 0, u, u ** 3), directions)
+    mu, phi = rng.uniform(-1, 1, x.size), rng.uniform(0, math.pi, x.size)
+    truth = sol.radiance(x * table.tau_total[0], mu, np.degrees(phi))
+    n = rng.normal(size=(x.size, 3))
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    n_az = folded_azimuth(n[:, 0], n[:, 1], physics.sun_dir)
+    # the solver's x axis points toward the sun's azimuth: the normal in that frame
+    n_sun = np.stack([np.sin(np.arccos(n[:, 2])) * np.cos(n_az), np.sin(np.arccos(n[:, 2])) * np.sin(n_az), n[:, 2]], -1)
+    e_truth = sol.irradiance(x * table.tau_total[0], n_sun)
+    out = {}
+    for name, got, ref in (("radiance", radiance_at(table, x, mu, phi)[:, 0], truth),
+                           ("irradiance", irradiance_at(table, x, n[:, 2], n_az)[:, 0], e_truth)):
+        ok = ref > 0
+        out[name] = np.abs(got[ok] - ref[ok]) / ref[ok]
+    return out

@@ -57,17 +57,22 @@ class ScenePhysics:
 
     def __post_init__(self):
         for name in _RGB:
-            value = np.asarray(getattr(self, name), dtype=np.float64)
             try:
+                value = np.asarray(getattr(self, name), dtype=np.float64)
                 value = np.broadcast_to(value, (3,)).copy()
-            except ValueError:
-                raise ValueError(f"ScenePhysics.{name} must be a scalar or 3 values, got shape {value.shape}") from None
+            except (TypeError, ValueError):
+                raise ValueError(f"ScenePhysics.{name} must be a scalar or 3 values, got "
+                                 f"{getattr(self, name)!r}") from None
             object.__setattr__(self, name, value)
         for name in _SCALAR:
             value = getattr(self, name)
-            if isinstance(value, bool) or not np.isscalar(value) and np.ndim(value) != 0:
-                raise ValueError(f"ScenePhysics.{name} must be a real number, got {value!r}")
-            object.__setattr__(self, name, float(value))
+            try:
+                if isinstance(value, (bool, str)) or not np.isscalar(value) and np.ndim(value) != 0:
+                    raise TypeError
+                value = float(value)
+            except (TypeError, ValueError):
+                raise ValueError(f"ScenePhysics.{name} must be a real number, got {value!r}") from None
+            object.__setattr__(self, name, value)
         for f in fields(self):
             v = getattr(self, f.name)
             if f.name != "profile" and not np.all(np.isfinite(v)):
@@ -169,7 +174,8 @@ class ScenePhysics:
         (0 above it, the total at and below the ground), in the type of ``z``."""
         z = np.asarray(z)
         zc = np.clip(z, 0, self.box_top)
-        return self.antiderivative_step(zc, np.asarray(self.box_top, zc.dtype) - zc) / self.mfp[channel]
+        mfp = zc.dtype.type(self.mfp[channel]) if np.issubdtype(zc.dtype, np.floating) else self.mfp[channel]
+        return self.antiderivative_step(zc, np.asarray(self.box_top, zc.dtype) - zc) / mfp
 
     def relative_depth(self, z):
         """``x = tau(z) / tau(0)`` in [0, 1], the same for every channel (only ``mfp``

@@ -1,0 +1,181 @@
+"""The corrected methods' library: ScenePhysics, the DISORT table, the ``table`` method
+against the discrete-ordinates engine and (non-circular) against the path tracer.
+
+Measured here (``inside`` physics: uniform, tau 10, albedo 0.99, g 0.7, sun 45 deg),
+relative error of the table against the solver asked directly, 12 depths x 300
+directions (tests' seeds), radiance / irradiance:
+
+=================================  ========  ======================  ======================
+resolution (n_x, n_mu, n_phi;       size      radiance median, p95    irradiance median, p95
+n_xe, n_theta, n_az)
+=================================  ========  ======================  ======================
+coarse (17, 13, 19; 9, 7, 4)        101 KiB   2.4e-3, 2.1e-2          9.6e-3, 1.1e-1
+default (33, 25, 37; 17, 13, 7)     734 KiB   3.7e-4, 4.8e-3          2.6e-3, 2.6e-2
+fine (65, 49, 73; 33, 25, 13)       5.4 MiB   1.2e-4, 1.7e-3          4.6e-4, 5.8e-3
+=================================  ========  ======================  ======================
+
+Build time (solver runs, one core shared) about 7, 9 and 27 s. The maxima (0.08-0.25
+radiance, 0.14-0.65 irradiance) are not monotone: they sit at the field's kinks, the
+horizon on the layer's boundaries and the normals where the sun's term switches on,
+which no grid resolves; the median and 95th percentile fall with the node spacing.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from analysis import disort_table as DT
+from analysis import model as M
+from analysis.physics import PROFILES, ScenePhysics
+
+#: Camera scene kinds of the image comparisons.
+KINDS = ("inside", "inside_up", "above_down", "above")
+#: Image side of the comparisons against the engines [px].
+IMAGE_PX = 16
+#: The coarse and fine resolutions of the trade-off (the default is TableResolution()).
+COARSE = DT.TableResolution(n_x=17, n_mu=13, n_phi=19, n_xe=9, n_theta=7, n_az=4)
+FINE = DT.TableResolution(n_x=65, n_mu=49, n_phi=73, n_xe=33, n_theta=25, n_az=13)
+GOOD = dict(mfp=10.0, albedo=0.99, g=0.7, layer_top=100.0, sun_elevation_deg=45.0, sun_irradiance=1.0,
+            sky_radiance=0.05, ground_albedo=0.3)
+
+
+def _inside_physics():
+    from hazestudy import scenes
+
+    return ScenePhysics.from_scene_params(scenes.resolve("inside").params)
+
+
+# ----------------------------------------------------------------- ScenePhysics
+@pytest.mark.parametrize("field, value", [
+    ("mfp", -1.0), ("mfp", [1.0, 2.0]), ("mfp", np.nan), ("mfp", "x"), ("albedo", 1.5), ("albedo", -0.1),
+    ("g", 1.0), ("g", True), ("g", "a"), ("g", [0.1, 0.2]), ("layer_top", 0.0), ("layer_top", np.inf),
+    ("sun_elevation_deg", 0.0), ("sun_elevation_deg", 91.0), ("sun_irradiance", -1.0), ("sky_radiance", -0.1),
+    ("ground_albedo", 2.0), ("profile", "linear"), ("scale_height", 0.0), ("edge_width", -1.0),
+    ("sun_azimuth_deg", np.nan)])
+def test_scene_physics_names_the_bad_field(field, value):
+    with pytest.raises(ValueError, match=rf"ScenePhysics\.{field}\b"):
+        ScenePhysics(**{**GOOD, field: value})
+
+
+def test_scene_physics_from_scene_params_names_missing_keys():
+    with pytest.raises(ValueError, match="'mfp'"):
+        ScenePhysics.from_scene_params({"albedo": 0.9})
+    p = ScenePhysics(**GOOD)
+    assert p.mfp.shape == (3,) and p.g == 0.7 and p.profile == "uniform"
+
+
+@pytest.mark.parametrize("profile", PROFILES)
+def test_optical_depth_matches_the_plugin(profile):
+    """tau(z) to the top of the medium, float64 against plugins.haze_medium.optical_depth,
+    float32 against float64; antiderivative_step against the plain difference."""
+    from plugins import haze_medium as HM
+
+    p = ScenePhysics(**{**GOOD, "profile": profile, "scale_height": 30.0, "edge_width": 8.0})
+    z = np.concatenate([np.linspace(-5, p.box_top + 5, 301), np.random.default_rng(1).uniform(0, p.box_top, 200)])
+    want = HM.optical_depth(z, 1e6, sigma_t=1.0 / p.mfp[0], top=p.layer_top, profile=profile,
+                            scale_height=p.scale_height, edge_width=p.edge_width)
+    np.testing.assert_allclose(p.tau_of_z(z, 0), want, rtol=1e-12, atol=1e-12)
+    total = HM.optical_depth(0.0, 1e6, sigma_t=1.0 / p.mfp[0], top=p.layer_top, profile=profile,
+                             scale_height=p.scale_height, edge_width=p.edge_width)
+    np.testing.assert_allclose(p.tau_total(), np.full(3, total), rtol=1e-12)
+    single = p.tau_of_z(z.astype(np.float32), 0)
+    assert single.dtype == np.float32
+    np.testing.assert_allclose(single, want, rtol=2e-6, atol=1e-6 * want.max())
+    zi = np.clip(z, 0, p.box_top)
+    dz = np.clip(np.random.default_rng(2).normal(0, 20, z.size), -zi, p.box_top - zi)
+    np.testing.assert_allclose(p.antiderivative_step(zi, dz), p.antiderivative(zi + dz) - p.antiderivative(zi),
+                               rtol=1e-9, atol=1e-9)
+
+
+# ----------------------------------------------------------------- the table against the solver
+def test_table_interpolation_error_at_the_default_resolution():
+    """Measured (module docstring): radiance median 3.7e-4, p95 4.8e-3; irradiance median
+    2.6e-3, p95 2.6e-2. Asserted at 2.5x those: other seeds move the percentiles by up to
+    ~1.5x (tried 3 seeds); a change of the axes or the interpolation that costs accuracy
+    moves them by integer factors."""
+    err = DT.interpolation_error(_inside_physics(), DT.TableResolution(), depths=12, directions=300)
+    r, e = err["radiance"], err["irradiance"]
+    assert r.size > 3000 and e.size > 3000
+    assert np.median(r) < 1e-3 and np.percentile(r, 95) < 1.2e-2, (np.median(r), np.percentile(r, 95))
+    assert np.median(e) < 6.5e-3 and np.percentile(e, 95) < 6.5e-2, (np.median(e), np.percentile(e, 95))
+
+
+@pytest.mark.slow
+def test_table_accuracy_improves_with_resolution():
+    """Coarse, default, fine (module docstring's table): median and 95th percentile of the
+    radiance and irradiance errors fall at each step, and the size grows."""
+    physics = _inside_physics()
+    stats = []
+    for res in (COARSE, DT.TableResolution(), FINE):
+        err = DT.interpolation_error(physics, res, depths=12, directions=300)
+        stats.append([f(err[k]) for k in ("radiance", "irradiance") for f in (np.median, lambda v: np.percentile(v, 95))])
+    stats = np.array(stats)
+    assert np.all(np.diff(stats, axis=0) < 0), stats
+    assert COARSE.bytes < DT.TableResolution().bytes < FINE.bytes
+
+
+# ----------------------------------------------------------------- the method against the engines
+def _table_image(spec):
+    from analysis.geometry import compute_geometry
+
+    g = compute_geometry(spec, offsets=())
+    return M.radiance(g, ScenePhysics.from_scene_params(spec.params), "table")
+
+
+#: Bound on the median relative error of ``table`` against the discrete-ordinates engine
+#: (centre rays, the same pixels) per kind at 16x16 [1].
+TABLE_VS_DISORT = 2e-3
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_table_reproduces_the_disort_engine(kind):
+    """The engine solves the same slab at full resolution and integrates the pixel's
+    segment directly; the table interpolates that solution, so the difference is the
+    interpolation error of the module docstring. Measured median (p95, max) relative:
+    inside 8.3e-4 (1.2e-3, 2.0e-3), inside_up 8.0e-4 (8.7e-4, 9.2e-4), above_down 1.0e-4
+    (2.1e-4, 2.3e-4), above 0 (1.6e-2, 1.7e-2: the sky from above the layer is exact; the
+    tail is the layer's top seen 1.8-2 deg below the horizon, between the horizontal row
+    and the next, 3.75 deg down, where the light leaving the top changes fastest with the
+    view cosine; 0.4 % at 5.7 deg, 0.1 % at 13 deg);
+    asserted below :data:`TABLE_VS_DISORT`, about 2.5x the largest median."""
+    from hazestudy import disort_render, scenes
+
+    spec = scenes.resolve(kind, {"width": IMAGE_PX, "height": IMAGE_PX})
+    ref = disort_render.image(spec, subpixel=1)
+    got = _table_image(spec)
+    rel = np.abs(got - ref) / np.abs(ref)
+    assert np.all(np.isfinite(got)) and np.median(rel) < TABLE_VS_DISORT, (kind, np.median(rel), rel.max())
+
+
+@pytest.mark.slow
+def test_table_against_the_path_tracer(tmp_path):
+    """Non-circular check (the table reproduces the discrete-ordinates engine by
+    construction): per-pixel t-values of a path-traced ``inside_up`` (16 passes x 128 spp,
+    seed 0) against the ``table`` image, on pixels whose sub-pixel rays agree (no edge
+    inside), one channel (the scene is grey: the channels are the same numbers). If the
+    table is right each t follows Student's t with 15 degrees of freedom, so mean(t^2) is
+    15/13; asserted within [0.7, 1.5] of that, and the image-wide z-score of the summed
+    difference within 4 (0.3 % of the mean at this noise).
+
+    Measured: mean(t^2) / (15/13) = 0.99, image-wide z = 0.79, mean relative difference
+    +0.3 % at 5.8 % per-pixel noise. At 16 spp per pass the ratio was 1.56-1.62 for three
+    seeds with a mean difference of -1 to -2 %: the passes' means are then skewed (the
+    sun's peaked phase function), their sample variance correlates with their mean, and t
+    is not Student's; 128 spp per pass makes them close enough to normal."""
+    from analysis import exr
+    from analysis.geometry import compute_geometry
+    from hazestudy import render, scenes
+
+    passes = 16
+    spec = scenes.resolve("inside_up", {"width": IMAGE_PX, "height": IMAGE_PX})
+    layers, _ = exr.read_exr(render.render(spec, spp=128, passes=passes, seed=0, out=tmp_path,
+                                           partial_dir=tmp_path / "partial"))
+    g = compute_geometry(spec)
+    model = M.radiance(g, ScenePhysics.from_scene_params(spec.params), "table")[..., 0]
+    mean, var = layers[""][..., 0], layers["var"][..., 0]
+    keep = ~g.mixed & (var > 0)
+    diff = mean[keep] - model[keep]
+    ratio = np.mean(diff ** 2 / var[keep]) / ((passes - 1) / (passes - 3))
+    z_all = diff.sum() / np.sqrt(var[keep].sum())
+    assert keep.sum() > 100 and 0.7 < ratio < 1.5 and abs(z_all) < 4, (float(ratio), float(z_all), int(keep.sum()))
