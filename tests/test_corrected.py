@@ -116,16 +116,23 @@ def test_table_accuracy_improves_with_resolution():
 
 
 # ----------------------------------------------------------------- the method against the engines
-def _table_image(spec):
-    from analysis.geometry import compute_geometry
-
-    g = compute_geometry(spec, offsets=())
-    return M.radiance(g, ScenePhysics.from_scene_params(spec.params), "table")
-
-
 #: Bound on the median relative error of ``table`` against the discrete-ordinates engine
 #: (centre rays, the same pixels) per kind at 16x16 [1].
 TABLE_VS_DISORT = 2e-3
+#: Measured median CIEDE2000 of ``twostream`` against the engine at 16x16 (32x32 gives the
+#: same to 0.01), one perceptual frame per scene (``perception.scene_white``) [dE00].
+TWOSTREAM_DE00 = {"inside": 0.42, "inside_up": 0.26, "above_down": 0.65, "above": 2.47}
+#: Asserted: 1.25 x measured (a regression of the closed form moves it by more; the
+#: engine's image is noise-free, so the figure does not wander) [1].
+TWOSTREAM_MARGIN = 1.25
+
+
+def _engine_and_geometry(kind):
+    from analysis.geometry import compute_geometry
+    from hazestudy import disort_render, scenes
+
+    spec = scenes.resolve(kind, {"width": IMAGE_PX, "height": IMAGE_PX})
+    return spec, disort_render.image(spec, subpixel=1), compute_geometry(spec, offsets=())
 
 
 @pytest.mark.parametrize("kind", KINDS)
@@ -137,15 +144,27 @@ def test_table_reproduces_the_disort_engine(kind):
     (2.1e-4, 2.3e-4), above 0 (1.6e-2, 1.7e-2: the sky from above the layer is exact; the
     tail is the layer's top seen 1.8-2 deg below the horizon, between the horizontal row
     and the next, 3.75 deg down, where the light leaving the top changes fastest with the
-    view cosine; 0.4 % at 5.7 deg, 0.1 % at 13 deg);
-    asserted below :data:`TABLE_VS_DISORT`, about 2.5x the largest median."""
-    from hazestudy import disort_render, scenes
-
-    spec = scenes.resolve(kind, {"width": IMAGE_PX, "height": IMAGE_PX})
-    ref = disort_render.image(spec, subpixel=1)
-    got = _table_image(spec)
+    view cosine; 0.4 % at 5.7 deg, 0.1 % at 13 deg); median CIEDE2000 <= 0.02.
+    Asserted below :data:`TABLE_VS_DISORT`, about 2.5x the largest median."""
+    spec, ref, g = _engine_and_geometry(kind)
+    got = M.radiance(g, ScenePhysics.from_scene_params(spec.params), "table")
     rel = np.abs(got - ref) / np.abs(ref)
     assert np.all(np.isfinite(got)) and np.median(rel) < TABLE_VS_DISORT, (kind, np.median(rel), rel.max())
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_twostream_against_the_disort_engine(kind):
+    """``twostream``'s median CIEDE2000 against the engine (:data:`TWOSTREAM_DE00`; median
+    relative error 1.9 %, 1.2 %, 3.0 %, 12 %). The eye above the layer is its weak case:
+    the light leaving the top toward grazing views, where the Eddington field's linear
+    angular shape is poorest."""
+    from analysis import perception as P
+
+    spec, ref, g = _engine_and_geometry(kind)
+    got = M.radiance(g, ScenePhysics.from_scene_params(spec.params), "twostream")
+    white = P.scene_white(spec.params)
+    de = P.delta_e_2000(P.reference_lab(got, white), P.reference_lab(ref, white))
+    assert np.all(np.isfinite(got)) and np.median(de) < TWOSTREAM_MARGIN * TWOSTREAM_DE00[kind], (kind, np.median(de))
 
 
 @pytest.mark.slow
@@ -179,3 +198,22 @@ def test_table_against_the_path_tracer(tmp_path):
     ratio = np.mean(diff ** 2 / var[keep]) / ((passes - 1) / (passes - 3))
     z_all = diff.sum() / np.sqrt(var[keep].sum())
     assert keep.sum() > 100 and 0.7 < ratio < 1.5 and abs(z_all) < 4, (float(ratio), float(z_all), int(keep.sum()))
+
+
+def test_twostream_solution_meets_its_boundary_conditions_and_conserves_flux():
+    """Top: F_dn = pi L_sky; ground: F_up = A (F_dn + mu0 E0 e^{-T'/mu0}); with no
+    absorption (albedo 1, capped at twostream.MAX_ALBEDO) the net flux, diffuse plus the
+    scaled direct beam, is the same at every depth."""
+    from analysis import twostream as TS
+
+    for albedo, tol in ((0.9, 1e-12), (1.0, 1e-4)):
+        p = ScenePhysics(**{**GOOD, "albedo": albedo})
+        ts = TS.coefficients(p)
+        tau = np.linspace(0, 1, 11)[:, None] * ts.tau_total
+        up, dn = TS.fluxes(ts, tau)
+        beam = ts.mu0 * p.sun_irradiance * np.exp(-ts.scale * tau / ts.mu0)
+        np.testing.assert_allclose(dn[0], np.pi * p.sky_radiance, rtol=1e-12)
+        np.testing.assert_allclose(up[-1], p.ground_albedo * (dn[-1] + beam[-1]), rtol=1e-12)
+        if albedo == 1.0:
+            net = dn + beam - up
+            np.testing.assert_allclose(net, np.broadcast_to(net[0], net.shape), rtol=tol)

@@ -39,11 +39,10 @@ def paper_family(method: str, physics: ScenePhysics, params) -> dict:
             "textures": {}, "notes": [note]}
 
 
-def table_family(method: str, physics: ScenePhysics, params) -> dict:
-    """The ``table`` method: profile constants and the scene's two tables."""
-    from analysis.corrected import CORRECTED_METHODS, FLAT_MU
+def profile_part(physics: ScenePhysics) -> tuple:
+    """Constants and uniforms of profile.glsl (the corrected methods' extinction profile)."""
+    from analysis.segments import FLAT_MU
 
-    table = CORRECTED_METHODS[method].table(physics)
     s = physics.soft_scale
     consts = [Constant("HAZE_PROFILE", PROFILES.index(physics.profile), f"{physics.profile}: 0 uniform, "
                        "1 exponential, 2 soft_top", define=True),
@@ -59,13 +58,22 @@ def table_family(method: str, physics: ScenePhysics, params) -> dict:
         Uniform("float", "haze_F_total", physics.antiderivative_step(0.0, physics.box_top),
                 "F(box top) - F(0), the profile's integral [m]"),
     ]
+    return consts, uniforms
+
+
+def table_family(method: str, physics: ScenePhysics, params) -> dict:
+    """The ``table`` method: profile constants and the scene's two tables."""
+    from analysis.corrected import CORRECTED_METHODS
+
+    table = CORRECTED_METHODS[method].table(physics)
+    consts, uniforms = profile_part(physics)
     notes = [f"Tables solved for albedo {physics.albedo.tolist()}, g {physics.g:g}, sun elevation "
              f"{physics.sun_elevation_deg:g} deg (only the sun's azimuth may change), sun irradiance "
              f"{physics.sun_irradiance:g}, sky {physics.sky_radiance.tolist()}, ground albedo "
              f"{physics.ground_albedo.tolist()}; resolution {table.resolution}."]
     textures = {"haze_radiance_table": rgba(radiance_texture(table.radiance)),
                 "haze_irradiance_table": rgba(table.irradiance)}
-    return {"sources": ["common.glsl", "table.glsl"], "constants": consts, "uniforms": uniforms,
+    return {"sources": ["common.glsl", "profile.glsl", "table.glsl"], "constants": consts, "uniforms": uniforms,
             "textures": textures, "notes": notes}
 
 
@@ -87,5 +95,33 @@ def rgba(table: np.ndarray) -> np.ndarray:
     return out
 
 
+def twostream_family(method: str, physics: ScenePhysics, params) -> dict:
+    """The ``twostream`` method: profile constants and the scene's two-stream solution."""
+    from analysis import twostream as TS
+
+    ts = TS.coefficients(physics)
+    consts, uniforms = profile_part(physics)
+    uniforms += [Uniform("vec3", f"haze_ts_{name}", getattr(ts, name), comment) for name, comment in (
+        ("scale", "s = 1 - w g^2, tau' = s tau [1]"), ("k", "mode rate in tau' [1]"),
+        ("gamma1", "two-stream gamma1 [1]"), ("gamma2", "two-stream gamma2 [1]"),
+        ("amp_top", "A of exp(-k tau') [E]"), ("amp_bottom", "B of exp(-k (T' - tau')) [E]"),
+        ("c_up", "particular F_up / exp(-tau'/mu0) [E]"), ("c_dn", "particular F_dn / exp(-tau'/mu0) [E]"),
+        ("tau_scaled", "T', scaled optical depth of the layer [1]"))]
+    uniforms += [
+        Uniform("float", "haze_ts_mu0", ts.mu0, "cosine of the sun's zenith angle [1]"),
+        Uniform("vec3", "haze_albedo", physics.albedo, "single-scattering albedo [1]"),
+        Uniform("float", "haze_g", physics.g, "Henyey-Greenstein asymmetry [1]"),
+        Uniform("float", "haze_sun_irradiance", physics.sun_irradiance, "E0 normal to the beam [E]"),
+        Uniform("vec3", "haze_sky_radiance", physics.sky_radiance, "isotropic sky [E per sr]"),
+        Uniform("vec3", "haze_ground_albedo", physics.ground_albedo, "Lambertian ground at infinity [1]"),
+    ]
+    notes = [f"Two-stream solution for albedo {physics.albedo.tolist()}, g {physics.g:g}, sun elevation "
+             f"{physics.sun_elevation_deg:g} deg (only the sun's azimuth may change), sun irradiance "
+             f"{physics.sun_irradiance:g}, sky {physics.sky_radiance.tolist()}, ground albedo "
+             f"{physics.ground_albedo.tolist()}."]
+    return {"sources": ["common.glsl", "profile.glsl", "twostream.glsl"], "constants": consts, "uniforms": uniforms,
+            "textures": {}, "notes": notes}
+
+
 #: method name -> exporter(method, physics, params) -> dict.
-EXPORTERS = {**{m: paper_family for m in PAPER_FAMILY}, "table": table_family}
+EXPORTERS = {**{m: paper_family for m in PAPER_FAMILY}, "table": table_family, "twostream": twostream_family}

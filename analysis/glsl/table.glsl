@@ -11,51 +11,6 @@
 uniform sampler3D haze_radiance_table;
 uniform sampler3D haze_irradiance_table;
 
-// Profile antiderivative F (F' = f, f(0) = 1) [m] enters only through haze_F_step below;
-// HAZE_PROFILE 0 uniform, 1 exponential, 2 soft_top.
-
-// Extinction profile shape f(z) inside the medium [1].
-float haze_f(float z) {
-    if (z < 0.0 || z > haze_box_top) return 0.0;
-#if HAZE_PROFILE == 0
-    return 1.0;
-#elif HAZE_PROFILE == 1
-    return exp(-z * (1.0 / haze_scale_height));
-#else
-    return haze_soft_norm / (1.0 + exp(min((z - haze_layer_top) / haze_soft_scale, 80.0)));
-#endif
-}
-
-float haze_softplus(float x) { return max(x, 0.0) + haze_log1p(exp(-abs(x))); }
-
-// F(z + dz) - F(z) without subtracting two values of F (z, z + dz inside the medium):
-// numpy's ScenePhysics.antiderivative_step, the same branches.
-float haze_F_step(float z, float dz) {
-    float D = abs(dz);
-    float sgn = dz < 0.0 ? -1.0 : 1.0;
-#if HAZE_PROFILE == 0
-    return sgn * D;
-#else
-    float z_lo = z + min(dz, 0.0);
-#if HAZE_PROFILE == 1
-    return sgn * exp(-z_lo * (1.0 / haze_scale_height)) * D * haze_relexp(D * (1.0 / haze_scale_height));
-#else
-    float a = (haze_layer_top - z_lo) * (1.0 / haze_soft_scale), d = D * (1.0 / haze_soft_scale);
-    float b = a - d;
-    float dm = min(d, 1.0);
-    float small = haze_log1p(dm * haze_relexp(-dm) / (1.0 + exp(-b)));  // log1p(sigma(b) expm1(d))
-    float diff = b > 0.0 ? d + haze_softplus(-a) - haze_softplus(-b) : haze_softplus(a) - haze_softplus(b);
-    return sgn * haze_soft_norm * haze_soft_scale * (d < 1.0 ? small : diff);
-#endif
-#endif
-}
-
-// Relative optical depth x = tau(z) / tau(0) in [0, 1].
-float haze_rel_depth(float z) {
-    float zc = clamp(z, 0.0, haze_box_top);
-    return haze_F_step(zc, haze_box_top - zc) / haze_F_total;
-}
-
 // Azimuth in [0, pi] between the horizontal part of v and the sun's (0 where v is vertical).
 float haze_folded_azimuth(vec2 v, vec2 sun_h) {
     float d = v.x * sun_h.x + v.y * sun_h.y;
@@ -115,12 +70,7 @@ vec3 haze_pixel(float eye_z, vec3 view_dir, float dist, vec3 albedo, vec3 normal
     vec3 L = haze_field(x_eye, vc);
     if (haze_is_sky(dist)) return L;
     vec3 n = dot(normal, view_dir) > 0.0 ? -normal : normal;  // the side facing the eye
-    // the segment's end and vertical optical depth from F(z_eye + dz) - F(z_eye) (numpy's
-    // analysis.corrected.segment_depths): no difference of two large heights
-    float z_a = clamp(eye_z, 0.0, haze_box_top);
-    float dz = (eye_z >= 0.0 && eye_z <= haze_box_top) ? clamp(dist * mu, -z_a, haze_box_top - z_a)
-                                                       : clamp(eye_z + dist * mu, 0.0, haze_box_top) - z_a;
-    float step = haze_F_step(z_a, dz) / haze_F_total;
+    float step = haze_segment_step(eye_z, dist, mu);
     float x_end = clamp(x_eye - step, 0.0, 1.0);
     vec3 tau = abs(mu) < HAZE_FLAT_MU ? haze_f(eye_z) / haze_mfp * dist : abs(step) * haze_tau_total / abs(mu);
     vec3 T = exp(-tau);
