@@ -25,8 +25,8 @@ Axes (all closed form, invertible in a shader):
 * panel normals: polar angle ``theta = acos(n_z)`` in [0, 180] deg uniform, normal
   azimuth from the sun in [0, 180] deg uniform.
 
-Interpolation error against the solver itself is measured in
-``tests/test_disort_table.py`` and by :func:`interpolation_error`.
+Interpolation error against the solver itself is measured by :func:`interpolation_error`
+(figures and bounds in ``tests/test_corrected.py``).
 """
 
 from __future__ import annotations

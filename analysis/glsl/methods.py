@@ -61,16 +61,20 @@ def profile_part(physics: ScenePhysics) -> tuple:
     return consts, uniforms
 
 
+def solved_for(physics: ScenePhysics) -> str:
+    """What a corrected method's exported constants were solved for (a README note)."""
+    return (f"albedo {physics.albedo.tolist()}, g {physics.g:g}, sun elevation {physics.sun_elevation_deg:g} deg "
+            f"(only the sun's azimuth may change), sun irradiance {physics.sun_irradiance:g}, sky "
+            f"{physics.sky_radiance.tolist()}, ground albedo {physics.ground_albedo.tolist()}")
+
+
 def table_family(method: str, physics: ScenePhysics, params) -> dict:
     """The ``table`` method: profile constants and the scene's two tables."""
     from analysis.corrected import CORRECTED_METHODS
 
     table = CORRECTED_METHODS[method].table(physics)
     consts, uniforms = profile_part(physics)
-    notes = [f"Tables solved for albedo {physics.albedo.tolist()}, g {physics.g:g}, sun elevation "
-             f"{physics.sun_elevation_deg:g} deg (only the sun's azimuth may change), sun irradiance "
-             f"{physics.sun_irradiance:g}, sky {physics.sky_radiance.tolist()}, ground albedo "
-             f"{physics.ground_albedo.tolist()}; resolution {table.resolution}."]
+    notes = [f"Tables solved for {solved_for(physics)}; resolution {table.resolution}."]
     textures = {"haze_radiance_table": rgba(radiance_texture(table.radiance)),
                 "haze_irradiance_table": rgba(table.irradiance)}
     return {"sources": ["common.glsl", "profile.glsl", "table.glsl"], "constants": consts, "uniforms": uniforms,
@@ -115,10 +119,7 @@ def twostream_family(method: str, physics: ScenePhysics, params) -> dict:
         Uniform("vec3", "haze_sky_radiance", physics.sky_radiance, "isotropic sky [E per sr]"),
         Uniform("vec3", "haze_ground_albedo", physics.ground_albedo, "Lambertian ground at infinity [1]"),
     ]
-    notes = [f"Two-stream solution for albedo {physics.albedo.tolist()}, g {physics.g:g}, sun elevation "
-             f"{physics.sun_elevation_deg:g} deg (only the sun's azimuth may change), sun irradiance "
-             f"{physics.sun_irradiance:g}, sky {physics.sky_radiance.tolist()}, ground albedo "
-             f"{physics.ground_albedo.tolist()}."]
+    notes = [f"Two-stream solution for {solved_for(physics)}."]
     return {"sources": ["common.glsl", "profile.glsl", "twostream.glsl"], "constants": consts, "uniforms": uniforms,
             "textures": {}, "notes": notes}
 
