@@ -177,3 +177,12 @@ def test_cli_writes_files_and_names_bad_params(tmp_path, capsys):
                  "--out", str(tmp_path)]) == 2
     assert "no calibration for key 'zz'" in capsys.readouterr().err
     assert math.isfinite(float(replace(M.physical_params(), a=0.1).a))
+
+
+def test_bench_shader_runs_and_reports(capsys):
+    """``hazestudy bench shader`` at 32 px: every exported method, figures printed (not timed)."""
+    from hazestudy.cli import main
+
+    assert main(["bench", "shader", "--shader-px", "32", "--frames", "5"]) == 0
+    out = capsys.readouterr().out
+    assert all(f"  {m}" in out for m in EXPORTERS) and "paper's cost/px" in out
