@@ -5,6 +5,13 @@ kind (a 16x16 Mitsuba trace each) plus stiff synthetic rays, the shader's float3
 must match numpy's float64 evaluation (on the same float32-rounded inputs) to
 ``RTOL`` wherever numpy's own float32 evaluation does (as tests/test_model.py treats
 float32), and be finite everywhere. No EGL: the tests fail and say what to install.
+
+The ``table`` shader interpolates by the sampler (LINEAR): Mesa's llvmpipe filters float
+textures with float weights (3.5e-6 relative at most against float64 numpy, measured on
+32x32 traces). Hardware that filters with 8-bit fractional weights differs by more:
+emulated in numpy on 64x64 traces, median 4e-5 and max 2.1e-4 relative, CIEDE2000 at most
+0.005, below the table's own error against the solver (~8e-4) but above RTOL at a few
+pixels: on such a GPU this comparison would fail there, by design of the filter.
 """
 
 from __future__ import annotations
