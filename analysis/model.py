@@ -409,7 +409,7 @@ def radiance(geometry: Geometry, params, method: str = "exact") -> np.ndarray:
     ``exact``: ``T * direct + I`` with ``I`` from (7) (:func:`inscattered`); ``paper``:
     (8); ``simulator``: see :class:`Simulator`. Pixels that never enter the haze are
     ``direct`` and cost no haze terms. The corrected methods of :data:`CORRECTED_METHODS`
-    (``table``) take an :class:`analysis.physics.ScenePhysics` as ``params`` instead.
+    (``table``, ``twostream``) take an :class:`analysis.physics.ScenePhysics` as ``params`` instead.
     """
     if method in CORRECTED_METHODS:
         m = CORRECTED_METHODS[method]
