@@ -5,6 +5,13 @@ kind (a 16x16 Mitsuba trace each) plus stiff synthetic rays, the shader's float3
 must match numpy's float64 evaluation (on the same float32-rounded inputs) to
 ``RTOL`` wherever numpy's own float32 evaluation does (as tests/test_model.py treats
 float32), and be finite everywhere. No EGL: the tests fail and say what to install.
+
+The ``table`` shader interpolates by the sampler (LINEAR): Mesa's llvmpipe filters float
+textures with float weights (3.5e-6 relative at most against float64 numpy, measured on
+32x32 traces). Hardware that filters with 8-bit fractional weights differs by more:
+emulated in numpy on 64x64 traces, median 4e-5 and max 2.1e-4 relative, CIEDE2000 at most
+0.005, below the table's own error against the solver (~8e-4) but above RTOL at a few
+pixels: on such a GPU this comparison would fail there, by design of the filter.
 """
 
 from __future__ import annotations
@@ -125,24 +132,27 @@ def _stiff_rays(physics, eye_z, n=16):
 
 
 STIFF = {
-    # name: (layer top [m], mfp [m], eye height as a fraction of the top)
-    "eye_at_top": (100.0, 10.0, 1.0),
-    "deep_layer": (3000.0, 1.0, 0.999),  # 3 mfp below the top of a 3000-mfp layer
-    "eye_above": (100.0, 10.0, 1.5),
-    "eye_near_ground": (100.0, 10.0, 1e-3),
+    # name: (layer top [m], mfp [m], eye height as a fraction of the top, profile)
+    "eye_at_top": (100.0, 10.0, 1.0, "uniform"),
+    # 3 mfp below the top of a 3000-mfp layer: the segments of the near surfaces are tiny
+    # differences of heights of 3 km (float32 ulp 2.4e-4 m); the table method takes them
+    # from ScenePhysics.antiderivative_step (before that, float32 numpy agreed with float64
+    # on 81 % of the values: T and the end depth came from z_end - z_eye)
+    "deep_layer": (3000.0, 1.0, 0.999, "uniform"),
+    "deep_exponential": (3000.0, 1.0, 0.999, "exponential"),
+    "deep_soft_top": (3000.0, 1.0, 0.999, "soft_top"),
+    "eye_above": (100.0, 10.0, 1.5, "uniform"),
+    "eye_near_ground": (100.0, 10.0, 1e-3, "uniform"),
 }
 
 
 @pytest.mark.parametrize("method", sorted(M.ALL_METHODS))
 @pytest.mark.parametrize("case", sorted(STIFF))
 def test_shader_stiff_cases_are_finite_and_match(ctx, method, case):
-    if (case, method) == ("deep_layer", "table"):
-        # measured: float32 numpy agrees with float64 on only 81 % of the values here (the
-        # field falls by e^-7 between the first two depth nodes); not yet understood
-        pytest.xfail("table in a 3000-mfp layer: float32 conditioning below MIN_COMPARABLE (open)")
-    top, mfp, frac = STIFF[case]
+    top, mfp, frac, profile = STIFF[case]
     physics = ScenePhysics(mfp=mfp, albedo=0.99, g=0.7, layer_top=top, sun_elevation_deg=45.0, sun_irradiance=1.0,
-                           sky_radiance=0.05, ground_albedo=0.3)
+                           sky_radiance=0.05, ground_albedo=0.3, profile=profile, scale_height=0.3 * top,
+                           edge_width=0.01 * top)
     hp = M.HazeParams(mfp=np.full(3, mfp), delta=1.0 / mfp, n0=np.full(3, 0.275), a=0.1)
     _compare(ctx, method, physics, hp, _stiff_rays(physics, frac * top))
 
@@ -165,7 +175,7 @@ def test_cli_writes_files_and_names_bad_params(tmp_path, capsys):
 
     assert main(["shader", "--method", "table", "--scene", "inside", "--out", str(tmp_path / "t")]) == 0
     tab = np.load(tmp_path / "t" / "haze_radiance_table.npy")
-    assert tab.dtype == np.float32 and tab.ndim == 4 and tab.shape[-1] == 3
+    assert tab.dtype == np.float32 and tab.ndim == 4 and tab.shape[-1] == 4
     assert (tmp_path / "t" / "README.md").read_text().count("haze_pixel") >= 1
     assert main(["shader", "--method", "paper", "--params", str(tmp_path / "none.json"), "--out", str(tmp_path)]) == 2
     assert "no such file" in capsys.readouterr().err
@@ -174,3 +184,12 @@ def test_cli_writes_files_and_names_bad_params(tmp_path, capsys):
                  "--out", str(tmp_path)]) == 2
     assert "no calibration for key 'zz'" in capsys.readouterr().err
     assert math.isfinite(float(replace(M.physical_params(), a=0.1).a))
+
+
+def test_bench_shader_runs_and_reports(capsys):
+    """``hazestudy bench shader`` at 32 px: every exported method, figures printed (not timed)."""
+    from hazestudy.cli import main
+
+    assert main(["bench", "shader", "--shader-px", "32", "--frames", "5"]) == 0
+    out = capsys.readouterr().out
+    assert all(f"  {m}" in out for m in EXPORTERS) and "paper's cost/px" in out

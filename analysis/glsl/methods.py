@@ -39,11 +39,10 @@ def paper_family(method: str, physics: ScenePhysics, params) -> dict:
             "textures": {}, "notes": [note]}
 
 
-def table_family(method: str, physics: ScenePhysics, params) -> dict:
-    """The ``table`` method: profile constants and the scene's two tables."""
-    from analysis.corrected import CORRECTED_METHODS, FLAT_MU
+def profile_part(physics: ScenePhysics) -> tuple:
+    """Constants and uniforms of profile.glsl (the corrected methods' extinction profile)."""
+    from analysis.segments import FLAT_MU
 
-    table = CORRECTED_METHODS[method].table(physics)
     s = physics.soft_scale
     consts = [Constant("HAZE_PROFILE", PROFILES.index(physics.profile), f"{physics.profile}: 0 uniform, "
                        "1 exponential, 2 soft_top", define=True),
@@ -56,16 +55,74 @@ def table_family(method: str, physics: ScenePhysics, params) -> dict:
         Uniform("float", "haze_soft_norm", 1.0 + math.exp(-physics.layer_top / s), "soft_top normalisation [1]"),
         Uniform("vec3", "haze_mfp", physics.mfp, "mean free path 1/sigma_t at the ground per channel [m]"),
         Uniform("vec3", "haze_tau_total", physics.tau_total(), "vertical optical depth of the layer [1]"),
+        Uniform("float", "haze_F_total", physics.antiderivative_step(0.0, physics.box_top),
+                "F(box top) - F(0), the profile's integral [m]"),
     ]
-    notes = [f"Tables solved for albedo {physics.albedo.tolist()}, g {physics.g:g}, sun elevation "
-             f"{physics.sun_elevation_deg:g} deg (only the sun's azimuth may change), sun irradiance "
-             f"{physics.sun_irradiance:g}, sky {physics.sky_radiance.tolist()}, ground albedo "
-             f"{physics.ground_albedo.tolist()}; resolution {table.resolution}."]
-    textures = {"haze_radiance_table": table.radiance.astype(np.float32),
-                "haze_irradiance_table": table.irradiance.astype(np.float32)}
-    return {"sources": ["common.glsl", "table.glsl"], "constants": consts, "uniforms": uniforms,
+    return consts, uniforms
+
+
+def solved_for(physics: ScenePhysics) -> str:
+    """What a corrected method's exported constants were solved for (a README note)."""
+    return (f"albedo {physics.albedo.tolist()}, g {physics.g:g}, sun elevation {physics.sun_elevation_deg:g} deg "
+            f"(only the sun's azimuth may change), sun irradiance {physics.sun_irradiance:g}, sky "
+            f"{physics.sky_radiance.tolist()}, ground albedo {physics.ground_albedo.tolist()}")
+
+
+def table_family(method: str, physics: ScenePhysics, params) -> dict:
+    """The ``table`` method: profile constants and the scene's two tables."""
+    from analysis.corrected import CORRECTED_METHODS
+
+    table = CORRECTED_METHODS[method].table(physics)
+    consts, uniforms = profile_part(physics)
+    notes = [f"Tables solved for {solved_for(physics)}; resolution {table.resolution}."]
+    textures = {"haze_radiance_table": rgba(radiance_texture(table.radiance)),
+                "haze_irradiance_table": rgba(table.irradiance)}
+    return {"sources": ["common.glsl", "profile.glsl", "table.glsl"], "constants": consts, "uniforms": uniforms,
             "textures": textures, "notes": notes}
 
 
+def radiance_texture(radiance: np.ndarray) -> np.ndarray:
+    """The radiance table (n_x, 2 n_mu, n_phi, 3) with two guard rows between its
+    hemispheres (n_x, 2 n_mu + 2, n_phi, 3): rows ``[down block, its last row, the up
+    block's first row, up block]``, so that a filtered fetch at the edge of either block
+    (a weight of a few ulp on the neighbouring row) reads a copy of the edge, never the
+    other hemisphere (table.glsl's ``haze_view_coord``)."""
+    n_mu = radiance.shape[1] // 2
+    down, up = radiance[:, :n_mu], radiance[:, n_mu:]
+    return np.concatenate([down, down[:, -1:], up[:, :1], up], axis=1)
+
+
+def rgba(table: np.ndarray) -> np.ndarray:
+    """float32 (..., 4) with the RGB table and alpha 0 (RGBA32F is filterable everywhere)."""
+    out = np.zeros(table.shape[:-1] + (4,), np.float32)
+    out[..., :3] = table
+    return out
+
+
+def twostream_family(method: str, physics: ScenePhysics, params) -> dict:
+    """The ``twostream`` method: profile constants and the scene's two-stream solution."""
+    from analysis import twostream as TS
+
+    ts = TS.coefficients(physics)
+    consts, uniforms = profile_part(physics)
+    uniforms += [Uniform("vec3", f"haze_ts_{name}", getattr(ts, name), comment) for name, comment in (
+        ("scale", "s = 1 - w g^2, tau' = s tau [1]"), ("k", "mode rate in tau' [1]"),
+        ("gamma1", "two-stream gamma1 [1]"), ("gamma2", "two-stream gamma2 [1]"),
+        ("amp_top", "A of exp(-k tau') [E]"), ("amp_bottom", "B of exp(-k (T' - tau')) [E]"),
+        ("c_up", "particular F_up / exp(-tau'/mu0) [E]"), ("c_dn", "particular F_dn / exp(-tau'/mu0) [E]"),
+        ("tau_scaled", "T', scaled optical depth of the layer [1]"))]
+    uniforms += [
+        Uniform("float", "haze_ts_mu0", ts.mu0, "cosine of the sun's zenith angle [1]"),
+        Uniform("vec3", "haze_albedo", physics.albedo, "single-scattering albedo [1]"),
+        Uniform("float", "haze_g", physics.g, "Henyey-Greenstein asymmetry [1]"),
+        Uniform("float", "haze_sun_irradiance", physics.sun_irradiance, "E0 normal to the beam [E]"),
+        Uniform("vec3", "haze_sky_radiance", physics.sky_radiance, "isotropic sky [E per sr]"),
+        Uniform("vec3", "haze_ground_albedo", physics.ground_albedo, "Lambertian ground at infinity [1]"),
+    ]
+    notes = [f"Two-stream solution for {solved_for(physics)}."]
+    return {"sources": ["common.glsl", "profile.glsl", "twostream.glsl"], "constants": consts, "uniforms": uniforms,
+            "textures": {}, "notes": notes}
+
+
 #: method name -> exporter(method, physics, params) -> dict.
-EXPORTERS = {**{m: paper_family for m in PAPER_FAMILY}, "table": table_family}
+EXPORTERS = {**{m: paper_family for m in PAPER_FAMILY}, "table": table_family, "twostream": twostream_family}
