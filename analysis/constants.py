@@ -70,6 +70,14 @@ BASE_SEED = 0
 RR_DEPTH = 1000
 #: Longest path (-1: unbounded; Russian roulette after RR_DEPTH ends paths).
 MAX_DEPTH = -1
+#: Dr.Jit threads of one path-traced render. With the hazeslab medium the image depends
+#: on it (measured: seed 0 with 1 and with 2 threads gives two different, equally valid
+#: images; each is reproduced bit for bit at its own thread count; Mitsuba's C++
+#: homogeneous medium does not depend on it), so it is fixed, recorded and part of the
+#: render's digest: the same seed gives the same bits on any machine and any worker.
+RENDER_THREADS = 2
+#: Most Dr.Jit threads a render may be given [1].
+MAX_RENDER_THREADS = 1024
 
 # --- Model ------------------------------------------------------------------------
 #: Weber-Fechner parameter the flight simulator hard-codes [1].

@@ -18,6 +18,10 @@ truth:                    # noise-free discrete-ordinates images of the plane-pa
 validation:               # slab R, T against adding-doubling (8 cases)
   spp: 16384             # 16 seeds: the standard error of heavy-tailed estimates needs many
   seeds: 16
+shader_cost:              # every method as GLSL on the headless OpenGL here: px/s, cost vs the paper's
+  px: 1024
+  frames: 15
+  repeats: 3
 calibration:
   method: paper           # the model whose parameters are tuned (the shader's)
   max_pixels: 1500         # per scene, deterministic stratified subsample (documented in analysis/calibration)

@@ -125,14 +125,21 @@ def bench_medium(args) -> dict:
                   f"peak RSS {r['peak_rss_mib']:.0f} MiB")
         out["throughput"][cam_name] = res
 
-    # --- cost growth with layer optical thickness ----------------------------------
+    out["cost_vs_thickness"] = _cost_vs_thickness(mi, args.taus, max(8, w // 2), spp, repeats, g)
+    out["peak_rss_mib_end"] = _peak_rss_mib()
+    print(f"  peak RSS of the process: {out['peak_rss_mib_end']:.0f} MiB")
+    return out
+
+
+def _cost_vs_thickness(mi, taus_in, cw: int, spp: int, repeats: int, g: float) -> dict:
+    """CPU seconds per path of the plugin against the layer's optical thickness, and the
+    power law fitted to it (uniform layer 10 m thick, eye 5 m above it)."""
     taus, costs = [], []
-    cw = max(8, w // 2)
     top = 10.0
-    for tau in args.taus:
-        med = S.haze_medium(tau / top, C.ALBEDO, g, bottom=0.0, top=top, extent=200.0, profile="uniform")
-        scene = mi.load_dict(S.haze_view_scene(med, dict(bottom=0.0, top=top, extent=200.0, profile="uniform"), spp,
-                                               width=cw, height=cw, eye=(0.0, 0.0, top + 5.0),
+    layer = dict(bottom=0.0, top=top, extent=200.0, profile="uniform")
+    for tau in taus_in:
+        med = S.haze_medium(tau / top, C.ALBEDO, g, **layer)
+        scene = mi.load_dict(S.haze_view_scene(med, layer, spp, width=cw, height=cw, eye=(0.0, 0.0, top + 5.0),
                                                target=(0.0, 20.0, 0.0)))
         mi.render(scene, seed=1, spp=spp)
         times, _ = _timed_passes(mi, scene, repeats, spp, base_seed=50)
@@ -142,11 +149,8 @@ def bench_medium(args) -> dict:
         print(f"  optical thickness {tau:6.1f}: {1e6 * costs[-1]:8.3f} CPU-us/path ({cw * cw * spp / t:10.0f} paths/CPU-s)")
     slope = float(np.polyfit(np.log(taus), np.log(costs), 1)[0]) if len(taus) > 1 else float("nan")
     print(f"  cost ~ tau^{slope:.2f} (least squares in log-log over tau = {', '.join(f'{t:g}' for t in taus)})")
-    out["cost_vs_thickness"] = {"taus": taus, "s_per_path": costs, "power_law_exponent": slope,
-                                "albedo": C.ALBEDO, "g": g, "profile": "uniform"}
-    out["peak_rss_mib_end"] = _peak_rss_mib()
-    print(f"  peak RSS of the process: {out['peak_rss_mib_end']:.0f} MiB")
-    return out
+    return {"taus": taus, "s_per_path": costs, "power_law_exponent": slope, "albedo": C.ALBEDO, "g": g,
+            "profile": "uniform"}
 
 
 #: name -> (function(args) -> dict, one-line help). Other parts add their entries here.

@@ -23,7 +23,9 @@ import time
 from pathlib import Path
 
 from . import paths, stages
+from .argtypes import positive_int
 from .cachecheck import discard_damaged
+from .cluster import InProcess, runner
 from .errors import UsageError
 from .mitsuba_env import RenderingUnavailableError, versions
 from .outpaths import check_output_folder
@@ -31,10 +33,21 @@ from .progress import Progress
 from .study import Study, StudyError, check_refusals, load_study
 
 
+#: Most worker processes of a local cluster [1].
+MAX_LOCAL_WORKERS = 256
+
+
 def add_arguments(parser) -> None:
     parser.add_argument("--preset", default="quick", help="study preset (configs/<name>.yaml) or a .yaml path")
     parser.add_argument("--out", default=None, help="results folder (default: results/)")
     parser.add_argument("--skip-validation", action="store_true", help="skip the adding-doubling stage")
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                       help="run every render, geometry pass and calibration as a task on the Dask scheduler at "
+                            "ADDRESS (e.g. tcp://10.0.0.1:8786; the results folder must be shared with its workers)")
+    where.add_argument("--workers", type=positive_int(MAX_LOCAL_WORKERS), default=None, metavar="N",
+                       help="start a local Dask cluster of N worker processes for the run and stop it afterwards")
+    parser.add_argument("--dashboard", action="store_true", help="print the Dask dashboard's address")
 
 
 def main(args) -> int:
@@ -45,8 +58,13 @@ def main(args) -> int:
     except StudyError as exc:
         raise UsageError(str(exc)) from exc
 
+    if args.dashboard and not (args.scheduler or args.workers):
+        raise UsageError("--dashboard needs --scheduler or --workers (the in-process run has no dashboard)")
     try:
-        report = run_study(study, out=args.out, validation=not args.skip_validation)
+        with runner(args.scheduler, args.workers, args.dashboard) as where:
+            if where.dashboard:
+                print(f"Dask dashboard: {where.dashboard}", flush=True)
+            report = run_study(study, out=args.out, validation=not args.skip_validation, runner=where)
     except RenderingUnavailableError as exc:
         raise UsageError(f"cannot render here: {exc}") from None
     print(f"report: {report}")
@@ -81,7 +99,8 @@ def _relative(source: str) -> str:
         return p.name
 
 
-def run_study(study: Study, out=None, validation: bool = True, progress: Progress | None = None) -> Path:
+def run_study(study: Study, out=None, validation: bool = True, progress: Progress | None = None,
+              runner=None) -> Path:
     """Run every stage of ``study``; return the path of the report page.
 
     A study with a part the scene layer refuses fails (:class:`StudyError`) before any
@@ -92,7 +111,8 @@ def run_study(study: Study, out=None, validation: bool = True, progress: Progres
     out = paths.results_dir(out)
     out.mkdir(parents=True, exist_ok=True)
     discard_damaged(out, progress.stream)
-    ctx = stages.Context(study=study, out=out, progress=progress)
+    ctx = stages.Context(study=study, out=out, progress=progress, runner=runner or InProcess())
+    progress.info(f"tasks run {ctx.runner.name}")
     ctx.numbers["environment"] = environment()
     ctx.numbers["study"] = {
         "name": study.name, "description": study.description, "source": _relative(study.source),

@@ -27,7 +27,7 @@ from analysis.damaged import read_cached, read_npz
 from . import disort_render, paths
 from .argtypes import int_in, nonnegative_int, positive_int
 from .errors import UsageError
-from .mitsuba_env import RenderingUnavailableError, mitsuba, versions
+from .mitsuba_env import RenderingUnavailableError, drjit, mitsuba, versions
 from .outpaths import check_output_file
 from .renderfiles import cached_digest, output_path
 from .scenes import KINDS, SceneError, SceneSpec, describe, resolve
@@ -56,6 +56,9 @@ def add_arguments(parser) -> None:
                         help=f"independent passes, >= 2 for the variance (default {C.PASSES})")
     parser.add_argument("--seed", type=nonnegative_int(2**32 - 1), default=C.BASE_SEED,
                         help="base seed; pass k uses seed + k")
+    parser.add_argument("--threads", type=positive_int(C.MAX_RENDER_THREADS), default=C.RENDER_THREADS,
+                        help=f"Dr.Jit threads of the render (part of its digest: the image depends on it; "
+                             f"default {C.RENDER_THREADS})")
     parser.add_argument("--out", default=None, help="output .exr file or folder (default results/renders/)")
     parser.add_argument("--force", action="store_true", help="render even if a cached result exists")
     parser.add_argument("--list", action="store_true", help="list scene kinds and parameters, then exit")
@@ -108,7 +111,8 @@ def main(args) -> int:
         return 0
 
     try:
-        path = render(spec, spp=args.spp, passes=args.passes, seed=args.seed, out=args.out, force=args.force)
+        path = render(spec, spp=args.spp, passes=args.passes, seed=args.seed, out=args.out, force=args.force,
+                      threads=args.threads)
     except RenderingUnavailableError as exc:
         raise UsageError(f"cannot render here: {exc}") from None
     print(path)
@@ -126,19 +130,20 @@ def load_passes(layers: dict) -> np.ndarray | None:
     return np.stack([layers[k] for k in keys]) if keys else None
 
 
-def render_settings(spp: int, passes: int, seed: int) -> dict:
+def render_settings(spp: int, passes: int, seed: int, threads: int = C.RENDER_THREADS) -> dict:
     """Everything besides the scene that determines the image (part of the digest)."""
-    return {"spp": int(spp), "passes": int(passes), "seed": int(seed),
+    return {"spp": int(spp), "passes": int(passes), "seed": int(seed), "threads": int(threads),
             "integrator": {"type": INTEGRATOR, "max_depth": C.MAX_DEPTH, "rr_depth": C.RR_DEPTH}}
 
 
 def render(spec: SceneSpec, spp: int = C.SPP, passes: int = C.PASSES, seed: int = C.BASE_SEED, out=None,
-           force: bool = False, partial_dir=None, stream=None) -> Path:
-    """Render ``spec`` (``passes`` x ``spp``), write the EXR, return its path (reused if cached)."""
+           force: bool = False, partial_dir=None, stream=None, threads: int = C.RENDER_THREADS) -> Path:
+    """Render ``spec`` (``passes`` x ``spp`` on ``threads`` Dr.Jit threads), write the EXR,
+    return its path (reused if cached)."""
     w, h = spec.film_size
     check_settings(spp, passes, seed, pixels=w * h)
     stream = stream if stream is not None else sys.stderr
-    settings = render_settings(spp, passes, seed)
+    settings = render_settings(spp, passes, seed, threads)
     digest = spec.digest(settings)
     path = output_path(spec, digest, out)
     if path.is_file() and not force and cached_digest(path, stream) == digest:
@@ -150,6 +155,7 @@ def render(spec: SceneSpec, spp: int = C.SPP, passes: int = C.PASSES, seed: int 
     state = _load_partial(partial_file, digest, passes, stream) if not force else None
 
     mi = mitsuba()
+    drjit().set_thread_count(int(threads))  # the image depends on it (RENDER_THREADS)
     t_start = time.perf_counter()
     scene = spec.load(spp=spp, max_depth=C.MAX_DEPTH, rr_depth=C.RR_DEPTH)
     if state is None:
@@ -172,7 +178,7 @@ def render(spec: SceneSpec, spp: int = C.SPP, passes: int = C.PASSES, seed: int 
     mean, var = mean_and_variance(stack.sum(0), (stack * stack).sum(0), passes)
     meta = spec.metadata()
     meta.update({
-        "spp": spp, "passes": passes, "seeds": [seed + k for k in range(passes)],
+        "spp": spp, "passes": passes, "seeds": [seed + k for k in range(passes)], "threads": int(threads),
         "integrator": settings["integrator"], "variant": mi.variant(),
         "wall_time_s": float(np.sum(state["pass_times"])), "pass_times_s": state["pass_times"],
         "load_and_write_s": None, "versions": versions(), "digest": digest,

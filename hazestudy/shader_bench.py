@@ -21,7 +21,7 @@ import numpy as np
 
 from analysis import model as M
 from analysis.glsl import EXPORTERS, export_shader
-from analysis.glsl.runner import ShaderRunner, context
+from analysis.glsl.runner import ShaderRunner, context, run_shader
 from analysis.physics import ScenePhysics
 
 from .scenes import resolve
@@ -79,11 +79,11 @@ def time_numpy(g, params, method: str, repeats: int) -> float:
     return statistics.median(times)
 
 
-def bench_shader(args) -> dict:
-    """The figures of ``hazestudy bench shader`` (printed as they come)."""
-    px = int(getattr(args, "shader_px", None) or SHADER_BENCH_PX)
-    frames = max(5, int(getattr(args, "frames", None) or SHADER_BENCH_FRAMES))
-    repeats = max(3, int(getattr(args, "repeats", 3)))
+def measure(px: int, frames: int, repeats: int, say=print) -> dict:
+    """Every exported shader and its numpy model on a trace of ``inside`` at ``px`` square:
+    seconds per frame and pixels per second of each, cost per pixel relative to
+    :data:`BASELINE` on the same engine, and the shader's largest relative difference from
+    the float32 numpy image (pixels where numpy exceeds 1e-6 of its maximum)."""
     t0 = time.perf_counter()
     spec, g = bench_geometry(px)
     trace_s = time.perf_counter() - t0
@@ -92,22 +92,48 @@ def bench_shader(args) -> dict:
     hp32 = M.HazeParams(mfp=hp.mfp.astype(np.float32), delta=np.float32(hp.delta), n0=hp.n0.astype(np.float32),
                         a=np.float32(hp.a))
     ctx = context()
-    renderer = ctx.info.get("GL_RENDERER", "?")
-    n = px * px
-    print(f"shader: inside scene traced at {px}x{px} ({trace_s:.1f} s, {g.sky.mean():.0%} sky), "
-          f"GL renderer {renderer}; median of {frames} frames (glFinish), numpy float32 median of {repeats}")
-    gl = time_shaders(ctx, {m: export_shader(m, physics, hp) for m in EXPORTERS}, g, physics.sun_dir, frames)
-    rows = {}
-    for method, gl_s in gl.items():
-        np_s = time_numpy(g, hp32 if method in M.METHODS else physics, method, repeats)
-        rows[method] = {"shader_s": gl_s, "shader_px_per_s": n / gl_s, "numpy_s": np_s, "numpy_px_per_s": n / np_s}
+    try:
+        renderer = ctx.info.get("GL_RENDERER", "?")
+        say(f"shader: inside scene traced at {px}x{px} ({trace_s:.1f} s, {g.sky.mean():.0%} sky), "
+            f"GL renderer {renderer}; median of {frames} frames (glFinish), numpy float32 median of {repeats}")
+        exports = {m: export_shader(m, physics, hp) for m in EXPORTERS}
+        gl = time_shaders(ctx, exports, g, physics.sun_dir, frames)
+        rows = {}
+        for method, gl_s in gl.items():
+            params = hp32 if method in M.METHODS else physics
+            np_s = time_numpy(g, params, method, repeats)
+            rows[method] = {"shader_s": gl_s, "shader_px_per_s": px * px / gl_s, "numpy_s": np_s,
+                            "numpy_px_per_s": px * px / np_s,
+                            "max_rel_vs_numpy": _shader_vs_numpy(ctx, exports[method], g, params, method,
+                                                                 physics.sun_dir)}
+    finally:
+        ctx.release()
     base = rows[BASELINE]
-    for method, r in rows.items():
+    for r in rows.values():
         r["shader_cost_vs_paper"] = r["shader_s"] / base["shader_s"]
         r["numpy_cost_vs_paper"] = r["numpy_s"] / base["numpy_s"]
-        print(f"  {method:10s} shader {r['shader_px_per_s'] / 1e6:8.2f} Mpx/s  (x{r['shader_cost_vs_paper']:.2f} "
-              f"paper's cost/px)   numpy {r['numpy_px_per_s'] / 1e6:7.2f} Mpx/s  (x{r['numpy_cost_vs_paper']:.2f})"
-              f"   shader/numpy speed x{r['numpy_s'] / r['shader_s']:.1f}")
-    ctx.release()
     return {"px": px, "frames": frames, "repeats": repeats, "geometry": "mitsuba trace of inside, centre rays",
             "trace_s": trace_s, "gl_renderer": renderer, "methods": rows}
+
+
+def _shader_vs_numpy(ctx, export, g, params, method: str, sun_dir) -> float:
+    """Largest relative difference of the shader's image from the float32 numpy image."""
+    shader = run_shader(export, g.view_dir, np.where(g.sky, np.inf, g.distance), g.albedo, g.eye_z, g.normal,
+                        sun_dir, ctx)  # rows as given (the inputs' and the framebuffer's row 0 alike)
+    ref = np.asarray(M.radiance(g, params, method), np.float32)
+    ok = ref > 1e-6 * float(np.max(ref))
+    return float(np.max(np.abs(shader[ok] - ref[ok]) / ref[ok])) if ok.any() else 0.0
+
+
+def bench_shader(args) -> dict:
+    """The figures of ``hazestudy bench shader`` (printed)."""
+    px = int(getattr(args, "shader_px", None) or SHADER_BENCH_PX)
+    frames = max(5, int(getattr(args, "frames", None) or SHADER_BENCH_FRAMES))
+    repeats = max(3, int(getattr(args, "repeats", 3)))
+    out = measure(px, frames, repeats)
+    for method, r in out["methods"].items():
+        print(f"  {method:10s} shader {r['shader_px_per_s'] / 1e6:8.2f} Mpx/s  (x{r['shader_cost_vs_paper']:.2f} "
+              f"paper's cost/px)   numpy {r['numpy_px_per_s'] / 1e6:7.2f} Mpx/s  (x{r['numpy_cost_vs_paper']:.2f})"
+              f"   shader/numpy speed x{r['numpy_s'] / r['shader_s']:.1f}   max rel. diff. from numpy "
+              f"{r['max_rel_vs_numpy']:.1e}")
+    return out

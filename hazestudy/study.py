@@ -12,6 +12,8 @@ from pathlib import Path
 
 import yaml
 
+from analysis import constants as C
+
 from . import paths
 from .scenes import resolve
 
@@ -26,15 +28,19 @@ class RenderSettings:
     passes: int
     width: int
     height: int
+    threads: int = C.RENDER_THREADS  #: Dr.Jit threads of each path-traced render (its image depends on it)
 
     @classmethod
     def from_dict(cls, d: dict, where: str) -> "RenderSettings":
         try:
-            s = cls(int(d["spp"]), int(d["passes"]), int(d["width"]), int(d["height"]))
+            s = cls(int(d["spp"]), int(d["passes"]), int(d["width"]), int(d["height"]),
+                    int(d.get("threads", C.RENDER_THREADS)))
         except (KeyError, TypeError, ValueError) as exc:
             raise StudyError(f"{where}: needs integer spp, passes, width, height ({exc})") from exc
-        if min(s.spp, s.passes, s.width, s.height) < 1 or s.passes < 2:
-            raise StudyError(f"{where}: spp, width, height must be >= 1 and passes >= 2, got {s}")
+        if min(s.spp, s.passes, s.width, s.height, s.threads) < 1 or s.passes < 2 \
+                or s.threads > C.MAX_RENDER_THREADS:
+            raise StudyError(f"{where}: spp, width, height must be >= 1, passes >= 2 and threads in "
+                             f"1..{C.MAX_RENDER_THREADS}, got {s}")
         return s
 
 
@@ -71,6 +77,8 @@ class Study:
     agreement_settings: RenderSettings | None = None
     maps: dict = field(default_factory=dict)  #: name -> {"base", "x": {param, values}, "y": {param, values}}
     map_settings: RenderSettings | None = None
+    #: the report's shader timing: image side ``px``, timed ``frames``, numpy ``repeats``
+    shader_cost: dict = field(default_factory=lambda: dict(SHADER_COST_DEFAULTS))
     source: str = ""
     jobs: list = field(default_factory=list)
 
@@ -194,10 +202,34 @@ def study_from_dict(raw: dict, source: str = "<dict>") -> Study:
         agreement_settings=agr_settings,
         maps=maps,
         map_settings=map_settings,
+        shader_cost=_shader_cost_settings(_mapping(raw, "shader_cost", where), where),
         source=source,
     )
     study.jobs.extend(_expand(study))
     return study
+
+
+#: The report's shader timing when the preset gives none: image side [px], timed frames,
+#: numpy repeats (medians of each).
+SHADER_COST_DEFAULTS = {"px": 512, "frames": 9, "repeats": 3}
+#: Largest image side of the shader timing [px].
+MAX_SHADER_COST_PX = 4096
+
+
+def _shader_cost_settings(entry: dict, where: str) -> dict:
+    """The shader-cost stage's settings: ``px`` in 16..MAX_SHADER_COST_PX, ``frames`` >= 3,
+    ``repeats`` >= 1, all integers."""
+    out = {**SHADER_COST_DEFAULTS, **entry}
+    unknown = sorted(set(out) - set(SHADER_COST_DEFAULTS))
+    try:
+        ok = not unknown and 16 <= int(out["px"]) <= MAX_SHADER_COST_PX and int(out["frames"]) >= 3 \
+            and int(out["repeats"]) >= 1
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise StudyError(f"{where}: shader_cost needs integer px in 16..{MAX_SHADER_COST_PX}, frames >= 3 and "
+                         f"repeats >= 1 (and nothing else), got {entry}")
+    return {k: int(v) for k, v in out.items()}
 
 
 def _validation_settings(entry: dict, where: str) -> dict:

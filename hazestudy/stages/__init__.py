@@ -17,6 +17,7 @@ from . import (
     profiles,
     recommended,
     references,
+    shader_cost,
     report,
     slips,
     stability,
@@ -34,7 +35,8 @@ STAGES = (
                                   evaluation.evaluation, corrected.corrected_against_pathtraced,
                                   error_maps.error_maps, error_time.error_vs_time,
                                   profiles.light_profiles, recommended.recommended, slips.slips,
-                                  ("stability audit", stability.stability))),
+                                  ("stability audit", stability.stability),
+                                  ("shader cost (GLSL on the headless OpenGL here)", shader_cost.shader_cost))),
     ("report", "report", (report.report,)),
 )
 

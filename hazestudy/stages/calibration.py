@@ -8,10 +8,12 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis import calibration as cal, model, perception
+from analysis import calibration as cal, layer, model, perception
 from analysis.jsonio import write_json
 
 from .. import paths
+from ..cluster import Task
+from ..tasks import calibration_task
 from .cache import code_digest, digest, reusable
 from .context import Context
 
@@ -20,34 +22,55 @@ def calibration(ctx: Context) -> None:
     """Calibrate on the study's scenes (not sweeps) twice: on the converged references
     (discrete ordinates where plane-parallel: the parameters the study ships) and, beside
     it, on the path-traced renders of the same scenes; each reuses its file for the same
-    inputs. The report compares the two."""
-    ctx.numbers["calibration"] = calibrate_jobs(ctx, ctx.study.scene_jobs(), paths.calibration_file(ctx.out), "")
+    inputs, and those to do run as tasks (side by side on a cluster). The report
+    compares the two."""
+    fits = [("calibration", ctx.study.scene_jobs(), paths.calibration_file(ctx.out), "")]
     traced = ctx.study.pathtraced_scene_jobs()
     if traced and any(j.engine == "disort" for j in ctx.study.scene_jobs()):
-        ctx.numbers["calibration_pathtraced"] = calibrate_jobs(
-            ctx, traced, paths.calibration_file(ctx.out, "pathtraced"), "pathtraced")
+        fits.append(("calibration_pathtraced", traced, paths.calibration_file(ctx.out, "pathtraced"), "pathtraced"))
+    todo = []
+    for name, jobs, target, tag in fits:
+        jobs = [j for j in jobs if j.id in ctx.renders]
+        key = _inputs_digest(ctx, jobs)
+        old = reusable(target, "inputs_digest", key, ctx.progress, f"the {tag or 'main'} calibration")
+        if old is not None:
+            ctx.numbers[name] = old
+        else:
+            todo.append((name, jobs, target, tag, key))
+    results = ctx.runner.run([_task(ctx, jobs, tag, key) for _, jobs, _, tag, key in todo], ctx.progress)
+    for name, jobs, target, tag, key in todo:
+        result = _relative_inputs(results[f"calibration-{key}"], ctx.out)
+        result["inputs_digest"] = key
+        result["references"] = {j.label: j.engine for j in jobs}
+        write_json(target, result)
+        ctx.numbers[name] = result
 
 
-def calibrate_jobs(ctx: Context, jobs: list, target: Path, tag: str) -> dict:
-    jobs = [j for j in jobs if j.id in ctx.renders]
-    inputs = {j.label: str(ctx.renders[j.id]) for j in jobs}
-    # the pixels left out (geometry's mixed, finite box) are inputs too
+def _relative_inputs(result: dict, out: Path) -> dict:
+    """The result with its input files named relative to the results folder (no machine's
+    path in a file that is committed and compared across runs)."""
+    for fit in [*(result.get("scenes") or {}).values(), result.get("joint")]:
+        if fit and "inputs" in fit:
+            fit["inputs"] = [str(Path(f).relative_to(out)) if Path(f).is_relative_to(out) else Path(f).name
+                             for f in fit["inputs"]]
+    return result
+
+
+def _inputs_digest(ctx: Context, jobs: list) -> str:
+    """Everything a calibration depends on: its renders, the pixels left out (geometry's
+    mixed, finite box), its settings and seed, and the code of the fit and the model."""
     masks = {j.label: hashlib.sha256(np.packbits(np.asarray(ctx.geometry[j.id].mixed, bool)).tobytes()).hexdigest()
              for j in jobs if j.id in ctx.geometry and ctx.geometry[j.id].mixed is not None}
-    key = digest({"inputs": {k: Path(v).name for k, v in inputs.items()}, "masks": masks,
-                   "config": ctx.study.calibration,
-                   "seed": ctx.study.seed, "code": code_digest(cal.__file__, model.__file__, perception.__file__)})
-    old = reusable(target, "inputs_digest", key, ctx.progress, f"the {tag or 'main'} calibration")
-    if old is not None:
-        return old
-    datasets = [cal.dataset_from_render(ctx.renders[j.id], key=j.label,
-                                        geometry=ctx.geometry.get(j.id)) for j in jobs]
+    return digest({"inputs": {j.label: Path(ctx.renders[j.id]).name for j in jobs}, "masks": masks,
+                   "config": ctx.study.calibration, "seed": ctx.study.seed,
+                   "code": code_digest(cal.__file__, model.__file__, layer.__file__, perception.__file__)})
+
+
+def _task(ctx: Context, jobs: list, tag: str, key: str) -> Task:
     opts = {k: v for k, v in ctx.study.calibration.items() if k != "method"}
     figdir = paths.results_dir(ctx.out) / "calibration"
     figdir = figdir / tag if tag else figdir
-    result = cal.calibrate(datasets, method=ctx.study.calibration.get("method", "paper"), seed=ctx.study.seed,
-                           figures_dir=figdir, progress=ctx.progress.info, **opts)
-    result["inputs_digest"] = key
-    result["references"] = {j.label: j.engine for j in jobs}
-    write_json(target, result)
-    return result
+    return Task(f"calibration-{key}", calibration_task,
+                ({j.label: str(ctx.renders[j.id]) for j in jobs}, {j.label: ctx.geometry.get(j.id) for j in jobs},
+                 ctx.study.calibration.get("method", "paper"), ctx.study.seed, str(figdir), opts),
+                f"the {tag or 'main'} calibration ({len(jobs)} scenes)")

@@ -8,23 +8,27 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from analysis.exr import read_exr
-from analysis.geometry import compute_geometry
 
-from .. import disort_render, paths
+from .. import paths
+from ..cluster import InProcess, Task
 from ..progress import Progress
-from ..render import render
 from ..study import RenderJob, Study
+from ..tasks import geometry_key, geometry_task, render_key, render_task
 
 
-def render_job(ctx: "Context", job: RenderJob, spec) -> Path:
-    if job.engine == "disort":
-        return Path(disort_render.render(spec, out=paths.renders_dir(ctx.out)))
-    return Path(render(spec, spp=job.settings.spp, passes=job.settings.passes, seed=ctx.study.seed,
-                       out=paths.renders_dir(ctx.out), partial_dir=paths.cache_dir(ctx.out) / "partial"))
+def render_task_of(ctx: "Context", job: RenderJob, spec) -> Task:
+    """The render of ``job`` as a task keyed by the digest of its file."""
+    st = job.settings
+    args = (spec, job.engine, st.spp, st.passes, ctx.study.seed, st.threads, str(paths.renders_dir(ctx.out)),
+            str(paths.cache_dir(ctx.out) / "partial"))
+    return Task(render_key(spec, job.engine, st.spp, st.passes, ctx.study.seed, st.threads), render_task, args,
+                f"{job.id} ({job.engine})",
+                may_fail=job.group == "stability" or (job.twin_of or "").startswith("stability/"))
 
 
-def geometry_of(spec, out, stream=None):
-    return compute_geometry(spec, cache_dir=paths.cache_dir(out), stream=stream)
+def geometry_task_of(ctx: "Context", spec) -> Task:
+    """The geometry pass of ``spec`` as a task keyed by the digest of its cache file."""
+    return Task(geometry_key(spec), geometry_task, (spec, str(paths.cache_dir(ctx.out))), f"geometry {spec.kind}")
 
 
 @dataclass
@@ -39,6 +43,7 @@ class Context:
     figures: dict = field(default_factory=dict)  #: name -> (PNG path, caption)
     failures: dict = field(default_factory=dict)  #: job id -> error text
     started: float = field(default_factory=time.perf_counter)  #: perf_counter at the run's start [s]
+    runner: object = field(default_factory=InProcess)  #: where tasks run (:mod:`hazestudy.cluster`)
 
     def read(self, job_id: str):
         return read_exr(self.renders[job_id])

@@ -3,8 +3,8 @@ per-pixel geometry of every image."""
 
 from __future__ import annotations
 
-import time
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 
@@ -14,7 +14,7 @@ from plugins import haze_medium
 from .. import paths, slabscenes, validation as V
 from ..study import job_spec
 from .cache import code_digest, digest, reusable
-from .context import Context, geometry_of, render_job
+from .context import Context, geometry_task_of, render_task_of
 from .pixels import box_clipped
 
 #: The adding-doubling renders' seeds start this far above the study's seed, so they
@@ -23,30 +23,29 @@ VALIDATION_SEED_OFFSET = 1000
 
 
 def references(ctx: Context) -> None:
+    """Every render of the study, as tasks (in this process or on a cluster); a stability
+    render that fails is a result of the audit, any other failure stops the study."""
     jobs = ctx.study.jobs
-    table = {}
-    for i, job in enumerate(jobs, 1):
-        t0 = time.perf_counter()
+    tasks = {}
+    for job in jobs:
         spec = job_spec(job)  # the study's refusals were checked before any stage (check_refusals)
         ctx.specs[job.id] = spec
-        try:
-            path = render_job(ctx, job, spec)
-        except Exception as exc:  # noqa: BLE001 - a failed render is a result of the audit
-            if job.group != "stability" and not (job.twin_of or "").startswith("stability/"):
-                raise
-            ctx.failures[job.id] = f"{type(exc).__name__}: {exc}"
-            ctx.progress.step(i, len(jobs), f"{job.id}: FAILED ({exc})")
+        tasks[job.id] = render_task_of(ctx, job, spec)
+    results = ctx.runner.run(list(tasks.values()), ctx.progress)
+    table = {}
+    for job in jobs:
+        result = results[tasks[job.id].key]
+        if isinstance(result, Exception):
+            ctx.failures[job.id] = f"{type(result).__name__}: {result}"
             continue
-        ctx.renders[job.id] = path
+        path = ctx.renders[job.id] = Path(result)
         meta = ctx.read(job.id)[1]
         table[job.id] = {
             "file": str(path.relative_to(ctx.out)) if path.is_relative_to(ctx.out) else str(path),
             "kind": job.kind, "group": job.group, "label": job.label, "engine": job.engine,
             "spp": meta.get("spp"), "passes": meta.get("passes"), "seeds": meta.get("seeds"),
-            "wall_time_s": meta.get("wall_time_s"), "params": meta.get("params"),
+            "threads": meta.get("threads"), "wall_time_s": meta.get("wall_time_s"), "params": meta.get("params"),
         }
-        ctx.progress.step(i, len(jobs), f"{job.id}: {path.name} ({time.perf_counter() - t0:.1f} s here, "
-                                        f"{meta.get('wall_time_s') or float('nan'):.1f} s {job.engine})")
     ctx.numbers["renders"] = table
     ctx.numbers["render_failures"] = ctx.failures
 
@@ -74,13 +73,13 @@ def geometry(ctx: Context) -> None:
     medium box cuts short (:func:`box_clipped`) join the geometry's ``mixed`` pixels, left
     out everywhere; the discrete-ordinates slab is laterally infinite, as the model's."""
     targets = [j for j in ctx.study.jobs if j.id in ctx.renders and j.kind != "probe"]
+    tasks = {j.id: geometry_task_of(ctx, ctx.specs[j.id]) for j in targets}
+    results = ctx.runner.run(list(tasks.values()), ctx.progress)
     clipped = {}
-    for i, job in enumerate(targets, 1):
-        t0 = time.perf_counter()
-        geom = geometry_of(ctx.specs[job.id], ctx.out, ctx.progress.stream)
+    for job in targets:
+        geom = results[tasks[job.id].key]
         cut = box_clipped(ctx.specs[job.id], geom) if job.engine == "mitsuba" else np.zeros(geom.sin_phi.shape, bool)
         mixed = cut if geom.mixed is None else (np.asarray(geom.mixed, bool) | cut)
         ctx.geometry[job.id] = replace(geom, mixed=mixed)
         clipped[job.id] = int(np.count_nonzero(cut))
-        ctx.progress.step(i, len(targets), f"{job.id} ({time.perf_counter() - t0:.2f} s)")
     ctx.numbers["box_clipped_pixels"] = clipped

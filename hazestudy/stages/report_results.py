@@ -134,4 +134,22 @@ def corrected_section(ctx: Context, n: dict) -> tuple[str, str, str]:
         body += ("<p class=small>Same test as section 1b (the path tracer's z-scores against the method's "
                  "noise-free image); panels darken the field around them in the path tracer (section 1b), which "
                  "neither the discrete-ordinates solution nor the table models.</p>")
+    body += shader_cost_html(n.get("shader_cost") or {})
     return ("corrected", "8. A corrected cheap model", body)
+
+
+def shader_cost_html(sc: dict) -> str:
+    """The exported shaders' cost per pixel, executed here, beside numpy's."""
+    if not sc:
+        return ""
+    if "skipped" in sc:
+        return f"<h3>Cost in a shader</h3><p>Not measured here: {R.esc(sc['skipped'])}.</p>"
+    rows = [[m, r["shader_px_per_s"], r["shader_cost_vs_paper"], r["numpy_px_per_s"], r["numpy_cost_vs_paper"],
+             r["max_rel_vs_numpy"]] for m, r in sc["methods"].items()]
+    return ("<h3>Cost in a shader</h3>" + R.table(
+        ["method", "shader pixels/s", "cost per pixel ÷ paper's", "numpy pixels/s", "numpy cost ÷ paper's",
+         "largest rel. diff. shader vs numpy"], rows, left=1)
+        + f"<p class=small>Every method exported as GLSL 330 (hazestudy shader) and executed on "
+          f"{R.esc(sc['gl_renderer'])} over a trace of the inside scene at {sc['px']}x{sc['px']} (median of "
+          f"{sc['frames']} frames each, the shaders taking turns; numpy in float32, median of {sc['repeats']}). "
+          f"Shared CPU cores: absolute rates vary between runs; the ratios, measured in one run, are steadier.</p>")

@@ -194,5 +194,12 @@ def corrected_items(n: dict) -> list[str]:
                    f"(p90 {R.fmt(paper.get('p90'))}); on discrete-ordinates references this is exact by "
                    f"construction up to the table. Against the path tracer: {len(agree)} of {len(pt)} scenes agree "
                    f"on sky and ground pixels" + (", median CIEDE2000 " + ", ".join(
-                       f"{R.esc(r['label'])} {R.fmt(r['de00']['median'])}" for r in pt) if pt else "") + ".")
+                       f"{R.esc(r['label'])} {R.fmt(r['de00']['median'])}" for r in pt) if pt else "") + "."
+                   + _cost_text(n.get("shader_cost") or {}, method))
     return out
+
+
+def _cost_text(sc: dict, method: str) -> str:
+    r = (sc.get("methods") or {}).get(method)
+    return (f" In a shader it costs {R.fmt(r['shader_cost_vs_paper'])} times the paper's method per pixel "
+            f"(measured on {R.esc(sc['gl_renderer'])})." if r else "")
