@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable
 
 from distributed import Client, LocalCluster, as_completed
@@ -42,10 +42,27 @@ class Task:
     args: tuple
     label: str
     may_fail: bool = False  #: a failure is a result (the stability audit), not the study's end
-    info: dict = field(default_factory=dict)
+    threads: int = 1  #: CPU threads the task keeps busy (a path-traced render: its Dr.Jit threads)
 
 
-class InProcess:
+def timed(fn, *args):
+    """``(fn(*args), seconds)``: how tasks report their own duration (where they ran)."""
+    t0 = time.perf_counter()
+    return fn(*args), time.perf_counter() - t0
+
+
+class _Log:
+    """What a runner did: one record per task run, for the study's cost figures."""
+
+    def __init__(self):
+        self.records: list[dict] = []
+
+    def note(self, task: Task, seconds: float, failed: bool) -> None:
+        self.records.append({"label": task.label, "key": task.key, "seconds": seconds, "threads": task.threads,
+                             "failed": failed})
+
+
+class InProcess(_Log):
     """Runs tasks one after the other in this process (the embedded default)."""
 
     name = "in-process"
@@ -58,20 +75,22 @@ class InProcess:
             t0 = time.perf_counter()
             if t.key not in out:
                 try:
-                    out[t.key] = t.fn(*t.args)
+                    out[t.key], seconds = timed(t.fn, *t.args)
                 except Exception as exc:  # noqa: BLE001 - re-raised unless the task may fail
                     if not t.may_fail:
                         raise
-                    out[t.key] = exc
+                    out[t.key], seconds = exc, time.perf_counter() - t0
+                self.note(t, seconds, isinstance(out[t.key], Exception))
             state = "FAILED" if isinstance(out[t.key], Exception) else "done"
             progress.step(i, n, f"{t.label}: {state} ({time.perf_counter() - t0:.1f} s)")
         return out
 
 
-class DaskRunner:
+class DaskRunner(_Log):
     """Runs tasks on a Dask distributed cluster through ``client``."""
 
     def __init__(self, client, dashboard: bool = False):
+        super().__init__()
         self.client = client
         self.name = f"Dask cluster at {client.scheduler.address}"
         self.dashboard = client.dashboard_link if dashboard else None
@@ -80,7 +99,7 @@ class DaskRunner:
         """``key -> result``, as :meth:`InProcess.run`; the progress line counts tasks done,
         running and failed."""
         unique = {t.key: t for t in tasks}
-        futures = {self.client.submit(t.fn, *t.args, key=t.key, pure=False, retries=TASK_RETRIES): t
+        futures = {self.client.submit(timed, t.fn, *t.args, key=t.key, pure=False, retries=TASK_RETRIES): t
                    for t in unique.values()}
         out, failed, done = {}, 0, 0
         for future in as_completed(list(futures)):
@@ -92,8 +111,10 @@ class DaskRunner:
                         f.cancel()
                     raise exc
                 out[t.key], failed = exc, failed + 1
+                self.note(t, float("nan"), True)
             else:
-                out[t.key] = future.result()
+                out[t.key], seconds = future.result()
+                self.note(t, seconds, False)
             done += 1
             running = sum(len(v) for v in self.client.processing().values())
             state = "FAILED" if isinstance(out[t.key], Exception) else "done"

@@ -23,7 +23,8 @@ def render_task_of(ctx: "Context", job: RenderJob, spec) -> Task:
             str(paths.cache_dir(ctx.out) / "partial"))
     return Task(render_key(spec, job.engine, st.spp, st.passes, ctx.study.seed, st.threads), render_task, args,
                 f"{job.id} ({job.engine})",
-                may_fail=job.group == "stability" or (job.twin_of or "").startswith("stability/"))
+                may_fail=job.group == "stability" or (job.twin_of or "").startswith("stability/"),
+                threads=st.threads if job.engine == "mitsuba" else 1)
 
 
 def geometry_task_of(ctx: "Context", spec) -> Task:

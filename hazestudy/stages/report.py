@@ -27,6 +27,7 @@ def report(ctx: Context) -> Path:
     """Stage: the report page ``index.html`` with its figures, ``numbers.json`` and CSV tables."""
     n = ctx.numbers
     n["wall_time_s"] = time.perf_counter() - ctx.started
+    n["tasks"] = task_summary(ctx.runner.records, ctx.runner.name)
     out = paths.report_dir(ctx.out)
     sections = [section(ctx, n) for section in SECTIONS]
     write_json(out / "numbers.json", n)
@@ -37,6 +38,14 @@ def report(ctx: Context) -> Path:
                 for jid, e in n.get("evaluation", {}).items() for m, r in e["methods"].items() for w, s in r.items()])
     return R.write(out / "index.html", f"hazestudy: Renk (2011) haze model against path-traced and discrete-"
                                        f"ordinates ground truth ({ctx.study.name} study)", sections, n)
+
+
+def task_summary(records: list[dict], where: str) -> dict:
+    """The run's tasks (renders, geometry passes, calibrations): how many ran, and their
+    CPU-hours (seconds x threads kept busy); work reused from disk costs (nearly) none."""
+    done = [r for r in records if not r["failed"]]
+    return {"where": where, "n": len(records), "failed": len(records) - len(done),
+            "cpu_hours": sum(r["seconds"] * r["threads"] for r in done) / 3600.0, "records": records}
 
 
 def glance_section(ctx: Context, n: dict) -> tuple[str, str, str]:

@@ -24,7 +24,8 @@ def repro_section(ctx: Context, n: dict) -> tuple[str, str, str]:
              f"Base seed {st['seed']}; {st['n_renders']} renders taking "
              f"{R.fmt(sum({r['file']: r.get('wall_time_s') or 0 for r in n.get('renders', {}).values()}.values()))} s "
              f"of rendering in all (each distinct render once); "
-             f"this run's wall time {R.fmt(n.get('wall_time_s'))} s (work already on disk is reused).</p>")
+             f"this run's wall time {R.fmt(n.get('wall_time_s'))} s (work already on disk is reused). "
+             + _tasks_text(n.get("tasks") or {}) + "</p>")
     rrows = [[jid, r["kind"], REFERENCE_NAMES[r.get("engine", "mitsuba")], r["spp"], r["passes"],
               ", ".join(map(str, (r.get("seeds") or [])[:3])) + " …" if r.get("seeds") else "—",
               r.get("wall_time_s")] for jid, r in n.get("renders", {}).items()]
@@ -41,6 +42,14 @@ def repro_section(ctx: Context, n: dict) -> tuple[str, str, str]:
     if n.get("render_failures"):
         body += "<p>Renders that failed or were refused: " + R.esc(n["render_failures"]) + "</p>"
     return ("repro", "1. Reproducibility and validation of the references", body)
+
+
+def _tasks_text(t: dict) -> str:
+    """The run's tasks in words: where they ran, how many, their CPU-hours."""
+    if not t:
+        return ""
+    return (f"Tasks (renders, geometry passes, calibrations) ran {R.esc(t['where'])}: {t['n']} of them, "
+            f"{t['failed']} failed, {R.fmt(t['cpu_hours'])} CPU-hours in this run.")
 
 
 def references_section(ctx: Context, n: dict) -> tuple[str, str, str]:
