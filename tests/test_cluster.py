@@ -131,3 +131,18 @@ def test_a_failing_task_that_may_fail_is_a_result():
     assert isinstance(out["x"], ValueError)
     with pytest.raises(ValueError):
         InProcess().run([Task("y", boom, (), "y")], Quiet())
+
+
+def test_the_cluster_estimate_schedules_longest_first_with_stage_barriers():
+    sys.path.insert(0, str(paths.ROOT / "scripts"))
+    import cluster_estimate as E
+
+    assert E.makespan([3.0, 3.0, 2.0, 2.0, 2.0], 2) == 7.0  # LPT: 3+2+2 | 3+2
+    assert E.makespan([5.0], 100) == 5.0 and E.makespan([], 4) == 0.0
+    numbers = {"wall_time_s": 20.0, "tasks": {"cpu_hours": 0.01, "records": [
+        {"key": "render-a", "seconds": 4.0, "failed": False}, {"key": "render-b", "seconds": 4.0, "failed": False},
+        {"key": "geometry-a", "seconds": 1.0, "failed": False}, {"key": "calibration-x", "seconds": 6.0,
+                                                                  "failed": False}]}}
+    e = E.estimate(numbers, [1, 2])
+    assert e["main_process_s"] == 5.0
+    assert e["wall_s"][1] == 20.0 and e["wall_s"][2] == 5.0 + 4.0 + 1.0 + 6.0
