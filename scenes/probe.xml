@@ -4,6 +4,7 @@
      the defaults below only make the file loadable on its own. Units: metres, 1/m. -->
 <scene version="3.0.0">
     <default name="spp" value="16"/>
+    <default name="integrator" value="volpath"/>
     <default name="max_depth" value="-1"/>
     <default name="rr_depth" value="1000"/>
     <default name="width" value="64"/>
@@ -27,7 +28,9 @@
     <default name="sky_radiance" value="0.05, 0.05, 0.05"/>
     <default name="ground_albedo" value="0.3, 0.3, 0.3"/>
     <default name="z_values" value="98, 95, 90, 80, 60, 20"/>
-    <integrator type="volpath">
+    <!-- The integrator: volpath (reference) or haze (plugins/haze_integrator.py), picked by
+         SceneSpec.load(integrator=...) (hazestudy/scenes/integrators.py). -->
+    <integrator type="$integrator">
         <integer name="max_depth" value="$max_depth"/>
         <integer name="rr_depth" value="$rr_depth"/>
     </integrator>

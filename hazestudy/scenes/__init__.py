@@ -25,10 +25,12 @@ panel, recorded in ``derived["targets_clipped"]``) or lying on the ground (``abo
 from __future__ import annotations
 
 from .camera import Camera, camera_of, sun_vector
+from .integrators import DEFAULT_INTEGRATOR, INTEGRATORS, check_integrator
 from .kinds import KINDS, SceneKind, describe
 from .params import PARAMS, ParamSpec, SceneError
 from .probe import probe_direct_sun
 from .spec import SceneSpec, resolve
 
 __all__ = ["SceneError", "ParamSpec", "PARAMS", "SceneKind", "KINDS", "SceneSpec", "resolve", "Camera",
-           "camera_of", "sun_vector", "probe_direct_sun", "describe"]
+           "camera_of", "sun_vector", "probe_direct_sun", "describe", "INTEGRATORS", "DEFAULT_INTEGRATOR",
+           "check_integrator"]

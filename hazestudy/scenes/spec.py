@@ -15,6 +15,7 @@ from analysis import constants as C
 
 from .. import paths
 from .camera import place_camera, sun_vector
+from .integrators import DEFAULT_INTEGRATOR, check_integrator
 from .kinds import KINDS, SceneKind
 from .params import PARAMS, SceneError, floats_text
 from .probe import place_probe
@@ -39,13 +40,15 @@ class SceneSpec:
     def film_size(self) -> tuple[int, int]:
         return int(self.xml["width"]), int(self.xml["height"])
 
-    def load(self, **render_overrides):
-        """The ``mi.Scene`` (``render_overrides``: ``spp``, ``max_depth``, ``rr_depth``)."""
+    def load(self, integrator: str = DEFAULT_INTEGRATOR, **render_overrides):
+        """The ``mi.Scene`` rendered by ``integrator`` (:data:`.integrators.INTEGRATORS`;
+        ``render_overrides``: ``spp``, ``max_depth``, ``rr_depth``)."""
         from ..mitsuba_env import mitsuba
 
         mi = mitsuba()
         args = {k: str(v) for k, v in self.xml.items()}
         args.update({k: str(int(v)) for k, v in render_overrides.items()})
+        args["integrator"] = check_integrator(integrator)
         if not self.mesh:
             return mi.load_file(str(self.file), **args)
         with tempfile.TemporaryDirectory(prefix="hazestudy-targets-") as tmp:
