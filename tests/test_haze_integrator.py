@@ -1,0 +1,196 @@
+"""The ``haze`` integrator: its closed-form free flights, its tracking of patchy haze, and
+per-pixel agreement with ``volpath`` + ``hazeslab`` and with the discrete-ordinates engine.
+
+Agreement (:mod:`hazestudy.integrator_check`): per-pixel ``z`` from per-pass variances,
+``chi^2/dof`` over its Student-t expectation within ``CHI2_RANGE`` and the mean relative
+difference within ``MEAN_SIGMAS`` standard errors of 0. Renders are small and seeded.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy import integrate
+
+from hazestudy import integrator_check as ic
+from hazestudy.scenes import SceneError, resolve
+from plugins import slab_optics as so
+from plugins.haze_medium import SlabParams, extinction_field, extinction_profile, optical_depth, slab_box
+
+#: Film of the agreement renders [pixels] (the probe: rows per depth), samples per pass,
+#: passes, base seed.
+FILM, PROBE_ROWS, SPP, PASSES, SEED = 16, 2, 64, 8, 11
+#: Samples of the free-flight CDF tests, and their Kolmogorov-Smirnov bound at 0.1 %
+#: significance (1.95 / sqrt(N)) [1].
+FLIGHTS = 40000
+KS_BOUND = 1.95 / math.sqrt(FLIGHTS)
+#: Extinction [1/m] of the unit-level tests (mean free path 10 m, the study's default).
+SIGMA = 0.1
+SLABS = [SlabParams(profile="uniform"), SlabParams(profile="exponential", scale_height=30.0),
+         SlabParams(profile="soft_top", edge_width=8.0)]
+#: Rays (start height [m], direction z) of the unit-level tests: up, down, slanted, ~flat.
+RAYS = [(20.0, 1.0), (99.0, -1.0), (60.0, 0.45), (30.0, -0.2), (97.0, 1e-4), (50.0, -3e-6)]
+
+
+@pytest.fixture(scope="module")
+def mi():
+    from hazestudy.mitsuba_env import mitsuba
+
+    return mitsuba()
+
+
+def _box_length(p, z0, dz):
+    """Length [m] of the ray inside the box's vertical extent, capped at 400 m."""
+    zmin, zmax = slab_box(p.bottom, p.top, p.extent, p.profile, p.edge_width)
+    if dz == 0.0:
+        return 400.0
+    return min(400.0, ((zmax if dz > 0 else zmin) - z0) / dz)
+
+
+#: Points of the quadrature grid along nearly flat rays [1].
+GRID_POINTS = 200001
+
+
+def _reference_depth(p, z0, dz, dt):
+    """Unit optical depth [m] at distances ``dt`` from the medium's own closed form
+    (slanted rays: vertical depth / |dz|), or by quadrature of the profile on a fine grid
+    for nearly flat rays."""
+    dt = np.asarray(dt, dtype=np.float64)
+    if abs(dz) > 1e-2:
+        return optical_depth(z0, z0 + dt * dz, 1.0, p.bottom, p.top, p.profile, p.scale_height,
+                             p.edge_width) / abs(dz)
+    s = np.linspace(0.0, float(np.max(dt)), GRID_POINTS)
+    f = extinction_profile(z0 + s * dz, 1.0, p.bottom, p.top, p.profile, p.scale_height, p.edge_width)
+    return np.interp(dt, s, integrate.cumulative_trapezoid(f, s, initial=0.0))
+
+
+# --- The closed forms --------------------------------------------------------------------
+@pytest.mark.parametrize("p", SLABS, ids=lambda p: p.profile)
+@pytest.mark.parametrize("ray", RAYS, ids=str)
+def test_unit_depth_matches_the_medium_optical_depth(p, ray):
+    z0, dz = ray
+    dt = 0.8 * _box_length(p, z0, dz)
+    with np.errstate(all="ignore"):
+        got = so.unit_depth(np, p, np.float64(z0), np.float64(dz), np.float64(dt))
+    assert got == pytest.approx(_reference_depth(p, z0, dz, dt), rel=1e-9)
+
+
+@pytest.mark.parametrize("p", SLABS, ids=lambda p: p.profile)
+@pytest.mark.parametrize("ray", RAYS, ids=str)
+def test_free_flight_cdf_is_one_minus_exp_of_the_optical_depth(mi, p, ray):
+    """Distances from the Dr.Jit (float32) inversion of exponential optical depths, against
+    ``1 - exp(-sigma tau(t))`` with tau from the medium's closed form."""
+    import drjit as dr
+
+    z0, dz = ray
+    dt_max = _box_length(p, z0, dz)
+    u = np.random.default_rng(7).exponential(1.0 / SIGMA, FLIGHTS)
+    t = so.invert_unit_depth(dr, p, mi.Float(z0), mi.Float(dz), mi.Float(u), mi.Float(dt_max))
+    t = np.sort(np.array(t, dtype=np.float64)[u < _reference_depth(p, z0, dz, dt_max)])
+    cdf = 1.0 - np.exp(-SIGMA * _reference_depth(p, z0, dz, t))
+    empirical = np.arange(1, len(t) + 1) / FLIGHTS
+    assert np.max(np.abs(empirical - cdf)) < KS_BOUND
+
+
+def _patchy_tracker(mi):
+    from plugins.haze_tracking import SlabTracker
+
+    medium = mi.load_dict({"type": "hazeslab", "sigma_t": SIGMA, "albedo": 0.9, "profile": "exponential",
+                           "scale_height": 30.0, "noise_amplitude": ic.PATCHY_AMPLITUDE, "noise_scale": 15.0})
+    return SlabTracker(mi, medium), medium
+
+
+def _patchy_depth(medium, o, d, t):
+    """Optical depth [1] of the patchy field from ``o`` along ``d`` to ``t`` (quadrature)."""
+    s = medium.slab
+    f = lambda x: extinction_field(*(o + x * d), SIGMA, s.bottom, s.top, s.extent, s.profile, s.scale_height,
+                                   s.edge_width, medium.noise_amplitude, medium.noise_scale, medium.noise_seed)
+    return integrate.quad(f, 0.0, t, limit=400, epsrel=1e-10)[0]
+
+
+def _ray_batch(mi, o, d):
+    sampler = mi.load_dict({"type": "independent"})
+    sampler.seed(3, FLIGHTS)
+    ray = mi.Ray3f(mi.Point3f(*map(float, o)), mi.Vector3f(*map(float, d)))
+    return sampler, ray
+
+
+@pytest.mark.parametrize("d", [(0.6, 0.0, 0.8), (0.98, 0.0, -0.2)], ids=["up", "down"])
+def test_patchy_free_flight_and_transmittance(mi, d):
+    """Decomposition tracking's CDF and residual ratio tracking's mean against the patchy
+    field's optical depth integrated numerically."""
+    import drjit as dr
+
+    tracker, medium = _patchy_tracker(mi)
+    o, d = np.array([3.0, -2.0, 40.0]), np.array(d) / np.linalg.norm(d)
+    t1 = min(250.0, ((100.0 if d[2] > 0 else 0.0) - o[2]) / d[2])
+    sampler, ray = _ray_batch(mi, o, d)
+    t0, t1f = mi.Float(0.0), mi.Float(t1)
+    collided, t, _ = tracker.free_flight(sampler, ray, t0, t1f, mi.UInt32(0), mi.Bool(True))
+    t = np.sort(np.array(t, dtype=np.float64)[np.array(collided)])
+    grid = np.linspace(0.0, t1, 9)[1:]
+    cdf = np.array([1.0 - math.exp(-_patchy_depth(medium, o, d, x)) for x in grid])
+    assert np.max(np.abs(np.searchsorted(t, grid) / FLIGHTS - cdf)) < KS_BOUND
+    tr = np.array(tracker.transmittance(sampler, ray, t0, t1f, mi.Bool(True)), dtype=np.float64)[0]
+    exact = math.exp(-_patchy_depth(medium, o, d, t1))
+    assert abs(tr.mean() - exact) < 4.0 * tr.std() / math.sqrt(FLIGHTS)
+    dr.eval()
+
+
+def test_patchy_haze_needs_grey_extinction(mi):
+    from plugins.haze_tracking import SlabTracker
+
+    medium = mi.load_dict({"type": "hazeslab", "sigma_t": mi.ScalarColor3f(0.1, 0.2, 0.1), "noise_amplitude": 0.3})
+    with pytest.raises(ValueError, match="grey"):
+        SlabTracker(mi, medium)
+
+
+# --- Selection through the scene layer ----------------------------------------------------
+def test_scene_layer_selects_the_integrator(mi):
+    spec = resolve("inside_up", {"width": 4, "height": 4})
+    assert "HazeIntegrator" in str(spec.load(integrator="haze", spp=1).integrator())
+    assert "Volumetric" in str(spec.load(spp=1).integrator())  # volpath
+    with pytest.raises(SceneError, match="integrator"):
+        spec.load(integrator="bogus", spp=1)
+
+
+def test_same_seed_same_image(mi):
+    spec = resolve("inside", {"width": 8, "height": 8, **ic.CASES["patchy"]})
+    scene = spec.load(integrator="haze", spp=4)
+    a, b, c = (np.array(mi.render(scene, seed=s, spp=4)) for s in (5, 5, 6))
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+
+
+# --- Agreement with volpath + hazeslab, and with discrete ordinates -------------------------
+def _case(kind, case):
+    size = {"width": FILM, "height": PROBE_ROWS if kind == "probe" else FILM}
+    return resolve(kind, {**size, **ic.CASES[case]})
+
+
+FAST = [("inside", "uniform"), ("inside_up", "patchy"), ("probe", "exponential")]
+SLOW = [("inside", "exponential"), ("inside", "patchy"), ("inside_up", "uniform"), ("inside_up", "soft_top"),
+        ("above_down", "uniform"), ("above_down", "patchy"), ("above", "uniform"), ("above", "patchy"),
+        ("probe", "uniform"), ("probe", "patchy")]
+
+
+@pytest.mark.parametrize("kind,case", FAST + [pytest.param(*c, marks=pytest.mark.slow) for c in SLOW],
+                         ids=lambda v: str(v))
+def test_agrees_with_volpath(mi, kind, case):
+    spec = _case(kind, case)
+    ref = ic.render_spec(spec, "volpath", PASSES, SPP, SEED)
+    got = ic.render_spec(spec, "haze", PASSES, SPP, SEED + PASSES)
+    agreement = ic.compare(ref, got)
+    assert agreement.ok, f"{kind}/{case}: {agreement}"
+
+
+@pytest.mark.slow
+def test_agrees_with_discrete_ordinates(mi):
+    from hazestudy import disort_render
+
+    spec = _case("inside_up", "exponential")
+    exact = disort_render.image(spec).mean(-1)
+    got = ic.render_spec(spec, "haze", PASSES, SPP, SEED)
+    agreement = ic.compare(ic.Passes(np.repeat(exact[None], PASSES, 0), 0.0), got)
+    assert agreement.ok, f"inside_up/exponential against DISORT: {agreement}"
