@@ -30,7 +30,8 @@ CASES = {"uniform": {}, "exponential": {"profile": "exponential"}, "soft_top": {
 
 @dataclass
 class Passes:
-    """``passes`` (K, H, W) float64 channel means, and the render time [s] of all of them."""
+    """``passes`` (K, H, W) float64 channel means, and the render time of all of them:
+    process CPU seconds (every Dr.Jit thread), robust to other jobs on shared cores."""
     passes: np.ndarray
     seconds: float
 
@@ -45,26 +46,29 @@ class Passes:
 
 
 def render_passes(mi, scene, passes: int, spp: int, seed: int) -> Passes:
-    """``passes`` independent renders of ``scene`` (seeds ``seed + k``), timed."""
+    """``passes`` independent renders of ``scene`` (seeds ``seed + k``), timed in process
+    CPU seconds."""
     out = []
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     for k in range(passes):
         image = np.array(mi.render(scene, seed=seed + k, spp=spp), dtype=np.float64)[..., :3]
         out.append(image.mean(-1))
-    return Passes(np.stack(out), time.perf_counter() - t0)
+    return Passes(np.stack(out), time.process_time() - t0)
 
 
-def render_spec(spec, integrator: str, passes: int, spp: int, seed: int) -> Passes:
-    """``passes`` of the scene ``spec`` (a ``SceneSpec``) with ``integrator``, at the
-    reference depths (``analysis.constants.MAX_DEPTH``, ``RR_DEPTH``); one warm-up
-    sample first so that the timing excludes Dr.Jit's kernel compilation."""
+def render_spec(spec, integrator: str, passes: int, spp: int, seed: int, file=None, rr_depth=None) -> Passes:
+    """``passes`` of the scene ``spec`` (a ``SceneSpec``; from scene ``file`` if given)
+    with ``integrator`` at ``analysis.constants.MAX_DEPTH`` and ``rr_depth`` (default
+    ``RR_DEPTH``, the references'); one warm-up sample first so that the timing excludes
+    Dr.Jit's kernel compilation."""
     from analysis import constants as C
 
     from .mitsuba_env import mitsuba
 
     mi = mitsuba()
-    scene = spec.load(integrator=integrator, spp=spp, max_depth=C.MAX_DEPTH, rr_depth=C.RR_DEPTH)
-    mi.render(scene, seed=seed, spp=1)
+    depth = {"spp": spp, "max_depth": C.MAX_DEPTH, "rr_depth": C.RR_DEPTH if rr_depth is None else rr_depth}
+    scene = spec.load_file(file or spec.file, integrator, **depth)
+    mi.render(scene, seed=max(seed - 1, 0), spp=spp)
     return render_passes(mi, scene, passes, spp, seed)
 
 
@@ -102,6 +106,6 @@ def compare(a: Passes, b: Passes) -> Agreement:
 
 
 def efficiency(p: Passes) -> np.ndarray:
-    """Per-pixel efficiency ``1 / (variance of one pass x time of one pass)`` [1/s]."""
+    """Per-pixel efficiency ``1 / (variance of one pass x CPU time of one pass)`` [1/s]."""
     k = len(p.passes)
     return 1.0 / (p.passes.var(0, ddof=1) * (p.seconds / k))

@@ -37,23 +37,63 @@ def _int_property(props, name, default):
     return int(props[name]) if name in props else int(default)
 
 
+def mis_weight(dr, pdf_a, pdf_b):
+    """Power heuristic ``a^2 / (a^2 + b^2)`` (0 where undefined), as volpath."""
+    a2, b2 = dr.square(pdf_a), dr.square(pdf_b)
+    w = a2 / (a2 + b2)
+    return dr.select(dr.isfinite(w), w, 0.0)
+
+
+def first_opaque(mi, dr, scene, ray, active):
+    """The first hit of ``ray`` with a non-null BSDF, and its distance [m] (inf if none).
+
+    Null-BSDF faces are crossed by new rays, but the distance is measured from the
+    original origin: the caller's medium segment never starts at a restarted origin.
+    """
+    si = scene.ray_intersect(ray, active)
+    for _ in range(MAX_NULL_CROSSINGS):
+        null = active & si.is_valid() & mi.has_flag(si.bsdf().flags(), mi.BSDFFlags.Null)
+        si = dr.select(null, scene.ray_intersect(si.spawn_ray(ray.d), null), si)
+    return si, dr.select(si.is_valid(), dr.dot(si.p - ray.o, ray.d), dr.inf)
+
+
+def find_slab(scene):
+    """The scene's one medium, which must be a ``hazeslab`` (else ValueError)."""
+    media = {id(m): m for s in scene.shapes() for m in (s.interior_medium(), s.exterior_medium()) if m is not None}
+    slabs = [m for m in media.values() if hasattr(m, "slab")]
+    if len(slabs) != 1 or len(media) != 1:
+        raise ValueError(f"haze: the scene needs exactly one medium, a hazeslab; found {len(media)} media, "
+                         f"{len(slabs)} hazeslab")
+    return slabs[0]
+
+
+def next_event(mi, dr, scene, tracker, sampler, beta, it, vertex, in_medium, on_surface):
+    """Emitter sampling from ``it`` with the exact transmittance to the emitter (Spectrum).
+
+    ``vertex = (mei, phase, phase_ctx, si, bsdf, ctx)``: the medium and surface vertex,
+    one of them active per lane (``in_medium`` / ``on_surface``).
+    """
+    mei, phase, phase_ctx, si, bsdf, ctx = vertex
+    nee = in_medium | on_surface
+    ds, em_weight = scene.sample_emitter_direction(it, sampler.next_2d(nee), False, nee)
+    phase_val, phase_pdf = phase.eval_pdf(phase_ctx, mei, ds.d, in_medium)
+    bsdf_val, bsdf_pdf = bsdf.eval_pdf(ctx, si, si.to_local(ds.d), on_surface)
+    value = dr.select(in_medium, mi.Spectrum(phase_val), bsdf_val)
+    pdf = dr.select(ds.delta, 0.0, dr.select(in_medium, phase_pdf, bsdf_pdf))
+    shadow = dr.select(in_medium, mi.Ray3f(it.p, ds.d), si.spawn_ray(ds.d))
+    blocker, t_block = first_opaque(mi, dr, scene, shadow, nee)
+    visible = nee & ~(blocker.is_valid() & (t_block < ds.dist * (1.0 - SHADOW_EPSILON)))
+    valid, s0, s1 = tracker.segment(shadow, ds.dist)
+    tr = tracker.transmittance(sampler, shadow, s0, s1, visible & valid)
+    contrib = beta * value * em_weight * tr * mis_weight(dr, ds.pdf, pdf)
+    return dr.select(visible & (ds.pdf > 0.0), contrib, 0.0)
+
+
+# A class factory: the class derives from mi.SamplingIntegrator, which exists only once
+# the application has handed over Mitsuba with its variant set; hence its length.
 def _make_class(mi):
     """The ``haze`` integrator class for the Mitsuba module ``mi`` (its variant set)."""
     import drjit as dr  # noqa: PLC0415 - Dr.Jit is loaded once mi's variant is set
-
-    def mis_weight(pdf_a, pdf_b):
-        """Power heuristic ``a^2 / (a^2 + b^2)`` (0 where undefined), as volpath."""
-        a2, b2 = dr.square(pdf_a), dr.square(pdf_b)
-        w = a2 / (a2 + b2)
-        return dr.select(dr.isfinite(w), w, 0.0)
-
-    def first_opaque(scene, ray, active):
-        """The first hit of ``ray`` with a non-null BSDF, and its distance [m] (inf if none)."""
-        si = scene.ray_intersect(ray, active)
-        for _ in range(MAX_NULL_CROSSINGS):
-            null = active & si.is_valid() & mi.has_flag(si.bsdf().flags(), mi.BSDFFlags.Null)
-            si = dr.select(null, scene.ray_intersect(si.spawn_ray(ray.d), null), si)
-        return si, dr.select(si.is_valid(), dr.dot(si.p - ray.o, ray.d), dr.inf)
 
     class HazeIntegrator(mi.SamplingIntegrator):
         """See the module docstring."""
@@ -71,13 +111,7 @@ def _make_class(mi):
         def tracker(self, scene):
             """The :class:`SlabTracker` of the scene's one ``hazeslab`` (found once)."""
             if self._tracker is None:
-                media = {id(m): m for s in scene.shapes() for m in (s.interior_medium(), s.exterior_medium())
-                         if m is not None}
-                slabs = [m for m in media.values() if hasattr(m, "slab")]
-                if len(slabs) != 1 or len(media) != 1:
-                    raise ValueError(f"haze: the scene needs exactly one medium, a hazeslab; found {len(media)} "
-                                     f"media, {len(slabs)} hazeslab")
-                self._tracker = SlabTracker(mi, slabs[0])
+                self._tracker = SlabTracker(mi, find_slab(scene))
             return self._tracker
 
         def aov_names(self):
@@ -111,7 +145,7 @@ def _make_class(mi):
             active &= ~rr | (sampler.next_1d(active) < q)
             beta = dr.select(rr & active, beta / q, beta)
 
-            si, t_surface = first_opaque(scene, ray, active)
+            si, t_surface = first_opaque(mi, dr, scene, ray, active)
             valid, t0, t1 = tracker.segment(ray, t_surface)
             collided, t, weight = tracker.free_flight(sampler, ray, t0, t1, channel, active & valid)
             beta = dr.select(active & valid, beta * weight, beta)
@@ -123,7 +157,7 @@ def _make_class(mi):
             emitter = si.emitter(scene, escaped)
             ds = mi.DirectionSample3f(scene, si, prev_it)
             em_pdf = scene.pdf_emitter_direction(prev_it, ds, escaped & ~direct)
-            mis = dr.select(direct, 1.0, mis_weight(prev_pdf, em_pdf))
+            mis = dr.select(direct, 1.0, mis_weight(dr, prev_pdf, em_pdf))
             L = dr.select(escaped, L + beta * mis * emitter.eval(si, escaped), L)
 
             depth = dr.select(in_medium, depth + 1, depth)
@@ -140,8 +174,8 @@ def _make_class(mi):
             it = dr.zeros(mi.Interaction3f)
             it.t, it.p = dr.select(in_medium, t, si.t), dr.select(in_medium, mei.p, si.p)
             it.n = dr.select(in_medium, mi.Normal3f(0.0), si.n)
-            L += self._next_event(scene, tracker, sampler, beta, it, mei, si, phase, phase_ctx, bsdf, ctx,
-                                  in_medium, nee_surface)
+            L += next_event(mi, dr, scene, tracker, sampler, beta, it, (mei, phase, phase_ctx, si, bsdf, ctx),
+                            in_medium, nee_surface)
 
             wo, phase_weight, phase_pdf = phase.sample(phase_ctx, mei, sampler.next_1d(in_medium),
                                                        sampler.next_2d(in_medium), in_medium)
@@ -160,33 +194,11 @@ def _make_class(mi):
             active = scattered & dr.any(beta != 0.0)
             return sampler, ray, beta, L, depth, active, prev_it, prev_pdf, direct
 
-        def _next_event(self, scene, tracker, sampler, beta, it, mei, si, phase, phase_ctx, bsdf, ctx, in_medium,
-                        on_surface):
-            """Emitter sampling from ``it`` with the exact transmittance to the emitter."""
-            nee = in_medium | on_surface
-            ds, em_weight = scene.sample_emitter_direction(it, sampler.next_2d(nee), False, nee)
-            phase_val, phase_pdf = phase.eval_pdf(phase_ctx, mei, ds.d, in_medium)
-            bsdf_val, bsdf_pdf = bsdf.eval_pdf(ctx, si, si.to_local(ds.d), on_surface)
-            value = dr.select(in_medium, mi.Spectrum(phase_val), bsdf_val)
-            pdf = dr.select(ds.delta, 0.0, dr.select(in_medium, phase_pdf, bsdf_pdf))
-            shadow = dr.select(in_medium, mi.Ray3f(it.p, ds.d), si.spawn_ray(ds.d))
-            blocker, t_block = first_opaque(scene, shadow, nee)
-            visible = nee & ~(blocker.is_valid() & (t_block < ds.dist * (1.0 - SHADOW_EPSILON)))
-            valid, s0, s1 = tracker.segment(shadow, ds.dist)
-            tr = tracker.transmittance(sampler, shadow, s0, s1, visible & valid)
-            contrib = beta * value * em_weight * tr * mis_weight(ds.pdf, pdf)
-            return dr.select(visible & (ds.pdf > 0.0), contrib, 0.0)
-
     return HazeIntegrator
 
 
-_CLASS = None
-
-
 def register(mi) -> None:
-    """Register ``haze`` with the Mitsuba module ``mi`` (its variant set; called by
+    """Register ``haze`` with the Mitsuba module ``mi`` (its variant set; called once by
     :func:`plugins.register_all`)."""
-    global _CLASS
-    if _CLASS is None:
-        _CLASS = _make_class(mi)
-    mi.register_integrator("haze", lambda props: _CLASS(props))
+    cls = _make_class(mi)
+    mi.register_integrator("haze", lambda props: cls(props))

@@ -194,3 +194,36 @@ def test_agrees_with_discrete_ordinates(mi):
     got = ic.render_spec(spec, "haze", PASSES, SPP, SEED)
     agreement = ic.compare(ic.Passes(np.repeat(exact[None], PASSES, 0), 0.0), got)
     assert agreement.ok, f"inside_up/exponential against DISORT: {agreement}"
+
+
+#: Off-centre slab for the ray-restart test: optical thickness, distance off the origin [m].
+OFFSET_TAU, OFFSET_X = 2.0, 500.0
+
+
+def _offset_scene(mi, integrator):
+    """A pure absorber 1 m thick (z in [0, 1]), seen from below, 500 m off-centre, against
+    a unit sky: the exact pixel is ``exp(-OFFSET_TAU)``."""
+    T = mi.ScalarTransform4f
+    return mi.load_dict({
+        "type": "scene",
+        "integrator": {"type": integrator, "max_depth": -1, "rr_depth": 1000},
+        "haze": {"type": "hazeslab", "sigma_t": OFFSET_TAU, "albedo": 0.0, "bottom": 0.0, "top": 1.0,
+                 "extent": 2.0 * OFFSET_X},
+        "box": {"type": "cube", "to_world": T().translate([0.0, 0.0, 0.5]).scale([2.0 * OFFSET_X, 2.0 * OFFSET_X, 0.5]),
+                "bsdf": {"type": "null"}, "interior": {"type": "ref", "id": "haze"}},
+        "sky": {"type": "constant", "radiance": 1.0},
+        "camera": {"type": "perspective", "fov": 5.0,
+                   "to_world": T().look_at(origin=[OFFSET_X, 0.0, -50.0], target=[OFFSET_X, 0.0, 0.0], up=[0, 1, 0]),
+                   "film": {"type": "hdrfilm", "width": 32, "height": 32, "rfilter": {"type": "box"}},
+                   "sampler": {"type": "independent", "sample_count": 256}},
+    })
+
+
+def test_box_faces_skip_no_medium(mi):
+    """volpath restarts at the box face and skips ~(1 + |p|) 9e-5 m of medium (here ~9 %
+    too bright); haze starts the segment at the face itself."""
+    exact = math.exp(-OFFSET_TAU)
+    se = math.sqrt(exact * (1.0 - exact) / (32 * 32 * 256))
+    got = {i: float(np.mean(mi.render(_offset_scene(mi, i), seed=1))) for i in ("haze", "volpath")}
+    assert abs(got["haze"] - exact) < 4.0 * se, got
+    assert got["volpath"] - exact > 4.0 * se, f"the scene no longer shows the restart offset: {got}"

@@ -43,19 +43,27 @@ class SceneSpec:
     def load(self, integrator: str = DEFAULT_INTEGRATOR, **render_overrides):
         """The ``mi.Scene`` rendered by ``integrator`` (:data:`.integrators.INTEGRATORS`;
         ``render_overrides``: ``spp``, ``max_depth``, ``rr_depth``)."""
+        return self.load_file(self.file, integrator, **render_overrides)
+
+    def load_file(self, file, integrator: str = DEFAULT_INTEGRATOR, **render_overrides):
+        """As :meth:`load`, from another scene ``file`` (benchmarks: the same scene with
+        another medium plugin); parameters that ``file`` does not name are not passed."""
         from ..mitsuba_env import mitsuba
 
         mi = mitsuba()
         args = {k: str(v) for k, v in self.xml.items()}
         args.update({k: str(int(v)) for k, v in render_overrides.items()})
+        if Path(file) != self.file:
+            text = Path(file).read_text()
+            args = {k: v for k, v in args.items() if f"${k}" in text}
         args["integrator"] = check_integrator(integrator)
         if not self.mesh:
-            return mi.load_file(str(self.file), **args)
+            return mi.load_file(str(file), **args)
         with tempfile.TemporaryDirectory(prefix="hazestudy-targets-") as tmp:
             mesh_path = Path(tmp) / "targets.obj"
             mesh_path.write_text(self.mesh)
             args["targets_file"] = str(mesh_path)
-            return mi.load_file(str(self.file), **args)
+            return mi.load_file(str(file), **args)
 
     def digest(self, render: dict | None = None) -> str:
         """Stable hash of everything that determines the image: the cache key."""
