@@ -62,7 +62,8 @@ def homogeneous_file(spec, folder: Path) -> Path:
 
 def _ratio(a: ic.Passes, b: ic.Passes) -> float:
     """Median over pixels of efficiency(a) / efficiency(b) (pixels with noise in both)."""
-    r = ic.efficiency(a) / ic.efficiency(b)
+    with np.errstate(divide="ignore", invalid="ignore"):  # noise-free pixels (sky seen directly)
+        r = ic.efficiency(a) / ic.efficiency(b)
     r = r[np.isfinite(r) & (r > 0)]
     return float(np.median(r)) if r.size else float("nan")
 

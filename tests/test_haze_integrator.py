@@ -94,19 +94,27 @@ def test_free_flight_cdf_is_one_minus_exp_of_the_optical_depth(mi, p, ray):
     assert np.max(np.abs(empirical - cdf)) < KS_BOUND
 
 
+#: Patchy test medium: extinction [1/m] (mean free path 2 m), noise scale [m], ray length
+#: [m]: rays a few mean free paths long and shorter than a noise wavelength, so that the
+#: noise changes their optical depth by far more than the tests resolve.
+PATCHY_SIGMA, PATCHY_SCALE, PATCHY_LENGTH = 0.5, 15.0, 8.0
+
+
 def _patchy_tracker(mi):
     from plugins.haze_tracking import SlabTracker
 
-    medium = mi.load_dict({"type": "hazeslab", "sigma_t": SIGMA, "albedo": 0.9, "profile": "exponential",
-                           "scale_height": 30.0, "noise_amplitude": ic.PATCHY_AMPLITUDE, "noise_scale": 15.0})
+    medium = mi.load_dict({"type": "hazeslab", "sigma_t": PATCHY_SIGMA, "albedo": 0.9, "profile": "exponential",
+                           "scale_height": 30.0, "noise_amplitude": ic.PATCHY_AMPLITUDE,
+                           "noise_scale": PATCHY_SCALE})
     return SlabTracker(mi, medium), medium
 
 
-def _patchy_depth(medium, o, d, t):
+def _patchy_depth(medium, o, d, t, amplitude=None):
     """Optical depth [1] of the patchy field from ``o`` along ``d`` to ``t`` (quadrature)."""
     s = medium.slab
-    f = lambda x: extinction_field(*(o + x * d), SIGMA, s.bottom, s.top, s.extent, s.profile, s.scale_height,
-                                   s.edge_width, medium.noise_amplitude, medium.noise_scale, medium.noise_seed)
+    a = medium.noise_amplitude if amplitude is None else amplitude
+    f = lambda x: extinction_field(*(o + x * d), PATCHY_SIGMA, s.bottom, s.top, s.extent, s.profile,
+                                   s.scale_height, s.edge_width, a, medium.noise_scale, medium.noise_seed)
     return integrate.quad(f, 0.0, t, limit=400, epsrel=1e-10)[0]
 
 
@@ -117,26 +125,26 @@ def _ray_batch(mi, o, d):
     return sampler, ray
 
 
-@pytest.mark.parametrize("d", [(0.6, 0.0, 0.8), (0.98, 0.0, -0.2)], ids=["up", "down"])
-def test_patchy_free_flight_and_transmittance(mi, d):
+# origins chosen (from 300 random ones) where the noise changes tau the most: +0.37, -0.40
+@pytest.mark.parametrize("o,d", [((-15.4, 6.8, 30.3), (0.6, 0.0, 0.8)), ((2.7, 1.2, 34.1), (0.98, 0.0, -0.2))],
+                         ids=["up", "down"])
+def test_patchy_free_flight_and_transmittance(mi, o, d):
     """Decomposition tracking's CDF and residual ratio tracking's mean against the patchy
     field's optical depth integrated numerically."""
-    import drjit as dr
-
     tracker, medium = _patchy_tracker(mi)
-    o, d = np.array([3.0, -2.0, 40.0]), np.array(d) / np.linalg.norm(d)
-    t1 = min(250.0, ((100.0 if d[2] > 0 else 0.0) - o[2]) / d[2])
+    o, d = np.array(o), np.array(d) / np.linalg.norm(d)
+    tau = _patchy_depth(medium, o, d, PATCHY_LENGTH)
+    # the noise must matter: its share of tau is far above what the tests resolve
+    assert abs(tau - _patchy_depth(medium, o, d, PATCHY_LENGTH, 0.0)) > 0.2
     sampler, ray = _ray_batch(mi, o, d)
-    t0, t1f = mi.Float(0.0), mi.Float(t1)
-    collided, t, _ = tracker.free_flight(sampler, ray, t0, t1f, mi.UInt32(0), mi.Bool(True))
+    t0, t1 = mi.Float(0.0), mi.Float(PATCHY_LENGTH)
+    collided, t, _ = tracker.free_flight(sampler, ray, t0, t1, mi.UInt32(0), mi.Bool(True))
     t = np.sort(np.array(t, dtype=np.float64)[np.array(collided)])
-    grid = np.linspace(0.0, t1, 9)[1:]
+    grid = np.linspace(0.0, PATCHY_LENGTH, 9)[1:]
     cdf = np.array([1.0 - math.exp(-_patchy_depth(medium, o, d, x)) for x in grid])
     assert np.max(np.abs(np.searchsorted(t, grid) / FLIGHTS - cdf)) < KS_BOUND
-    tr = np.array(tracker.transmittance(sampler, ray, t0, t1f, mi.Bool(True)), dtype=np.float64)[0]
-    exact = math.exp(-_patchy_depth(medium, o, d, t1))
-    assert abs(tr.mean() - exact) < 4.0 * tr.std() / math.sqrt(FLIGHTS)
-    dr.eval()
+    tr = np.array(tracker.transmittance(sampler, ray, t0, t1, mi.Bool(True)), dtype=np.float64)[0]
+    assert abs(tr.mean() - math.exp(-tau)) < 4.0 * tr.std() / math.sqrt(FLIGHTS)
 
 
 def test_patchy_haze_needs_grey_extinction(mi):
@@ -183,6 +191,19 @@ def test_agrees_with_volpath(mi, kind, case):
     got = ic.render_spec(spec, "haze", PASSES, SPP, SEED + PASSES)
     agreement = ic.compare(ref, got)
     assert agreement.ok, f"{kind}/{case}: {agreement}"
+
+
+@pytest.mark.parametrize("kind,case", [("inside", "uniform"), pytest.param("probe", "patchy", marks=pytest.mark.slow)],
+                         ids=lambda v: str(v))
+def test_uncapped_roulette_from_the_first_bounce_agrees_with_volpath(mi, kind, case):
+    """Throughput-driven roulette is unbiased from depth 1 (weights stay <= 1)."""
+    from hazestudy.integrator_bench import EARLY_RR_DEPTH
+
+    spec = _case(kind, case)
+    ref = ic.render_spec(spec, "volpath", PASSES, SPP, SEED)
+    got = ic.render_spec(spec, "haze", PASSES, SPP, SEED + PASSES, rr_depth=EARLY_RR_DEPTH)
+    agreement = ic.compare(ref, got)
+    assert agreement.ok, f"{kind}/{case}, rr_depth {EARLY_RR_DEPTH}: {agreement}"
 
 
 @pytest.mark.slow
