@@ -45,22 +45,23 @@ class Passes:
         return self.passes.var(0, ddof=1) / len(self.passes)
 
 
-def render_passes(mi, scene, passes: int, spp: int, seed: int) -> Passes:
+def render_passes(mi, scene, passes: int, spp: int, seed: int, channel=None) -> Passes:
     """``passes`` independent renders of ``scene`` (seeds ``seed + k``), timed in process
-    CPU seconds."""
+    CPU seconds; pixels are the channel mean, or ``channel`` (0-2) if given."""
     out = []
     t0 = time.process_time()
     for k in range(passes):
         image = np.array(mi.render(scene, seed=seed + k, spp=spp), dtype=np.float64)[..., :3]
-        out.append(image.mean(-1))
+        out.append(image.mean(-1) if channel is None else image[..., channel])
     return Passes(np.stack(out), time.process_time() - t0)
 
 
-def render_spec(spec, integrator: str, passes: int, spp: int, seed: int, file=None, rr_depth=None) -> Passes:
+def render_spec(spec, integrator: str, passes: int, spp: int, seed: int, file=None, rr_depth=None,
+                channel=None) -> Passes:
     """``passes`` of the scene ``spec`` (a ``SceneSpec``; from scene ``file`` if given)
     with ``integrator`` at ``analysis.constants.MAX_DEPTH`` and ``rr_depth`` (default
     ``RR_DEPTH``, the references'); one warm-up sample first so that the timing excludes
-    Dr.Jit's kernel compilation."""
+    Dr.Jit's kernel compilation. ``channel`` as :func:`render_passes`."""
     from analysis import constants as C
 
     from .mitsuba_env import mitsuba
@@ -69,7 +70,7 @@ def render_spec(spec, integrator: str, passes: int, spp: int, seed: int, file=No
     depth = {"spp": spp, "max_depth": C.MAX_DEPTH, "rr_depth": C.RR_DEPTH if rr_depth is None else rr_depth}
     scene = spec.load_file(file or spec.file, integrator, **depth)
     mi.render(scene, seed=max(seed - 1, 0), spp=spp)
-    return render_passes(mi, scene, passes, spp, seed)
+    return render_passes(mi, scene, passes, spp, seed, channel)
 
 
 @dataclass

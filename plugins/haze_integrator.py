@@ -126,7 +126,7 @@ def _make_class(mi):
             if not tracker.grey:
                 channel = mi.UInt32(dr.minimum(3.0 * sampler.next_1d(active), 2.0))
             state = (sampler, mi.Ray3f(ray), mi.Spectrum(1.0), mi.Spectrum(0.0), mi.UInt32(0), mi.Bool(active),
-                     dr.zeros(mi.Interaction3f), mi.Float(1.0), mi.Bool(True))
+                     dr.zeros(mi.Interaction3f), mi.Float(1.0), mi.Bool(True), mi.Spectrum(1.0))
 
             def body(*s):
                 return self._bounce(scene, tracker, channel, *s)
@@ -138,7 +138,7 @@ def _make_class(mi):
         # sampled direction, next-event estimation and the next direction are one
         # masked step, so it is longer than a plain function.
         def _bounce(self, scene, tracker, channel, sampler, ray, beta, L, depth, active, prev_it, prev_pdf,
-                    direct):
+                    direct, ratio):
             # Russian roulette on the throughput, no cap (continue with min(max beta, 1))
             q = dr.minimum(dr.max(beta), 1.0)
             rr = active & (depth > self.rr_depth)
@@ -147,8 +147,11 @@ def _make_class(mi):
 
             si, t_surface = first_opaque(mi, dr, scene, ray, active)
             valid, t0, t1 = tracker.segment(ray, t_surface)
-            collided, t, weight = tracker.free_flight(sampler, ray, t0, t1, channel, active & valid)
-            beta = dr.select(active & valid, beta * weight, beta)
+            collided, t, weight, pdf_ratio = tracker.free_flight(sampler, ray, t0, t1, channel, active & valid)
+            # hero-channel MIS over path densities: beta = f_k / mean_c p_c, mean(ratio) kept at 1
+            ratio *= pdf_ratio
+            scale = dr.mean(ratio)
+            beta, ratio = beta * weight / scale, ratio / scale
             in_medium = active & collided
             on_surface = active & ~collided & si.is_valid()
             escaped = active & ~collided & ~si.is_valid()
@@ -192,7 +195,7 @@ def _make_class(mi):
                                                                                    mi.BSDFFlags.Delta), direct))
             depth = dr.select(on_surface, depth + 1, depth)
             active = scattered & dr.any(beta != 0.0)
-            return sampler, ray, beta, L, depth, active, prev_it, prev_pdf, direct
+            return sampler, ray, beta, L, depth, active, prev_it, prev_pdf, direct, ratio
 
     return HazeIntegrator
 

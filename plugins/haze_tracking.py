@@ -5,9 +5,11 @@ The extinction is ``sigma_t(p) = sigma_t0 * f(z) * (1 + A n(p))``
 optical depth ``R`` and its inverse (:mod:`plugins.slab_optics`), so:
 
 * **Smooth profiles (A = 0).** A free flight inverts ``R`` at an exponential optical
-  depth: no null collisions, no majorant. RGB extinction uses a hero channel and the
-  balance heuristic over channels (the weights are exact because every channel's
-  transmittance is known). Shadow rays get ``exp(-sigma_t0 R)`` exactly.
+  depth: no null collisions, no majorant. RGB extinction samples a path in one hero
+  channel and weights it by the balance heuristic over the channels' *path* densities
+  (hero wavelength sampling; every channel's density is known in closed form, so the
+  weights are exact and stay <= 3 x the analog ones). Shadow rays get
+  ``exp(-sigma_t0 R)`` exactly.
 * **Patchy haze (A > 0).** Free flights use *decomposition tracking* (Kutz et al. 2017):
   the control ``sigma_t0 f (1 - A)`` is sampled in closed form and only the residual
   ``sigma_t0 f A (1 + n) <= 2 A sigma_t0 f`` is tracked, with the profile-shaped bound
@@ -108,12 +110,15 @@ class SlabTracker:
 
     # --- free flights ----------------------------------------------------------------
     def free_flight(self, sampler, ray, t0, t1, channel, active):
-        """``(collided, t, weight)``: a real collision at ``t`` [m] in ``[t0, t1]`` or
-        none, and the throughput weight (Spectrum): ``sigma_s T / pdf`` at a collision,
-        ``T / P(none)`` otherwise (albedo and 1 for grey extinction)."""
+        """``(collided, t, weight, pdf_ratio)``: a real collision at ``t`` [m] in
+        ``[t0, t1]`` or none; the throughput factor ``f_k / m`` and the channels' free-flight
+        densities ``p_c / m`` (Spectra), both over one common scale ``m`` (the largest
+        ``p_c``). Grey extinction: albedo or 1, and 1. The path's estimate for channel k
+        is the product of the weights over the mean of the products of the ratios."""
         if self.amplitude == 0.0:
             return self._smooth_flight(sampler, ray, t0, t1, channel, active)
-        return self._patchy_flight(sampler, ray, t0, t1, active)
+        collided, t, weight = self._patchy_flight(sampler, ray, t0, t1, active)
+        return collided, t, weight, self.mi.Spectrum(1.0)
 
     def _smooth_flight(self, sampler, ray, t0, t1, channel, active):
         mi, dr = self.mi, self.dr
@@ -123,14 +128,15 @@ class SlabTracker:
         total = self.unit_depth(ray, t0, t1)
         collided = active & (u < total)
         t = self.advance(ray, t0, dr.select(collided, u, 0.0), t1)
+        albedo = dr.select(collided, mi.Spectrum(self.albedo), mi.Spectrum(1.0))
         if self.grey:
-            return collided, t, dr.select(collided, mi.Spectrum(self.albedo), mi.Spectrum(1.0))
-        # balance heuristic over channels: weight = f_k / mean_k pdf_k (density f(z) cancels)
-        depth = dr.select(collided, u, total)
-        tr = dr.exp(-sigma * depth)
-        pdf = dr.select(collided, sigma * tr, tr)
-        value = dr.select(collided, sigma * mi.Spectrum(self.albedo) * tr, tr)
-        return collided, t, dr.select(active, value / dr.mean(pdf), mi.Spectrum(1.0))
+            return collided, t, albedo, mi.Spectrum(1.0)
+        # log p_c: collision sigma_c f(z) exp(-sigma_c u) (f(z) is common), escape exp(-sigma_c R)
+        log_p = dr.select(collided, dr.log(sigma) - sigma * u, -sigma * total)
+        ratio = dr.exp(log_p - dr.max(log_p))
+        ratio = dr.select(active, ratio, mi.Spectrum(1.0))
+        # f_k = albedo_k p_k at a collision, p_k otherwise
+        return collided, t, albedo * ratio, ratio
 
     def _patchy_flight(self, sampler, ray, t0, t1, active):
         mi, dr = self.mi, self.dr

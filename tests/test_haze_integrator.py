@@ -138,7 +138,7 @@ def test_patchy_free_flight_and_transmittance(mi, o, d):
     assert abs(tau - _patchy_depth(medium, o, d, PATCHY_LENGTH, 0.0)) > 0.2
     sampler, ray = _ray_batch(mi, o, d)
     t0, t1 = mi.Float(0.0), mi.Float(PATCHY_LENGTH)
-    collided, t, _ = tracker.free_flight(sampler, ray, t0, t1, mi.UInt32(0), mi.Bool(True))
+    collided, t, _, _ = tracker.free_flight(sampler, ray, t0, t1, mi.UInt32(0), mi.Bool(True))
     t = np.sort(np.array(t, dtype=np.float64)[np.array(collided)])
     grid = np.linspace(0.0, PATCHY_LENGTH, 9)[1:]
     cdf = np.array([1.0 - math.exp(-_patchy_depth(medium, o, d, x)) for x in grid])
@@ -248,3 +248,22 @@ def test_box_faces_skip_no_medium(mi):
     got = {i: float(np.mean(mi.render(_offset_scene(mi, i), seed=1))) for i in ("haze", "volpath")}
     assert abs(got["haze"] - exact) < 4.0 * se, got
     assert got["volpath"] - exact > 4.0 * se, f"the scene no longer shows the restart offset: {got}"
+
+
+#: Mean free paths [m] per channel of the spectral test (extinction differs by 2.7x).
+RGB_MFP = "6, 10, 16"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("channel", [0, 1, 2])
+def test_rgb_extinction_agrees_with_discrete_ordinates(mi, channel):
+    """Hero-channel MIS over path densities, per channel, against the noise-free solution
+    (volpath + hazeslab is no reference here: at these sample counts it came out 4-43 %
+    low per channel, heavy-tailed)."""
+    from hazestudy import disort_render
+
+    spec = resolve("probe", {"width": FILM, "height": PROBE_ROWS, "mfp": RGB_MFP})
+    exact = disort_render.probe_image(spec)[..., channel]
+    got = ic.render_spec(spec, "haze", PASSES, SPP, SEED, channel=channel)
+    agreement = ic.compare(ic.Passes(np.repeat(exact[None], PASSES, 0), 0.0), got)
+    assert agreement.ok, f"probe, mfp {RGB_MFP}, channel {channel}: {agreement}"
