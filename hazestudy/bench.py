@@ -24,7 +24,8 @@ from hazestudy.mitsuba_env import mitsuba
 from hazestudy.outpaths import check_output_file
 
 from .disort_bench import bench_disort
-from .scenes import resolve
+from .integrator_bench import BENCH_CASES, bench_integrator
+from .scenes import KINDS, resolve
 
 #: Medium benchmark defaults: the study's layer scaled down to a quick image.
 BENCH_WIDTH_PX = 48
@@ -159,6 +160,10 @@ def _bench_model(args) -> dict:
     return bench_model(args, geometry_spec=resolve("inside", {"width": width, "height": width}))
 
 
+def _bench_integrator(args) -> dict:
+    return bench_integrator(args)
+
+
 def _bench_calibrate(args) -> dict:
     return bench_entry(args)
 
@@ -179,6 +184,7 @@ BENCHMARKS = {
     "calibrate": (_bench_calibrate, "calibration: log-prob evals/s and wall time of the default problem"),
     "disort": (_bench_disort, "discrete-ordinates image seconds (128, 512 px) vs path tracing to 1 % median s.e."),
     "shader": (_bench_shader, "exported GLSL shaders: px/s on the headless GL (llvmpipe) at 1024^2 vs paper, vs numpy"),
+    "integrator": (_bench_integrator, "haze integrator vs volpath + hazeslab / homogeneous: efficiency 1/(var x time)"),
 }
 
 
@@ -194,6 +200,9 @@ def add_arguments(parser) -> None:
                         help="optical thicknesses of the cost sweep")
     parser.add_argument("--shader-px", type=int, default=None, help="shader benchmark image side [px] (1024)")
     parser.add_argument("--frames", type=int, default=None, help="shader benchmark: timed frames per shader (15)")
+    parser.add_argument("--kinds", default=",".join(KINDS), help="integrator benchmark: comma-separated scene kinds")
+    parser.add_argument("--cases", default=",".join(BENCH_CASES),
+                        help="integrator benchmark: comma-separated profiles (uniform, exponential, patchy)")
     parser.add_argument("--json", metavar="PATH", help="also write the figures as JSON")
 
 

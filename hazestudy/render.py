@@ -30,10 +30,8 @@ from .errors import UsageError
 from .mitsuba_env import RenderingUnavailableError, drjit, mitsuba, versions
 from .outpaths import check_output_file
 from .renderfiles import cached_digest, output_path
-from .scenes import KINDS, SceneError, SceneSpec, describe, resolve
+from .scenes import INTEGRATORS, KINDS, STUDY_INTEGRATOR, SceneError, SceneSpec, check_integrator, describe, resolve
 
-#: The integrator every reference uses.
-INTEGRATOR = "volpath"
 #: Reference engines of ``--engine``: the path tracer, and the discrete-ordinates
 #: solution of plane-parallel scenes (:mod:`hazestudy.disort_render`).
 ENGINES = ("mitsuba", "disort")
@@ -56,6 +54,9 @@ def add_arguments(parser) -> None:
                         help=f"independent passes, >= 2 for the variance (default {C.PASSES})")
     parser.add_argument("--seed", type=nonnegative_int(2**32 - 1), default=C.BASE_SEED,
                         help="base seed; pass k uses seed + k")
+    parser.add_argument("--integrator", choices=INTEGRATORS, default=STUDY_INTEGRATOR,
+                        help="path tracer (--engine mitsuba): haze (closed-form free paths, the default) or volpath "
+                             "(Mitsuba's own); part of the digest, named in the EXR header")
     parser.add_argument("--threads", type=positive_int(C.MAX_RENDER_THREADS), default=C.RENDER_THREADS,
                         help=f"Dr.Jit threads of the render (part of its digest: the image depends on it; "
                              f"default {C.RENDER_THREADS})")
@@ -102,6 +103,8 @@ def main(args) -> int:
     except SceneError as exc:
         raise UsageError(str(exc)) from exc
     check_output_file(args.out, paths.renders_dir())
+    if args.engine == "disort" and args.integrator != STUDY_INTEGRATOR:
+        raise UsageError("--integrator applies to the path tracer (--engine mitsuba), not to --engine disort")
     if args.engine == "disort":
         try:
             path = disort_render.render(spec, out=args.out, force=args.force)
@@ -112,7 +115,7 @@ def main(args) -> int:
 
     try:
         path = render(spec, spp=args.spp, passes=args.passes, seed=args.seed, out=args.out, force=args.force,
-                      threads=args.threads)
+                      threads=args.threads, integrator=args.integrator)
     except RenderingUnavailableError as exc:
         raise UsageError(f"cannot render here: {exc}") from None
     print(path)
@@ -130,20 +133,22 @@ def load_passes(layers: dict) -> np.ndarray | None:
     return np.stack([layers[k] for k in keys]) if keys else None
 
 
-def render_settings(spp: int, passes: int, seed: int, threads: int = C.RENDER_THREADS) -> dict:
+def render_settings(spp: int, passes: int, seed: int, threads: int = C.RENDER_THREADS,
+                    integrator: str = STUDY_INTEGRATOR) -> dict:
     """Everything besides the scene that determines the image (part of the digest)."""
     return {"spp": int(spp), "passes": int(passes), "seed": int(seed), "threads": int(threads),
-            "integrator": {"type": INTEGRATOR, "max_depth": C.MAX_DEPTH, "rr_depth": C.RR_DEPTH}}
+            "integrator": {"type": check_integrator(integrator), "max_depth": C.MAX_DEPTH, "rr_depth": C.RR_DEPTH}}
 
 
 def render(spec: SceneSpec, spp: int = C.SPP, passes: int = C.PASSES, seed: int = C.BASE_SEED, out=None,
-           force: bool = False, partial_dir=None, stream=None, threads: int = C.RENDER_THREADS) -> Path:
-    """Render ``spec`` (``passes`` x ``spp`` on ``threads`` Dr.Jit threads), write the EXR,
-    return its path (reused if cached)."""
+           force: bool = False, partial_dir=None, stream=None, threads: int = C.RENDER_THREADS,
+           integrator: str = STUDY_INTEGRATOR) -> Path:
+    """Render ``spec`` (``passes`` x ``spp`` on ``threads`` Dr.Jit threads with
+    ``integrator``), write the EXR, return its path (reused if cached)."""
     w, h = spec.film_size
     check_settings(spp, passes, seed, pixels=w * h)
     stream = stream if stream is not None else sys.stderr
-    settings = render_settings(spp, passes, seed, threads)
+    settings = render_settings(spp, passes, seed, threads, integrator)
     digest = spec.digest(settings)
     path = output_path(spec, digest, out)
     if path.is_file() and not force and cached_digest(path, stream) == digest:
@@ -157,7 +162,7 @@ def render(spec: SceneSpec, spp: int = C.SPP, passes: int = C.PASSES, seed: int 
     mi = mitsuba()
     drjit().set_thread_count(int(threads))  # the image depends on it (RENDER_THREADS)
     t_start = time.perf_counter()
-    scene = spec.load(spp=spp, max_depth=C.MAX_DEPTH, rr_depth=C.RR_DEPTH)
+    scene = spec.load(integrator, spp=spp, max_depth=C.MAX_DEPTH, rr_depth=C.RR_DEPTH)
     if state is None:
         state = {"images": [], "pass_times": []}
     elif state["done"]:

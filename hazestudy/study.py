@@ -15,7 +15,7 @@ import yaml
 from analysis import constants as C
 
 from . import paths
-from .scenes import resolve
+from .scenes import INTEGRATORS, STUDY_INTEGRATOR, resolve
 
 
 class StudyError(ValueError):
@@ -29,18 +29,21 @@ class RenderSettings:
     width: int
     height: int
     threads: int = C.RENDER_THREADS  #: Dr.Jit threads of each path-traced render (its image depends on it)
+    integrator: str = STUDY_INTEGRATOR  #: the path tracer (``haze`` or ``volpath``)
 
     @classmethod
     def from_dict(cls, d: dict, where: str) -> "RenderSettings":
         try:
             s = cls(int(d["spp"]), int(d["passes"]), int(d["width"]), int(d["height"]),
-                    int(d.get("threads", C.RENDER_THREADS)))
+                    int(d.get("threads", C.RENDER_THREADS)), str(d.get("integrator", STUDY_INTEGRATOR)))
         except (KeyError, TypeError, ValueError) as exc:
             raise StudyError(f"{where}: needs integer spp, passes, width, height ({exc})") from exc
         if min(s.spp, s.passes, s.width, s.height, s.threads) < 1 or s.passes < 2 \
                 or s.threads > C.MAX_RENDER_THREADS:
             raise StudyError(f"{where}: spp, width, height must be >= 1, passes >= 2 and threads in "
                              f"1..{C.MAX_RENDER_THREADS}, got {s}")
+        if s.integrator not in INTEGRATORS:
+            raise StudyError(f"{where}: integrator {s.integrator!r} is not one of {', '.join(INTEGRATORS)}")
         return s
 
 

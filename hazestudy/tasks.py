@@ -16,23 +16,25 @@ from analysis.geometry import compute_geometry, geometry_digest
 
 from . import disort_render
 from .render import render, render_settings
-from .scenes import SceneSpec
+from .scenes import STUDY_INTEGRATOR, SceneSpec
 
 
-def render_key(spec: SceneSpec, engine: str, spp: int, passes: int, seed: int, threads: int) -> str:
+def render_key(spec: SceneSpec, engine: str, spp: int, passes: int, seed: int, threads: int,
+               integrator: str = STUDY_INTEGRATOR) -> str:
     """The task key of a render: its engine and the digest its file is cached under."""
-    settings = disort_render.render_settings() if engine == "disort" else render_settings(spp, passes, seed, threads)
+    settings = (disort_render.render_settings() if engine == "disort" else
+                render_settings(spp, passes, seed, threads, integrator))
     return f"render-{engine}-{spec.kind}-{spec.digest(settings)}"
 
 
 def render_task(spec: SceneSpec, engine: str, spp: int, passes: int, seed: int, threads: int, renders_dir: str,
-                partial_dir: str) -> str:
+                partial_dir: str, integrator: str = STUDY_INTEGRATOR) -> str:
     """Render ``spec`` with ``engine`` into ``renders_dir`` (resuming finished passes kept in
     ``partial_dir``); the EXR's path."""
     if engine == "disort":
         return str(disort_render.render(spec, out=renders_dir))
     return str(render(spec, spp=spp, passes=passes, seed=seed, out=renders_dir, partial_dir=partial_dir,
-                      threads=threads))
+                      threads=threads, integrator=integrator))
 
 
 def geometry_key(spec: SceneSpec) -> str:

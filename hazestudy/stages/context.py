@@ -20,8 +20,9 @@ def render_task_of(ctx: "Context", job: RenderJob, spec) -> Task:
     """The render of ``job`` as a task keyed by the digest of its file."""
     st = job.settings
     args = (spec, job.engine, st.spp, st.passes, ctx.study.seed, st.threads, str(paths.renders_dir(ctx.out)),
-            str(paths.cache_dir(ctx.out) / "partial"))
-    return Task(render_key(spec, job.engine, st.spp, st.passes, ctx.study.seed, st.threads), render_task, args,
+            str(paths.cache_dir(ctx.out) / "partial"), st.integrator)
+    return Task(render_key(spec, job.engine, st.spp, st.passes, ctx.study.seed, st.threads, st.integrator),
+                render_task, args,
                 f"{job.id} ({job.engine})",
                 may_fail=job.group == "stability" or (job.twin_of or "").startswith("stability/"),
                 threads=st.threads if job.engine == "mitsuba" else 1)

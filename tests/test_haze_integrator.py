@@ -1,0 +1,269 @@
+"""The ``haze`` integrator: its closed-form free flights, its tracking of patchy haze, and
+per-pixel agreement with ``volpath`` + ``hazeslab`` and with the discrete-ordinates engine.
+
+Agreement (:mod:`hazestudy.integrator_check`): per-pixel ``z`` from per-pass variances,
+``chi^2/dof`` over its Student-t expectation within ``CHI2_RANGE`` and the mean relative
+difference within ``MEAN_SIGMAS`` standard errors of 0. Renders are small and seeded.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy import integrate
+
+from hazestudy import integrator_check as ic
+from hazestudy.scenes import SceneError, resolve
+from plugins import slab_optics as so
+from plugins.haze_medium import SlabParams, extinction_field, extinction_profile, optical_depth, slab_box
+
+#: Film of the agreement renders [pixels] (the probe: rows per depth), samples per pass,
+#: passes, base seed.
+FILM, PROBE_ROWS, SPP, PASSES, SEED = 16, 2, 64, 8, 11
+#: Samples of the free-flight CDF tests, and their Kolmogorov-Smirnov bound at 0.1 %
+#: significance (1.95 / sqrt(N)) [1].
+FLIGHTS = 40000
+KS_BOUND = 1.95 / math.sqrt(FLIGHTS)
+#: Extinction [1/m] of the unit-level tests (mean free path 10 m, the study's default).
+SIGMA = 0.1
+SLABS = [SlabParams(profile="uniform"), SlabParams(profile="exponential", scale_height=30.0),
+         SlabParams(profile="soft_top", edge_width=8.0)]
+#: Rays (start height [m], direction z) of the unit-level tests: up, down, slanted, ~flat.
+RAYS = [(20.0, 1.0), (99.0, -1.0), (60.0, 0.45), (30.0, -0.2), (97.0, 1e-4), (50.0, -3e-6)]
+
+
+@pytest.fixture(scope="module")
+def mi():
+    from hazestudy.mitsuba_env import mitsuba
+
+    return mitsuba()
+
+
+def _box_length(p, z0, dz):
+    """Length [m] of the ray inside the box's vertical extent, capped at 400 m."""
+    zmin, zmax = slab_box(p.bottom, p.top, p.extent, p.profile, p.edge_width)
+    if dz == 0.0:
+        return 400.0
+    return min(400.0, ((zmax if dz > 0 else zmin) - z0) / dz)
+
+
+#: Points of the quadrature grid along nearly flat rays [1].
+GRID_POINTS = 200001
+
+
+def _reference_depth(p, z0, dz, dt):
+    """Unit optical depth [m] at distances ``dt`` from the medium's own closed form
+    (slanted rays: vertical depth / |dz|), or by quadrature of the profile on a fine grid
+    for nearly flat rays."""
+    dt = np.asarray(dt, dtype=np.float64)
+    if abs(dz) > 1e-2:
+        return optical_depth(z0, z0 + dt * dz, 1.0, p.bottom, p.top, p.profile, p.scale_height,
+                             p.edge_width) / abs(dz)
+    s = np.linspace(0.0, float(np.max(dt)), GRID_POINTS)
+    f = extinction_profile(z0 + s * dz, 1.0, p.bottom, p.top, p.profile, p.scale_height, p.edge_width)
+    return np.interp(dt, s, integrate.cumulative_trapezoid(f, s, initial=0.0))
+
+
+# --- The closed forms --------------------------------------------------------------------
+@pytest.mark.parametrize("p", SLABS, ids=lambda p: p.profile)
+@pytest.mark.parametrize("ray", RAYS, ids=str)
+def test_unit_depth_matches_the_medium_optical_depth(p, ray):
+    z0, dz = ray
+    dt = 0.8 * _box_length(p, z0, dz)
+    with np.errstate(all="ignore"):
+        got = so.unit_depth(np, p, np.float64(z0), np.float64(dz), np.float64(dt))
+    assert got == pytest.approx(_reference_depth(p, z0, dz, dt), rel=1e-9)
+
+
+@pytest.mark.parametrize("p", SLABS, ids=lambda p: p.profile)
+@pytest.mark.parametrize("ray", RAYS, ids=str)
+def test_free_flight_cdf_is_one_minus_exp_of_the_optical_depth(mi, p, ray):
+    """Distances from the Dr.Jit (float32) inversion of exponential optical depths, against
+    ``1 - exp(-sigma tau(t))`` with tau from the medium's closed form."""
+    import drjit as dr
+
+    z0, dz = ray
+    dt_max = _box_length(p, z0, dz)
+    u = np.random.default_rng(7).exponential(1.0 / SIGMA, FLIGHTS)
+    t = so.invert_unit_depth(dr, p, mi.Float(z0), mi.Float(dz), mi.Float(u), mi.Float(dt_max))
+    t = np.sort(np.array(t, dtype=np.float64)[u < _reference_depth(p, z0, dz, dt_max)])
+    cdf = 1.0 - np.exp(-SIGMA * _reference_depth(p, z0, dz, t))
+    empirical = np.arange(1, len(t) + 1) / FLIGHTS
+    assert np.max(np.abs(empirical - cdf)) < KS_BOUND
+
+
+#: Patchy test medium: extinction [1/m] (mean free path 2 m), noise scale [m], ray length
+#: [m]: rays a few mean free paths long and shorter than a noise wavelength, so that the
+#: noise changes their optical depth by far more than the tests resolve.
+PATCHY_SIGMA, PATCHY_SCALE, PATCHY_LENGTH = 0.5, 15.0, 8.0
+
+
+def _patchy_tracker(mi):
+    from plugins.haze_tracking import SlabTracker
+
+    medium = mi.load_dict({"type": "hazeslab", "sigma_t": PATCHY_SIGMA, "albedo": 0.9, "profile": "exponential",
+                           "scale_height": 30.0, "noise_amplitude": ic.PATCHY_AMPLITUDE,
+                           "noise_scale": PATCHY_SCALE})
+    return SlabTracker(mi, medium), medium
+
+
+def _patchy_depth(medium, o, d, t, amplitude=None):
+    """Optical depth [1] of the patchy field from ``o`` along ``d`` to ``t`` (quadrature)."""
+    s = medium.slab
+    a = medium.noise_amplitude if amplitude is None else amplitude
+    f = lambda x: extinction_field(*(o + x * d), PATCHY_SIGMA, s.bottom, s.top, s.extent, s.profile,
+                                   s.scale_height, s.edge_width, a, medium.noise_scale, medium.noise_seed)
+    return integrate.quad(f, 0.0, t, limit=400, epsrel=1e-10)[0]
+
+
+def _ray_batch(mi, o, d):
+    sampler = mi.load_dict({"type": "independent"})
+    sampler.seed(3, FLIGHTS)
+    ray = mi.Ray3f(mi.Point3f(*map(float, o)), mi.Vector3f(*map(float, d)))
+    return sampler, ray
+
+
+# origins chosen (from 300 random ones) where the noise changes tau the most: +0.37, -0.40
+@pytest.mark.parametrize("o,d", [((-15.4, 6.8, 30.3), (0.6, 0.0, 0.8)), ((2.7, 1.2, 34.1), (0.98, 0.0, -0.2))],
+                         ids=["up", "down"])
+def test_patchy_free_flight_and_transmittance(mi, o, d):
+    """Decomposition tracking's CDF and residual ratio tracking's mean against the patchy
+    field's optical depth integrated numerically."""
+    tracker, medium = _patchy_tracker(mi)
+    o, d = np.array(o), np.array(d) / np.linalg.norm(d)
+    tau = _patchy_depth(medium, o, d, PATCHY_LENGTH)
+    # the noise must matter: its share of tau is far above what the tests resolve
+    assert abs(tau - _patchy_depth(medium, o, d, PATCHY_LENGTH, 0.0)) > 0.2
+    sampler, ray = _ray_batch(mi, o, d)
+    t0, t1 = mi.Float(0.0), mi.Float(PATCHY_LENGTH)
+    collided, t, _, _ = tracker.free_flight(sampler, ray, t0, t1, mi.UInt32(0), mi.Bool(True))
+    t = np.sort(np.array(t, dtype=np.float64)[np.array(collided)])
+    grid = np.linspace(0.0, PATCHY_LENGTH, 9)[1:]
+    cdf = np.array([1.0 - math.exp(-_patchy_depth(medium, o, d, x)) for x in grid])
+    assert np.max(np.abs(np.searchsorted(t, grid) / FLIGHTS - cdf)) < KS_BOUND
+    tr = np.array(tracker.transmittance(sampler, ray, t0, t1, mi.Bool(True)), dtype=np.float64)[0]
+    assert abs(tr.mean() - math.exp(-tau)) < 4.0 * tr.std() / math.sqrt(FLIGHTS)
+
+
+def test_patchy_haze_needs_grey_extinction(mi):
+    from plugins.haze_tracking import SlabTracker
+
+    medium = mi.load_dict({"type": "hazeslab", "sigma_t": mi.ScalarColor3f(0.1, 0.2, 0.1), "noise_amplitude": 0.3})
+    with pytest.raises(ValueError, match="grey"):
+        SlabTracker(mi, medium)
+
+
+# --- Selection through the scene layer ----------------------------------------------------
+def test_scene_layer_selects_the_integrator(mi):
+    spec = resolve("inside_up", {"width": 4, "height": 4})
+    assert "HazeIntegrator" in str(spec.load(integrator="haze", spp=1).integrator())
+    assert "Volumetric" in str(spec.load(spp=1).integrator())  # volpath
+    with pytest.raises(SceneError, match="integrator"):
+        spec.load(integrator="bogus", spp=1)
+
+
+def test_same_seed_same_image(mi):
+    spec = resolve("inside", {"width": 8, "height": 8, **ic.CASES["patchy"]})
+    scene = spec.load(integrator="haze", spp=4)
+    a, b, c = (np.array(mi.render(scene, seed=s, spp=4)) for s in (5, 5, 6))
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+
+
+# --- Agreement with volpath + hazeslab, and with discrete ordinates -------------------------
+def _case(kind, case):
+    size = {"width": FILM, "height": PROBE_ROWS if kind == "probe" else FILM}
+    return resolve(kind, {**size, **ic.CASES[case]})
+
+
+FAST = [("inside", "uniform"), ("inside_up", "patchy"), ("probe", "exponential")]
+SLOW = [("inside", "exponential"), ("inside", "patchy"), ("inside_up", "uniform"), ("inside_up", "soft_top"),
+        ("above_down", "uniform"), ("above_down", "patchy"), ("above", "uniform"), ("above", "patchy"),
+        ("probe", "uniform"), ("probe", "patchy")]
+
+
+@pytest.mark.parametrize("kind,case", FAST + [pytest.param(*c, marks=pytest.mark.slow) for c in SLOW],
+                         ids=lambda v: str(v))
+def test_agrees_with_volpath(mi, kind, case):
+    spec = _case(kind, case)
+    ref = ic.render_spec(spec, "volpath", PASSES, SPP, SEED)
+    got = ic.render_spec(spec, "haze", PASSES, SPP, SEED + PASSES)
+    agreement = ic.compare(ref, got)
+    assert agreement.ok, f"{kind}/{case}: {agreement}"
+
+
+@pytest.mark.parametrize("kind,case", [("inside", "uniform"), pytest.param("probe", "patchy", marks=pytest.mark.slow)],
+                         ids=lambda v: str(v))
+def test_uncapped_roulette_from_the_first_bounce_agrees_with_volpath(mi, kind, case):
+    """Throughput-driven roulette is unbiased from depth 1 (weights stay <= 1)."""
+    from hazestudy.integrator_bench import EARLY_RR_DEPTH
+
+    spec = _case(kind, case)
+    ref = ic.render_spec(spec, "volpath", PASSES, SPP, SEED)
+    got = ic.render_spec(spec, "haze", PASSES, SPP, SEED + PASSES, rr_depth=EARLY_RR_DEPTH)
+    agreement = ic.compare(ref, got)
+    assert agreement.ok, f"{kind}/{case}, rr_depth {EARLY_RR_DEPTH}: {agreement}"
+
+
+@pytest.mark.slow
+def test_agrees_with_discrete_ordinates(mi):
+    from hazestudy import disort_render
+
+    spec = _case("inside_up", "exponential")
+    exact = disort_render.image(spec).mean(-1)
+    got = ic.render_spec(spec, "haze", PASSES, SPP, SEED)
+    agreement = ic.compare(ic.Passes(np.repeat(exact[None], PASSES, 0), 0.0), got)
+    assert agreement.ok, f"inside_up/exponential against DISORT: {agreement}"
+
+
+#: Off-centre slab for the ray-restart test: optical thickness, distance off the origin [m].
+OFFSET_TAU, OFFSET_X = 2.0, 500.0
+
+
+def _offset_scene(mi, integrator):
+    """A pure absorber 1 m thick (z in [0, 1]), seen from below, 500 m off-centre, against
+    a unit sky: the exact pixel is ``exp(-OFFSET_TAU)``."""
+    T = mi.ScalarTransform4f
+    return mi.load_dict({
+        "type": "scene",
+        "integrator": {"type": integrator, "max_depth": -1, "rr_depth": 1000},
+        "haze": {"type": "hazeslab", "sigma_t": OFFSET_TAU, "albedo": 0.0, "bottom": 0.0, "top": 1.0,
+                 "extent": 2.0 * OFFSET_X},
+        "box": {"type": "cube", "to_world": T().translate([0.0, 0.0, 0.5]).scale([2.0 * OFFSET_X, 2.0 * OFFSET_X, 0.5]),
+                "bsdf": {"type": "null"}, "interior": {"type": "ref", "id": "haze"}},
+        "sky": {"type": "constant", "radiance": 1.0},
+        "camera": {"type": "perspective", "fov": 5.0,
+                   "to_world": T().look_at(origin=[OFFSET_X, 0.0, -50.0], target=[OFFSET_X, 0.0, 0.0], up=[0, 1, 0]),
+                   "film": {"type": "hdrfilm", "width": 32, "height": 32, "rfilter": {"type": "box"}},
+                   "sampler": {"type": "independent", "sample_count": 256}},
+    })
+
+
+def test_box_faces_skip_no_medium(mi):
+    """volpath restarts at the box face and skips ~(1 + |p|) 9e-5 m of medium (here ~9 %
+    too bright); haze starts the segment at the face itself."""
+    exact = math.exp(-OFFSET_TAU)
+    se = math.sqrt(exact * (1.0 - exact) / (32 * 32 * 256))
+    got = {i: float(np.mean(mi.render(_offset_scene(mi, i), seed=1))) for i in ("haze", "volpath")}
+    assert abs(got["haze"] - exact) < 4.0 * se, got
+    assert got["volpath"] - exact > 4.0 * se, f"the scene no longer shows the restart offset: {got}"
+
+
+#: Mean free paths [m] per channel of the spectral test (extinction differs by 2.7x).
+RGB_MFP = "6, 10, 16"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("channel", [0, 1, 2])
+def test_rgb_extinction_agrees_with_discrete_ordinates(mi, channel):
+    """Hero-channel MIS over path densities, per channel, against the noise-free solution
+    (volpath + hazeslab is no reference here: at these sample counts it came out 4-43 %
+    low per channel, heavy-tailed)."""
+    from hazestudy import disort_render
+
+    spec = resolve("probe", {"width": FILM, "height": PROBE_ROWS, "mfp": RGB_MFP})
+    exact = disort_render.probe_image(spec)[..., channel]
+    got = ic.render_spec(spec, "haze", PASSES, SPP, SEED, channel=channel)
+    agreement = ic.compare(ic.Passes(np.repeat(exact[None], PASSES, 0), 0.0), got)
+    assert agreement.ok, f"probe, mfp {RGB_MFP}, channel {channel}: {agreement}"
