@@ -27,19 +27,22 @@ def _render(spec, tmp_path, **kw):
                     stream=io.StringIO(), **kw)
 
 
+@pytest.mark.parametrize("integrator", scenes.INTEGRATORS)
 @pytest.mark.parametrize("kind", list(scenes.KINDS))
-def test_every_kind_renders_finite_nonnegative(kind, tmp_path):
+def test_every_kind_renders_finite_nonnegative(kind, integrator, tmp_path):
     sizes = {"width": 8, "height": 2} if kind == "probe" else TINY
     spec = scenes.resolve(kind, sizes)
-    path = _render(spec, tmp_path)
+    path = _render(spec, tmp_path, integrator=integrator)
     layers, meta = read_exr(path)
     img, var = layers[""], layers["var"]
     assert img.shape == (spec.film_size[1], spec.film_size[0], 3) == var.shape
     assert np.all(np.isfinite(img)) and np.all(img >= 0) and np.all(var >= 0)
     assert img.mean() > 0
     assert meta["scene"] == kind and meta["spp"] == 2 and meta["passes"] == 2 and meta["seeds"] == [0, 1]
-    assert meta["integrator"] == {"type": "volpath", "max_depth": -1, "rr_depth": 1000}
-    assert meta["params"] == spec.params and meta["digest"] == spec.digest(R.render_settings(2, 2, 0))
+    assert meta["integrator"] == {"type": integrator, "max_depth": -1, "rr_depth": 1000}  # the header names it
+    assert meta["threads"] == R.C.RENDER_THREADS
+    settings = R.render_settings(2, 2, 0, integrator=integrator)
+    assert meta["params"] == spec.params and meta["digest"] == spec.digest(settings)
     assert len(meta["pass_times_s"]) == 2 and meta["wall_time_s"] > 0
     assert meta["mitsuba"] and meta["drjit"] and meta["llvm"]
     assert path.name == f"{kind}-{meta['digest'][:12]}.exr"
