@@ -48,7 +48,7 @@ TABLE_CACHE = 8
 class TableResolution:
     """Nodes per axis of the two tables (each >= 2)."""
 
-    n_x: int = 33  #: relative depths of the radiance table
+    n_x: int = 65  #: relative depths of the radiance table (33 left the inside_up image 0.7 % dark: measured)
     n_mu: int = 25  #: view cosines per hemisphere
     n_phi: int = 37  #: azimuths in [0, 180] deg (5 deg steps)
     n_xe: int = 17  #: relative depths of the irradiance table

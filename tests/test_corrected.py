@@ -10,11 +10,16 @@ resolution (n_x, n_mu, n_phi;       size      radiance median, p95    irradiance
 n_xe, n_theta, n_az)
 =================================  ========  ======================  ======================
 coarse (17, 13, 19; 9, 7, 4)        101 KiB   2.4e-3, 2.1e-2          9.6e-3, 1.1e-1
-default (33, 25, 37; 17, 13, 7)     734 KiB   3.7e-4, 4.8e-3          2.6e-3, 2.6e-2
+(33, 25, 37; 17, 13, 7)             734 KiB   3.7e-4, 4.8e-3          2.6e-3, 2.6e-2
+default (65, 25, 37; 17, 13, 7)    1.4 MiB   1.7e-4, 2.9e-3          2.6e-3, 2.6e-2
 fine (65, 49, 73; 33, 25, 13)       5.4 MiB   1.2e-4, 1.7e-3          4.6e-4, 5.8e-3
 =================================  ========  ======================  ======================
 
-Build time (solver runs, one core shared) about 7, 9 and 27 s. The maxima (0.08-0.25
+Build time (solver runs, one core shared) about 7, 9 and 27 s. The default's depth axis was
+doubled from 33 nodes after the full study found the ``inside_up`` image (eye 20 m up a
+100 m layer, looking up) 0.7 % darker than the discrete-ordinates engine (median over its
+pixels; 0.04 % with 65 nodes): the field's exponential fall with depth was interpolated
+linearly, and random depths hide it. The maxima (0.08-0.25
 radiance, 0.14-0.65 irradiance) are not monotone: they sit at the field's kinks, the
 horizon on the layer's boundaries and the normals where the sun's term switches on,
 which no grid resolves; the median and 95th percentile fall with the node spacing.
@@ -90,14 +95,14 @@ def test_optical_depth_matches_the_plugin(profile):
 
 # ----------------------------------------------------------------- the table against the solver
 def test_table_interpolation_error_at_the_default_resolution():
-    """Measured (module docstring): radiance median 3.7e-4, p95 4.8e-3; irradiance median
+    """Measured (module docstring): radiance median 1.7e-4, p95 2.9e-3; irradiance median
     2.6e-3, p95 2.6e-2. Asserted at 2.5x those: other seeds move the percentiles by up to
     ~1.5x (tried 3 seeds); a change of the axes or the interpolation that costs accuracy
     moves them by integer factors."""
     err = DT.interpolation_error(_inside_physics(), DT.TableResolution(), depths=12, directions=300)
     r, e = err["radiance"], err["irradiance"]
     assert r.size > 3000 and e.size > 3000
-    assert np.median(r) < 1e-3 and np.percentile(r, 95) < 1.2e-2, (np.median(r), np.percentile(r, 95))
+    assert np.median(r) < 4.5e-4 and np.percentile(r, 95) < 7.5e-3, (np.median(r), np.percentile(r, 95))
     assert np.median(e) < 6.5e-3 and np.percentile(e, 95) < 6.5e-2, (np.median(e), np.percentile(e, 95))
 
 
@@ -127,16 +132,16 @@ TWOSTREAM_DE00 = {"inside": 0.42, "inside_up": 0.26, "above_down": 0.65, "above"
 TWOSTREAM_MARGIN = 1.25
 
 
-def _engine_and_geometry(kind):
+def _engine_and_geometry(kind, overrides=None):
     from analysis.geometry import compute_geometry
     from hazestudy import disort_render, scenes
 
-    spec = scenes.resolve(kind, {"width": IMAGE_PX, "height": IMAGE_PX})
+    spec = scenes.resolve(kind, {"width": IMAGE_PX, "height": IMAGE_PX, **(overrides or {})})
     return spec, disort_render.image(spec, subpixel=1), compute_geometry(spec, offsets=())
 
 
-@pytest.mark.parametrize("kind", KINDS)
-def test_table_reproduces_the_disort_engine(kind):
+@pytest.mark.parametrize("kind, overrides", [(k, None) for k in KINDS] + [("inside_up", {"eye_z": 90})])
+def test_table_reproduces_the_disort_engine(kind, overrides):
     """The engine solves the same slab at full resolution and integrates the pixel's
     segment directly; the table interpolates that solution, so the difference is the
     interpolation error of the module docstring. Measured median (p95, max) relative:
@@ -145,8 +150,10 @@ def test_table_reproduces_the_disort_engine(kind):
     tail is the layer's top seen 1.8-2 deg below the horizon, between the horizontal row
     and the next, 3.75 deg down, where the light leaving the top changes fastest with the
     view cosine; 0.4 % at 5.7 deg, 0.1 % at 13 deg); median CIEDE2000 <= 0.02.
-    Asserted below :data:`TABLE_VS_DISORT`, about 2.5x the largest median."""
-    spec, ref, g = _engine_and_geometry(kind)
+    Asserted below :data:`TABLE_VS_DISORT`, about 2.5x the largest median. The eye one
+    mean free path below the top (the full study's ``inside_up``) sees the field's fastest
+    change with depth: 7.0e-3 with 33 depth nodes, 7.8e-4 with the default 65."""
+    spec, ref, g = _engine_and_geometry(kind, overrides)
     got = M.radiance(g, ScenePhysics.from_scene_params(spec.params), "table")
     rel = np.abs(got - ref) / np.abs(ref)
     assert np.all(np.isfinite(got)) and np.median(rel) < TABLE_VS_DISORT, (kind, np.median(rel), rel.max())

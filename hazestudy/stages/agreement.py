@@ -105,10 +105,13 @@ def cause(stat: dict, has_panels: bool, params: dict) -> str:
     """The named cause of a disagreement, from its statistics (or "not explained")."""
     lo, hi = AGREE_CHI2_RANGE
     if has_panels:
-        return (f"target panels (albedo {R.fmt(np.mean(params['target_albedo']))}, black backs: "
-                f"Mitsuba's diffuse BSDF is one-sided) absorb light within the diffusion length 1/sigma_tr of "
-                f"the eye and darken the field around them; the plane-parallel solution has no panels (the "
-                f"control with panels of albedo 1 shows how much of it is their front)")
+        darker = stat["mean_rel_diff"] < 0
+        return (f"target panels (albedo {R.fmt(np.mean(params['target_albedo']))}, the ground's "
+                f"{R.fmt(np.mean(params['ground_albedo']))}; black backs: Mitsuba's diffuse BSDF is one-sided) "
+                f"{'absorb' if darker else 'reflect more'} light within the diffusion length 1/sigma_tr of them and "
+                f"{'darken' if darker else 'brighten'} the field around them ({stat['mean_rel_diff']:+.2%}); the "
+                f"plane-parallel solution has no panels (the control with panels of albedo 1 shows how much of it "
+                f"is their front)")
     if stat["median_z"] < HEAVY_TAIL_MEDIAN_Z:
         return (f"heavy-tailed path weights: the median pixel lies low (median z = {stat['median_z']:.2g}) while a "
                 f"few lie far high, so the per-pass variance misses the rare large contributions; a "
