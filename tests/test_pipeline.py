@@ -124,6 +124,8 @@ def _walk_lists(x):
 def test_report_prints_no_machine_path(tiny_run):
     out, page = tiny_run
     assert str(paths.ROOT) not in page.read_text()
+    for f in (paths.calibration_file(out), paths.calibration_file(out, "pathtraced")):
+        assert str(out) not in f.read_text(), f  # inputs and corner plots relative to the results folder
 
 
 @pytest.mark.slow

@@ -4,6 +4,7 @@ beside it on the path-traced ones; each reused while its inputs are unchanged.""
 from __future__ import annotations
 
 import hashlib
+import json
 from pathlib import Path
 
 import numpy as np
@@ -34,7 +35,10 @@ def calibration(ctx: Context) -> None:
         key = _inputs_digest(ctx, jobs)
         old = reusable(target, "inputs_digest", key, ctx.progress, f"the {tag or 'main'} calibration")
         if old is not None:
-            ctx.numbers[name] = old
+            fixed = _relative_inputs(json.loads(json.dumps(old)), ctx.out)
+            if fixed != old:  # written by an older version with machine paths
+                write_json(target, fixed)
+            ctx.numbers[name] = fixed
         else:
             todo.append((name, jobs, target, tag, key))
     results = ctx.runner.run([_task(ctx, jobs, tag, key) for _, jobs, _, tag, key in todo], ctx.progress)
@@ -47,12 +51,19 @@ def calibration(ctx: Context) -> None:
 
 
 def _relative_inputs(result: dict, out: Path) -> dict:
-    """The result with its input files named relative to the results folder (no machine's
-    path in a file that is committed and compared across runs)."""
+    """The result with its input files and corner plots named relative to the results
+    folder (no machine's path in a file that is committed and compared across runs)."""
+    def rel(f):
+        f = Path(f)
+        if not f.is_absolute():
+            return str(f)
+        return str(f.relative_to(out)) if f.is_relative_to(out) else f.name
+
     for fit in [*(result.get("scenes") or {}).values(), result.get("joint")]:
         if fit and "inputs" in fit:
-            fit["inputs"] = [str(Path(f).relative_to(out)) if Path(f).is_relative_to(out) else Path(f).name
-                             for f in fit["inputs"]]
+            fit["inputs"] = [rel(f) for f in fit["inputs"]]
+        if fit and "corner_plot" in fit:
+            fit["corner_plot"] = rel(fit["corner_plot"])
     return result
 
 
