@@ -88,12 +88,17 @@ def side_by_side(path, title: str, reference: np.ndarray, models: dict, rel_err:
     return _save(fig, path)
 
 
+#: Floor of a logarithmic error axis (values below it are drawn at it) [error units].
+LOG_ERROR_FLOOR = 1e-3
+
+
 def binned_error(path, title: str, xlabel: str, series: dict, thresholds=(1.0, 2.0), ylabel="CIEDE2000",
-                 logx: bool = False, categories: list | None = None) -> Path:
+                 logx: bool = False, categories: list | None = None, logy: bool = False) -> Path:
     """Error (median and 16-84 % band) against a binned quantity, one line per series.
 
     ``series``: label -> (x_centres, median, p16, p84). Horizontal lines at
-    ``thresholds`` (just-noticeable differences)."""
+    ``thresholds`` (just-noticeable differences). ``logy``: a logarithmic error axis
+    from :data:`LOG_ERROR_FLOOR`, so methods a thousand times apart both show."""
     fig, ax = plt.subplots(figsize=(5.2, 3.4))
     for label, (x, med, lo, hi) in series.items():
         if "noise" in label:  # the references' own noise: a reference line, not a result
@@ -106,6 +111,9 @@ def binned_error(path, title: str, xlabel: str, series: dict, thresholds=(1.0, 2
         ax.text(ax.get_xlim()[0], t, f" {t:g}", va="bottom", fontsize=7)
     if logx:
         ax.set_xscale("log")
+    if logy:
+        ax.set_yscale("log")
+        ax.set_ylim(bottom=LOG_ERROR_FLOOR)
     if categories:
         ax.set_xticks(range(len(categories)), categories)
         ax.set_xlim(-0.5, len(categories) - 0.5)

@@ -134,11 +134,12 @@ def pixel_atlas(ctx: Context, pixels: list[dict], out_fig) -> dict:
             if series:
                 path = figures.binned_error(out_fig / f"{name}.png", f"{ylabel} against {xlabel}", xlabel, series,
                                             thresholds=(perception.JND_DE00, HOLDS_DE00) if metric == "de00" else (0.05,),
-                                            ylabel=ylabel, logx=logx)
+                                            ylabel=ylabel, logx=logx, logy=True)
                 ctx.figures[name] = (path, f"Failure atlas: {ylabel} against {xlabel} (pixels whose path enters the "
                                            f"haze, pooled over the study's scenes on their converged references; "
-                                           f"line: median, band: 16-84 %; dashed: 1 and {HOLDS_DE00:g} CIEDE2000 "
-                                           f"or 5 % relative error)", "analysis.figures.binned_error")
+                                           f"line: median, band: 16-84 %, log scale; dashed: 1 and "
+                                           f"{HOLDS_DE00:g} CIEDE2000 or 5 % relative error)",
+                                     "analysis.figures.binned_error")
             result[name] = table
     return result
 
@@ -193,7 +194,7 @@ def sweep_atlas(ctx: Context, out_fig) -> dict:
         label = "layer optical thickness h / lambda" if name == "optical_thickness" else sw["param"]
         path = figures.binned_error(out_fig / f"sweep_{name}.png", f"median CIEDE2000 of haze pixels vs {label}",
                                     label, series, ylabel="median CIEDE2000",
-                                    logx=name == "optical_thickness", categories=categories)
+                                    logx=name == "optical_thickness", categories=categories, logy=True)
         ctx.figures[f"sweep_{name}"] = (path, f"Sweep {name}: median CIEDE2000 over pixels whose path enters the "
                                               f"haze", "analysis.figures.binned_error")
     return result
