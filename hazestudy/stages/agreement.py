@@ -106,12 +106,12 @@ def cause(stat: dict, has_panels: bool, params: dict) -> str:
     lo, hi = AGREE_CHI2_RANGE
     if has_panels:
         darker = stat["mean_rel_diff"] < 0
-        return (f"target panels (albedo {R.fmt(np.mean(params['target_albedo']))}, the ground's "
+        return (f"likely the target panels (albedo {R.fmt(np.mean(params['target_albedo']))}, the ground's "
                 f"{R.fmt(np.mean(params['ground_albedo']))}; black backs: Mitsuba's diffuse BSDF is one-sided) "
                 f"{'absorb' if darker else 'reflect more'} light within the diffusion length 1/sigma_tr of them and "
                 f"{'darken' if darker else 'brighten'} the field around them ({stat['mean_rel_diff']:+.2%}); the "
                 f"plane-parallel solution has no panels (the control with panels of albedo 1 shows how much of it "
-                f"is their front)")
+                f"is their front; a panel-free render of the same view has not been made)")
     if stat["median_z"] < HEAVY_TAIL_MEDIAN_Z:
         return (f"heavy-tailed path weights: the median pixel lies low (median z = {stat['median_z']:.2g}) while a "
                 f"few lie far high, so the per-pass variance misses the rare large contributions; a "

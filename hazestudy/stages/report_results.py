@@ -3,7 +3,7 @@ run time, stability and the paper's slips (each ``(anchor, title, html)``)."""
 
 from __future__ import annotations
 
-from analysis import constants as C, metrics as M, report as R
+from analysis import constants as C, metrics as M, model, report as R
 
 from .atlas import ATLAS_AXES, HOLDS_DE00
 from .context import Context
@@ -68,7 +68,8 @@ def time_section(ctx: Context, n: dict) -> tuple[str, str, str]:
     for scene, t in n.get("error_vs_time", {}).items():
         body += figure_html(ctx, f"time_{scene}")
         for method, m in t["models"].items():
-            trows.append([scene, method, t["params"], m["eval_time_s"], m["rms_rel_error"],
+            trows.append([scene, method, "physics" if method in model.CORRECTED_METHODS else t["params"],
+                          m["eval_time_s"], m["rms_rel_error"],
                           t["ref_rms_rel_error"][0], t["ref_rms_rel_error"][-1], cross_text(m["crossover"])])
     body += R.table(["scene", "method", "parameters", "model time [s]", "model RMS rel. error",
                      "path tracer, first pass", "path tracer, all passes", "path tracer vs model"], trows, left=3)
@@ -115,7 +116,16 @@ def corrected_section(ctx: Context, n: dict) -> tuple[str, str, str]:
             "Weber-Fechner stage, so its CIEDE2000 compares linear radiance in the scene's frame. Against the "
             "discrete-ordinates references it is exact by construction up to its table's interpolation: there "
             "the atlas measures the table, not the physics. The path-traced renders below are the independent "
-            "check.</p>")
+            "check. Its limits: one table per haze state (optical thickness, albedo, g, profile, sun elevation; "
+            "about 1.4 MB, a few seconds to build, so a moving sun or a changing haze means rebuilding or "
+            "interpolating between tables); plane-parallel haze only (no patchy haze); and no disturbance of the "
+            "light by the objects themselves (the panels' effect, section 1b).</p>"
+            "<p><b>twostream</b>: a closed form, no table: the delta-Eddington two-stream diffuse field of the "
+            "slab (its two exponentials in optical depth and the boundary conditions at the sky and the ground) "
+            "plus the sun scattered once with the full Henyey-Greenstein phase function, integrated along the ray "
+            "in closed form (analysis/twostream.py). Its angular shape is linear in the view cosine: good for "
+            "views into the layer from inside, poor for grazing views of the layer top from above (the per-case "
+            "atlas tables in section 4 show where).</p>")
     if overall:
         body += "<h3>Over the whole atlas</h3>" + R.table(
             ["method", "median CIEDE2000", "p90 CIEDE2000", "pixels"],
@@ -132,7 +142,7 @@ def corrected_section(ctx: Context, n: dict) -> tuple[str, str, str]:
              for r in rows], classes=["good" if r["sky_ground"]["verdict"] == "agree" else "bad" for r in rows],
             left=3)
         body += ("<p class=small>Same test as section 1b (the path tracer's z-scores against the method's "
-                 "noise-free image); panels darken the field around them in the path tracer (section 1b), which "
+                 "noise-free image); panels change the field around them in the path tracer (section 1b), which "
                  "neither the discrete-ordinates solution nor the table models.</p>")
     body += shader_cost_html(n.get("shader_cost") or {})
     return ("corrected", "8. A corrected cheap model", body)
@@ -152,4 +162,7 @@ def shader_cost_html(sc: dict) -> str:
         + f"<p class=small>Every method exported as GLSL 330 (hazestudy shader) and executed on "
           f"{R.esc(sc['gl_renderer'])} over a trace of the inside scene at {sc['px']}x{sc['px']} (median of "
           f"{sc['frames']} frames each, the shaders taking turns; numpy in float32, median of {sc['repeats']}). "
-          f"Shared CPU cores: absolute rates vary between runs; the ratios, measured in one run, are steadier.</p>")
+          f"Shared CPU cores: absolute rates vary between runs; the ratios, measured in one run, are steadier but "
+          f"move by some tenths between runs (the README gives the spread of the committed study's runs). "
+          f"llvmpipe is a CPU rasterizer: on a GPU a texture fetch costs relatively less than here, and no GPU "
+          f"was timed.</p>")

@@ -88,7 +88,7 @@ def calibrations_compared(n: dict) -> str:
     if apart:
         why = (f"<p>The fits differ beyond their 95 % intervals in {R.esc(', '.join(apart))}. "
                + (f"A likely cause, not tested by a separate fit: the path-traced references are not the "
-                  f"plane-parallel slab where target panels darken the field around them ({R.esc(', '.join(panels))}, "
+                  f"plane-parallel slab where target panels change the field around them ({R.esc(', '.join(panels))}, "
                   f"section 1b), and the fit absorbs that difference." if panels else "No cause is established.")
                + "</p>")
     return ("<h3>The joint fit on discrete-ordinates references against the joint fit on path-traced renders</h3>"
@@ -188,15 +188,36 @@ def corrected_items(n: dict) -> list[str]:
             continue
         pt = [r for r in n.get("corrected_vs_pathtraced", []) if r.get("method") == method and "skipped" not in r]
         agree = [r for r in pt if r["sky_ground"]["verdict"] == "agree"]
+        worst = _worst_case_bin(n, method)
         out.append(f"Corrected method <b>{R.esc(method)}</b> (section 8, no free parameter): median CIEDE2000 "
                    f"{R.fmt(o['median'])} (p90 {R.fmt(o['p90'])}) over the whole atlas ({o['pixels']} pixels), "
                    f"where the paper's method with the shipped parameters has {R.fmt(paper.get('median'))} "
-                   f"(p90 {R.fmt(paper.get('p90'))}); on discrete-ordinates references this is exact by "
-                   f"construction up to the table. Against the path tracer: {len(agree)} of {len(pt)} scenes agree "
+                   f"(p90 {R.fmt(paper.get('p90'))})"
+                   + (f"; its worst atlas bin: {R.fmt(worst[0])} ({R.esc(worst[1])}, against {R.esc(worst[2])})"
+                      if worst else "")
+                   + ("; on discrete-ordinates references it is exact by construction up to its table's "
+                      "interpolation" if method == "table" else "; a closed form, not exact on any reference")
+                   + f". Against the path tracer: {len(agree)} of {len(pt)} scenes agree "
                    f"on sky and ground pixels" + (", median CIEDE2000 " + ", ".join(
                        f"{R.esc(r['label'])} {R.fmt(r['de00']['median'])}" for r in pt) if pt else "") + "."
                    + _cost_text(n.get("shader_cost") or {}, method))
     return out
+
+
+def _worst_case_bin(n: dict, method: str):
+    """(median, case, axis) of ``method``'s largest bin median CIEDE2000 over every case
+    and atlas axis, or None."""
+    best = None
+    for key, table in ((n.get("atlas") or {}).get("pixels") or {}).items():
+        if not key.startswith("atlas_de00_vs_"):
+            continue
+        for label, b in table.items():
+            case, m = label.split(" | ")
+            if m == method and b.get("median"):
+                v = max(b["median"])
+                if best is None or v > best[0]:
+                    best = (v, case, key.removeprefix("atlas_de00_vs_"))
+    return best
 
 
 def _cost_text(sc: dict, method: str) -> str:
