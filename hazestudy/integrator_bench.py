@@ -40,16 +40,6 @@ HOMOGENEOUS_MEDIUM = """<medium type="homogeneous" id="haze">
 _HAZESLAB_BLOCK = re.compile(r'<medium type="hazeslab" id="haze">.*?</medium>', re.DOTALL)
 
 
-def add_arguments(parser) -> None:
-    """Options of :func:`bench_integrator` (each optional: ``hazestudy bench``'s own
-    ``--width``, ``--spp``, ``--passes`` are read when present)."""
-    parser.add_argument("--kinds", default=",".join(KINDS), help="comma-separated scene kinds")
-    parser.add_argument("--cases", default=",".join(BENCH_CASES), help="comma-separated profiles")
-    parser.add_argument("--spp", type=int, default=SPP, help=f"samples per pixel per pass (default {SPP})")
-    parser.add_argument("--passes", type=int, default=PASSES, help=f"passes (default {PASSES})")
-    parser.add_argument("--width", type=int, default=FILM, help=f"film width and height [px] (default {FILM})")
-
-
 def homogeneous_file(spec, folder: Path) -> Path:
     """``spec``'s scene file with the ``hazeslab`` block replaced by :data:`HOMOGENEOUS_MEDIUM`."""
     text, n = _HAZESLAB_BLOCK.subn(HOMOGENEOUS_MEDIUM, spec.file.read_text())

@@ -27,7 +27,7 @@ def corrected_against_pathtraced(ctx: Context) -> None:
     where the plane-parallel field is exact, and target panels apart) and CIEDE2000."""
     rows = []
     for job in ctx.study.pathtraced_scene_jobs():
-        if job.id not in ctx.geometry or ctx.study.job(job.id).group == "stability":
+        if job.id not in ctx.geometry:
             continue
         layers, meta = ctx.read(job.id)
         ref, geom = layers[""], ctx.geometry[job.id]
@@ -38,15 +38,15 @@ def corrected_against_pathtraced(ctx: Context) -> None:
         seg = model.haze_segment(geom.eye_z, geom.sin_phi, geom.distance, geom.layer_top)
         valid = valid_pixels(ref, geom)
         exact = valid & exact_pixels(geom)
+        m = np.nanmean(ref, -1)
+        try:
+            physics = ScenePhysics.from_scene_params(meta["params"])
+        except ValueError as exc:
+            rows += [{"case": job.id, "method": method, "skipped": str(exc)} for method in model.CORRECTED_METHODS]
+            continue
         for method in model.CORRECTED_METHODS:
-            try:
-                physics = ScenePhysics.from_scene_params(meta["params"])
-            except ValueError as exc:
-                rows.append({"case": job.id, "method": method, "skipped": str(exc)})
-                continue
             ev = evaluate_image(ref, var, geom, physics, white, method)
             img = np.nanmean(ev["image"], -1)
-            m = np.nanmean(ref, -1)
             rows.append({"case": job.id, "label": job.label, "method": method,
                          "noise_amplitude": float(meta["params"].get("noise_amplitude", 0.0)),
                          "sky_ground": pixel_statistics(m, img, var, exact & seg.entered, k),
