@@ -51,8 +51,7 @@ def _geometry_for(meta: dict, out, path):
     """The geometry of the scene a render's header names (a damaged cache entry recomputed)."""
     if "scene" not in meta:
         raise CalibrationInputError(f"{path}: not a hazestudy render (its header names no scene)", path=str(path))
-    spec = resolve(meta["scene"], {k: (",".join(map(str, v)) if isinstance(v, list) else str(v))
-                                   for k, v in meta.get("params", {}).items()})
+    spec = resolve(meta["scene"], meta.get("params", {}))
     return compute_geometry(spec, cache_dir=paths.cache_dir(out))
 
 

@@ -329,12 +329,9 @@ def _expand(study: Study) -> list[RenderJob]:
 
 
 def job_spec(job: RenderJob):
-    """The :class:`hazestudy.scenes.SceneSpec` of ``job``; ``ValueError`` if the scene layer refuses it."""
-    return resolve(job.kind, {k: _as_text(v) for k, v in job.overrides.items()})
-
-
-def _as_text(v) -> str:
-    return ",".join(str(x) for x in v) if isinstance(v, (list, tuple)) else str(v)
+    """The :class:`hazestudy.scenes.SceneSpec` of ``job``; ``ValueError`` if the scene layer
+    refuses it (the scene layer parses numbers and lists as it parses text)."""
+    return resolve(job.kind, job.overrides)
 
 
 def refused_parts(study: Study) -> dict[str, str]:
