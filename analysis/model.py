@@ -47,7 +47,7 @@ from .layer import log_inscatter, log_one_minus_t
 class Geometry:
     """Per-pixel view geometry of one scene and camera (arrays of shape (H, W)).
 
-    Produced once per scene by :mod:`analysis.geometry` (Mitsuba ray casts that pass
+    Produced once per scene by :mod:`hazestudy.engines.geometry` (Mitsuba ray casts that pass
     through null-BSDF medium boxes) and reused for every parameter set a fit tries.
     Any array shape ``S`` works in place of (H, W); ``albedo`` is ``S + (3,)``.
     """
@@ -63,7 +63,7 @@ class Geometry:
     #: (H, W) bool or None: the pixel footprint straddles an edge (sub-pixel rays
     #: disagree); calibration should leave these pixels out.
     mixed: np.ndarray | None = field(default=None, compare=False)
-    #: Optional, for the corrected methods (:mod:`analysis.corrected`): (H, W, 3) unit view
+    #: Optional, for the corrected methods (:mod:`analysis.corrected.methods`): (H, W, 3) unit view
     #: direction (z up), (H, W, 3) unit surface normal (0 for sky), (3,) unit vector to the sun.
     view_dir: np.ndarray | None = field(default=None, compare=False)
     normal: np.ndarray | None = field(default=None, compare=False)
@@ -201,7 +201,7 @@ class Simulator(Paper):
 #: The paper's family (HazeParams; calibration and the report iterate it).
 METHODS: dict[str, Method] = {m.name: m for m in (Exact(), Paper(), Simulator())}
 # the corrected methods need the classes above only by name (no import cycle)
-from analysis.corrected import CORRECTED_METHODS  # noqa: E402
+from analysis.corrected.methods import CORRECTED_METHODS  # noqa: E402
 
 #: Every method :func:`radiance` accepts: the paper's and the corrected ones.
 ALL_METHODS: dict = {**METHODS, **CORRECTED_METHODS}
@@ -287,7 +287,7 @@ def radiance(geometry: Geometry, params, method: str = "exact") -> np.ndarray:
     ``exact``: ``T * direct + I`` with ``I`` from (7) (:func:`inscattered`); ``paper``:
     (8); ``simulator``: see :class:`Simulator`. Pixels that never enter the haze are
     ``direct`` and cost no haze terms. The corrected methods of :data:`CORRECTED_METHODS`
-    (``table``, ``twostream``) take an :class:`analysis.physics.ScenePhysics` as ``params`` instead.
+    (``table``, ``twostream``) take an :class:`analysis.corrected.physics.ScenePhysics` as ``params`` instead.
     """
     if method in CORRECTED_METHODS:
         m = CORRECTED_METHODS[method]

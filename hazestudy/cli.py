@@ -12,17 +12,17 @@ import sys
 
 from analysis.damaged import DamagedFileError
 
-from .errors import UsageError
+from hazestudy.infra.errors import UsageError
 
 #: name -> (module, one-line help)
 COMMANDS = {
-    "doctor": ("hazestudy.doctor", "check that rendering can work here"),
-    "render": ("hazestudy.render", "render a reference image of a scene (EXR with variance)"),
-    "model": ("hazestudy.modelimage", "evaluate the paper's model as an image aligned with a render"),
-    "calibrate": ("hazestudy.calibrate_cmd", "fit lambda, delta, a to the references with emcee"),
-    "run": ("hazestudy.pipeline", "the main job: renders, model, calibration, report"),
-    "bench": ("hazestudy.bench", "benchmarks that print their figures"),
-    "shader": ("hazestudy.shader", "export a model method as a GLSL 330 shader with its tables"),
+    "doctor": ("hazestudy.commands.doctor", "check that rendering can work here"),
+    "render": ("hazestudy.commands.render", "render a reference image of a scene (EXR with variance)"),
+    "model": ("hazestudy.commands.model", "evaluate the paper's model as an image aligned with a render"),
+    "calibrate": ("hazestudy.commands.calibrate", "fit lambda, delta, a to the references with emcee"),
+    "run": ("hazestudy.commands.run", "the main job: renders, model, calibration, report"),
+    "bench": ("hazestudy.commands.bench", "benchmarks that print their figures"),
+    "shader": ("hazestudy.commands.shader", "export a model method as a GLSL 330 shader with its tables"),
 }
 
 

@@ -1,7 +1,7 @@
 """Custom Mitsuba plugins written in Python, one per file.
 
 :func:`register_all` is handed the Mitsuba module once its variant is set (by the
-application, :func:`hazestudy.mitsuba_env.mitsuba`); each plugin module exposes
+application, :func:`hazestudy.infra.mitsuba_env.mitsuba`); each plugin module exposes
 ``register(mi)``. Plugins never import the application: Mitsuba is handed to them.
 """
 

@@ -16,8 +16,9 @@ from pathlib import Path
 import pytest
 
 from analysis import exr
-from hazestudy import cli, paths
-from hazestudy import render as R
+from hazestudy import cli
+from hazestudy.infra import paths
+from hazestudy.engines import pathtracer as R
 
 SCENE = ["--set", "width=8", "--set", "height=8", "--set", "h=30", "--set", "eye_z=10"]
 RENDER = ["render", "inside", *SCENE, "--spp", "4", "--passes", "2"]
@@ -36,15 +37,16 @@ def results(tmp_path, monkeypatch):
 @pytest.fixture()
 def no_work(monkeypatch):
     """Any render, model image or study stage that starts fails the test."""
-    from hazestudy import modelimage, pipeline
+    from hazestudy.commands import model as modelimage, render as render_cmd, run as run_cmd
 
     def started(*args, **kwargs):
         raise AssertionError("work started before the bad input was refused")
 
     monkeypatch.setattr(R, "render", started)
-    monkeypatch.setattr(R.disort_render, "render", started)
+    monkeypatch.setattr(render_cmd, "render", started)
+    monkeypatch.setattr(render_cmd.disort_render, "render", started)
     monkeypatch.setattr(modelimage, "model_image", started)
-    monkeypatch.setattr(pipeline, "run_study", started)
+    monkeypatch.setattr(run_cmd, "run_study", started)
 
 
 def files_under(root: Path) -> set:
@@ -95,7 +97,7 @@ def test_numbers_out_of_range_are_refused_before_work(capsys, results, no_work, 
 
 def test_bounded_int_type_for_other_commands():
     """The helper the calibrate command adopts: ``--max-steps 0`` / ``-5`` refused in parsing."""
-    from hazestudy.argtypes import nonnegative_int, positive_int
+    from hazestudy.infra.argtypes import nonnegative_int, positive_int
 
     parser = cli.OneLineParser(prog="hazestudy calibrate")
     parser.add_argument("--max-steps", type=positive_int(10**7))
@@ -233,14 +235,14 @@ def test_damaged_geometry_cache_is_recomputed(capsys, results):
     capsys.readouterr()
     assert cli.main(MODEL) == 0
     _one_damage_line(capsys.readouterr().err, geometry.name)
-    from analysis.geometry import load_geometry
+    from hazestudy.engines.geometry import load_geometry
 
     assert load_geometry(geometry).sin_phi.shape == (8, 8)
 
 
 def test_damaged_run_caches_are_found_before_the_run(results):
     from analysis.jsonio import write_json
-    from hazestudy.cachecheck import discard_damaged
+    from hazestudy.study.cachecheck import discard_damaged
 
     out = results / "out"
     cache = paths.cache_dir(out)
@@ -281,8 +283,9 @@ def test_unusable_libllvm_is_one_line(tmp_path, content, reason):
 
 
 def test_run_reports_damaged_caches_before_its_first_stage(results, monkeypatch, capsys):
-    from hazestudy import pipeline, stages
-    from hazestudy.study import study_from_dict
+    from hazestudy import stages
+    from hazestudy.stages import pipeline
+    from hazestudy.study.plan import study_from_dict
 
     class FirstStage(Exception):
         pass

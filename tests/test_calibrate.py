@@ -1,6 +1,6 @@
 """Calibration (analysis/calibration/) and its perceptual side (analysis/perception.py).
 
-Synthetic problems (analysis/calibrate_bench.py): the model at known parameters plus
+Synthetic problems (analysis/calibration/synthetic.py): the model at known parameters plus
 Gaussian noise of known size. Fixed seeds; statistical tolerances from the posterior.
 """
 
@@ -17,7 +17,7 @@ from analysis import calibration as cal
 from analysis.calibration import likelihood, summary
 from analysis.calibration import settings as S
 from analysis import model, perception
-from analysis.calibrate_bench import (SYNTH_KINDS, scene_params, synthetic_dataset, synthetic_geometry, synthetic_probe,
+from analysis.calibration.synthetic import (SYNTH_KINDS, scene_params, synthetic_dataset, synthetic_geometry, synthetic_probe,
                                       true_params)
 from analysis.exr import write_exr
 

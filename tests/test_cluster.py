@@ -15,11 +15,12 @@ import numpy as np
 import pytest
 
 from analysis.exr import read_exr
-from hazestudy import paths, scenes
-from hazestudy.cluster import InProcess, Task, runner
-from hazestudy.pipeline import run_study
-from hazestudy.study import study_from_dict
-from hazestudy.tasks import render_key, render_task
+from hazestudy import scenes
+from hazestudy.infra import paths
+from hazestudy.study.cluster import InProcess, Task, runner
+from hazestudy.stages.pipeline import run_study
+from hazestudy.study.plan import study_from_dict
+from hazestudy.study.tasks import render_key, render_task
 
 pytestmark = pytest.mark.filterwarnings("ignore::analysis.calibration.errors.CalibrationWarning")
 

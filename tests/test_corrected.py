@@ -30,9 +30,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis import disort_table as DT
+from analysis.corrected import table as DT
 from analysis import model as M
-from analysis.physics import PROFILES, ScenePhysics
+from analysis.corrected.physics import PROFILES, ScenePhysics
 
 #: Camera scene kinds of the image comparisons.
 KINDS = ("inside", "inside_up", "above_down", "above")
@@ -133,8 +133,9 @@ TWOSTREAM_MARGIN = 1.25
 
 
 def _engine_and_geometry(kind, overrides=None):
-    from analysis.geometry import compute_geometry
-    from hazestudy import disort_render, scenes
+    from hazestudy.engines.geometry import compute_geometry
+    from hazestudy import scenes
+    from hazestudy.engines import disort as disort_render
 
     spec = scenes.resolve(kind, {"width": IMAGE_PX, "height": IMAGE_PX, **(overrides or {})})
     return spec, disort_render.image(spec, subpixel=1), compute_geometry(spec, offsets=())
@@ -190,8 +191,9 @@ def test_table_against_the_path_tracer(tmp_path):
     sun's peaked phase function), their sample variance correlates with their mean, and t
     is not Student's; 128 spp per pass makes them close enough to normal."""
     from analysis import exr
-    from analysis.geometry import compute_geometry
-    from hazestudy import render, scenes
+    from hazestudy.engines.geometry import compute_geometry
+    from hazestudy import scenes
+    from hazestudy.engines import pathtracer as render
 
     passes = 16
     spec = scenes.resolve("inside_up", {"width": IMAGE_PX, "height": IMAGE_PX})
@@ -211,7 +213,7 @@ def test_twostream_solution_meets_its_boundary_conditions_and_conserves_flux():
     """Top: F_dn = pi L_sky; ground: F_up = A (F_dn + mu0 E0 e^{-T'/mu0}); with no
     absorption (albedo 1, capped at twostream.MAX_ALBEDO) the net flux, diffuse plus the
     scaled direct beam, is the same at every depth."""
-    from analysis import twostream as TS
+    from analysis.corrected import twostream as TS
 
     for albedo, tol in ((0.9, 1e-12), (1.0, 1e-4)):
         p = ScenePhysics(**{**GOOD, "albedo": albedo})

@@ -14,13 +14,13 @@ from scipy.special import expn
 from analysis import disort
 from analysis.exr import read_exr
 from analysis.profile import probe_profile
-from analysis.geometry import compute_geometry
+from hazestudy.engines.geometry import compute_geometry
 from analysis.metrics import channel_mean_variance
-from hazestudy import disort_render as D
-from hazestudy import render as R
+from hazestudy.engines import disort as D
+from hazestudy.engines import pathtracer as R
 from hazestudy import scenes
 from hazestudy.cli import main as cli_main
-from hazestudy.render import load_passes
+from hazestudy.engines.renderfile import load_passes
 from hazestudy.stages.pixels import box_clipped, exact_pixels
 
 

@@ -9,9 +9,9 @@ import numpy as np
 
 from analysis import model
 from analysis.exr import read_exr
-from analysis.geometry import compute_geometry
+from hazestudy.engines.geometry import compute_geometry
 from analysis.profile import fit_profile
-from hazestudy import render as R
+from hazestudy.engines import pathtracer as R
 from hazestudy import scenes
 from hazestudy.stages.pixels import box_clipped
 from hazestudy.stages.slips import slip_verdicts

@@ -1,7 +1,7 @@
 """The ``haze`` integrator: its closed-form free flights, its tracking of patchy haze, and
 per-pixel agreement with ``volpath`` + ``hazeslab`` and with the discrete-ordinates engine.
 
-Agreement (:mod:`hazestudy.integrator_check`): per-pixel ``z`` from per-pass variances,
+Agreement (:mod:`hazestudy.checks.integrator_check`): per-pixel ``z`` from per-pass variances,
 ``chi^2/dof`` over its Student-t expectation within ``CHI2_RANGE`` and the mean relative
 difference within ``MEAN_SIGMAS`` standard errors of 0. Renders are small and seeded.
 """
@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from scipy import integrate
 
-from hazestudy import integrator_check as ic
+from hazestudy.checks import integrator_check as ic
 from hazestudy.scenes import SceneError, resolve
 from plugins import slab_optics as so
 from plugins.haze_medium import SlabParams, extinction_field, extinction_profile, optical_depth, slab_box
@@ -36,7 +36,7 @@ RAYS = [(20.0, 1.0), (99.0, -1.0), (60.0, 0.45), (30.0, -0.2), (97.0, 1e-4), (50
 
 @pytest.fixture(scope="module")
 def mi():
-    from hazestudy.mitsuba_env import mitsuba
+    from hazestudy.infra.mitsuba_env import mitsuba
 
     return mitsuba()
 
@@ -197,7 +197,7 @@ def test_agrees_with_volpath(mi, kind, case):
                          ids=lambda v: str(v))
 def test_uncapped_roulette_from_the_first_bounce_agrees_with_volpath(mi, kind, case):
     """Throughput-driven roulette is unbiased from depth 1 (weights stay <= 1)."""
-    from hazestudy.integrator_bench import EARLY_RR_DEPTH
+    from hazestudy.benchmarks.integrator import EARLY_RR_DEPTH
 
     spec = _case(kind, case)
     ref = ic.render_spec(spec, "volpath", PASSES, SPP, SEED)
@@ -208,7 +208,7 @@ def test_uncapped_roulette_from_the_first_bounce_agrees_with_volpath(mi, kind, c
 
 @pytest.mark.slow
 def test_agrees_with_discrete_ordinates(mi):
-    from hazestudy import disort_render
+    from hazestudy.engines import disort as disort_render
 
     spec = _case("inside_up", "exponential")
     exact = disort_render.image(spec).mean(-1)
@@ -260,7 +260,7 @@ def test_rgb_extinction_agrees_with_discrete_ordinates(mi, channel):
     """Hero-channel MIS over path densities, per channel, against the noise-free solution
     (volpath + hazeslab is no reference here: at these sample counts it came out 4-43 %
     low per channel, heavy-tailed)."""
-    from hazestudy import disort_render
+    from hazestudy.engines import disort as disort_render
 
     spec = resolve("probe", {"width": FILM, "height": PROBE_ROWS, "mfp": RGB_MFP})
     exact = disort_render.probe_image(spec)[..., channel]

@@ -1,10 +1,16 @@
-"""The code's layers, read from its imports (module level and inside functions alike).
+"""The code's layers and the application's rooms, read from its imports (module level and
+inside functions alike).
 
 ``analysis.constants`` is a leaf; ``plugins/`` (Mitsuba plugins) may use it and nothing
 else of the project; ``analysis/`` (the library: model, solvers, calibration, metrics)
-never imports ``plugins/`` or the application; ``hazestudy/`` (the application: CLI,
-scenes, stages, report) may import everything. No project module imports itself back
-through others: the import graph has no cycle.
+never imports ``plugins/`` or the application. Inside the application ``hazestudy/`` the
+rooms stack: ``infra`` (paths, errors, libLLVM, Mitsuba, digests) < ``scenes`` <
+``engines`` (path tracer, discrete ordinates, render file, geometry) < ``checks`` (of the
+engines) < ``study`` (plan, tasks, cluster) < ``stages`` (the steps and the pipeline);
+``benchmarks`` stand beside the study (never imported by a stage), ``commands`` (one module
+a command) use everything below them but no other command, and only ``hazestudy.cli`` sees
+the commands. No project module imports itself back through others: the import graph has no
+cycle.
 """
 
 from __future__ import annotations
@@ -17,12 +23,28 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("analysis", "plugins", "hazestudy")
 #: package (or module) -> the project packages/modules it may import.
+_LIBS = {"analysis", "plugins"}
+_INFRA = _LIBS | {"hazestudy.infra"}
+_SCENES = _INFRA | {"hazestudy.scenes"}
+_ENGINES = _SCENES | {"hazestudy.engines"}
+_CHECKS = _ENGINES | {"hazestudy.checks"}
+_STUDY = _CHECKS | {"hazestudy.study"}
 ALLOWED = {
     "analysis.constants": set(),
     "plugins": {"plugins", "analysis.constants"},
     "analysis": {"analysis"},
     "hazestudy": {"analysis", "plugins", "hazestudy"},
+    "hazestudy.infra": _INFRA,
+    "hazestudy.scenes": _SCENES,
+    "hazestudy.engines": _ENGINES,
+    "hazestudy.checks": _CHECKS,
+    "hazestudy.study": _STUDY,
+    "hazestudy.stages": _STUDY | {"hazestudy.stages"},
+    "hazestudy.benchmarks": _CHECKS | {"hazestudy.benchmarks"},
+    "hazestudy.commands": _STUDY | {"hazestudy.stages", "hazestudy.benchmarks"},
 }
+#: Rooms whose modules never import a sibling module (each command stands alone).
+NO_SIBLINGS = ("hazestudy.commands",)
 
 
 def _module_name(path: Path, root: Path = ROOT) -> str:
@@ -82,6 +104,19 @@ def test_no_import_runs_up_a_layer(module):
     bad = sorted(m for m in GRAPH[module]
                  if not any(m == a or m.startswith(a + ".") for a in allowed))
     assert not bad, f"{module} ({_layer(module)} layer) imports {bad}; it may import only {sorted(allowed)}"
+
+
+@pytest.mark.parametrize("module", sorted(m for m in GRAPH if m.rpartition(".")[0] in NO_SIBLINGS))
+def test_a_command_imports_no_other_command(module):
+    room = module.rpartition(".")[0]
+    bad = sorted(m for m in GRAPH[module] if m.startswith(room + ".") and m != module)
+    assert not bad, f"{module} imports {bad}: what two commands share belongs in a room below them"
+
+
+def test_every_application_module_is_in_a_room():
+    loose = sorted(m for m in GRAPH if m.startswith("hazestudy.") and _layer(m) == "hazestudy"
+                   and m not in {"hazestudy.cli"})
+    assert not loose, f"modules outside the rooms: {loose}"
 
 
 def find_cycles(graph: dict[str, set[str]]) -> list[list[str]]:

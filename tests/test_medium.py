@@ -32,7 +32,7 @@ SLABS = [
 
 @pytest.fixture(scope="module")
 def mi():
-    from hazestudy.mitsuba_env import mitsuba
+    from hazestudy.infra.mitsuba_env import mitsuba
 
     return mitsuba()
 

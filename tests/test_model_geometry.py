@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis import geometry as G
+from hazestudy.engines import geometry as G
 from analysis import model as M
 
 EYE_Z = 10.0
@@ -21,7 +21,7 @@ W, H = 9, 7  # odd: the middle column's centre ray meets the target edge x = 0
 
 @pytest.fixture(scope="module")
 def mi():
-    from hazestudy.mitsuba_env import mitsuba
+    from hazestudy.infra.mitsuba_env import mitsuba
 
     return mitsuba()
 

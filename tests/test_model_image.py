@@ -9,7 +9,8 @@ import pytest
 
 from analysis import exr
 from analysis import model as M
-from hazestudy import cli, paths
+from hazestudy import cli
+from hazestudy.infra import paths
 from hazestudy.scenes import resolve
 
 SETS = ["--set", "width=8", "--set", "height=6"]
@@ -38,7 +39,7 @@ def test_cli_writes_image_with_sources(results):
     assert meta["model_params"]["delta"] == 0.07
     assert meta["model_params"]["a"] == M.physical_params().a
     # the image is the model on the scene's geometry (float32 storage)
-    from analysis.geometry import compute_geometry
+    from hazestudy.engines.geometry import compute_geometry
 
     spec = resolve("inside", {"width": "8", "height": "6"})
     params = M.HazeParams(mfp=[12.0, 13.0, 14.0], delta=0.07, n0=[0.4, 0.5, 0.6], a=M.physical_params().a)
@@ -75,11 +76,11 @@ def test_bad_input_is_a_usage_error(results, argv, capsys):
 def test_sky_pixels_align_with_a_render(results):
     """Eye above the layer: a pixel the geometry calls sky (and not mixed) renders
     exactly the sky radiance; every other pixel sees something else."""
-    from hazestudy.render import render
+    from hazestudy.engines.pathtracer import render
 
     spec = resolve("above", {"width": "8", "height": "6"})
     layers, _ = exr.read_exr(render(spec, spp=4, passes=2, seed=0, out=results / "r.exr"))
-    from analysis.geometry import compute_geometry
+    from hazestudy.engines.geometry import compute_geometry
 
     g = compute_geometry(spec)
     sky = np.asarray(spec.params["sky_radiance"])

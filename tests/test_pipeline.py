@@ -10,9 +10,9 @@ import subprocess
 import numpy as np
 import pytest
 
-from hazestudy import paths
-from hazestudy.pipeline import run_study
-from hazestudy.study import study_from_dict
+from hazestudy.infra import paths
+from hazestudy.stages.pipeline import run_study
+from hazestudy.study.plan import study_from_dict
 
 TINY = {
     "name": "tiny",

@@ -11,7 +11,7 @@ from scipy.special import expn
 
 from analysis.exr import read_exr
 from analysis.profile import probe_profile
-from hazestudy import render as R
+from hazestudy.engines import pathtracer as R
 from hazestudy import scenes
 
 TINY = {"width": 8, "height": 8}

@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from hazestudy import cli, paths, scenes
+from hazestudy import cli, scenes
+from hazestudy.infra import paths
 from analysis import constants as C
 
 #: One shared tolerance for deterministic maths.
@@ -99,7 +100,7 @@ def test_bad_input_names_the_parameter(kind, overrides, param):
 
 @pytest.mark.parametrize("kind, overrides, param", BAD)
 def test_bad_input_exit_code_2(kind, overrides, param, capsys, monkeypatch):
-    monkeypatch.setattr("hazestudy.render.render", _must_not_render)
+    monkeypatch.setattr("hazestudy.commands.render.render", _must_not_render)
     argv = ["render", kind] + [a for n, v in overrides.items() for a in ("--set", f"{n}={v}")]
     assert cli.main(argv) == 2
     err = capsys.readouterr().err
@@ -114,7 +115,7 @@ def test_bad_input_exit_code_2(kind, overrides, param, capsys, monkeypatch):
     ["render"],
 ])
 def test_bad_render_settings_exit_code_2(argv, capsys, monkeypatch):
-    monkeypatch.setattr("hazestudy.render.render", _must_not_render)
+    monkeypatch.setattr("hazestudy.commands.render.render", _must_not_render)
     assert cli.main(argv) == 2
     assert "error" in capsys.readouterr().err
 
@@ -132,7 +133,7 @@ def test_edge_cases_accepted():
 # ----------------------------------------------------------------- targets cover whole pixel blocks
 def _first_hits(spec):
     """Per pixel centre: 1 = target panel, 2 = other opaque surface, 0 = nothing (null boxes skipped)."""
-    from hazestudy.mitsuba_env import mitsuba
+    from hazestudy.infra.mitsuba_env import mitsuba
 
     mi = mitsuba()
     scene = spec.load(spp=1)

@@ -2,7 +2,7 @@
 
 import pytest
 
-from hazestudy import llvm
+from hazestudy.infra import llvm
 from hazestudy.cli import main
 
 

@@ -25,7 +25,7 @@ import pytest
 from analysis import model as M
 from analysis.glsl import EXPORTERS, export_shader
 from analysis.glsl.runner import context, run_shader
-from analysis.physics import ScenePhysics
+from analysis.corrected.physics import ScenePhysics
 
 #: Shader against float64 numpy, where float32 numpy is this close [1].
 RTOL = 1e-4
@@ -87,7 +87,7 @@ def _compare(ctx, method, physics, hp, rays):
 @pytest.fixture(scope="module")
 def traced():
     """(physics, HazeParams, rays) of a 16x16 Mitsuba trace of each camera kind."""
-    from analysis.geometry import compute_geometry
+    from hazestudy.engines.geometry import compute_geometry
     from hazestudy import scenes
 
     out = {}

@@ -2,7 +2,7 @@
 
 import pytest
 
-from hazestudy.study import StudyError, load_study, study_from_dict
+from hazestudy.study.plan import StudyError, load_study, study_from_dict
 
 
 @pytest.mark.parametrize("preset", ["quick", "full"])

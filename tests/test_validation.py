@@ -27,14 +27,14 @@ PIXEL_PASS = 0.97
 
 @pytest.fixture(scope="module")
 def mi():
-    from hazestudy.mitsuba_env import mitsuba
+    from hazestudy.infra.mitsuba_env import mitsuba
 
     return mitsuba()
 
 
 @pytest.fixture(scope="module")
 def S(mi):
-    from hazestudy import slabscenes
+    from hazestudy.checks import slabscenes
 
     return slabscenes
 
@@ -129,7 +129,7 @@ RT_CASES = [
 
 @pytest.mark.parametrize("albedo, b, g", RT_CASES)
 def test_slab_rt_matches_adding_doubling(S, albedo, b, g):
-    from hazestudy import validation as V
+    from hazestudy.checks import adding_doubling as V
 
     # Thin forward-scattering slabs have heavy-tailed T estimates: more (cheap) seeds there.
     seeds = range(100, 106) if b > 1 else range(100, 112)
@@ -141,7 +141,7 @@ def test_slab_rt_matches_adding_doubling(S, albedo, b, g):
 
 def test_adding_doubling_reference_itself():
     """Sanity check of the iadpython call: albedo 0 gives Beer-Lambert, energy is conserved at albedo 1."""
-    from hazestudy.validation import adding_doubling_rt
+    from hazestudy.checks.adding_doubling import adding_doubling_rt
 
     r, t = adding_doubling_rt(0.0, 1.0, 0.0)
     assert r == pytest.approx(0.0, abs=1e-9) and t == pytest.approx(math.exp(-1.0), rel=1e-5)

@@ -165,7 +165,7 @@ def load_dataset(key: str, files, *, geometry=None, linear: bool = True, percept
     Probe renders (``scene == "probe"``) become one value per depth through
     :func:`analysis.profile.probe_profile` (the row-block mean, its variance, plus the
     analytic direct sun the probe cannot see). Image renders need ``geometry``
-    (:mod:`analysis.geometry`, computed by the caller).
+    (:mod:`hazestudy.engines.geometry`, computed by the caller).
     """
     files = [str(f) for f in ([files] if isinstance(files, (str, Path)) else files)]
     items = []

@@ -52,7 +52,7 @@ class ShaderExport:
 def export_shader(method: str, physics, params=None) -> ShaderExport:
     """The shader of ``method`` (any of ``analysis.model.ALL_METHODS``) for one scene.
 
-    ``physics``: :class:`analysis.physics.ScenePhysics` (layer, sky; the tables of the
+    ``physics``: :class:`analysis.corrected.physics.ScenePhysics` (layer, sky; the tables of the
     corrected methods); ``params``: :class:`analysis.model.HazeParams` for the paper's
     methods (calibrated or physical), ignored by the corrected ones. ``ValueError`` for
     an unknown method or missing parameters."""

@@ -8,7 +8,7 @@ import math
 import numpy as np
 
 from analysis.model import METHODS
-from analysis.physics import PROFILES, ScenePhysics
+from analysis.corrected.physics import PROFILES, ScenePhysics
 
 from .uniforms import Constant, Uniform
 
@@ -41,7 +41,7 @@ def paper_family(method: str, physics: ScenePhysics, params) -> dict:
 
 def profile_part(physics: ScenePhysics) -> tuple:
     """Constants and uniforms of profile.glsl (the corrected methods' extinction profile)."""
-    from analysis.segments import FLAT_MU
+    from analysis.corrected.segments import FLAT_MU
 
     s = physics.soft_scale
     consts = [Constant("HAZE_PROFILE", PROFILES.index(physics.profile), f"{physics.profile}: 0 uniform, "
@@ -70,7 +70,7 @@ def solved_for(physics: ScenePhysics) -> str:
 
 def table_family(method: str, physics: ScenePhysics, params) -> dict:
     """The ``table`` method: profile constants and the scene's two tables."""
-    from analysis.corrected import CORRECTED_METHODS
+    from analysis.corrected.methods import CORRECTED_METHODS
 
     table = CORRECTED_METHODS[method].table(physics)
     consts, uniforms = profile_part(physics)
@@ -101,7 +101,7 @@ def rgba(table: np.ndarray) -> np.ndarray:
 
 def twostream_family(method: str, physics: ScenePhysics, params) -> dict:
     """The ``twostream`` method: profile constants and the scene's two-stream solution."""
-    from analysis import twostream as TS
+    from analysis.corrected import twostream as TS
 
     ts = TS.coefficients(physics)
     consts, uniforms = profile_part(physics)

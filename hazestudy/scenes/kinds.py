@@ -7,7 +7,7 @@ from pathlib import Path
 
 from analysis import constants as C
 
-from .. import paths
+from hazestudy.infra import paths
 from .params import PARAMS
 
 _HAZE = ("h", "mfp", "albedo", "g", "profile", "scale_height", "edge_width", "noise_amplitude",

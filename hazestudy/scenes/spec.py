@@ -15,8 +15,8 @@ import numpy as np
 from analysis import constants as C
 from plugins.haze_medium import slab_box
 
-from .. import paths
-from ..mitsuba_env import mitsuba
+from hazestudy.infra import paths
+from hazestudy.infra.mitsuba_env import mitsuba
 from .camera import place_camera, sun_vector
 from .integrators import DEFAULT_INTEGRATOR, check_integrator
 from .kinds import KINDS, SceneKind
@@ -90,7 +90,7 @@ def _sha256(data: bytes) -> str:
 
 
 def _plugin_files() -> dict[str, Path]:
-    d = paths.ROOT / "plugins"
+    d = paths.PLUGINS_DIR
     return {p.name: p for p in sorted(d.glob("*.py"))}
 
 

@@ -1,4 +1,4 @@
-"""The study's stages, in the order :func:`hazestudy.pipeline.run_study` runs them.
+"""The study's stages, in the order :func:`hazestudy.stages.pipeline.run_study` runs them.
 
 Each stage is a function of the run's :class:`~hazestudy.stages.context.Context`: it reads
 what earlier stages put there (renders, geometry, numbers) and adds its own. Each module

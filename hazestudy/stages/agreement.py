@@ -9,8 +9,8 @@ from scipy import stats
 from analysis import figures, metrics, report as R
 from plugins.haze_medium import optical_depth
 
-from .. import paths
-from ..render import load_passes
+from hazestudy.infra import paths
+from hazestudy.engines.renderfile import load_passes
 from .context import Context
 from .pixels import exact_pixels, valid_pixels
 

@@ -8,7 +8,7 @@ from pathlib import Path
 from analysis.damaged import read_cached
 from analysis.jsonio import read_json
 
-from ..digests import code_digest, digest
+from hazestudy.infra.digests import code_digest, digest
 
 __all__ = ["code_digest", "digest", "reusable"]
 

@@ -12,9 +12,9 @@ import numpy as np
 from analysis import calibration as cal, layer, model, perception
 from analysis.jsonio import write_json
 
-from .. import paths
-from ..cluster import Task
-from ..tasks import calibration_task
+from hazestudy.infra import paths
+from hazestudy.study.cluster import Task
+from hazestudy.study.tasks import calibration_task
 from .cache import code_digest, digest, reusable
 from .context import Context
 

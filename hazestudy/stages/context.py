@@ -9,11 +9,11 @@ from pathlib import Path
 
 from analysis.exr import read_exr
 
-from .. import paths
-from ..cluster import InProcess, Task
-from ..progress import Progress
-from ..study import RenderJob, Study
-from ..tasks import geometry_key, geometry_task, render_key, render_task
+from hazestudy.infra import paths
+from hazestudy.study.cluster import InProcess, Task
+from hazestudy.infra.progress import Progress
+from hazestudy.study.plan import RenderJob, Study
+from hazestudy.study.tasks import geometry_key, geometry_task, render_key, render_task
 
 
 def render_task_of(ctx: "Context", job: RenderJob, spec) -> Task:
@@ -45,7 +45,7 @@ class Context:
     figures: dict = field(default_factory=dict)  #: name -> (PNG path, caption)
     failures: dict = field(default_factory=dict)  #: job id -> error text
     started: float = field(default_factory=time.perf_counter)  #: perf_counter at the run's start [s]
-    runner: object = field(default_factory=InProcess)  #: where tasks run (:mod:`hazestudy.cluster`)
+    runner: object = field(default_factory=InProcess)  #: where tasks run (:mod:`hazestudy.study.cluster`)
 
     def read(self, job_id: str):
         return read_exr(self.renders[job_id])

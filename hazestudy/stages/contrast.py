@@ -10,7 +10,7 @@ import numpy as np
 from analysis import constants as C, figures, model
 from analysis.model import HazeParams
 
-from .. import disort_render
+from hazestudy.engines import disort as disort_render
 from .context import Context
 from .pixels import pixel_directions
 

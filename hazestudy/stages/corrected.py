@@ -13,9 +13,9 @@ from __future__ import annotations
 import numpy as np
 
 from analysis import metrics, model
-from analysis.physics import ScenePhysics
+from analysis.corrected.physics import ScenePhysics
 
-from ..render import load_passes
+from hazestudy.engines.renderfile import load_passes
 from .agreement import pixel_statistics
 from .context import Context
 from .evaluation import evaluate_image

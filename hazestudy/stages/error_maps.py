@@ -6,7 +6,7 @@ import numpy as np
 
 from analysis import figures, metrics, model
 
-from .. import paths
+from hazestudy.infra import paths
 from .atlas import HOLDS_DE00
 from .context import Context
 from .evaluation import evaluate_image, reference_noise

@@ -9,8 +9,8 @@ import numpy as np
 
 from analysis import figures, metrics, model
 
-from .. import paths
-from ..render import load_passes
+from hazestudy.infra import paths
+from hazestudy.engines.renderfile import load_passes
 from .context import Context
 from .parameters import method_sets, parameter_sets, shown_for, shown_set
 from .pixels import exact_pixels, valid_pixels

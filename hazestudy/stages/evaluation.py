@@ -10,8 +10,8 @@ import numpy as np
 
 from analysis import figures, metrics, model, perception
 
-from .. import paths
-from ..render import load_passes
+from hazestudy.infra import paths
+from hazestudy.engines.renderfile import load_passes
 from .atlas import atlas_overall, pixel_atlas, sweep_atlas, verdict_map
 from .context import Context
 from .contrast import target_contrast

@@ -7,9 +7,9 @@ import numpy as np
 
 from analysis import model
 from analysis.model import HazeParams
-from analysis.physics import ScenePhysics
+from analysis.corrected.physics import ScenePhysics
 
-from .. import disort_render
+from hazestudy.engines import disort as disort_render
 from .context import Context
 
 #: Parameter sets the model is evaluated with: the physics, the scene's own fit, the
@@ -56,7 +56,7 @@ REFERENCE_NAMES = {"disort": "discrete-ordinates", "mitsuba": "path-traced"}
 
 
 #: The parameter set a corrected method is evaluated with: the scene's own physics (it has
-#: no free parameters; :class:`analysis.physics.ScenePhysics`).
+#: no free parameters; :class:`analysis.corrected.physics.ScenePhysics`).
 CORRECTED_SET = "physics"
 
 

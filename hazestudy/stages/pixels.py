@@ -8,7 +8,7 @@ import numpy as np
 from analysis import model
 from plugins.haze_medium import extinction_profile
 
-from .. import disort_render
+from hazestudy.engines import disort as disort_render
 from ..scenes import camera_of
 
 #: Pixel case labels (eye in/out of the haze x object or sky in/out).

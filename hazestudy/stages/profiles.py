@@ -7,7 +7,7 @@ import numpy as np
 from analysis import figures, model
 from analysis.profile import fit_profile, probe_profile
 
-from .. import paths
+from hazestudy.infra import paths
 from .context import Context
 
 

@@ -7,7 +7,7 @@ import numpy as np
 from analysis import metrics
 from analysis.jsonio import write_json
 
-from .. import paths
+from hazestudy.infra import paths
 from .atlas import ATLAS_AXES, HOLDS_DE00
 from .context import Context
 

@@ -11,8 +11,10 @@ import numpy as np
 from analysis.jsonio import write_json
 from plugins import haze_medium
 
-from .. import paths, slabscenes, validation as V
-from ..study import job_spec
+from hazestudy.infra import paths
+from hazestudy.checks import slabscenes
+from hazestudy.checks import adding_doubling as V
+from hazestudy.study.plan import job_spec
 from .cache import code_digest, digest, reusable
 from .context import Context, geometry_task_of, render_task_of
 from .pixels import box_clipped

@@ -8,7 +8,7 @@ from pathlib import Path
 from analysis import report as R
 from analysis.jsonio import write_json
 
-from .. import paths
+from hazestudy.infra import paths
 from .context import Context
 from .report_inputs import calibration_section, references_section, repro_section
 from .report_results import (

@@ -8,7 +8,7 @@ import numpy as np
 
 from analysis import report as R
 
-from .. import paths
+from hazestudy.infra import paths
 from .context import Context
 from .parameters import REFERENCE_NAMES
 from .report_sections import calibrations_compared

@@ -8,7 +8,7 @@ import numpy as np
 
 from analysis import calibration as cal, constants as C, model
 from analysis.model import Geometry
-from analysis.physics import ScenePhysics
+from analysis.corrected.physics import ScenePhysics
 
 from .context import Context
 

@@ -1,0 +1,1 @@
+"""Corrected cheap methods: the slab physics, the discrete-ordinates table, the two-stream field."""

@@ -1,0 +1,1 @@
+"""Benchmarks that print their figures (registry: :mod:`hazestudy.benchmarks.registry`)."""

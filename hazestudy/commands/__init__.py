@@ -1,0 +1,1 @@
+"""The ``hazestudy`` commands: one module a command, named after it."""

@@ -1,0 +1,83 @@
+"""``hazestudy render``: a reference render of a scene (EXR with mean, variance, metadata).
+
+The command parses its arguments and calls an engine: the path tracer
+(:func:`hazestudy.engines.pathtracer.render`) or the discrete-ordinates solution
+(:func:`hazestudy.engines.disort.render`). The engines raise their own errors
+(:class:`hazestudy.engines.errors.EngineError`, :class:`hazestudy.scenes.SceneError`);
+this module turns them into one-line usage errors.
+"""
+
+from __future__ import annotations
+
+from analysis import constants as C
+
+from hazestudy.engines import disort as disort_render
+from hazestudy.engines.errors import EngineError
+from hazestudy.engines.pathtracer import MAX_PASSES, MAX_SPP, render
+from hazestudy.infra import paths
+from hazestudy.infra.argtypes import int_in, nonnegative_int, parse_sets, positive_int
+from hazestudy.infra.errors import UsageError
+from hazestudy.infra.mitsuba_env import RenderingUnavailableError
+from hazestudy.infra.outpaths import check_output_file
+from hazestudy.scenes import INTEGRATORS, KINDS, STUDY_INTEGRATOR, SceneError, describe, resolve
+
+#: Reference engines of ``--engine``: the path tracer, and the discrete-ordinates
+#: solution of plane-parallel scenes (:mod:`hazestudy.engines.disort`).
+ENGINES = ("mitsuba", "disort")
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("scene", nargs="?", help=f"scene kind: {', '.join(KINDS)}")
+    parser.add_argument("--set", dest="sets", action="append", default=[], metavar="NAME=VALUE",
+                        help="scene parameter (repeatable); see --list")
+    parser.add_argument("--spp", type=positive_int(MAX_SPP), default=C.SPP,
+                        help=f"samples per pixel per pass, 1..{MAX_SPP} (default {C.SPP})")
+    parser.add_argument("--passes", type=int_in(2, MAX_PASSES), default=C.PASSES,
+                        help=f"independent passes, >= 2 for the variance (default {C.PASSES})")
+    parser.add_argument("--seed", type=nonnegative_int(2**32 - 1), default=C.BASE_SEED,
+                        help="base seed; pass k uses seed + k")
+    parser.add_argument("--integrator", choices=INTEGRATORS, default=STUDY_INTEGRATOR,
+                        help="path tracer (--engine mitsuba): haze (closed-form free paths, the default) or volpath "
+                             "(Mitsuba's own); part of the digest, named in the EXR header")
+    parser.add_argument("--threads", type=positive_int(C.MAX_RENDER_THREADS), default=C.RENDER_THREADS,
+                        help=f"Dr.Jit threads of the render (part of its digest: the image depends on it; "
+                             f"default {C.RENDER_THREADS})")
+    parser.add_argument("--out", default=None, help="output .exr file or folder (default results/renders/)")
+    parser.add_argument("--force", action="store_true", help="render even if a cached result exists")
+    parser.add_argument("--list", action="store_true", help="list scene kinds and parameters, then exit")
+    parser.add_argument("--engine", choices=ENGINES, default=ENGINES[0],
+                        help="mitsuba: volumetric path tracing (default, any scene); disort: the noise-free "
+                             "discrete-ordinates solution of plane-parallel scenes (no noise)")
+
+
+def main(args) -> int:
+    if args.list:
+        print(describe())
+        return 0
+    if not args.scene:
+        raise UsageError(f"a scene kind is required ({', '.join(KINDS)})")
+    overrides = parse_sets(args.sets)
+    try:
+        spec = resolve(args.scene, overrides)
+    except SceneError as exc:
+        raise UsageError(str(exc)) from exc
+    check_output_file(args.out, paths.renders_dir())
+    if args.engine == "disort" and args.integrator != STUDY_INTEGRATOR:
+        raise UsageError("--integrator applies to the path tracer (--engine mitsuba), not to --engine disort")
+    if args.engine == "disort":
+        try:
+            path = disort_render.render(spec, out=args.out, force=args.force)
+        except SceneError as exc:
+            raise UsageError(str(exc)) from exc
+        print(path)
+        return 0
+
+    try:
+        path = render(spec, spp=args.spp, passes=args.passes, seed=args.seed, out=args.out, force=args.force,
+                      threads=args.threads, integrator=args.integrator)
+    except EngineError as exc:
+        raise UsageError(str(exc)) from None
+    except RenderingUnavailableError as exc:
+        raise UsageError(f"cannot render here: {exc}") from None
+    print(path)
+    return 0

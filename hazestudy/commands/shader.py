@@ -1,0 +1,52 @@
+"""``hazestudy shader``: export any model method as a GLSL 330 shader for one scene.
+
+Writes ``haze_<method>.glsl`` (the function ``haze_pixel`` of the per-pixel geometry),
+its float tables (``.npy``) if the method has any, an example ``harness.glsl`` and a
+``README.md`` into ``--out``. The paper's methods take their parameters from
+``--params`` (a calibration JSON: ``scenes.<key>.map`` or ``joint.map``; key = the scene
+kind unless ``--key``) or, without it, from the scene's physics
+(:func:`analysis.model.physical_params`); the corrected methods from the scene alone.
+"""
+
+from __future__ import annotations
+
+from analysis import model as M
+from analysis.glsl import export_shader
+from analysis.calibration.calfile import resolve_params
+from analysis.corrected.physics import ScenePhysics
+
+from hazestudy.infra.errors import UsageError
+from hazestudy.infra.calibration_arg import named_calibration
+from hazestudy.infra.argtypes import parse_sets
+from hazestudy.scenes import KINDS, SceneError, resolve
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--method", required=True, choices=list(M.ALL_METHODS), help="model method to export")
+    parser.add_argument("--params", default=None, metavar="JSON",
+                        help="calibration file for the paper's methods (default: physical parameters)")
+    parser.add_argument("--key", default=None, help="scene key in --params (default: the scene kind; 'joint' allowed)")
+    parser.add_argument("--scene", default="inside", choices=KINDS, help="scene kind (default inside)")
+    parser.add_argument("--set", dest="sets", action="append", default=[], metavar="NAME=VALUE",
+                        help="scene parameter override (as for hazestudy render)")
+    parser.add_argument("--out", required=True, help="output folder")
+
+
+def main(args) -> int:
+    try:
+        spec = resolve(args.scene, parse_sets(args.sets))
+        physics = ScenePhysics.from_scene_params(spec.params)
+    except (SceneError, ValueError) as exc:
+        raise UsageError(str(exc)) from exc
+    params = M.physical_params(spec.params)
+    if args.params is not None and args.method in M.METHODS:
+        key = args.key or spec.kind
+        cal = named_calibration("--params", args.params, key, "--key")
+        params, _ = resolve_params(spec.params, None, cal, key)
+    try:
+        files = export_shader(args.method, physics, params).write(args.out)
+    except (ValueError, OSError) as exc:
+        raise UsageError(str(exc)) from exc
+    for f in files:
+        print(f)
+    return 0

@@ -1,0 +1,1 @@
+"""Infrastructure: where files live, errors, libLLVM, the Mitsuba environment, progress, digests, argument types."""

@@ -1,0 +1,1 @@
+"""The study: a preset as a plan of jobs, its tasks, where they run, and the pipeline over the stages."""
