@@ -43,6 +43,8 @@ ALLOWED = {
     "hazestudy.benchmarks": _CHECKS | {"hazestudy.benchmarks"},
     "hazestudy.commands": _STUDY | {"hazestudy.stages", "hazestudy.benchmarks"},
 }
+#: The application's root package: it holds the version and imports nothing, so every room may read it.
+ROOT_PACKAGE = "hazestudy"
 #: Rooms whose modules never import a sibling module (each command stands alone).
 NO_SIBLINGS = ("hazestudy.commands",)
 
@@ -102,7 +104,7 @@ GRAPH = _graph()
 def test_no_import_runs_up_a_layer(module):
     allowed = ALLOWED[_layer(module)]
     bad = sorted(m for m in GRAPH[module]
-                 if not any(m == a or m.startswith(a + ".") for a in allowed))
+                 if m != ROOT_PACKAGE and not any(m == a or m.startswith(a + ".") for a in allowed))
     assert not bad, f"{module} ({_layer(module)} layer) imports {bad}; it may import only {sorted(allowed)}"
 
 
@@ -111,6 +113,10 @@ def test_a_command_imports_no_other_command(module):
     room = module.rpartition(".")[0]
     bad = sorted(m for m in GRAPH[module] if m.startswith(room + ".") and m != module)
     assert not bad, f"{module} imports {bad}: what two commands share belongs in a room below them"
+
+
+def test_the_root_package_imports_nothing():
+    assert not GRAPH[ROOT_PACKAGE], f"hazestudy/__init__.py imports {sorted(GRAPH[ROOT_PACKAGE])}"
 
 
 def test_every_application_module_is_in_a_room():

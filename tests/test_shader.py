@@ -182,7 +182,7 @@ def test_cli_writes_files_and_names_bad_params(tmp_path, capsys):
     (tmp_path / "c.json").write_text('{"scenes": {"inside": {"map": {"delta": 0.01}}}}')
     assert main(["shader", "--method", "paper", "--params", str(tmp_path / "c.json"), "--key", "zz",
                  "--out", str(tmp_path)]) == 2
-    assert "no calibration for key 'zz'" in capsys.readouterr().err
+    assert "--key 'zz': no such fit" in capsys.readouterr().err
     assert math.isfinite(float(replace(M.physical_params(), a=0.1).a))
 
 

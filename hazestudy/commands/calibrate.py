@@ -15,7 +15,7 @@ from analysis.calibration import (
     write_calibration,
 )
 from analysis.exr import read_meta
-from hazestudy.engines.geometry import compute_geometry
+from hazestudy.engines.geometry import compute_geometry, with_box_cut
 from analysis.model import METHODS
 
 from hazestudy.infra import paths
@@ -52,7 +52,9 @@ def _geometry_for(meta: dict, out, path):
     if "scene" not in meta:
         raise CalibrationInputError(f"{path}: not a hazestudy render (its header names no scene)", path=str(path))
     spec = resolve(meta["scene"], meta.get("params", {}))
-    return compute_geometry(spec, cache_dir=paths.cache_dir(out))
+    geom, _ = with_box_cut(spec, compute_geometry(spec, cache_dir=paths.cache_dir(out)),
+                           path_traced=meta.get("engine") != "disort")
+    return geom
 
 
 def main(args) -> int:

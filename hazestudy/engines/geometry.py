@@ -13,16 +13,18 @@ scene and cached as ``.npz`` keyed by the scene digest.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from analysis.model import Geometry
-
+from analysis import model
 from analysis.atomic import atomic_path
 from analysis.damaged import read_cached, read_npz
+from analysis.model import Geometry
+from plugins.haze_medium import extinction_profile
 
-from hazestudy.scenes import resolve
+from hazestudy.scenes import camera_of, resolve
 
 #: Bump when the traced quantities change, so cached files are not reused.
 GEOMETRY_VERSION = 2
@@ -209,3 +211,46 @@ def float32_trace(kind: str, px: int):
            for k, v in vars(g).items()}
     f32.update(layer_top=np.float32(g.layer_top), eye_z=np.float32(g.eye_z))
     return spec, type(g)(**f32)
+
+
+#: A ray whose in-haze path the medium box cuts short while its optical depth inside the
+#: box is below this is seen differently by the render (sky beyond the box side) and by
+#: the plane-parallel model and solver (haze): such pixels are left out and counted [1].
+BOX_CLIP_TAU = 30.0
+
+
+def pixel_directions(params: dict, shape: tuple) -> np.ndarray:
+    """(H, W, 3) unit view directions through the pixel centres of the scene's camera
+    (:func:`hazestudy.scenes.camera_of`, Mitsuba's perspective map)."""
+    h, w = shape
+    px, py = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
+    d = camera_of(params).direction(px, py)
+    return d / np.linalg.norm(d, axis=-1, keepdims=True)
+
+
+def box_clipped(spec, geom) -> np.ndarray:
+    """(H, W) bool: the render's finite medium box (``|x|, |y| <= extent``) cuts the ray's
+    in-haze path after less than :data:`BOX_CLIP_TAU` optical depths (at the layer's
+    thinnest extinction), so render and plane-parallel model disagree on what it sees."""
+    p = spec.params
+    d = pixel_directions(p, geom.sin_phi.shape)
+    t0, t1, entered = model.haze_interval(geom.eye_z, geom.sin_phi, geom.distance, geom.layer_top)
+    with np.errstate(divide="ignore"):
+        t_side = np.minimum(p["extent"] / np.abs(d[..., 0]), p["extent"] / np.abs(d[..., 1]))
+    sigma_min = float(np.min(extinction_profile(np.asarray(p["h"]), 1.0 / np.max(p["mfp"]), 0.0, p["h"], p["profile"],
+                                                p["scale_height"], p["edge_width"])))
+    inside = np.clip(np.minimum(t1, t_side) - t0, 0.0, None)
+    return entered & (t1 > t_side) & (inside * sigma_min < BOX_CLIP_TAU)
+
+
+def with_box_cut(spec, geom: Geometry, path_traced: bool) -> tuple[Geometry, int]:
+    """(``geom`` with the pixels a path-traced render's finite medium box cuts short
+    (:func:`box_clipped`) joined to its ``mixed`` pixels, which every comparison and fit
+    leaves out; the discrete-ordinates slab is laterally infinite, as the model's, so its
+    geometry is unchanged; the number of pixels cut). The study's geometry stage and
+    ``hazestudy calibrate`` both use it, so they fit the same pixels."""
+    if not path_traced:
+        return geom, 0
+    cut = box_clipped(spec, geom)
+    mixed = cut if geom.mixed is None else (np.asarray(geom.mixed, bool) | cut)
+    return replace(geom, mixed=mixed), int(np.count_nonzero(cut))

@@ -6,10 +6,9 @@ from __future__ import annotations
 import numpy as np
 
 from analysis import model
-from plugins.haze_medium import extinction_profile
 
 from hazestudy.engines import disort as disort_render
-from ..scenes import camera_of
+from hazestudy.engines.geometry import BOX_CLIP_TAU, box_clipped, pixel_directions  # noqa: F401 (re-exported)
 
 #: Pixel case labels (eye in/out of the haze x object or sky in/out).
 CASES = ("eye in, object in", "eye in, object/sky above", "eye above, object in", "eye above, object above")
@@ -23,36 +22,6 @@ def pixel_cases(geom) -> np.ndarray:
     obj_in = (~geom.sky) & (np.nan_to_num(geom.surface_z, nan=np.inf) < geom.layer_top)
     idx = np.where(eye_in, np.where(obj_in, 0, 1), np.where(obj_in, 2, 3))
     return np.asarray(CASES, dtype=object)[idx]
-
-
-#: A ray whose in-haze path the medium box cuts short while its optical depth inside the
-#: box is below this is seen differently by the render (sky beyond the box side) and by
-#: the plane-parallel model and solver (haze): such pixels are left out and counted [1].
-BOX_CLIP_TAU = 30.0
-
-
-def pixel_directions(params: dict, shape: tuple) -> np.ndarray:
-    """(H, W, 3) unit view directions through the pixel centres of the scene's camera
-    (:func:`hazestudy.scenes.camera_of`, Mitsuba's perspective map)."""
-    h, w = shape
-    px, py = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
-    d = camera_of(params).direction(px, py)
-    return d / np.linalg.norm(d, axis=-1, keepdims=True)
-
-
-def box_clipped(spec, geom) -> np.ndarray:
-    """(H, W) bool: the render's finite medium box (``|x|, |y| <= extent``) cuts the ray's
-    in-haze path after less than :data:`BOX_CLIP_TAU` optical depths (at the layer's
-    thinnest extinction), so render and plane-parallel model disagree on what it sees."""
-    p = spec.params
-    d = pixel_directions(p, geom.sin_phi.shape)
-    t0, t1, entered = model.haze_interval(geom.eye_z, geom.sin_phi, geom.distance, geom.layer_top)
-    with np.errstate(divide="ignore"):
-        t_side = np.minimum(p["extent"] / np.abs(d[..., 0]), p["extent"] / np.abs(d[..., 1]))
-    sigma_min = float(np.min(extinction_profile(np.asarray(p["h"]), 1.0 / np.max(p["mfp"]), 0.0, p["h"], p["profile"],
-                                                p["scale_height"], p["edge_width"])))
-    inside = np.clip(np.minimum(t1, t_side) - t0, 0.0, None)
-    return entered & (t1 > t_side) & (inside * sigma_min < BOX_CLIP_TAU)
 
 
 def valid_pixels(ref, geom) -> np.ndarray:

@@ -3,10 +3,8 @@ per-pixel geometry of every image."""
 
 from __future__ import annotations
 
-from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
 
 from analysis.jsonio import write_json
 from plugins import haze_medium
@@ -15,9 +13,9 @@ from hazestudy.infra import paths
 from hazestudy.checks import slabscenes
 from hazestudy.checks import adding_doubling as V
 from hazestudy.study.plan import job_spec
+from hazestudy.engines.geometry import with_box_cut
 from .cache import code_digest, digest, reusable
 from .context import Context, geometry_task_of, render_task_of
-from .pixels import box_clipped
 
 #: The adding-doubling renders' seeds start this far above the study's seed, so they
 #: never repeat a reference render's passes (seeds seed, seed + 1, ...) [1].
@@ -72,16 +70,13 @@ def validation(ctx: Context) -> None:
 
 def geometry(ctx: Context) -> None:
     """Per-pixel geometry of every image render. In a path-traced render, pixels the finite
-    medium box cuts short (:func:`box_clipped`) join the geometry's ``mixed`` pixels, left
+    medium box cuts short (:func:`hazestudy.engines.geometry.box_clipped`) join the geometry's ``mixed`` pixels, left
     out everywhere; the discrete-ordinates slab is laterally infinite, as the model's."""
     targets = [j for j in ctx.study.jobs if j.id in ctx.renders and j.kind != "probe"]
     tasks = {j.id: geometry_task_of(ctx, ctx.specs[j.id]) for j in targets}
     results = ctx.runner.run(list(tasks.values()), ctx.progress)
     clipped = {}
     for job in targets:
-        geom = results[tasks[job.id].key]
-        cut = box_clipped(ctx.specs[job.id], geom) if job.engine == "mitsuba" else np.zeros(geom.sin_phi.shape, bool)
-        mixed = cut if geom.mixed is None else (np.asarray(geom.mixed, bool) | cut)
-        ctx.geometry[job.id] = replace(geom, mixed=mixed)
-        clipped[job.id] = int(np.count_nonzero(cut))
+        ctx.geometry[job.id], clipped[job.id] = with_box_cut(ctx.specs[job.id], results[tasks[job.id].key],
+                                                              path_traced=job.engine == "mitsuba")
     ctx.numbers["box_clipped_pixels"] = clipped
