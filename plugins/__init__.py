@@ -15,11 +15,9 @@ def register_all(mi) -> None:
     global _REGISTERED
     if _REGISTERED:
         return
-    import importlib
-    import pkgutil
+    # named, not discovered: the import graph (code digests) sees what a render runs
+    from plugins import haze_integrator, haze_medium, probe_sensor
 
-    for info in pkgutil.iter_modules(__path__):
-        module = importlib.import_module(f"{__name__}.{info.name}")
-        if hasattr(module, "register"):
-            module.register(mi)
+    for module in (haze_integrator, haze_medium, probe_sensor):
+        module.register(mi)
     _REGISTERED = True

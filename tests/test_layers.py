@@ -15,13 +15,13 @@ cycle.
 
 from __future__ import annotations
 
-import ast
 from pathlib import Path
 
 import pytest
 
+from hazestudy.infra.imports import graph, imports_of
+
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("analysis", "plugins", "hazestudy")
 #: package (or module) -> the project packages/modules it may import.
 _LIBS = {"analysis", "plugins"}
 _INFRA = _LIBS | {"hazestudy.infra"}
@@ -49,48 +49,12 @@ ROOT_PACKAGE = "hazestudy"
 NO_SIBLINGS = ("hazestudy.commands",)
 
 
-def _module_name(path: Path, root: Path = ROOT) -> str:
-    parts = path.relative_to(root).with_suffix("").parts
-    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
-
-
-def _is_module(name: str, root: Path = ROOT) -> bool:
-    base = root / Path(*name.split("."))
-    return base.with_suffix(".py").is_file() or (base / "__init__.py").is_file()
-
-
 def _imports(path: Path, root: Path = ROOT) -> set[str]:
-    """Project modules ``path`` imports, resolved to dotted names (``from pkg import mod``
-    is ``pkg.mod``; ``from pkg import name`` is ``pkg``)."""
-    name = _module_name(path, root)
-    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
-    tree = ast.parse(path.read_text(), str(path))
-    # imports under ``if TYPE_CHECKING:`` never run (type hints only)
-    typing_only = {id(n) for block in ast.walk(tree) if isinstance(block, ast.If)
-                   and getattr(block.test, "id", getattr(block.test, "attr", None)) == "TYPE_CHECKING"
-                   for stmt in block.body for n in ast.walk(stmt)}
-    found = set()
-    for node in ast.walk(tree):
-        if id(node) in typing_only:
-            continue
-        if isinstance(node, ast.Import):
-            found |= {a.name for a in node.names}
-        elif isinstance(node, ast.ImportFrom):
-            if node.level:
-                base = package.split(".")
-                base = base[: len(base) - node.level + 1]
-                mod = ".".join(base + ([node.module] if node.module else []))
-            else:
-                mod = node.module or ""
-            subs = {f"{mod}.{a.name}" for a in node.names if _is_module(f"{mod}.{a.name}", root)}
-            found |= subs if len(subs) == len(node.names) else subs | {mod}
-    return {m for m in found if m.split(".")[0] in PACKAGES}
+    return imports_of(path, root)
 
 
 def _graph() -> dict[str, set[str]]:
-    files = [p for pkg in PACKAGES for p in (ROOT / pkg).rglob("*.py")]
-    names = {_module_name(p): p for p in files}
-    return {n: {m for m in _imports(p) if m in names and m != n} for n, p in names.items()}
+    return graph(ROOT)
 
 
 def _layer(module: str) -> str:

@@ -39,7 +39,7 @@ from analysis import disort, exr
 from hazestudy.engines.geometry import trace
 from plugins.haze_medium import extinction_profile, optical_depth
 
-from hazestudy.infra.digests import code_digest
+from hazestudy.infra.digests import product_code
 from hazestudy.engines.renderfile import cached_digest, output_path
 from hazestudy.scenes import SceneError, SceneSpec
 
@@ -70,8 +70,7 @@ def plane_parallel_reason(params: dict) -> str | None:
 
 def render_settings() -> dict:
     """Everything besides the scene that determines the image (part of the digest)."""
-    code = code_digest(__file__, disort.__file__)
-    return {"engine": "disort", "streams": STREAMS, "subpixel_rays": SUBPIXEL_RAYS, "code": code,
+    return {"engine": "disort", "streams": STREAMS, "subpixel_rays": SUBPIXEL_RAYS, "code": product_code("disort"),
             "solver": disort.solver_version()}
 
 

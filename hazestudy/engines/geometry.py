@@ -24,6 +24,7 @@ from analysis.damaged import read_cached, read_npz
 from analysis.model import Geometry
 from plugins.haze_medium import extinction_profile
 
+from hazestudy.infra.digests import product_code
 from hazestudy.scenes import camera_of, resolve
 
 #: Bump when the traced quantities change, so cached files are not reused.
@@ -172,7 +173,8 @@ def load_geometry(path) -> Geometry:
 
 def geometry_digest(spec, offsets=SUBPIXEL_OFFSETS) -> str:
     """Cache key: the scene digest plus what this module traces."""
-    return spec.digest(render={"geometry": GEOMETRY_VERSION, "offsets": [list(o) for o in offsets]})
+    return spec.digest(render={"geometry": GEOMETRY_VERSION, "code": product_code("geometry"),
+                               "offsets": [list(o) for o in offsets]})
 
 
 def geometry_cache_file(spec, cache_dir, offsets=SUBPIXEL_OFFSETS) -> Path:

@@ -28,6 +28,7 @@ from analysis.damaged import read_cached
 from hazestudy.engines.errors import EngineError
 from hazestudy.engines.renderfile import PASS_LAYER, cached_digest, output_path, read_partial
 from hazestudy.infra import paths
+from hazestudy.infra.digests import product_code
 from hazestudy.infra.mitsuba_env import drjit, mitsuba, versions
 from hazestudy.scenes import STUDY_INTEGRATOR, SceneSpec, check_integrator
 
@@ -53,9 +54,11 @@ def check_settings(spp: int, passes: int, seed: int, pixels: int = 1) -> None:
 
 def render_settings(spp: int, passes: int, seed: int, threads: int = C.RENDER_THREADS,
                     integrator: str = STUDY_INTEGRATOR) -> dict:
-    """Everything besides the scene that determines the image (part of the digest)."""
+    """Everything besides the scene that determines the image (part of the digest), the
+    code of the engine and of all it imports (plugins, scene layer) included."""
     return {"spp": int(spp), "passes": int(passes), "seed": int(seed), "threads": int(threads),
-            "integrator": {"type": check_integrator(integrator), "max_depth": C.MAX_DEPTH, "rr_depth": C.RR_DEPTH}}
+            "integrator": {"type": check_integrator(integrator), "max_depth": C.MAX_DEPTH, "rr_depth": C.RR_DEPTH},
+            "code": product_code("render")}
 
 
 def render(spec: SceneSpec, spp: int = C.SPP, passes: int = C.PASSES, seed: int = C.BASE_SEED, out=None,

@@ -3,8 +3,6 @@ whose XML arguments, targets and digest make the render."""
 
 from __future__ import annotations
 
-import hashlib
-import json
 import re
 import tempfile
 from dataclasses import dataclass, field
@@ -15,7 +13,7 @@ import numpy as np
 from analysis import constants as C
 from plugins.haze_medium import slab_box
 
-from hazestudy.infra import paths
+from hazestudy.infra.digests import digest, file_digest
 from hazestudy.infra.mitsuba_env import mitsuba
 from .camera import place_camera, sun_vector
 from .integrators import DEFAULT_INTEGRATOR, check_integrator
@@ -68,30 +66,21 @@ class SceneSpec:
             return mi.load_file(str(file), **args)
 
     def digest(self, render: dict | None = None) -> str:
-        """Stable hash of everything that determines the image: the cache key."""
-        blob = {
+        """Stable hash of the scene (its file, parameters, targets) and of ``render``, what
+        the caller adds: an engine's settings and the digest of its code
+        (:func:`hazestudy.infra.digests.product_code`), which covers the plugins."""
+        return digest({
             "kind": self.kind,
-            "scene_file": _sha256(self.file.read_bytes()),
-            "plugins": {name: _sha256(p.read_bytes()) for name, p in _plugin_files().items()},
+            "scene_file": file_digest(self.file),
             "params": self.params,
             "xml": {k: v for k, v in self.xml.items() if k != "targets_file"},
-            "mesh": _sha256(self.mesh.encode()),
+            "mesh": digest(self.mesh),
             "render": render or {},
-        }
-        return _sha256(json.dumps(blob, sort_keys=True, default=str).encode())
+        })
 
     def metadata(self) -> dict:
         """JSON-able description for image headers."""
         return {"scene": self.kind, "params": self.params, "derived": self.derived, "targets": self.targets}
-
-
-def _sha256(data: bytes) -> str:
-    return hashlib.sha256(data).hexdigest()
-
-
-def _plugin_files() -> dict[str, Path]:
-    d = paths.PLUGINS_DIR
-    return {p.name: p for p in sorted(d.glob("*.py"))}
 
 
 def resolve(kind: str, overrides: dict | None = None, scene_file=None) -> SceneSpec:

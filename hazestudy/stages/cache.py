@@ -8,9 +8,9 @@ from pathlib import Path
 from analysis.damaged import read_cached
 from analysis.jsonio import read_json
 
-from hazestudy.infra.digests import code_digest, digest
+from hazestudy.infra.digests import digest, product_code
 
-__all__ = ["code_digest", "digest", "reusable"]
+__all__ = ["digest", "product_code", "reusable"]
 
 
 def reusable(target: Path, field: str, key: str, progress, what: str) -> dict | None:

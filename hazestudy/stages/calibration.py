@@ -9,13 +9,12 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis import calibration as cal, layer, model, perception
 from analysis.jsonio import write_json
 
 from hazestudy.infra import paths
 from hazestudy.study.cluster import Task
 from hazestudy.study.tasks import calibration_task
-from .cache import code_digest, digest, reusable
+from .cache import digest, product_code, reusable
 from .context import Context
 
 
@@ -74,7 +73,7 @@ def _inputs_digest(ctx: Context, jobs: list) -> str:
              for j in jobs if j.id in ctx.geometry and ctx.geometry[j.id].mixed is not None}
     return digest({"inputs": {j.label: Path(ctx.renders[j.id]).name for j in jobs}, "masks": masks,
                    "config": ctx.study.calibration, "seed": ctx.study.seed,
-                   "code": code_digest(cal.__file__, model.__file__, layer.__file__, perception.__file__)})
+                   "code": product_code("calibration")})
 
 
 def _task(ctx: Context, jobs: list, tag: str, key: str) -> Task:

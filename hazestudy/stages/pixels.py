@@ -5,10 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from analysis import model
 
 from hazestudy.engines import disort as disort_render
-from hazestudy.engines.geometry import BOX_CLIP_TAU, box_clipped, pixel_directions  # noqa: F401 (re-exported)
+from hazestudy.engines.geometry import pixel_directions
 
 #: Pixel case labels (eye in/out of the haze x object or sky in/out).
 CASES = ("eye in, object in", "eye in, object/sky above", "eye above, object in", "eye above, object above")

@@ -7,14 +7,12 @@ from pathlib import Path
 
 
 from analysis.jsonio import write_json
-from plugins import haze_medium
 
 from hazestudy.infra import paths
-from hazestudy.checks import slabscenes
 from hazestudy.checks import adding_doubling as V
 from hazestudy.study.plan import job_spec
 from hazestudy.engines.geometry import with_box_cut
-from .cache import code_digest, digest, reusable
+from .cache import digest, product_code, reusable
 from .context import Context, geometry_task_of, render_task_of
 
 #: The adding-doubling renders' seeds start this far above the study's seed, so they
@@ -54,7 +52,7 @@ def validation(ctx: Context) -> None:
     """Slab R and T against adding-doubling; cached by its settings in the results folder."""
     settings = ctx.study.validation
     key = digest({"settings": settings, "cases": [V.ALBEDOS, V.THICKNESSES, V.GS], "seed": ctx.study.seed,
-                   "code": code_digest(V.__file__, slabscenes.__file__, haze_medium.__file__)})
+                   "code": product_code("validation")})
     target = paths.cache_dir(ctx.out) / "validation.json"
     old = reusable(target, "digest", key, ctx.progress, "the adding-doubling comparison")
     if old is not None:
