@@ -88,8 +88,23 @@ def side_by_side(path, title: str, reference: np.ndarray, models: dict, rel_err:
     return _save(fig, path)
 
 
-#: Floor of a logarithmic error axis (values below it are drawn at it) [error units].
+#: Floor of a logarithmic error axis where every value lies above it [error units]; a
+#: series that reaches lower (the table method's 1e-4 relative error) lowers the floor to
+#: the decade below its smallest positive value, down to LOG_ERROR_MIN, so none is clipped.
 LOG_ERROR_FLOOR = 1e-3
+LOG_ERROR_MIN = 1e-8
+
+
+def log_floor(series: dict) -> float:
+    """Bottom of a logarithmic error axis: :data:`LOG_ERROR_FLOOR`, or the decade below the
+    smallest positive median or band value of ``series`` where that is lower (never below
+    :data:`LOG_ERROR_MIN`)."""
+    vals = np.concatenate([np.ravel(np.asarray(v, dtype=np.float64)) for s in series.values() for v in s[1:]]
+                          or [np.array([np.nan])])
+    pos = vals[np.isfinite(vals) & (vals > 0)]
+    if not pos.size or pos.min() >= LOG_ERROR_FLOOR:
+        return LOG_ERROR_FLOOR
+    return max(LOG_ERROR_MIN, 10.0 ** np.floor(np.log10(pos.min())))
 
 
 def binned_error(path, title: str, xlabel: str, series: dict, thresholds=(1.0, 2.0), ylabel="CIEDE2000",
@@ -113,7 +128,7 @@ def binned_error(path, title: str, xlabel: str, series: dict, thresholds=(1.0, 2
         ax.set_xscale("log")
     if logy:
         ax.set_yscale("log")
-        ax.set_ylim(bottom=LOG_ERROR_FLOOR)
+        ax.set_ylim(bottom=log_floor(series))
     if categories:
         ax.set_xticks(range(len(categories)), categories)
         ax.set_xlim(-0.5, len(categories) - 0.5)
@@ -204,17 +219,19 @@ def verdict_map(path, grid: dict, xlabel: str, ylabel: str) -> Path:
     im = ax.imshow(vals, origin="lower", cmap="viridis", vmin=0, vmax=vmax, aspect="auto")
     letter = {"holds": "H", "fails": "F", "undecided": "?"}
     for c in grid["cells"]:
-        ax.text(c["i"], c["j"], f"{letter[c['verdict']]}\n{c['stat']:.2g}\nn={c['n']}", ha="center", va="center",
+        count = f"k={c['images']} n={c['n']}" if "images" in c else f"n={c['n']}"
+        ax.text(c["i"], c["j"], f"{letter[c['verdict']]}\n{c['stat']:.2g}\n{count}", ha="center", va="center",
                 fontsize=6, color="w" if c["stat"] < 0.6 * vmax else "k")
     fmt_edge = lambda v: "∞" if not np.isfinite(v) else f"{v:g}"  # noqa: E731
     xl = grid.get("x_labels") or [f"{fmt_edge(a)}–{fmt_edge(b)}" for a, b in zip(xe[:-1], xe[1:])]
     yl = grid.get("y_labels") or [f"{a:g}–{b:g}" for a, b in zip(ye[:-1], ye[1:])]
     ax.set_xticks(np.arange(len(xl)), xl, fontsize=7, rotation=30)
     ax.set_yticks(np.arange(len(yl)), yl, fontsize=7)
-    fig.colorbar(im, ax=ax, label="median CIEDE2000 (noise removed)")
+    q = grid.get("quantile", 50.0)
+    fig.colorbar(im, ax=ax, label=f"{'median' if q == 50 else f'{q:g}th percentile'} CIEDE2000 [1 = just noticeable]")
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
-    ax.set_title(f"paper's method: H holds (<= {grid['threshold']:g}), F fails, ? undecided", fontsize=9)
+    ax.set_title(f"paper's method: H holds (p{q:g} <= {grid['threshold']:g}), F fails, ? undecided", fontsize=9)
     return _save(fig, path)
 
 

@@ -157,43 +157,148 @@ def crossover_measured(time_s: np.ndarray, ref_error: np.ndarray, model_error: f
     return {"status": "crossed", "time_s": float(np.exp(np.log(t[k - 1]) + f * (np.log(t[k]) - np.log(t[k - 1]))))}
 
 
-#: Bin verdicts of :func:`bin_verdict`.
+#: Verdicts of :func:`image_verdict` and :func:`bin_decision`.
 HOLDS, FAILS, BIN_UNDECIDED = "holds", "fails", "undecided"
-#: Two-sided level of the bootstrap interval a bin verdict is decided by [1].
-BIN_ALPHA = 0.05
-#: Bootstrap resamples of a bin verdict [1].
-BIN_BOOTSTRAP = 400
+#: The quantile [%] of a bin's or an image's CIEDE2000 a verdict is decided on: a bin
+#: holds where 90 % of each of its images' pixels stay within the threshold, not merely
+#: half of them (the median) [1].
+DECIDE_PERCENTILE = 90.0
+#: Quantiles [%] every atlas table reports.
+REPORT_PERCENTILES = (50.0, 90.0, 95.0)
+#: Reference standard errors each pixel's error is moved down and up to bound an image's
+#: quantile (quantiles are monotone, so the bounds hold for the quantile itself) [1].
+BIN_NOISE_Z = 2.0
+#: Fewest distinct images (renders, duplicates dropped) a bin needs for a verdict: the
+#: atlas's pixels come from a handful of designed images, not from a sample of scenes,
+#: and a verdict must hold across them [1].
+MIN_IMAGES = 3
+#: Fewest pixels an image needs in a bin to count as one of the bin's images [1].
+MIN_IMAGE_PIXELS = 5
 
 
-def debiased_median(err: np.ndarray, noise: np.ndarray) -> float:
-    """``sqrt(max(median(err)^2 - median(noise)^2, 0))``: a bin's median error with the
-    references' own noise (one standard error, same units) removed in quadrature."""
-    m, n = float(np.median(err)), float(np.median(noise)) if np.size(noise) else 0.0
-    return float(np.sqrt(max(m * m - n * n, 0.0)))
+def weighted_percentile(values: np.ndarray, weights: np.ndarray, q) -> np.ndarray:
+    """Percentiles ``q`` [%] of ``values`` with non-negative ``weights`` (the weighted
+    empirical distribution, interpolated between the mid-points of each value's weight;
+    equal weights give numpy's "hazen" percentile). NaN if the weights sum to 0."""
+    v = np.asarray(values, dtype=np.float64).ravel()
+    w = np.broadcast_to(np.asarray(weights, dtype=np.float64), v.shape).ravel()
+    ok = np.isfinite(v) & np.isfinite(w) & (w > 0)
+    v, w = v[ok], w[ok]
+    qs = np.atleast_1d(np.asarray(q, dtype=np.float64)) / 100.0
+    if v.size == 0:
+        return np.full(qs.shape, np.nan)
+    order = np.argsort(v, kind="stable")
+    v, w = v[order], w[order]
+    cdf = (np.cumsum(w) - 0.5 * w) / w.sum()
+    return np.interp(qs, cdf, v)
 
 
-def bin_verdict(err: np.ndarray, noise: np.ndarray, threshold: float, rng: np.random.Generator,
-                alpha: float = BIN_ALPHA, n_boot: int = BIN_BOOTSTRAP) -> dict:
-    """Decide one atlas bin: does the model's error stay within ``threshold``?
+def stratified_weights(source: np.ndarray, image: np.ndarray) -> np.ndarray:
+    """Per-pixel weights that give every source (a study scene, or one sweep) the same
+    total weight, every image within a source the same share of it and every pixel within
+    an image the same share of that: no source dominates a pooled statistic because it
+    has more images or more pixels. Sums to 1 over the given pixels."""
+    source = np.asarray(source, dtype=object).ravel()
+    image = np.asarray(image, dtype=object).ravel()
+    w = np.zeros(source.size)
+    sources = list(dict.fromkeys(source.tolist()))
+    for s in sources:
+        in_s = source == s
+        imgs = list(dict.fromkeys(image[in_s].tolist()))
+        for im in imgs:
+            sel = in_s & (image == im)
+            w[sel] = 1.0 / (len(sources) * len(imgs) * np.count_nonzero(sel))
+    return w
 
-    The statistic is :func:`debiased_median` of the bin's pixels; its two-sided
-    ``1 - alpha`` bootstrap percentile interval (pixels resampled with their noise)
-    decides: ``holds`` if the whole interval is ``<= threshold``, ``fails`` if it is all
-    above, else ``undecided`` (the data cannot tell at this level). Returns the verdict,
-    the statistic and the interval."""
+
+def image_verdict(err: np.ndarray, noise: np.ndarray, threshold: float, q: float = DECIDE_PERCENTILE,
+                  z: float = BIN_NOISE_Z) -> dict:
+    """One image's verdict over its pixels in a bin (or over its haze pixels, in a map):
+    the ``q`` percentile of its CIEDE2000, bounded by the same percentile of the errors
+    moved down and up by ``z`` reference standard errors (``noise``: the CIEDE2000 of one
+    standard error; 0 for a noise-free reference). ``holds`` if the upper bound is at or
+    below ``threshold``, ``fails`` if the lower bound is above it, else ``undecided`` (the
+    reference's noise straddles it)."""
     err = np.asarray(err, dtype=np.float64).ravel()
     noise = np.broadcast_to(np.asarray(noise, dtype=np.float64), err.shape).ravel()
     ok = np.isfinite(err) & np.isfinite(noise)
     err, noise = err[ok], noise[ok]
-    if err.size < 3:
-        return {"verdict": BIN_UNDECIDED, "stat": float("nan"), "lo": float("nan"), "hi": float("nan"), "n": int(err.size)}
-    idx = rng.integers(0, err.size, size=(n_boot, err.size))
-    e, nz = np.median(err[idx], axis=1), np.median(noise[idx], axis=1)
-    boot = np.sqrt(np.maximum(e * e - nz * nz, 0.0))
-    lo, hi = np.quantile(boot, [alpha / 2, 1 - alpha / 2])
+    if err.size == 0:
+        return {"verdict": BIN_UNDECIDED, "q": float("nan"), "lo": float("nan"), "hi": float("nan"), "n": 0}
+    qv = float(np.percentile(err, q))
+    lo = float(np.percentile(np.maximum(err - z * noise, 0.0), q))
+    hi = float(np.percentile(err + z * noise, q))
     verdict = HOLDS if hi <= threshold else FAILS if lo > threshold else BIN_UNDECIDED
-    return {"verdict": verdict, "stat": debiased_median(err, noise), "lo": float(lo), "hi": float(hi),
-            "n": int(err.size)}
+    return {"verdict": verdict, "q": qv, "lo": lo, "hi": hi, "n": int(err.size)}
+
+
+def bin_decision(err: np.ndarray, noise: np.ndarray, image: np.ndarray, threshold: float,
+                 weights: np.ndarray | None = None, q: float = DECIDE_PERCENTILE,
+                 min_images: int = MIN_IMAGES, min_pixels: int = MIN_IMAGE_PIXELS) -> dict:
+    """Decide one atlas bin from the images its pixels come from, not from its pixels as if
+    they were independent draws.
+
+    ``image`` labels each pixel's render (duplicates already dropped). An image counts
+    where it has at least ``min_pixels`` pixels in the bin; each counted image gets its
+    own :func:`image_verdict` (its ``q`` percentile with the reference's noise). The bin
+    ``holds`` where every counted image holds, ``fails`` where every one fails, and is
+    ``undecided`` where they disagree (the verdict depends on the scene), where noise
+    straddles the threshold, or where fewer than ``min_images`` images count. Returned
+    beside the verdict: the image count, how many images hold and fail, the spread of the
+    images' ``q`` percentiles and their noise bounds (``lo``, ``hi``), and the pooled
+    median, p90 and p95 of the counted pixels under ``weights`` (default: every image
+    weighted equally), ``stat`` being the pooled ``q`` percentile."""
+    err = np.asarray(err, dtype=np.float64).ravel()
+    noise = np.broadcast_to(np.asarray(noise, dtype=np.float64), err.shape).ravel()
+    image = np.asarray(image, dtype=object).ravel()
+    w = (np.ones(err.size) if weights is None else np.asarray(weights, dtype=np.float64).ravel()).copy()
+    ok = np.isfinite(err) & np.isfinite(noise)
+    per = {}
+    for im in dict.fromkeys(image[ok].tolist()):
+        sel = ok & (image == im)
+        if np.count_nonzero(sel) >= min_pixels:
+            per[im] = (sel, image_verdict(err[sel], noise[sel], threshold, q))
+    counted = np.zeros(err.size, bool)
+    for im, (sel, _) in per.items():
+        counted |= sel
+        if weights is None:
+            w[sel] = 1.0 / np.count_nonzero(sel)
+    verdicts = [v["verdict"] for _, v in per.values()]
+    k = len(per)
+    holds, fails = verdicts.count(HOLDS), verdicts.count(FAILS)
+    if k < min_images:
+        verdict, reason = BIN_UNDECIDED, f"{k} image{'s' if k != 1 else ''} (fewer than {min_images})"
+    elif holds == k:
+        verdict, reason = HOLDS, f"holds in all {k} images"
+    elif fails == k:
+        verdict, reason = FAILS, f"fails in all {k} images"
+    else:
+        verdict, reason = BIN_UNDECIDED, (f"holds in {holds}, fails in {fails}, within noise in {k - holds - fails} "
+                                          f"of {k} images")
+    pooled = weighted_percentile(err[counted], w[counted], REPORT_PERCENTILES + (q,))
+    qs = [v["q"] for _, v in per.values()]
+    nan = float("nan")
+    return {"verdict": verdict, "reason": reason, "images": k, "holds_in": holds, "fails_in": fails,
+            "image_q_min": float(min(qs)) if qs else nan, "image_q_max": float(max(qs)) if qs else nan,
+            "lo": float(min(v["lo"] for _, v in per.values())) if per else nan,
+            "hi": float(max(v["hi"] for _, v in per.values())) if per else nan,
+            "median": float(pooled[0]), "p90": float(pooled[1]), "p95": float(pooled[2]), "stat": float(pooled[3]),
+            "quantile": q, "n": int(np.count_nonzero(counted))}
+
+
+def decided_ranges(edges: list, verdicts: list) -> list:
+    """Contiguous runs of adjacent bins whose verdict is ``holds``, as ``[low edge, high
+    edge]``; an undecided or failing bin (or a gap between bins) ends a run: a range is
+    built from decided bins only."""
+    out = []
+    for (a, b), v in zip(edges, verdicts):
+        if v != HOLDS:
+            out.append(None)
+        elif out and out[-1] is not None and out[-1][1] == a:
+            out[-1] = [out[-1][0], b]
+        else:
+            out.append([a, b])
+    return [[float(a), float(b)] for a, b in (r for r in out if r is not None)]
 
 
 def power_law_exponent(x: np.ndarray, y: np.ndarray) -> float:

@@ -56,10 +56,15 @@ sweeps:
     base: inside
     param: sun_azimuth
     values: [0, 90, 180]
-  profile:
+  profile:                # density profile at the eye (20 m, 8 lambda below the top): uniform (the base) vs exponential
     base: inside
     param: profile
-    values: [exponential, soft_top]
+    values: [uniform, exponential]
+  soft_top:               # width of a soft layer top around h = 100 m, seen from 10 m below it (eye_z = 90):
+    base: inside_up       # an image of a plane-parallel layer depends on its profile only through the optical
+    param: edge_width     # depths of the eye and of what each ray ends on, so the edge must reach the eye to
+    set: {profile: soft_top}  # matter; 5 m (the default) does not (the control), 40 m does
+    values: [5, 20, 40, 80]
   probe_albedo:           # light profile: exponential (absorbing) vs linear (albedo 1)
     base: probe
     param: albedo
@@ -77,10 +82,15 @@ sweeps:
 maps:
   size: {width: 48, height: 48}
   maps:
-    thickness_albedo:     # layer optical thickness (h, lambda = 10 m) x single-scattering albedo
-      base: inside
+    thickness_albedo:     # layer optical thickness (h, lambda = 10 m) x single-scattering albedo,
+      base: inside        # the eye at one depth below the top for every h (eye_z = h - 2 lambda)
+      set: {eye_depth_mfp: 2}
       x: {param: h, values: [30, 60, 100, 200, 300, 1000]}
       y: {param: albedo, values: [0.8, 0.9, 0.97, 0.99, 0.999]}
+    thickness_eye_depth:  # layer optical thickness x the eye's depth below the top in lambda (albedo 0.99);
+      base: inside        # cells whose eye would sit below the ground are left out
+      x: {param: h, values: [30, 100, 300, 1000]}
+      y: {param: eye_depth_mfp, values: [0.5, 1, 2, 4, 8, 16, 32]}
     sun_position:         # view azimuth from the sun x sun elevation
       base: inside
       x: {param: sun_azimuth, values: [0, 45, 90, 135, 180]}

@@ -62,3 +62,67 @@ def test_slip_verdicts_follow_the_numbers():
     assert v["sign of dz along the ray (section 4)"] == "confirmed"
     assert v["1/lambda weight of (7)"] == "refuted"
     assert next(x for k, x in v.items() if k.startswith("(5)")) == "confirmed"
+
+
+def test_atlas_counts_each_render_once():
+    """``sweep/sun_azimuth/0`` renders the same image as ``scene/inside``: the atlas keeps
+    one of them, detected by the render (its digest-named file), not by the job's name."""
+    from hazestudy.stages.atlas import unique_images
+
+    rows = [{"method": m, "image": img, "job": job} for m in ("paper", "table")
+            for job, img in (("scene/inside", "inside-abc.exr"), ("sweep/sun_azimuth/0", "inside-abc.exr"),
+                             ("sweep/sun_azimuth/90", "inside-def.exr"))]
+    keep, jobs = unique_images(rows)
+    assert [(r["method"], r["job"]) for r in keep] == [("paper", "scene/inside"), ("paper", "sweep/sun_azimuth/90"),
+                                                       ("table", "scene/inside"), ("table", "sweep/sun_azimuth/90")]
+    assert jobs["inside-abc.exr"] == ["scene/inside", "sweep/sun_azimuth/0"]
+
+
+def test_scattering_angle_is_not_the_azimuth_from_the_sun():
+    """A horizontal view toward the sun's azimuth, sun at 30 deg: azimuth 0, scattering
+    angle 30 deg at the image centre; the sun behind: azimuth 180, angle 150."""
+    from types import SimpleNamespace
+
+    from hazestudy.stages.pixels import scattering_angle, view_azimuth
+
+    for az, want_az, want_theta in ((0.0, 0.0, 30.0), (180.0, 180.0, 150.0)):
+        spec = scenes.resolve("inside", {"width": 9, "height": 9, "sun_elevation": 30, "sun_azimuth": az})
+        geom = SimpleNamespace(sin_phi=np.zeros((9, 9)))
+        assert abs(view_azimuth(spec, geom)[4, 4] - want_az) < 1e-9
+        assert abs(scattering_angle(spec, geom)[4, 4] - want_theta) < 1e-9
+
+
+def _soft_top_sweeps(study):
+    """(sweep name, its base scene's job, its jobs) of every sweep that renders a soft top."""
+    out = []
+    for name, sw in study.sweeps.items():
+        jobs = [j for j in study.jobs if j.sweep == name and j.overrides.get("profile") == "soft_top"]
+        if jobs:
+            out.append((name, study.job(f"scene/{sw['base']}"), jobs))
+    return out
+
+
+def test_the_soft_top_sweep_tests_the_profile(tmp_path):
+    """The old soft_top sweep (eye 20 m, 8 lambda below a 5 m edge) rendered its base scene
+    to 1e-7: an image of a plane-parallel layer depends on the profile only through the
+    optical depths of the eye and of what each ray ends on, and a soft top conserves them
+    below its edge. Each preset's soft-top sweep must contain a setting whose image
+    differs from its base's by more than 1 %, and the invariance is shown on the old
+    setting. Rendered small (discrete ordinates, 6 x 6)."""
+    from hazestudy import disort_render
+    from hazestudy.study import load_study
+
+    def image(kind, over):
+        spec = scenes.resolve(kind, {**over, "width": 6, "height": 6})
+        return read_exr(disort_render.render(spec, out=tmp_path, stream=io.StringIO()))[0][""]
+
+    base = image("inside", {})
+    assert np.nanmax(np.abs(image("inside", {"profile": "soft_top"}) / base - 1)) < 1e-5  # the old sweep: invariant
+    for preset in ("quick", "full"):
+        sweeps = _soft_top_sweeps(load_study(preset))
+        assert sweeps, f"{preset}: no sweep renders the soft top"
+        for name, base_job, jobs in sweeps:
+            ref = image(base_job.kind, {k: v for k, v in base_job.overrides.items() if k not in ("width", "height")})
+            diffs = [np.nanmax(np.abs(image(j.kind, {k: v for k, v in j.overrides.items()
+                                                     if k not in ("width", "height")}) / ref - 1)) for j in jobs]
+            assert max(diffs) > 0.01, f"{preset}: sweep {name} renders its base scene ({diffs})"

@@ -1,5 +1,5 @@
-"""The pieces that produce the report's verdicts: noise model, attribution, bin verdicts,
-crossover. Each has a case that fails on the defect a referee found."""
+"""The pieces that produce the report's verdicts: noise model, attribution, bin decisions
+over images, crossover. Each has a case that fails on the defect a referee found."""
 
 from __future__ import annotations
 
@@ -51,23 +51,76 @@ def test_zero_variance_pixels_are_decided():
     assert list(labels) == [metrics.CONSISTENT, metrics.MODEL_ERROR, metrics.CONSISTENT, metrics.MODEL_ERROR]
 
 
-@pytest.mark.parametrize("true_median, verdict", [(0.5, "holds"), (6.0, "fails"), (2.0, "undecided")])
-def test_bin_verdict_uses_the_statistic_of_the_bin(true_median, verdict):
-    """A bin of 1000 pixels whose per-pixel noise (1.5) is close to the threshold (2) is
-    still decided when its median is clearly on one side: the old test (median against
-    3 x per-pixel noise) called the 6.0 bin undecided."""
+def _images(*parts):
+    """err, noise, image labels of a bin made of (label, errors) parts."""
+    err = np.concatenate([np.asarray(e, float) for _, e in parts])
+    image = np.concatenate([np.full(len(e), lab, dtype=object) for lab, e in parts])
+    return err, np.zeros(err.size), image
+
+
+def test_bin_decision_counts_images_not_pixels():
+    """70,000 pixels of one image do not make a verdict: the old pixel bootstrap gave an
+    interval [0.49, 0.51] ('holds') to a bin whose pixels all come from one image; and a
+    large image that holds does not outvote two small ones that fail."""
     rng = np.random.default_rng(3)
-    err = np.abs(rng.normal(true_median, 0.3, 1000))
-    out = metrics.bin_verdict(err, np.zeros(1000), 2.0, rng)
-    assert out["verdict"] == verdict
-    assert out["lo"] <= out["stat"] <= out["hi"]
+    err, noise, image = _images(("a", np.abs(rng.normal(0.5, 0.05, 70_000))))
+    one = metrics.bin_decision(err, noise, image, 2.0)
+    assert one["verdict"] == "undecided" and one["images"] == 1 and one["n"] == 70_000
+    err, noise, image = _images(("a", np.full(70_000, 0.5)), ("b", np.full(50, 5.0)), ("c", np.full(50, 6.0)))
+    mixed = metrics.bin_decision(err, noise, image, 2.0)
+    assert mixed["verdict"] == "undecided" and (mixed["holds_in"], mixed["fails_in"]) == (1, 2)
+    assert mixed["median"] > 2.0  # images weighted equally: two of three images are at 5-6
+    assert np.median(err) == 0.5  # what the pixel-weighted median said
+    err, noise, image = _images(*((k, np.full(40, 0.5 + i)) for i, k in enumerate("abc")))
+    assert metrics.bin_decision(err, noise, image, 3.0)["verdict"] == "holds"
+    assert metrics.bin_decision(err + 3.0, noise, image, 3.0)["verdict"] == "fails"
 
 
-def test_bin_verdict_removes_reference_noise():
-    rng = np.random.default_rng(4)
-    noise = np.full(2000, 3.0)
-    err = np.full(2000, 3.05)  # all of it is the reference's noise
-    assert metrics.bin_verdict(err, noise, 2.0, rng)["verdict"] == "holds"
+def test_bin_decision_is_on_the_stated_quantile_not_the_median():
+    """Up to half a bin's pixels may exceed the threshold under a median rule: 30 % of
+    each image's pixels at 5 CIEDE2000 is not 'holds' at the 90th percentile."""
+    part = np.r_[np.full(70, 0.5), np.full(30, 5.0)]
+    err, noise, image = _images(*((k, part) for k in "abcd"))
+    out = metrics.bin_decision(err, noise, image, 2.0)
+    assert out["median"] < 2.0 and out["p90"] == 5.0 and out["quantile"] == 90.0
+    assert out["verdict"] == "fails"
+
+
+def test_bin_decision_with_noisy_references_is_undecided():
+    """A bin whose errors are within the references' noise of the threshold is not
+    decided (the old debiased median called a bin of pure noise 'holds')."""
+    err, _, image = _images(*((k, np.full(100, 3.05)) for k in "abc"))
+    assert metrics.bin_decision(err, np.full(err.size, 3.0), image, 2.0)["verdict"] == "undecided"
+    assert metrics.bin_decision(err, np.full(err.size, 0.01), image, 2.0)["verdict"] == "fails"
+
+
+def test_stratified_weights_let_no_source_dominate():
+    """Nine sweep images of one scene and one other scene: each source gets half."""
+    source = np.array(["sweep"] * 900 + ["scene"] * 10, dtype=object)
+    image = np.array([f"s{i // 100}" for i in range(900)] + ["x"] * 10, dtype=object)
+    w = metrics.stratified_weights(source, image)
+    assert np.isclose(w.sum(), 1.0) and np.isclose(w[source == "scene"].sum(), 0.5)
+    assert np.allclose([w[image == f"s{i}"].sum() for i in range(9)], 0.5 / 9)
+    vals = np.r_[np.zeros(900), np.ones(10)]
+    assert metrics.weighted_percentile(vals, w, 75)[0] == 1.0  # unweighted it would be 0
+    v = np.random.default_rng(0).normal(size=101)
+    assert np.allclose(metrics.weighted_percentile(v, np.ones(101), [10, 50, 90]),
+                       np.percentile(v, [10, 50, 90], method="hazen"))
+
+
+def test_validity_ranges_come_from_decided_bins_only():
+    """An undecided bin ends a range instead of letting a threshold straddle decide it."""
+    edges = [[0, 15], [15, 45], [45, 75], [75, 105], [105, 135]]
+    v = ["holds", "holds", "undecided", "holds", "fails"]
+    assert metrics.decided_ranges(edges, v) == [[0.0, 45.0], [75.0, 105.0]]
+    assert metrics.decided_ranges(edges, ["undecided"] * 5) == []
+
+
+def test_image_verdict_bounds_hold_the_quantile():
+    rng = np.random.default_rng(1)
+    err, noise = np.abs(rng.normal(1.0, 0.5, 500)), np.full(500, 0.1)
+    v = metrics.image_verdict(err, noise, 2.0)
+    assert v["lo"] <= v["q"] <= v["hi"] and v["q"] == np.percentile(err, 90)
 
 
 def test_crossover_only_inside_the_measured_range():

@@ -7,7 +7,7 @@ import numpy as np
 from analysis import figures, metrics, model
 
 from hazestudy.infra import paths
-from .atlas import HOLDS_DE00
+from .atlas import HOLDS_DE00, axis_label
 from .context import Context
 from .evaluation import evaluate_image, reference_noise
 from .parameters import parameter_sets, shown_set
@@ -16,10 +16,11 @@ from .pixels import valid_pixels
 
 def error_maps(ctx: Context) -> None:
     """Two-parameter maps of the paper's method's error (shipped parameters) on the
-    converged references: per cell the bin verdict of its haze pixels' CIEDE2000
-    (:func:`analysis.metrics.bin_verdict`) and the debiased median."""
+    converged references: a cell is one image, and its verdict is that image's
+    (:func:`analysis.metrics.image_verdict` on the DECIDE_PERCENTILE of its haze pixels'
+    CIEDE2000, with the median and p95 beside); cells where the scene cannot be built
+    (an eye depth deeper than the layer) are absent."""
     out_fig = paths.report_dir(ctx.out)
-    rng = np.random.default_rng(ctx.study.seed)
     result = {}
     for name, mp in ctx.study.maps.items():
         xs, ys = [str(v) for v in mp["x"]["values"]], [str(v) for v in mp["y"]["values"]]
@@ -34,17 +35,30 @@ def error_maps(ctx: Context) -> None:
             seg = model.haze_segment(geom.eye_z, geom.sin_phi, geom.distance, geom.layer_top)
             mask = seg.entered & valid_pixels(layers[""], geom)
             noise = reference_noise(layers[""], layers["var"], phys.n0)["de00"]
-            v = metrics.bin_verdict(ev["de00"][mask], noise[mask], HOLDS_DE00, rng)
+            e = ev["de00"][mask]
+            v = metrics.image_verdict(e, noise[mask], HOLDS_DE00)
+            fin = e[np.isfinite(e)]
             cells.append({"i": xs.index(str(job.value[1])), "j": ys.index(str(job.value[2])), "params": shown,
-                          "reference": job.engine, **v})
+                          "reference": job.engine, **v, "stat": v["q"],
+                          "median": float(np.median(fin)) if fin.size else None,
+                          "p95": float(np.percentile(fin, 95)) if fin.size else None,
+                          "eye_depth_mfp": (float(meta["params"]["h"]) - float(meta["params"]["eye_z"]))
+                          / float(np.mean(meta["params"]["mfp"])),
+                          "reference_max": float(np.nanmax(layers[""]))})
         grid = {"x_labels": xs, "y_labels": ys, "x_param": mp["x"]["param"], "y_param": mp["y"]["param"],
-                "cells": cells, "threshold": HOLDS_DE00}
+                "cells": cells, "threshold": HOLDS_DE00, "quantile": metrics.DECIDE_PERCENTILE,
+                "set": mp.get("set") or {}}
         result[name] = grid
         if cells:
-            path = figures.verdict_map(out_fig / f"map_{name}.png", grid, mp["x"]["param"], mp["y"]["param"])
+            xl, yl = axis_label(mp["x"]["param"]), axis_label(mp["y"]["param"])
+            fixed = "".join(f", {axis_label(k)} = {v:g}" if isinstance(v, (int, float)) else f", {k} = {v}"
+                            for k, v in (mp.get("set") or {}).items())
+            path = figures.verdict_map(out_fig / f"map_{name}.png", grid, xl, yl)
             ctx.figures[f"map_{name}"] = (
                 path, f"Map {name}: the paper's method ({cells[0]['params']} parameters) against the converged "
-                      f"reference over {mp['x']['param']} and {mp['y']['param']} (base scene {mp['base']}): colour = "
-                      f"median CIEDE2000 of the haze pixels (noise removed), H holds (95 % interval <= "
-                      f"{HOLDS_DE00:g}), F fails, ? undecided.", "analysis.figures.verdict_map")
+                      f"reference over {xl} and {yl} (base scene {mp['base']}{fixed}); each cell is one image: "
+                      f"colour = the {metrics.DECIDE_PERCENTILE:g}th percentile of its haze pixels' CIEDE2000 (1 = "
+                      f"just noticeable), H holds (that percentile, errors moved up by {metrics.BIN_NOISE_Z:g} "
+                      f"reference standard errors, <= {HOLDS_DE00:g}), F fails, ? undecided; empty cells: no such "
+                      f"scene (the eye would sit below the ground).", "analysis.figures.verdict_map")
     ctx.numbers["maps"] = result

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import time
 import warnings
+from pathlib import Path
 
 import numpy as np
 
@@ -24,7 +25,7 @@ from .parameters import (
     shown_for,
     shown_set,
 )
-from .pixels import pixel_cases, valid_pixels, view_azimuth
+from .pixels import pixel_cases, scattering_angle, valid_pixels, view_azimuth
 
 
 def reference_noise(ref, var, white, passes=None) -> dict:
@@ -143,11 +144,17 @@ def evaluation(ctx: Context) -> None:
             phi = np.degrees(np.arcsin(np.clip(geom.sin_phi, -1, 1)))
             az = view_azimuth(ctx.specs[job.id], geom)
             sun_el = np.full(phi.shape, float(meta["params"]["sun_elevation"]))
+            scatter = scattering_angle(ctx.specs[job.id], geom)
+            # the image is its render file (named by the digest of everything that makes it),
+            # so two jobs that render the same image count once in the atlas
+            image = Path(ctx.renders[job.id]).name
+            source = f"scene {job.label}" if job.group == "scene" else f"sweep {job.sweep}"
             for m, ev in images.items():
                 atlas_pixels.append({"method": m, "case": cases, "d_over_mfp": d_over_mfp, "phi_deg": phi,
-                                     "azimuth_deg": az, "sun_elevation_deg": sun_el,
+                                     "azimuth_deg": az, "scatter_deg": scatter, "sun_elevation_deg": sun_el,
                                      "de00": ev["de00"], "abs_rel": np.abs(np.nanmean(ev["rel"], -1)),
-                                     "mask": haze_mask, "noise": noise, "group": job.group})
+                                     "mask": haze_mask, "noise": noise, "group": job.group, "job": job.id,
+                                     "image": image, "source": source})
     ctx.numbers["evaluation"] = ev_numbers
     ctx.numbers["atlas"] = {"pixels": pixel_atlas(ctx, atlas_pixels, out_fig), "sweeps": sweep_atlas(ctx, out_fig),
                             "map": verdict_map(ctx, atlas_pixels, out_fig), "overall": atlas_overall(atlas_pixels)}

@@ -77,3 +77,19 @@ def exact_pixels(geom) -> np.ndarray:
     """Pixels whose ray ends on the sky or the ground, where the discrete-ordinates image
     is exact for the plane-parallel slab (target panels carry its panel approximation)."""
     return np.asarray(geom.sky, bool) | (np.nan_to_num(geom.surface_z, nan=np.inf) <= disort_render.GROUND_Z_TOL)
+
+
+def sun_direction(params: dict) -> np.ndarray:
+    """(3,) unit vector toward the sun (elevation above the horizon, azimuth from +x toward +y)."""
+    el, az = np.radians(float(params["sun_elevation"])), np.radians(float(params["sun_azimuth"]))
+    return np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+
+
+def scattering_angle(spec, geom) -> np.ndarray:
+    """(H, W) angle [deg] between each pixel's view direction and the direction toward the
+    sun: the scattering angle of sunlight scattered once into the eye (0: looking into
+    the sun, forward scattering; 180: the sun behind the eye). Unlike the azimuth from
+    the sun it includes the elevations of view and sun: a horizontal view toward the sun
+    at elevation 30 deg has azimuth 0 and scattering angle 30 deg."""
+    d = pixel_directions(spec.params, geom.sin_phi.shape)
+    return np.degrees(np.arccos(np.clip(d @ sun_direction(spec.params), -1.0, 1.0)))

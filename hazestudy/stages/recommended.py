@@ -20,8 +20,10 @@ def recommended(ctx: Context) -> None:
 def recommended_set(ctx: Context) -> dict:
     """The parameter set to ship (the joint fit on the converged references) with N0 as a
     ratio to the scene white (so it transfers to other lighting), its validity range per
-    atlas axis (bins where the paper's method holds, all cases pooled), and the laws that
-    set it for another haze. Written to ``results/recommended.json``."""
+    atlas axis and case (bins where the paper's method holds), and the laws that
+    set it for another haze. Written to ``results/recommended.json``. The validity ranges
+    are built from decided bins only (:func:`analysis.metrics.decided_ranges`); undecided
+    bins are listed apart."""
     joint = (ctx.numbers.get("calibration") or {}).get("joint") or {}
     if not joint.get("map"):
         return {}
@@ -33,9 +35,19 @@ def recommended_set(ctx: Context) -> dict:
         by_case = {}
         for key, b in ctx.numbers["atlas"]["pixels"].get(f"atlas_de00_vs_{quantity}", {}).items():
             case, method = key.split(" | ")
-            if method == "paper":
-                by_case[case] = [x for x, v in zip(b["x"], b.get("verdict", [])) if v["verdict"] == metrics.HOLDS]
-        validity[quantity] = {"axis": label, "holds_at_bin_centres_by_case": by_case}
+            if method != "paper":
+                continue
+            verdicts = [v["verdict"] for v in b.get("verdict", [])]
+            edges = b.get("edges") or [[x, x] for x in b["x"]]
+            by_case[case] = {
+                # ranges from decided bins only: an undecided bin ends a range, never joins one
+                "holds_ranges": metrics.decided_ranges(edges, verdicts),
+                "holds_bins": [e for e, v in zip(edges, verdicts) if v == metrics.HOLDS],
+                "fails_bins": [e for e, v in zip(edges, verdicts) if v == metrics.FAILS],
+                "undecided_bins": [e for e, v in zip(edges, verdicts) if v == metrics.BIN_UNDECIDED],
+            }
+        validity[quantity] = {"axis": label, "by_case": by_case}
+    rule = ((ctx.numbers["atlas"]["pixels"].get("images") or {}).get("rule") or {}).get("text", "")
     prof = ctx.numbers.get("light_profile") or {}
     law = [{"probe": k, "albedo": f["albedo"], "g": f["g"], "delta_over_sigma_tr": f["delta_over_sigma_tr"]}
            for k, f in prof.items()]
@@ -47,6 +59,8 @@ def recommended_set(ctx: Context) -> dict:
            "white_definition": "radiance of a white Lambertian surface under the scene's sun and sky above the "
                                "layer, (E_sun sin(elevation) + pi L_sky) / pi",
            "threshold_de00": HOLDS_DE00, "validity": validity,
+           "validity_rule": f"{rule}; a range joins adjacent bins that hold (edges of the bins), an undecided or "
+                            f"failing bin ends it",
            "laws": {"lambda_over_inv_sigma_t": float(np.mean(m["mfp"])) / float(np.mean(phys.get("inv_sigma_t", [np.nan]))),
                     "delta_over_sigma_tr_by_probe": law},
            "source": "the joint calibration on the converged references (results/calibration.json)"}

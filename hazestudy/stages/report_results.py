@@ -8,7 +8,7 @@ from analysis import constants as C, metrics as M, model, report as R
 from .atlas import ATLAS_AXES, HOLDS_DE00
 from .context import Context
 from .parameters import REFERENCE_NAMES
-from .report_sections import cross_text, holds_table
+from .report_sections import bin_rows, cross_text, holds_table
 from .report_util import figure_html
 
 
@@ -43,17 +43,36 @@ def side_section(ctx: Context, n: dict) -> tuple[str, str, str]:
 
 def atlas_section(ctx: Context, n: dict) -> tuple[str, str, str]:
     """Section 4: atlas."""
-    body = "".join(figure_html(ctx, k) for k in ctx.figures if k.startswith("atlas_"))
+    imgs = ((n.get("atlas") or {}).get("pixels") or {}).get("images") or {}
+    body = ""
+    if imgs:
+        dup = imgs.get("duplicates_dropped") or {}
+        body += (f"<p>The atlas's pixels come from {imgs['count']} distinct images (renders; two jobs that render "
+                 f"the same image, detected by the digest that names the render file, count once"
+                 + ("; dropped as repeats: " + R.esc(", ".join(f"{', '.join(js)} (= {imgs['jobs_by_image'][im][0]})"
+                                                               for im, js in dup.items())) if dup else "")
+                 + f") from {len(imgs['sources'])} sources ({R.esc(', '.join(imgs['sources']))}). Pooled figures and "
+                 "tables weight every source equally and every image equally within its source, so the sun sweeps "
+                 f"of one scene weigh as one source. Decision: {R.esc(imgs['rule']['text'])}.</p>")
+    body += "".join(figure_html(ctx, k) for k in ctx.figures if k.startswith("atlas_"))
     body += "".join(figure_html(ctx, k) for k in ctx.figures if k.startswith("sweep_"))
     body += "".join(figure_html(ctx, k) for k in ctx.figures if k.startswith("map_"))
+    notes, cover = imgs.get("axis_notes") or {}, imgs.get("coverage") or {}
     for quantity, label, *_ in ATLAS_AXES:
-        body += (f"<h3>Where the approximation holds and fails, by {R.esc(label)} (bin centres)</h3>"
-                 + R.table(["method", "case", "median ΔE00 range", "reference noise ΔE00 (1 s.e.)", "holds",
-                            "fails", "undecided"], holds_table(ctx, quantity), left=7))
-    body += (f"<p class=small>A bin holds where the whole {100 * (1 - M.BIN_ALPHA):g} % bootstrap interval (pixels resampled "
-             f"{M.BIN_BOOTSTRAP} times, seeded by the study's seed) of its median CIEDE2000, "
-             f"with the references' own noise removed in quadrature, lies at or below {HOLDS_DE00:g}; it fails where "
-             f"the interval lies above; else it is undecided. References: "
+        body += f"<h3>Where the approximation holds and fails, by {R.esc(label)}</h3>"
+        if quantity in notes:
+            body += (f"<p class=small>This axis varies {R.esc(notes[quantity])}. Range per source: "
+                     + R.esc("; ".join(f"{src} {lo:.3g}–{hi:.3g}" for src, (lo, hi) in cover.get(quantity, {}).items()))
+                     + ".</p>")
+        body += R.table(["method", "case", "images per bin", "median ΔE00", "p90 ΔE00", "p95 ΔE00",
+                         "reference noise ΔE00 (1 s.e.)", "holds", "fails", "undecided"],
+                        holds_table(ctx, quantity), left=10)
+        body += "<p class=small>The paper's method, all cases, per bin:</p>" + R.table(
+            ["bin", "images", "pixels", "median ΔE00", "p90 ΔE00", "p95 ΔE00",
+             f"images' own p{M.DECIDE_PERCENTILE:g}", "verdict", "why"], bin_rows(ctx, quantity), left=1)
+    body += (f"<p class=small>Bins are decided on the {M.DECIDE_PERCENTILE:g}th percentile, per image: a bin's "
+             f"pixels come from a handful of designed images, not a sample of scenes, so no pixel bootstrap; "
+             f"{HOLDS_DE00:g} is the threshold. Medians, p90 and p95 are weighted as above. References: "
              + R.esc(", ".join(sorted({REFERENCE_NAMES[e["reference"]] for e in n.get("evaluation", {}).values()})))
              + " (the discrete-ordinates ones are noise-free).</p>")
     return ("atlas", "4. Failure atlas", body)
@@ -128,8 +147,10 @@ def corrected_section(ctx: Context, n: dict) -> tuple[str, str, str]:
             "atlas tables in section 4 show where).</p>")
     if overall:
         body += "<h3>Over the whole atlas</h3>" + R.table(
-            ["method", "median CIEDE2000", "p90 CIEDE2000", "pixels"],
-            [[m, o["median"], o["p90"], o["pixels"]] for m, o in overall.items()], left=1)
+            ["method", "median CIEDE2000", "p90 CIEDE2000", "p95 CIEDE2000", "images", "pixels"],
+            [[m, o["median"], o["p90"], o.get("p95"), o.get("images"), o["pixels"]] for m, o in overall.items()],
+            left=1) + ("<p class=small>Weighted: " + R.esc(next(iter(overall.values())).get("weighting", ""))
+                       + "; each render once.</p>")
     rows = [r for r in n.get("corrected_vs_pathtraced", []) if "skipped" not in r]
     if rows:
         body += "<h3>Against the path tracer (pixels whose path enters the haze)</h3>" + R.table(

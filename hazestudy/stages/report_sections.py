@@ -12,21 +12,39 @@ from .contrast import KOSCHMIEDER
 from .parameters import PARAMETER_SETS, REFERENCE_NAMES
 
 
+def edge_text(edges) -> str:
+    """A bin or range ``[low, high]`` as text ("8–∞"; the closing 180.0001 of an angle as 180)."""
+    f = lambda v: "∞" if not np.isfinite(v) else f"{round(v, 3):g}"  # noqa: E731
+    return f"{f(edges[0])}–{f(edges[1])}"
+
+
 def holds_table(ctx: Context, quantity: str = "d_over_mfp") -> list[list]:
     """'The approximation holds within HOLDS_DE00 where ..., fails where ...', per case and
-    method, from the bins' verdicts (95 % bootstrap interval of the debiased median)."""
+    method, from the bins' decisions over their images (analysis.metrics.bin_decision),
+    with the ranges of the bins' weighted median, p90 and p95 and their image counts."""
     rows = []
     atlas = ctx.numbers.get("atlas", {}).get("pixels", {}).get(f"atlas_de00_vs_{quantity}", {})
     for key, b in atlas.items():
         case, method = key.split(" | ")
         by = {"holds": [], "fails": [], "undecided": []}
-        for x, v in zip(b["x"], b.get("verdict", [])):
-            by[v["verdict"]].append(x)
-        rng = lambda xs: ", ".join(R.fmt(x) for x in xs) if xs else "nowhere"  # noqa: E731
-        rows.append([method, case, f"{min(b['median']):.2g}–{max(b['median']):.2g}",
-                     f"{min(b['noise_median']):.2g}–{max(b['noise_median']):.2g}", rng(by["holds"]),
-                     rng(by["fails"]), rng(by["undecided"])])
+        for e, v in zip(b.get("edges") or [[x, x] for x in b["x"]], b.get("verdict", [])):
+            by[v["verdict"]].append(edge_text(e))
+        rng = lambda xs: ", ".join(xs) if xs else "nowhere"  # noqa: E731
+        span = lambda k: f"{min(b[k]):.2g}–{max(b[k]):.2g}" if b.get(k) else "—"  # noqa: E731
+        rows.append([method, case, span("images"), span("median"), span("p90"), span("p95"), span("noise_median"),
+                     rng(by["holds"]), rng(by["fails"]), rng(by["undecided"])])
     return sorted(rows)
+
+
+def bin_rows(ctx: Context, quantity: str, key: str = "all cases | paper") -> list[list]:
+    """One row per bin of ``key``'s CIEDE2000 atlas table: edges, images, pixels, weighted
+    median, p90, p95, the spread of the images' own deciding percentiles, the verdict and why."""
+    b = ctx.numbers.get("atlas", {}).get("pixels", {}).get(f"atlas_de00_vs_{quantity}", {}).get(key)
+    if not b:
+        return []
+    return [[edge_text(e), v["images"], v["n"], b["median"][i], b["p90"][i], b["p95"][i],
+             f"{v['image_q_min']:.3g}–{v['image_q_max']:.3g}" if v["images"] else "—", v["verdict"], v["reason"]]
+            for i, (e, v) in enumerate(zip(b["edges"], b["verdict"]))]
 
 
 def recommended_html(n: dict) -> str:
@@ -41,11 +59,13 @@ def recommended_html(n: dict) -> str:
         ["N0 / white", "light at the layer top as a ratio to the white (a white Lambertian surface under sun and "
                        "sky)", "", float(np.mean(p["n0_over_white"]))],
     ], left=3)
-    body += R.table(["atlas axis", "case", f"bins (centres) where the paper's method stays within "
-                                           f"{rec['threshold_de00']:g} CIEDE2000 (holds)"],
-                    [[v["axis"], case, ", ".join(R.fmt(x) for x in xs) or "nowhere"]
-                     for v in rec["validity"].values() for case, xs in v["holds_at_bin_centres_by_case"].items()],
-                    left=3)
+    body += R.table(["atlas axis", "case", f"ranges where the paper's method holds ({rec['threshold_de00']:g} "
+                                           f"CIEDE2000, decided bins only)", "undecided bins", "failing bins"],
+                    [[v["axis"], case, ", ".join(edge_text(r) for r in c["holds_ranges"]) or "nowhere",
+                      ", ".join(edge_text(r) for r in c["undecided_bins"]) or "none",
+                      ", ".join(edge_text(r) for r in c["fails_bins"]) or "none"]
+                     for v in rec["validity"].values() for case, c in v["by_case"].items()], left=5)
+    body += f"<p class=small>Decision rule: {R.esc(rec.get('validity_rule', ''))}.</p>"
     law = rec["laws"]
     lam = float(np.mean(p["mfp_m"]))
     body = (f"<p>For the paper's method (8) with the Weber-Fechner display (9)/(10); the simulator's variant hard-codes "
@@ -190,7 +210,8 @@ def corrected_items(n: dict) -> list[str]:
         agree = [r for r in pt if r["sky_ground"]["verdict"] == "agree"]
         worst = _worst_case_bin(n, method)
         out.append(f"Corrected method <b>{R.esc(method)}</b> (section 8, no free parameter): median CIEDE2000 "
-                   f"{R.fmt(o['median'])} (p90 {R.fmt(o['p90'])}) over the whole atlas ({o['pixels']} pixels), "
+                   f"{R.fmt(o['median'])} (p90 {R.fmt(o['p90'])}, p95 {R.fmt(o.get('p95'))}) over the whole atlas "
+                   f"({o.get('images')} images, {o['pixels']} pixels, every source weighted equally), "
                    f"where the paper's method with the shipped parameters has {R.fmt(paper.get('median'))} "
                    f"(p90 {R.fmt(paper.get('p90'))})"
                    + (f"; its worst atlas bin: {R.fmt(worst[0])} ({R.esc(worst[1])}, against {R.esc(worst[2])})"

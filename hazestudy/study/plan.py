@@ -166,7 +166,8 @@ def study_from_dict(raw: dict, source: str = "<dict>") -> Study:
                 raise StudyError(f"{where}: sweep {name!r} needs {key!r}")
         if entry["base"] not in scenes:
             raise StudyError(f"{where}: sweep {name!r}: base {entry['base']!r} is not a scene of the study")
-        sweeps[name] = {"base": entry["base"], "param": entry["param"], "values": list(entry["values"])}
+        sweeps[name] = {"base": entry["base"], "param": entry["param"], "values": list(entry["values"]),
+                        "set": dict(entry.get("set") or {})}
     stab = _mapping(raw, "stability", where)
     stability = list(stab.get("render") or [])
     stab_settings = RenderSettings.from_dict(stab.get("render_settings") or raw["render"], f"{where}: stability")
@@ -187,7 +188,8 @@ def study_from_dict(raw: dict, source: str = "<dict>") -> Study:
         if not ok:
             raise StudyError(f"{where}: map {name!r} needs a 'base' scene of the study and 'x', 'y' with 'param' "
                              f"and 'values'")
-        maps[name] = {"base": entry["base"], "x": dict(entry["x"]), "y": dict(entry["y"])}
+        maps[name] = {"base": entry["base"], "x": dict(entry["x"]), "y": dict(entry["y"]),
+                      "set": dict(entry.get("set") or {})}
     map_settings = RenderSettings.from_dict({**raw["render"], **(mp.get("size") or {})}, f"{where}: maps")
     study = Study(
         name=str(raw["name"]),
@@ -261,6 +263,29 @@ def plane_parallel(overrides: dict) -> bool:
         return False  # the scene layer refuses it with its own message
 
 
+#: A study parameter of sweeps and maps, not the scene layer's: the eye's depth below the
+#: layer top in mean free paths, so that thickness and eye depth vary separately (the
+#: job gets ``eye_z = h - depth * lambda``, lambda the channel mean of ``mfp``).
+EYE_DEPTH_PARAM = "eye_depth_mfp"
+
+
+def with_eye_depth(over: dict) -> dict | None:
+    """``over`` with :data:`EYE_DEPTH_PARAM` replaced by the ``eye_z`` it means (``h`` and
+    ``mfp`` from ``over`` or the scene defaults); None where the eye would sit at or below
+    the ground. Without the parameter, ``over`` unchanged."""
+    if EYE_DEPTH_PARAM not in over:
+        return over
+    over = dict(over)
+    depth = float(over.pop(EYE_DEPTH_PARAM))
+    mfp = over.get("mfp", C.MEAN_FREE_PATH_M)
+    mfp = [float(v) for v in (mfp if isinstance(mfp, (list, tuple)) else str(mfp).replace(";", ",").split(","))]
+    eye_z = float(over.get("h", C.LAYER_TOP_M)) - depth * sum(mfp) / len(mfp)
+    if not eye_z > 0:
+        return None
+    over["eye_z"] = eye_z
+    return over
+
+
 def _expand(study: Study) -> list[RenderJob]:
     """Every job of the study. Scenes and sweeps stand on the converged reference: the
     discrete-ordinates image (at the ``truth`` size) where the scene is plane-parallel,
@@ -282,7 +307,9 @@ def _expand(study: Study) -> list[RenderJob]:
     for name, sw in study.sweeps.items():
         base = study.scenes[sw["base"]]
         for value in sw["values"]:
-            over = {**base["set"], sw["param"]: value}
+            over = with_eye_depth({**base["set"], **sw.get("set", {}), sw["param"]: value})
+            if over is None:
+                raise StudyError(f"{study.source}: sweep {name!r} = {value!r} puts the eye at or below the ground")
             pp = plane_parallel(over)
             s = truth if pp else study.settings
             jobs.append(
@@ -295,7 +322,10 @@ def _expand(study: Study) -> list[RenderJob]:
         base = study.scenes[mp["base"]]
         for xv in mp["x"]["values"]:
             for yv in mp["y"]["values"]:
-                over = {**base["set"], mp["x"]["param"]: xv, mp["y"]["param"]: yv}
+                over = with_eye_depth({**base["set"], **mp.get("set", {}), mp["x"]["param"]: xv,
+                                       mp["y"]["param"]: yv})
+                if over is None:  # an eye depth deeper than this cell's layer: no such scene
+                    continue
                 pp = plane_parallel(over)
                 s = study.map_settings if pp else study.settings
                 jobs.append(RenderJob(f"map/{name}/{xv}/{yv}", "map", base["kind"], {**_size(s), **over}, s,
