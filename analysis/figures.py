@@ -219,8 +219,9 @@ def verdict_map(path, grid: dict, xlabel: str, ylabel: str) -> Path:
     im = ax.imshow(vals, origin="lower", cmap="viridis", vmin=0, vmax=vmax, aspect="auto")
     letter = {"holds": "H", "fails": "F", "undecided": "?"}
     for c in grid["cells"]:
-        count = f"k={c['images']} n={c['n']}" if "images" in c else f"n={c['n']}"
-        ax.text(c["i"], c["j"], f"{letter[c['verdict']]}\n{c['stat']:.2g}\n{count}", ha="center", va="center",
+        count = f"k={c['images']} n={c.get('n_all', c['n'])}" if "images" in c else f"n={c['n']}"
+        stat = f"{c['stat']:.2g}" if np.isfinite(c["stat"]) else "—"
+        ax.text(c["i"], c["j"], f"{letter[c['verdict']]}\n{stat}\n{count}", ha="center", va="center",
                 fontsize=6, color="w" if c["stat"] < 0.6 * vmax else "k")
     fmt_edge = lambda v: "∞" if not np.isfinite(v) else f"{v:g}"  # noqa: E731
     xl = grid.get("x_labels") or [f"{fmt_edge(a)}–{fmt_edge(b)}" for a, b in zip(xe[:-1], xe[1:])]

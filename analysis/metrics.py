@@ -247,7 +247,8 @@ def bin_decision(err: np.ndarray, noise: np.ndarray, image: np.ndarray, threshol
     beside the verdict: the image count, how many images hold and fail, the spread of the
     images' ``q`` percentiles and their noise bounds (``lo``, ``hi``), and the pooled
     median, p90 and p95 of the counted pixels under ``weights`` (default: every image
-    weighted equally), ``stat`` being the pooled ``q`` percentile."""
+    weighted equally), ``stat`` being the pooled ``q`` percentile; ``n`` counts the
+    counted images' pixels, ``n_all`` every finite pixel of the bin."""
     err = np.asarray(err, dtype=np.float64).ravel()
     noise = np.broadcast_to(np.asarray(noise, dtype=np.float64), err.shape).ravel()
     image = np.asarray(image, dtype=object).ravel()
@@ -283,7 +284,7 @@ def bin_decision(err: np.ndarray, noise: np.ndarray, image: np.ndarray, threshol
             "lo": float(min(v["lo"] for _, v in per.values())) if per else nan,
             "hi": float(max(v["hi"] for _, v in per.values())) if per else nan,
             "median": float(pooled[0]), "p90": float(pooled[1]), "p95": float(pooled[2]), "stat": float(pooled[3]),
-            "quantile": q, "n": int(np.count_nonzero(counted))}
+            "quantile": q, "n": int(np.count_nonzero(counted)), "n_all": int(np.count_nonzero(ok))}
 
 
 def decided_ranges(edges: list, verdicts: list) -> list:

@@ -126,3 +126,30 @@ def test_the_soft_top_sweep_tests_the_profile(tmp_path):
             diffs = [np.nanmax(np.abs(image(j.kind, {k: v for k, v in j.overrides.items()
                                                      if k not in ("width", "height")}) / ref - 1)) for j in jobs]
             assert max(diffs) > 0.01, f"{preset}: sweep {name} renders its base scene ({diffs})"
+
+
+def test_maps_vary_thickness_and_eye_depth_separately():
+    """The old thickness map kept the eye at 20 m, so at h = 1000 m it sat 980 m (98
+    lambda) below the top and saw a black image: thickness and eye depth varied together.
+    In each preset the thickness map now holds the eye's depth below the top fixed, and
+    a map varies the eye depth on its own axis (cells deeper than the layer left out)."""
+    from hazestudy.study import job_spec, load_study, with_eye_depth
+
+    assert with_eye_depth({"h": 300, "mfp": 10, "eye_depth_mfp": 2}) == {"h": 300, "mfp": 10, "eye_z": 280.0}
+    assert with_eye_depth({"h": 30, "eye_depth_mfp": 5}) is None
+    assert with_eye_depth({"h": 30}) == {"h": 30}
+    for preset in ("quick", "full"):
+        study = load_study(preset)
+        depth = {}
+        for j in (j for j in study.jobs if j.group == "map"):
+            p = job_spec(j).params
+            depth.setdefault(j.value[0], {}).setdefault(p["h"], set()).add(
+                round((p["h"] - p["eye_z"]) / float(np.mean(p["mfp"])), 9))
+        h_maps = [m for m, mp in study.maps.items() if "h" in (mp["x"]["param"], mp["y"]["param"])]
+        assert h_maps
+        for m in h_maps:
+            if "eye_depth_mfp" in (study.maps[m]["x"]["param"], study.maps[m]["y"]["param"]):
+                assert max(len(d) for d in depth[m].values()) > 1, (preset, m)  # eye depth varied at one h
+            else:
+                assert len(set().union(*depth[m].values())) == 1, (preset, m, depth[m])  # one eye depth for all h
+        assert any("eye_depth_mfp" in (mp["x"]["param"], mp["y"]["param"]) for mp in study.maps.values())

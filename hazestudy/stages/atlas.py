@@ -173,8 +173,8 @@ ATLAS_AXIS_NOTES = {
                    "scattering angle: at sun elevation 30 deg a view at azimuth 0 is still 30 deg or more from the sun",
     "scatter_deg": "the angle between the view direction and the direction toward the sun, i.e. the angle sunlight "
                    "scattered once into the eye turns through (0: forward scattering into the sun's glare, 180: "
-                   "backscatter); the range each source covers is listed: a camera whose field of view misses the "
-                   "sun (the inside camera looks horizontally, the sun is above it) never reaches 0",
+                   "backscatter); a camera whose field of view does not contain the sun never reaches 0, and "
+                   "the range each source covers is listed",
     "sun_elevation_deg": "the sun's elevation of the image a pixel is from: it is constant per image, so this axis "
                          "has as many independent points as there are sun elevations among the images",
 }
