@@ -198,8 +198,7 @@ def stratified_weights(source: np.ndarray, image: np.ndarray) -> np.ndarray:
     total weight, every image within a source the same share of it and every pixel within
     an image the same share of that: no source dominates a pooled statistic because it
     has more images or more pixels. Sums to 1 over the given pixels."""
-    source = np.asarray(source, dtype=object).ravel()
-    image = np.asarray(image, dtype=object).ravel()
+    source, image = np.asarray(source).ravel(), np.asarray(image).ravel()
     w = np.zeros(source.size)
     sources = list(dict.fromkeys(source.tolist()))
     for s in sources:
@@ -251,7 +250,7 @@ def bin_decision(err: np.ndarray, noise: np.ndarray, image: np.ndarray, threshol
     counted images' pixels, ``n_all`` every finite pixel of the bin."""
     err = np.asarray(err, dtype=np.float64).ravel()
     noise = np.broadcast_to(np.asarray(noise, dtype=np.float64), err.shape).ravel()
-    image = np.asarray(image, dtype=object).ravel()
+    image = np.asarray(image).ravel()
     w = (np.ones(err.size) if weights is None else np.asarray(weights, dtype=np.float64).ravel()).copy()
     ok = np.isfinite(err) & np.isfinite(noise)
     per = {}

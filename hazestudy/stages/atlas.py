@@ -109,8 +109,11 @@ def _pool(rows: list[dict]) -> dict:
                                "abs_rel", "case")}
     out["noise_de00"], out["noise_abs_rel"] = cat("noise", "de00"), cat("noise", "abs_rel")
     out["mask"] = cat("mask").astype(bool)
-    out["image"] = np.concatenate([np.full(r["de00"].size, r["image"], dtype=object) for r in rows])
-    out["source"] = np.concatenate([np.full(r["de00"].size, r["source"], dtype=object) for r in rows])
+    # labels as integer codes (fast to compare), their names beside
+    out["image_names"] = list(dict.fromkeys(r["image"] for r in rows))
+    out["source_names"] = list(dict.fromkeys(r["source"] for r in rows))
+    out["image"] = np.concatenate([np.full(r["de00"].size, out["image_names"].index(r["image"])) for r in rows])
+    out["source"] = np.concatenate([np.full(r["de00"].size, out["source_names"].index(r["source"])) for r in rows])
     return out
 
 
@@ -185,8 +188,8 @@ def _coverage(P: dict) -> dict:
     out = {}
     for quantity, *_ in ATLAS_AXES:
         out[quantity] = {}
-        for src in dict.fromkeys(P["source"].tolist()):
-            sel = P["mask"] & (P["source"] == src) & np.isfinite(P[quantity])
+        for code, src in enumerate(P["source_names"]):
+            sel = P["mask"] & (P["source"] == code) & np.isfinite(P[quantity])
             if np.any(sel):
                 out[quantity][src] = [float(np.min(P[quantity][sel])), float(np.max(P[quantity][sel]))]
     return out
@@ -199,12 +202,12 @@ def pixel_atlas(ctx: Context, pixels: list[dict], out_fig) -> dict:
     references' own noise (one standard error, same units) and, for CIEDE2000, each bin's
     decision over its images (:func:`analysis.metrics.bin_decision` at HOLDS_DE00)."""
     rows_all, image_jobs = unique_images(pixels)
+    pools = {m: _pool([p for p in rows_all if p["method"] == m]) for m in dict.fromkeys(p["method"] for p in rows_all)}
     result = {}
     for quantity, xlabel, bins, logx in ATLAS_AXES:
         for metric, ylabel in (("de00", "CIEDE2000"), ("abs_rel", "|relative error|")):
             series, table = {}, {}
-            for method in dict.fromkeys(p["method"] for p in rows_all):
-                P = _pool([p for p in rows_all if p["method"] == method])
+            for method, P in pools.items():
                 x, y, noise = P[quantity], P[metric], P[f"noise_{metric}"]
                 for case in CASES + (ALL_CASES,):
                     mask = P["mask"] if case == ALL_CASES else P["mask"] & (P["case"] == case)
