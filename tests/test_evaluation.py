@@ -109,8 +109,8 @@ def test_the_soft_top_sweep_tests_the_profile(tmp_path):
     below its edge. Each preset's soft-top sweep must contain a setting whose image
     differs from its base's by more than 1 %, and the invariance is shown on the old
     setting. Rendered small (discrete ordinates, 6 x 6)."""
-    from hazestudy import disort_render
-    from hazestudy.study import load_study
+    from hazestudy.engines import disort as disort_render
+    from hazestudy.study.plan import load_study
 
     def image(kind, over):
         spec = scenes.resolve(kind, {**over, "width": 6, "height": 6})
@@ -133,7 +133,7 @@ def test_maps_vary_thickness_and_eye_depth_separately():
     lambda) below the top and saw a black image: thickness and eye depth varied together.
     In each preset the thickness map now holds the eye's depth below the top fixed, and
     a map varies the eye depth on its own axis (cells deeper than the layer left out)."""
-    from hazestudy.study import job_spec, load_study, with_eye_depth
+    from hazestudy.study.plan import job_spec, load_study, with_eye_depth
 
     assert with_eye_depth({"h": 300, "mfp": 10, "eye_depth_mfp": 2}) == {"h": 300, "mfp": 10, "eye_z": 280.0}
     assert with_eye_depth({"h": 30, "eye_depth_mfp": 5}) is None
