@@ -21,7 +21,8 @@ from hazestudy.engines import pathtracer as R
 from hazestudy import scenes
 from hazestudy.cli import main as cli_main
 from hazestudy.engines.renderfile import load_passes
-from hazestudy.stages.pixels import box_clipped, exact_pixels
+from hazestudy.engines.geometry import box_clipped
+from hazestudy.stages.pixels import exact_pixels
 
 
 def _solve(spec, tmp_path):

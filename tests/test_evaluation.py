@@ -13,7 +13,7 @@ from hazestudy.engines.geometry import compute_geometry
 from analysis.profile import fit_profile
 from hazestudy.engines import pathtracer as R
 from hazestudy import scenes
-from hazestudy.stages.pixels import box_clipped
+from hazestudy.engines.geometry import box_clipped
 from hazestudy.stages.slips import slip_verdicts
 
 
