@@ -147,3 +147,42 @@ def test_the_cluster_estimate_schedules_longest_first_with_stage_barriers():
     e = E.estimate(numbers, [1, 2])
     assert e["main_process_s"] == 5.0
     assert e["wall_s"][1] == 20.0 and e["wall_s"][2] == 5.0 + 4.0 + 1.0 + 6.0
+
+
+#: One adding-doubling case, large enough that a render's samples span several Dr.Jit blocks.
+VALIDATION_CASE, VALIDATION_SPP, VALIDATION_SEEDS = (0.9, 1.0, 0.0), 4096, (1000, 1001)
+
+
+def _validation_rows():
+    from hazestudy.checks import adding_doubling as V
+
+    return V.validate(VALIDATION_SPP, VALIDATION_SEEDS, cases=[VALIDATION_CASE])["rows"]
+
+
+def test_validation_rows_do_not_depend_on_the_process_or_its_thread_count():
+    """The adding-doubling rows run in the main process, whose Dr.Jit thread count is whatever
+    ran before (a study's in-process renders set it, a Dask study's main process never
+    renders); a one-pixel meter summed on several threads changed the last bits of R and T
+    from run to run. The meters now render on one thread: the same bits in any process."""
+    from distributed import Client, LocalCluster
+
+    from hazestudy.infra.mitsuba_env import drjit
+
+    dr = drjit()
+    before = dr.thread_count()
+    try:
+        rows = {}
+        for n in (1, 2, 3, 4, 2):
+            dr.set_thread_count(n)
+            rows.setdefault(n, []).append(_validation_rows())
+            assert dr.thread_count() == n  # restored after the meters
+    finally:
+        dr.set_thread_count(before)
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+            Client(cluster) as client:
+        rows["worker"] = [client.submit(_validation_rows, pure=False).result(timeout=120)]
+    reference = rows[1][0]
+    for where, runs in rows.items():
+        for got in runs:
+            for a, b in zip(reference, got, strict=True):
+                assert (a["mitsuba"], a["se"]) == (b["mitsuba"], b["se"]), (where, a["quantity"])  # bits

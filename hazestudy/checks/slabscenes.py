@@ -9,10 +9,12 @@ each has an independent analytic or adding-doubling reference.
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 
 from analysis import constants as C
-from hazestudy.infra.mitsuba_env import mitsuba
+from hazestudy.infra.mitsuba_env import drjit, mitsuba
 from plugins.haze_medium import extinction_field, slab_box
 
 
@@ -155,9 +157,31 @@ def measure_slab_rt(optical_thickness, albedo, g, spp, seeds, **scene_kw) -> dic
     scene = mi.load_dict(slab_rt_scene(optical_thickness, albedo, g, spp, **scene_kw))
     up, down = sensor_index(scene, "up_sensor"), sensor_index(scene, "down_sensor")
     seeds = [int(s) for s in seeds]
-    r = [float(np.asarray(mi.render(scene, sensor=up, seed=s, spp=spp)).ravel()[0]) for s in seeds]
-    t = [float(np.asarray(mi.render(scene, sensor=down, seed=s + len(seeds), spp=spp)).ravel()[0]) for s in seeds]
+    with dr_threads(METER_THREADS):
+        r = [float(np.asarray(mi.render(scene, sensor=up, seed=s, spp=spp)).ravel()[0]) for s in seeds]
+        t = [float(np.asarray(mi.render(scene, sensor=down, seed=s + len(seeds), spp=spp)).ravel()[0])
+             for s in seeds]
     return {"R": np.array(r), "T": np.array(t) + np.exp(-optical_thickness), "seeds": seeds}
+
+
+#: Dr.Jit threads of the irradiance-meter renders of :func:`measure_slab_rt`. A meter's
+#: film is one pixel, so every sample of a render is added (float32) into the same value;
+#: with several threads the order of those additions follows the thread scheduling and
+#: changes the last bits from run to run (docs/PHYSICS.md, "Thread count and the bits").
+#: One thread adds them in lane order: the same bits in any process.
+METER_THREADS = 1
+
+
+@contextlib.contextmanager
+def dr_threads(n: int):
+    """Run the block with ``n`` Dr.Jit threads, then restore the process's thread count."""
+    dr = drjit()
+    before = dr.thread_count()
+    dr.set_thread_count(int(n))
+    try:
+        yield
+    finally:
+        dr.set_thread_count(before)
 
 
 def haze_view_scene(medium: dict, box: dict, spp, width=16, height=16, eye=(0.0, 0.0, 14.0), target=(0.0, 30.0, 0.0),
