@@ -217,3 +217,64 @@ def test_slab_box(profile):
     assert zmax == 100.0 if profile != "soft_top" else zmax > 100.0
     with pytest.raises(ValueError, match="top"):
         slab_box(10.0, 5.0, 10.0, profile)
+
+
+# --- The Dr.Jit thread count and the bits of an image (docs/PHYSICS.md) ------------------
+def _image(mi, scene, threads, spp, seed=7):
+    from hazestudy.mitsuba_env import drjit
+
+    dr = drjit()
+    before = dr.thread_count()
+    dr.set_thread_count(threads)
+    try:
+        return np.array(mi.render(scene, seed=seed, spp=spp), dtype=np.float64)
+    finally:
+        dr.set_thread_count(before)
+
+
+def _classes(images: dict) -> list[list[int]]:
+    """Thread counts grouped by bit-identical images."""
+    out = []
+    for t, im in images.items():
+        for c in out:
+            if np.array_equal(images[c[0]], im):
+                c.append(t)
+                break
+        else:
+            out.append([t])
+    return out
+
+
+def test_the_thread_count_changes_the_bits_of_both_integrators(mi):
+    """Why the thread count stays in every path-traced render's digest (render_settings).
+    haze: 2 threads give the 1-thread bits at every size here, 3 threads do not at 8 x 8 x 64
+    spp (the film's per-thread sums split a pixel's samples differently: last float32 bits,
+    and not even the same bits from run to run). volpath + hazeslab: 1 thread and several
+    threads give two different realisations (nearly every pixel differs); 2 and 3 threads agree."""
+    from hazestudy.scenes import resolve
+
+    for w, h, spp in ((8, 8, 64), (16, 16, 4), (33, 17, 5)):
+        haze = resolve("inside", {"width": w, "height": h, "noise_amplitude": 0.5}).load("haze", spp=spp)
+        one = _image(mi, haze, 1, spp)
+        assert np.array_equal(one, _image(mi, haze, 2, spp)), (w, h, spp)
+        if spp == 64:
+            three = _image(mi, haze, 3, spp)
+            assert not np.array_equal(one, three)
+            np.testing.assert_allclose(three, one, rtol=1e-5)  # rounding, not another realisation
+
+    for w, h in ((8, 8), (16, 16), (33, 17)):
+        volpath = resolve("inside", {"width": w, "height": h, "noise_amplitude": 0.5}).load("volpath", spp=4)
+        images = {t: _image(mi, volpath, t, 4) for t in (1, 2, 3)}
+        assert _classes(images) == [[1], [2, 3]], (w, h)
+        assert np.mean(np.any(images[1] != images[2], axis=-1)) > 0.9, (w, h)  # another realisation
+        assert np.array_equal(images[2], _image(mi, volpath, 2, 4)), (w, h)
+
+
+def test_the_render_digest_names_the_thread_count_for_both_integrators():
+    from hazestudy import render as R
+    from hazestudy.scenes import INTEGRATORS, resolve
+
+    spec = resolve("inside", {"width": 8, "height": 8})
+    for integrator in INTEGRATORS:
+        digests = {spec.digest(R.render_settings(4, 2, 0, t, integrator)) for t in (1, 2, 3)}
+        assert len(digests) == 3, integrator
