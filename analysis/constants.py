@@ -70,11 +70,11 @@ BASE_SEED = 0
 RR_DEPTH = 1000
 #: Longest path (-1: unbounded; Russian roulette after RR_DEPTH ends paths).
 MAX_DEPTH = -1
-#: Dr.Jit threads of one path-traced render. The image depends on it (docs/PHYSICS.md 8.11:
-#: volpath + hazeslab gives another realisation at 1 than at 2 threads; with any integrator a
-#: thread count whose blocks split a pixel's samples, 3 at 8x8 x 64 spp, changes the last
-#: float32 bits), so it is fixed, recorded and part of the render's digest. At 2 threads each
-#: render tried reproduced its bits, on any worker with the same CPU vector width.
+#: Dr.Jit threads of one path-traced render. The image's last bits depend on it when the
+#: threads' blocks split a pixel's samples (docs/PHYSICS.md 8.11: 3 threads at 8x8 x 64 spp),
+#: so it is fixed, recorded and part of the render's digest. At 2 threads each render tried
+#: reproduced the 1-thread bits (the render path runs the calling thread in the worker
+#: threads' float mode), on any worker with the same CPU vector width.
 RENDER_THREADS = 2
 #: Most Dr.Jit threads a render may be given [1].
 MAX_RENDER_THREADS = 1024

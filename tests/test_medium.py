@@ -219,38 +219,45 @@ def test_slab_box(profile):
         slab_box(10.0, 5.0, 10.0, profile)
 
 
-# --- The Dr.Jit thread count and the bits of an image (docs/PHYSICS.md) ------------------
-def _image(mi, scene, threads, spp, seed=7):
-    from hazestudy.mitsuba_env import drjit
+# --- The Dr.Jit thread count and the bits of an image (docs/PHYSICS.md 8.11) ----------------
+def _image(mi, scene, threads, spp, seed=7, project=True):
+    """One pass at ``threads`` Dr.Jit threads: through the project's render path
+    (``hazestudy.render._render_pass``, worker float mode) or Mitsuba's bare ``mi.render``."""
+    from hazestudy.engines import pathtracer as R
+    from hazestudy.infra.mitsuba_env import drjit
 
     dr = drjit()
     before = dr.thread_count()
     dr.set_thread_count(threads)
     try:
-        return np.array(mi.render(scene, seed=seed, spp=spp), dtype=np.float64)
+        if project:
+            return R._render_pass(mi, scene, seed, spp)
+        return np.array(mi.render(scene, seed=seed, spp=spp), dtype=np.float64)[..., :3]
     finally:
         dr.set_thread_count(before)
 
 
-def _classes(images: dict) -> list[list[int]]:
-    """Thread counts grouped by bit-identical images."""
-    out = []
-    for t, im in images.items():
-        for c in out:
-            if np.array_equal(images[c[0]], im):
-                c.append(t)
-                break
-        else:
-            out.append([t])
-    return out
+def test_volpath_gives_the_same_bits_at_any_thread_count_in_the_worker_float_mode(mi):
+    """The cause: Dr.Jit's worker threads flush denormals (FTZ, DAZ), the calling thread, which
+    runs the kernel at 1 thread, does not; volpath + hazeslab then gives another realisation
+    at 1 thread than at 2 (bare mi.render). The render path sets the workers' mode on the
+    calling thread: 1, 2 and 3 threads give the same bits, and 2 threads keep theirs."""
+    from hazestudy.scenes import resolve
+
+    for w, h in ((8, 8), (16, 16), (33, 17)):
+        scene = resolve("inside", {"width": w, "height": h, "noise_amplitude": 0.5}).load("volpath", spp=4)
+        bare = {t: _image(mi, scene, t, 4, project=False) for t in (1, 2)}
+        assert np.mean(np.any(bare[1] != bare[2], axis=-1)) > 0.9, (w, h)  # another realisation
+        ours = {t: _image(mi, scene, t, 4) for t in (1, 2, 3)}
+        for t in (2, 3):
+            assert np.array_equal(ours[1], ours[t]), (w, h, t)
+        assert np.array_equal(ours[2], bare[2]), (w, h)
 
 
-def test_the_thread_count_changes_the_bits_of_both_integrators(mi):
-    """Why the thread count stays in every path-traced render's digest (render_settings).
-    haze: 2 threads give the 1-thread bits at every size here, 3 threads do not at 8 x 8 x 64
-    spp (the film's per-thread sums split a pixel's samples differently: last float32 bits,
-    and not even the same bits from run to run). volpath + hazeslab: 1 thread and several
-    threads give two different realisations (nearly every pixel differs); 2 and 3 threads agree."""
+def test_the_thread_count_still_changes_the_last_bits_of_a_pixel_sum(mi):
+    """Why the thread count stays in every render's digest: when Dr.Jit's blocks split one
+    pixel's samples between threads, the pixel is a sum of per-thread float32 sums. haze at
+    8 x 8 x 64 spp: 2 threads give the 1-thread bits, 3 threads do not (rounding only)."""
     from hazestudy.scenes import resolve
 
     for w, h, spp in ((8, 8, 64), (16, 16, 4), (33, 17, 5)):
@@ -262,19 +269,23 @@ def test_the_thread_count_changes_the_bits_of_both_integrators(mi):
             assert not np.array_equal(one, three)
             np.testing.assert_allclose(three, one, rtol=1e-5)  # rounding, not another realisation
 
-    for w, h in ((8, 8), (16, 16), (33, 17)):
-        volpath = resolve("inside", {"width": w, "height": h, "noise_amplitude": 0.5}).load("volpath", spp=4)
-        images = {t: _image(mi, volpath, t, 4) for t in (1, 2, 3)}
-        assert _classes(images) == [[1], [2, 3]], (w, h)
-        assert np.mean(np.any(images[1] != images[2], axis=-1)) > 0.9, (w, h)  # another realisation
-        assert np.array_equal(images[2], _image(mi, volpath, 2, 4)), (w, h)
-
 
 def test_the_render_digest_names_the_thread_count_for_both_integrators():
-    from hazestudy import render as R
+    from hazestudy.engines import pathtracer as R
     from hazestudy.scenes import INTEGRATORS, resolve
 
     spec = resolve("inside", {"width": 8, "height": 8})
     for integrator in INTEGRATORS:
         digests = {spec.digest(R.render_settings(4, 2, 0, t, integrator)) for t in (1, 2, 3)}
         assert len(digests) == 3, integrator
+
+
+def test_the_worker_float_mode_flushes_denormals_and_is_restored():
+    from hazestudy.infra.mitsuba_env import _libm, worker_float_mode
+
+    if _libm() is None:
+        pytest.skip("x86-64 Linux only")
+    tiny = np.float32(1e-30) * np.float32(1e-10)
+    with worker_float_mode():
+        assert np.float32(1e-30) * np.float32(1e-10) == 0.0
+    assert np.float32(1e-30) * np.float32(1e-10) == tiny != 0.0

@@ -14,7 +14,7 @@ import contextlib
 import numpy as np
 
 from analysis import constants as C
-from hazestudy.infra.mitsuba_env import drjit, mitsuba
+from hazestudy.infra.mitsuba_env import drjit, mitsuba, worker_float_mode
 from plugins.haze_medium import extinction_field, slab_box
 
 
@@ -157,7 +157,7 @@ def measure_slab_rt(optical_thickness, albedo, g, spp, seeds, **scene_kw) -> dic
     scene = mi.load_dict(slab_rt_scene(optical_thickness, albedo, g, spp, **scene_kw))
     up, down = sensor_index(scene, "up_sensor"), sensor_index(scene, "down_sensor")
     seeds = [int(s) for s in seeds]
-    with dr_threads(METER_THREADS):
+    with dr_threads(METER_THREADS), worker_float_mode():
         r = [float(np.asarray(mi.render(scene, sensor=up, seed=s, spp=spp)).ravel()[0]) for s in seeds]
         t = [float(np.asarray(mi.render(scene, sensor=down, seed=s + len(seeds), spp=spp)).ravel()[0])
              for s in seeds]
@@ -231,7 +231,8 @@ def render_passes(scene, passes, spp, base_seed=C.BASE_SEED) -> dict:
     imgs, times, seeds = [], [], [int(base_seed) + k for k in range(passes)]
     for s in seeds:
         t0 = time.perf_counter()
-        img = np.asarray(mi.render(scene, seed=s, spp=int(spp)), dtype=np.float64)
+        with worker_float_mode():
+            img = np.asarray(mi.render(scene, seed=s, spp=int(spp)), dtype=np.float64)
         times.append(time.perf_counter() - t0)
         imgs.append(img)
     stack = np.stack(imgs)

@@ -29,7 +29,7 @@ from hazestudy.engines.errors import EngineError
 from hazestudy.engines.renderfile import PASS_LAYER, cached_digest, output_path, read_partial
 from hazestudy.infra import paths
 from hazestudy.infra.digests import product_code
-from hazestudy.infra.mitsuba_env import drjit, mitsuba, versions
+from hazestudy.infra.mitsuba_env import drjit, mitsuba, versions, worker_float_mode
 from hazestudy.scenes import STUDY_INTEGRATOR, SceneSpec, check_integrator
 
 #: Largest ``spp`` and ``passes`` accepted (a pass's samples, spp x pixels, must
@@ -120,8 +120,10 @@ def render(spec: SceneSpec, spp: int = C.SPP, passes: int = C.PASSES, seed: int 
 
 
 def _render_pass(mi, scene, seed: int, spp: int) -> np.ndarray:
-    """One independent pass as float64 (H, W, 3)."""
-    return np.array(mi.render(scene, seed=seed, spp=spp), dtype=np.float64)[..., :3]
+    """One independent pass as float64 (H, W, 3), in the worker threads' float mode on every
+    thread (the same bits at 1 thread as at 2: docs/PHYSICS.md 8.11)."""
+    with worker_float_mode():
+        return np.array(mi.render(scene, seed=seed, spp=spp), dtype=np.float64)[..., :3]
 
 
 def mean_and_variance(total: np.ndarray, total_sq: np.ndarray, passes: int) -> tuple[np.ndarray, np.ndarray]:
