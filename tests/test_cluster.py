@@ -31,6 +31,8 @@ MINI = {
     "calibration": {"method": "paper", "max_pixels": 40, "max_steps": 150},
     "shader_cost": {"px": 16, "frames": 3, "repeats": 1},
     "scenes": {"up": {"kind": "inside_up"}, "patchy": {"kind": "inside_up", "set": {"noise_amplitude": 0.5}}},
+    # enough samples that a meter's render spans several Dr.Jit blocks (docs/PHYSICS.md 8.11)
+    "validation": {"spp": 4096, "seeds": 2, "cases": [[0.9, 1.0, 0.0]]},
 }
 #: Header keys that say when, where and how long, not what: they differ between runs.
 TIMING_KEYS = {"wall_time_s", "pass_times_s", "load_and_write_s", "created", "solve_time_s", "log_prob_evals_per_s",
@@ -48,15 +50,16 @@ def _strip(x):
 def _run(out, **where):
     study = study_from_dict(json.loads(json.dumps(MINI)), source="tests/mini")
     with runner(**where) as r:
-        run_study(study, out=out, validation=False, runner=r)
+        run_study(study, out=out, validation=True, runner=r)
     renders = {p.name: read_exr(p) for p in sorted(paths.renders_dir(out).glob("*.exr"))}
-    return renders, json.loads(paths.calibration_file(out).read_text())
+    validation = json.loads((paths.cache_dir(out) / "validation.json").read_text())
+    return renders, json.loads(paths.calibration_file(out).read_text()), validation
 
 
 @pytest.mark.slow
 def test_a_local_cluster_gives_the_in_process_results_bit_for_bit(tmp_path):
-    here, cal_here = _run(tmp_path / "here")
-    there, cal_there = _run(tmp_path / "there", workers=2)
+    here, cal_here, val_here = _run(tmp_path / "here")
+    there, cal_there, val_there = _run(tmp_path / "there", workers=2)
     assert sorted(here) == sorted(there) and len(here) >= 3  # the same renders, by digest
     for name in here:
         (layers_a, meta_a), (layers_b, meta_b) = here[name], there[name]
@@ -65,6 +68,7 @@ def test_a_local_cluster_gives_the_in_process_results_bit_for_bit(tmp_path):
             assert np.array_equal(layers_a[layer], layers_b[layer]), (name, layer)  # bits, not tolerances
         assert _strip(meta_a) == _strip(meta_b)
     assert _strip(cal_here) == _strip(cal_there)
+    assert val_here["rows"] and val_here["rows"] == val_there["rows"]  # the adding-doubling rows, bit for bit
 
 
 def _slow_render():
