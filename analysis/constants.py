@@ -70,11 +70,11 @@ BASE_SEED = 0
 RR_DEPTH = 1000
 #: Longest path (-1: unbounded; Russian roulette after RR_DEPTH ends paths).
 MAX_DEPTH = -1
-#: Dr.Jit threads of one path-traced render. The image's last bits depend on it when the
-#: threads' blocks split a pixel's samples (docs/PHYSICS.md 8.11: 3 threads at 8x8 x 64 spp),
-#: so it is fixed, recorded and part of the render's digest. At 2 threads each render tried
-#: reproduced the 1-thread bits (the render path runs the calling thread in the worker
-#: threads' float mode), on any worker with the same CPU vector width.
+#: Dr.Jit threads of one path-traced render. With the hazeslab medium the image depends
+#: on it (measured: seed 0 with 1 and with 2 threads gives two different, equally valid
+#: images; each is reproduced bit for bit at its own thread count; Mitsuba's C++
+#: homogeneous medium does not depend on it), so it is fixed, recorded and part of the
+#: render's digest: the same seed gives the same bits on any machine and any worker.
 RENDER_THREADS = 2
 #: Most Dr.Jit threads a render may be given [1].
 MAX_RENDER_THREADS = 1024

@@ -281,7 +281,7 @@ def test_the_render_digest_names_the_thread_count_for_both_integrators():
 
 
 def test_the_worker_float_mode_flushes_denormals_and_is_restored():
-    from hazestudy.infra.mitsuba_env import _libm, worker_float_mode
+    from hazestudy.infra.floatmode import _libm, worker_float_mode
 
     if _libm() is None:
         pytest.skip("x86-64 Linux only")

@@ -14,7 +14,8 @@ import contextlib
 import numpy as np
 
 from analysis import constants as C
-from hazestudy.infra.mitsuba_env import drjit, mitsuba, worker_float_mode
+from hazestudy.infra.floatmode import worker_float_mode
+from hazestudy.infra.mitsuba_env import drjit, mitsuba
 from plugins.haze_medium import extinction_field, slab_box
 
 

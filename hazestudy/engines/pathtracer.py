@@ -29,7 +29,8 @@ from hazestudy.engines.errors import EngineError
 from hazestudy.engines.renderfile import PASS_LAYER, cached_digest, output_path, read_partial
 from hazestudy.infra import paths
 from hazestudy.infra.digests import product_code
-from hazestudy.infra.mitsuba_env import drjit, mitsuba, versions, worker_float_mode
+from hazestudy.infra.floatmode import worker_float_mode
+from hazestudy.infra.mitsuba_env import drjit, mitsuba, versions
 from hazestudy.scenes import STUDY_INTEGRATOR, SceneSpec, check_integrator
 
 #: Largest ``spp`` and ``passes`` accepted (a pass's samples, spp x pixels, must
