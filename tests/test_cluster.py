@@ -182,7 +182,7 @@ def test_validation_rows_do_not_depend_on_the_process_or_its_thread_count():
             assert dr.thread_count() == n  # restored after the meters
     finally:
         dr.set_thread_count(before)
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster, \
             Client(cluster) as client:
         rows["worker"] = [client.submit(_validation_rows, pure=False).result(timeout=120)]
     reference = rows[1][0]

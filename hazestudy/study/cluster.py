@@ -145,7 +145,7 @@ def runner(scheduler: str | None = None, workers: int | None = None, dashboard: 
     cluster = None
     if scheduler is None:
         cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
-                               dashboard_address=":0" if dashboard else None)
+                               dashboard_address=":0")  # a free port: never clashes with another cluster
         scheduler = cluster.scheduler_address
     try:
         client = Client(scheduler, timeout=SCHEDULER_TIMEOUT_S)
