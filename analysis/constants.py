@@ -70,11 +70,12 @@ BASE_SEED = 0
 RR_DEPTH = 1000
 #: Longest path (-1: unbounded; Russian roulette after RR_DEPTH ends paths).
 MAX_DEPTH = -1
-#: Dr.Jit threads of one path-traced render. With the hazeslab medium the image depends
-#: on it (measured: seed 0 with 1 and with 2 threads gives two different, equally valid
-#: images; each is reproduced bit for bit at its own thread count; Mitsuba's C++
-#: homogeneous medium does not depend on it), so it is fixed, recorded and part of the
-#: render's digest: the same seed gives the same bits on any machine and any worker.
+#: Dr.Jit threads of one path-traced render. The image depends on it (docs/PHYSICS.md 8.11:
+#: a thread count whose blocks split a pixel's samples, 3 at 8x8 x 64 spp, changes the last
+#: float32 bits with any integrator; the 1-thread denormal difference is removed by running
+#: the calling thread in the workers' float mode), so it is fixed, recorded and part of the
+#: render's digest. At 2 threads each render tried reproduced its bits, on any worker with
+#: the same CPU vector width.
 RENDER_THREADS = 2
 #: Most Dr.Jit threads a render may be given [1].
 MAX_RENDER_THREADS = 1024
