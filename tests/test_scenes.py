@@ -185,6 +185,32 @@ def test_panels_clipped_above_ground_or_layer(kind, distances, floor):
         assert np.all(hits[y0:y1, x0:x1] == 1)
 
 
+@pytest.mark.parametrize("kind", ["inside", "above", "above_down"])
+def test_no_target_rows_is_the_same_view_without_panels(kind):
+    """``target_rows = 0``: no panel, no pixel meets one, the camera is unchanged and the
+    digest tells it from the view with panels."""
+    bare = scenes.resolve(kind, {"width": 16, "height": 12, "target_rows": 0})
+    full = scenes.resolve(kind, {"width": 16, "height": 12})
+    assert bare.targets == [] and full.targets
+    assert {k: v for k, v in bare.xml.items()} == {k: v for k, v in full.xml.items()}  # same camera, same layer
+    assert not np.any(_first_hits(bare) == 1)
+    assert np.any(_first_hits(full) == 1)
+    assert bare.digest() != full.digest()
+
+
+def test_inside_without_panels_renders_as_the_bare_scene():
+    """The panel-free ``inside`` view renders, seed for seed, as ``inside_up`` turned to the
+    same view (the same scene file but for the target shape): the empty mesh changes nothing."""
+    from hazestudy.mitsuba_env import mitsuba
+    mi = mitsuba()
+    size = {"width": 6, "height": 4}
+    bare = scenes.resolve("inside", {**size, "target_rows": 0, "view_elevation": 10})
+    up = scenes.resolve("inside_up", {**size, "view_elevation": 10})
+    imgs = [np.asarray(mi.render(s.load("haze", spp=4), seed=7, spp=4)) for s in (bare, up)]
+    assert np.all(np.isfinite(imgs[0])) and imgs[0].max() > 0
+    np.testing.assert_array_equal(imgs[0], imgs[1])
+
+
 def test_ground_targets_lie_on_the_ground():
     spec = scenes.resolve("above_down", {"view_elevation": -70})
     for t in spec.targets:

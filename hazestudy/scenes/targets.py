@@ -17,6 +17,12 @@ if TYPE_CHECKING:  # the spec imports this module to build itself
     from .spec import SceneSpec
 
 
+#: The mesh of a scene with ``target_rows = 0``: one degenerate triangle (zero area, all three
+#: corners at the origin, inside the scene's bounds) that no ray meets. Mitsuba 3.9 loads a
+#: mesh without faces but then fails in ray_intersect ("gather from an empty array").
+NO_TARGETS_MESH = "# no target panels (target_rows = 0)\nv 0 0 0\nv 0 0 0\nv 0 0 0\nf 1 2 3\n"
+
+
 def _blocks(n: int, size: int, param: str, value) -> list[tuple[int, int]]:
     """Split ``size`` pixels into ``n`` cells; the panel is the cell minus a margin."""
     out = []
@@ -31,6 +37,13 @@ def _blocks(n: int, size: int, param: str, value) -> list[tuple[int, int]]:
 
 def place_targets(spec: SceneSpec, k: SceneKind, zmax: float) -> None:
     p = spec.params
+    if p["target_rows"] == 0:  # the same view without panels (the agreement's panel-free control)
+        spec.targets = []
+        spec.derived["targets_clipped"] = []
+        spec.mesh = NO_TARGETS_MESH
+        spec.xml["target_albedo"] = floats_text(p["target_albedo"])
+        spec.xml["targets_file"] = "targets.obj"
+        return
     cam = camera_of(p)
     mfp = spec.derived["mfp_mean"]
     if k.targets == "panels":
