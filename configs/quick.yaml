@@ -99,6 +99,8 @@ agreement:
   render_settings: {spp: 32, passes: 12, width: 20, height: 20}
   cases:
     - {name: "panels of albedo 1 (control)", kind: inside, set: {target_albedo: 1}}
+    - {name: "inside, with panels", kind: inside}             # the panels' effect: this view with its panels
+    - {name: "inside, no panels", kind: inside, set: {target_rows: 0}}   # ... and without (same seeds)
     - {name: "default, horizon view", kind: inside_up, set: {view_elevation: 10}}
     - {name: "tau 100", kind: inside_up, set: {view_elevation: 10, h: 1000, eye_z: 900}}
     - {name: "albedo 0.9", kind: inside_up, set: {view_elevation: 10, albedo: 0.9}}

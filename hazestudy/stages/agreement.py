@@ -36,6 +36,14 @@ def _regime(params: dict, kind: str) -> dict:
             "view": "toward" if az < 45 else "away" if az > 135 else "across"}
 
 
+def _channel_mean(layers, meta):
+    """Channel-mean image, its variance of the mean, the passes' channel means (K, H, W) and K."""
+    passes = load_passes(layers)
+    var = metrics.channel_mean_variance(layers["var"], passes)
+    K = len(passes) if passes is not None else int(meta.get("passes") or 2)
+    return np.nanmean(layers[""], -1), var, (None if passes is None else passes.mean(-1)), K
+
+
 def agreement(ctx: Context) -> None:
     """Per pixel, the path tracer (mean, variance from its passes) against its pixel-aligned
     discrete-ordinates twin, on the pixels where the twin is exact (probe; rays ending on
@@ -43,6 +51,7 @@ def agreement(ctx: Context) -> None:
     relative difference, and on target panels the panel approximation's difference
     against the panel's size in mean free paths."""
     rows, panels = [], []
+    effects, effect_maps = panel_effects(ctx)
     for twin in ctx.study.twins():
         src = twin.twin_of
         if ctx.study.job(src).group == "stability":  # too few passes to test: the stability audit compares them
@@ -51,10 +60,7 @@ def agreement(ctx: Context) -> None:
             continue
         layers, meta = ctx.read(src)
         det = np.nanmean(ctx.read(twin.id)[0][""], -1)
-        passes = load_passes(layers)
-        m = np.nanmean(layers[""], -1)
-        var = metrics.channel_mean_variance(layers["var"], passes)
-        K = len(passes) if passes is not None else int(meta.get("passes") or 2)
+        m, var, _, K = _channel_mean(layers, meta)
         if src in ctx.geometry:
             geom = ctx.geometry[src]
             ok = valid_pixels(layers[""], geom)
@@ -65,14 +71,130 @@ def agreement(ctx: Context) -> None:
         stat = pixel_statistics(m, det, var, exact, K)
         has_panels = ctx.specs.get(src) is not None and bool(ctx.specs[src].targets)
         rows.append({"case": src, "kind": twin.kind, **_regime(meta["params"], twin.kind), **stat,
-                     "cause": cause(stat, has_panels, meta["params"]) if stat["verdict"] == "DISAGREE" else "",
+                     "cause": (cause(stat, has_panels, meta["params"], _effect_for(effects, twin.kind))
+                               if stat["verdict"] == "DISAGREE" else ""),
                      "excluded_box": int(ctx.numbers.get("box_clipped_pixels", {}).get(src, 0))})
         spec = ctx.specs.get(src)
         panels += panel_rows(src, spec.targets if spec is not None else [], m, det, var, panel,
                              float(np.mean(meta["params"]["mfp"])))
     ctx.numbers["agreement"] = {"rows": rows, "panels": panels, "chi2_range": list(AGREE_CHI2_RANGE),
-                                "min_pixels": AGREE_MIN_PIXELS}
+                                "min_pixels": AGREE_MIN_PIXELS, "panel_effect": effects}
     _figures(ctx, rows, panels)
+    _panel_effect_figure(ctx, effects, effect_maps)
+
+
+def _without_target_rows(over: dict) -> dict:
+    return {k: v for k, v in over.items() if k != "target_rows"}
+
+
+def _panel_pairs(ctx: Context) -> list[tuple]:
+    """(with panels, without) agreement jobs: the same kind, settings and parameters but for
+    ``target_rows``, which is 0 in the second (the panel-free control of the same view)."""
+    jobs = [j for j in ctx.study.jobs if j.group == "agreement" and j.engine == "mitsuba" and j.id in ctx.specs]
+    pairs = []
+    for bare in jobs:
+        if ctx.specs[bare.id].params.get("target_rows") != 0:
+            continue
+        for full in jobs:
+            if (full is not bare and full.kind == bare.kind and full.settings == bare.settings
+                    and ctx.specs[full.id].targets
+                    and _without_target_rows(full.overrides) == _without_target_rows(bare.overrides)):
+                pairs.append((full, bare))
+                break
+    return pairs
+
+
+def panel_effects(ctx: Context) -> tuple[list[dict], list[dict]]:
+    """The panels' effect on the field around them, measured: for each (with, without) pair
+    the per-pixel statistics of both against their discrete-ordinates twins on the same
+    pixels (sky and ground off the panels, valid in both), and the with-minus-without
+    difference per pixel, its variance from the per-pass differences (the two share their
+    seeds, so their noise is correlated and the passes' differences measure it)."""
+    twin_of = {t.twin_of: t.id for t in ctx.study.twins()}
+    out, maps = [], []
+    for full, bare in _panel_pairs(ctx):
+        ids = (full.id, bare.id, twin_of.get(full.id), twin_of.get(bare.id))
+        if not all(i in ctx.renders for i in ids) or not all(i in ctx.geometry for i in ids[:2]):
+            continue
+        (lw, mw), (lb, mb) = ctx.read(full.id), ctx.read(bare.id)
+        m_w, var_w, p_w, K = _channel_mean(lw, mw)
+        m_b, var_b, p_b, K_b = _channel_mean(lb, mb)
+        det_w, det_b = (np.nanmean(ctx.read(i)[0][""], -1) for i in ids[2:])
+        gw, gb = ctx.geometry[full.id], ctx.geometry[bare.id]
+        off_panels = valid_pixels(lw[""], gw) & exact_pixels(gw)
+        sel = off_panels & valid_pixels(lb[""], gb) & exact_pixels(gb)
+        on_panels = valid_pixels(lw[""], gw) & ~exact_pixels(gw) & valid_pixels(lb[""], gb)
+        with_stat = pixel_statistics(m_w, det_w, var_w, sel, K)
+        bare_stat = pixel_statistics(m_b, det_b, var_b, sel, K_b)
+        bare_all = pixel_statistics(m_b, det_b, var_b, valid_pixels(lb[""], gb) & exact_pixels(gb), K_b)
+        if p_w is not None and p_b is not None and len(p_w) == len(p_b) and len(p_w) >= 2:
+            d = p_w - p_b
+            diff, diff_var = d.mean(0), d.var(0, ddof=1) / len(d)
+        else:  # no passes stored: independent errors, an upper bound for renders sharing seeds
+            diff, diff_var = m_w - m_b, var_w + var_b
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rel = diff / det_b
+        n = int(np.count_nonzero(sel & np.isfinite(rel)))
+        ok = sel & np.isfinite(rel)
+        mean_rel = float(np.mean(rel[ok])) if n else float("nan")
+        mean_rel_se = float(np.sqrt(np.sum(diff_var[ok] / det_b[ok] ** 2)) / n) if n else float("nan")
+        # pixels whose paths met no panel in any pass are identical in both (shared seeds): z undefined
+        moved = ok & (diff_var > 0)
+        z = diff[moved] / np.sqrt(diff_var[moved])
+        out.append({"with": full.id, "without": bare.id, "kind": full.kind, "pixels": n, "passes": K,
+                    "target_albedo": float(np.mean(ctx.specs[full.id].params["target_albedo"])),
+                    "panel_pixels": int(np.count_nonzero(on_panels)),
+                    "with_vs_disort": with_stat, "without_vs_disort": bare_stat,
+                    "without_vs_disort_all_pixels": bare_all,
+                    "with_minus_without_rel": mean_rel, "with_minus_without_rel_se": mean_rel_se,
+                    "with_minus_without_z": mean_rel / mean_rel_se if mean_rel_se > 0 else float("nan"),
+                    "with_minus_without_median_z": float(np.median(z)) if z.size else float("nan"),
+                    "identical_pixels": int(np.count_nonzero(ok & (diff_var == 0) & (diff == 0))),
+                    "share_of_deficit": (mean_rel / with_stat["mean_rel_diff"]
+                                         if with_stat["mean_rel_diff"] else float("nan"))})
+        maps.append({"with": full.id, "without": bare.id, "rel_with": (m_w - det_w) / det_w,
+                     "rel_without": (m_b - det_b) / det_b, "rel_diff": rel, "sel": sel, "on_panels": on_panels})
+    return out, maps
+
+
+def _effect_for(effects: list[dict], kind: str) -> dict | None:
+    return next((e for e in effects if e["kind"] == kind), None)
+
+
+def _panel_effect_figure(ctx: Context, effects: list[dict], maps: list[dict]) -> None:
+    """Per pair: path tracer against discrete ordinates with panels, without, and the
+    with-minus-without difference (relative to discrete ordinates; panel pixels grey)."""
+    if not maps:
+        return
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(maps), 3, figsize=(10.5, 3.3 * len(maps)), squeeze=False)
+    for row, mp, eff in zip(axes, maps, effects):
+        vals = [np.where(mp["sel"], mp[k], np.nan) for k in ("rel_with", "rel_without", "rel_diff")]
+        lim = float(np.nanpercentile(np.abs(np.concatenate([v[np.isfinite(v)] for v in vals])), 98)) or 1.0
+        titles = (f"with panels - DISORT\nmean {eff['with_vs_disort']['mean_rel_diff']:+.2%}",
+                  f"without panels - DISORT\nmean {eff['without_vs_disort']['mean_rel_diff']:+.2%}",
+                  f"with - without panels\nmean {eff['with_minus_without_rel']:+.2%} "
+                  f"± {eff['with_minus_without_rel_se']:.2%}")
+        for ax, v, title in zip(row, vals, titles):
+            ax.imshow(np.where(mp["on_panels"], 0.0, np.nan), cmap="Greys", vmin=-1, vmax=1)
+            im = ax.imshow(v, cmap="RdBu_r", vmin=-lim, vmax=lim)
+            ax.set_title(title, fontsize=8)
+            ax.set_xticks([])
+            ax.set_yticks([])
+        fig.colorbar(im, ax=list(row), fraction=0.02, label="relative to DISORT [1]")
+    path = paths.report_dir(ctx.out) / "panel_effect.png"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=figures.DPI, bbox_inches="tight")
+    plt.close(fig)
+    e = effects[0]
+    ctx.figures["panel_effect"] = (
+        path, f"The panels' effect, measured: the {e['kind']} view path traced with its target panels and without "
+              f"them (target_rows = 0), same seeds and settings ({e['passes']} passes), each against its discrete-"
+              f"ordinates twin per pixel on the sky and ground pixels off the panels (panel pixels grey), and the "
+              f"with-minus-without difference (relative to discrete ordinates; its variance from the per-pass "
+              f"differences of the two renders, which share their seeds).",
+        "hazestudy.stages.agreement._panel_effect_figure")
 
 
 def pixel_statistics(m, det, var, exact, passes: int) -> dict:
@@ -101,9 +223,25 @@ def pixel_statistics(m, det, var, exact, passes: int) -> dict:
             "mean_rel_diff": bias, "mean_rel_diff_se": bias_se, "no_bias": no_bias, "verdict": verdict}
 
 
-def cause(stat: dict, has_panels: bool, params: dict) -> str:
-    """The named cause of a disagreement, from its statistics (or "not explained")."""
+def cause(stat: dict, has_panels: bool, params: dict, effect: dict | None = None) -> str:
+    """The named cause of a disagreement, from its statistics (or "not explained");
+    ``effect``: the measured panel effect of the same kind (:func:`panel_effects`)."""
     lo, hi = AGREE_CHI2_RANGE
+    if has_panels and effect is not None:
+        w, b = effect["with_vs_disort"], effect["without_vs_disort"]
+        bare_ok = b["verdict"] == "agree"
+        d, dse = effect["with_minus_without_rel"], effect["with_minus_without_rel_se"]
+        measured = abs(d) > AGREE_BIAS_SE * dse
+        return (f"{'the target panels, measured' if bare_ok and measured else 'not the panels alone' if measured else 'not the panels'}"
+                f": the same view without panels (target_rows = 0, same seeds and settings) "
+                f"{'agrees' if bare_ok else 'disagrees'} with discrete ordinates (mean relative difference "
+                f"{b['mean_rel_diff']:+.2%} ± {b['mean_rel_diff_se']:.2%}, chi^2/dof ÷ its expectation "
+                f"{b['chi2_dof']:.2f}) on the {effect['pixels']} sky and ground pixels where with panels it differs "
+                f"by {w['mean_rel_diff']:+.2%} ± {w['mean_rel_diff_se']:.2%}; with minus without on the same pixels "
+                f"{d:+.2%} ± {dse:.2%} ({effect['with_minus_without_z']:+.1f} s.e.; panels of albedo "
+                f"{R.fmt(effect['target_albedo'])} there, {R.fmt(np.mean(params['target_albedo']))} here): the "
+                f"panels (black backs: Mitsuba's diffuse BSDF is one-sided) "
+                f"{'absorb' if d < 0 else 'reflect'} light the plane-parallel solution keeps in the field")
     if has_panels:
         darker = stat["mean_rel_diff"] < 0
         return (f"likely the target panels (albedo {R.fmt(np.mean(params['target_albedo']))}, the ground's "

@@ -39,6 +39,13 @@ def repro_section(ctx: Context, n: dict) -> tuple[str, str, str]:
                              "yes" if v["pass"] else "NO"] for v in val],
                            classes=["good" if v["pass"] else "bad" for v in val], left=0)
                  + f"<p class=small>{R.esc(n['validation'].get('criterion', ''))}</p>")
+        pool = n["validation"].get("pooled") or {}
+        if pool:
+            body += ("<p>A bias shared by the cases, per quantity (z of the cases pooled, sum z / sqrt(n); the cases' "
+                     "seeds are disjoint, so under no bias it is standard normal): "
+                     + "; ".join(f"{q}: {R.fmt(p['z_pooled'])} over {p['n']} cases, {p['negative']} of them below "
+                                 f"adding-doubling ({'no bias shown' if p['pass'] else 'BIASED'})"
+                                 for q, p in pool.items()) + ".</p>")
     if n.get("render_failures"):
         body += "<p>Renders that failed or were refused: " + R.esc(n["render_failures"]) + "</p>"
     return ("repro", "1. Reproducibility and validation of the references", body)
@@ -73,6 +80,22 @@ def references_section(ctx: Context, n: dict) -> tuple[str, str, str]:
     causes = [f"<li><b>{R.esc(r['case'])}</b>: {R.esc(r['cause'])}</li>" for r in agr.get("rows", []) if r.get("cause")]
     if causes:
         body += "<p>Why the disagreeing cases disagree:</p><ul>" + "".join(causes) + "</ul>"
+    effects = agr.get("panel_effect") or []
+    if effects:
+        body += ("<p>The panels' effect on the field around them, measured: the same view path traced with its "
+                 "panels and without them (<code>target_rows = 0</code>), same seeds and settings, each against its "
+                 "discrete-ordinates twin on the sky and ground pixels off the panels, and the with-minus-without "
+                 "difference on those pixels (relative to discrete ordinates).</p>")
+        body += R.table(["with", "without", "pixels", "passes", "with − DISORT", "± s.e.", "χ²/dof ÷ ν/(ν−2)",
+                         "without − DISORT", "± s.e.", "χ²/dof ÷ ν/(ν−2)", "without: verdict",
+                         "with − without", "± s.e.", "share of the deficit"],
+                        [[e["with"], e["without"], e["pixels"], e["passes"], e["with_vs_disort"]["mean_rel_diff"],
+                          e["with_vs_disort"]["mean_rel_diff_se"], e["with_vs_disort"]["chi2_dof"],
+                          e["without_vs_disort"]["mean_rel_diff"], e["without_vs_disort"]["mean_rel_diff_se"],
+                          e["without_vs_disort"]["chi2_dof"], e["without_vs_disort"]["verdict"],
+                          e["with_minus_without_rel"], e["with_minus_without_rel_se"], e["share_of_deficit"]]
+                         for e in effects], left=2)
+    body += figure_html(ctx, "panel_effect")
     body += figure_html(ctx, "panel_approximation")
     return ("references", "1b. The path tracer against the discrete-ordinates solution", body)
 
