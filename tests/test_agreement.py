@@ -75,3 +75,39 @@ def test_the_figure_and_the_cause_quote_the_measurement(panel_run):
     e = ctx.numbers["agreement"]["panel_effect"][0]
     text = agreement.cause(e["with_vs_disort"], True, ctx.specs[e["with"]].params, e)
     assert "likely" not in text and f"{e['with_minus_without_rel']:+.2%}" in text
+
+
+def _passes(rng, K, shape, bias=0.0, skewed=False):
+    """K passes per pixel: each the mean of 4 draws, lognormal (skewed, mean 1) or normal."""
+    if skewed:
+        s = 1.5
+        draws = rng.lognormal(-s * s / 2, s, size=(K, 4) + shape)
+    else:
+        draws = rng.normal(1.0, 1.0, size=(K, 4) + shape)
+    return draws.mean(1) + bias
+
+
+def test_pass_diagnostics_tell_a_bias_from_skewed_passes():
+    """A bias doubles the chi^2 excess when passes are merged; skewed passes (exact mean) give
+    an excess that shrinks when they are merged; Gaussian unbiased passes give none."""
+    rng = np.random.default_rng(3)
+    shape, det = (40, 50), np.ones((40, 50))
+    exact = np.ones(shape, bool)
+    biased = agreement.pass_diagnostics(_passes(rng, 16, shape, bias=0.12), det, exact)
+    skewed = agreement.pass_diagnostics(_passes(rng, 16, shape, skewed=True), det, exact)
+    clean = agreement.pass_diagnostics(_passes(rng, 16, shape), det, exact)
+    assert biased["signature"] == "bias" and biased["chi2_half_double_spp"] > biased["chi2_half"] > 1.1
+    assert skewed["signature"] == "variance" and skewed["chi2_half"] > skewed["chi2_half_double_spp"]
+    assert skewed["chi2_half"] > 1.1 and skewed["pass_skewness_median"] > 0.5
+    assert abs(clean["chi2_half"] - 1) < 0.1 and abs(clean["pass_skewness_median"]) < 0.2
+    assert agreement.pass_diagnostics(_passes(rng, 6, shape), det, exact) == {}  # 3 per half: no expectation
+
+
+def test_cause_names_skewed_passes_only_without_a_bias():
+    stat = {"no_bias": True, "mean_rel_diff": 0.001, "mean_rel_diff_se": 0.002, "median_z": -0.1, "robust_chi2": 1.0,
+            "passes": 16, "passes_test": {"signature": "variance", "chi2_half": 1.4, "chi2_half_double_spp": 1.1,
+                                          "half_passes": 8, "pass_skewness_median": 1.0}}
+    assert agreement.cause(stat, False, {}).startswith("skewed per-pass estimates, not a bias")
+    assert not agreement.cause({**stat, "no_bias": False}, False, {}).startswith("skewed")
+    biased = {**stat, "passes_test": {**stat["passes_test"], "signature": "bias", "chi2_half_double_spp": 1.8}}
+    assert agreement.cause(biased, False, {}).startswith("a bias's signature")

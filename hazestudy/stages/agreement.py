@@ -60,7 +60,7 @@ def agreement(ctx: Context) -> None:
             continue
         layers, meta = ctx.read(src)
         det = np.nanmean(ctx.read(twin.id)[0][""], -1)
-        m, var, _, K = _channel_mean(layers, meta)
+        m, var, pass_means, K = _channel_mean(layers, meta)
         if src in ctx.geometry:
             geom = ctx.geometry[src]
             ok = valid_pixels(layers[""], geom)
@@ -69,6 +69,7 @@ def agreement(ctx: Context) -> None:
         else:  # the probe: every pixel
             exact, panel = np.isfinite(m), np.zeros(m.shape, bool)
         stat = pixel_statistics(m, det, var, exact, K)
+        stat["passes_test"] = pass_diagnostics(pass_means, det, exact)
         has_panels = ctx.specs.get(src) is not None and bool(ctx.specs[src].targets)
         rows.append({"case": src, "kind": twin.kind, **_regime(meta["params"], twin.kind), **stat,
                      "cause": (cause(stat, has_panels, meta["params"], _effect_for(effects, twin.kind))
@@ -223,6 +224,43 @@ def pixel_statistics(m, det, var, exact, passes: int) -> dict:
             "mean_rel_diff": bias, "mean_rel_diff_se": bias_se, "no_bias": no_bias, "verdict": verdict}
 
 
+#: Passes per half in :func:`pass_diagnostics` below which it is not made (nu = 3: the
+#: Student-t expectation nu/(nu-2) exists).
+DIAG_MIN_HALF = 4
+#: The smallest excess of chi^2/dof ÷ its expectation over half the passes that
+#: :func:`pass_diagnostics` reads a signature from (Gaussian unbiased passes over 2000
+#: pixels gave excesses of -0.002 to +0.04 in tests/test_agreement.py) [1].
+DIAG_MIN_EXCESS = 0.1
+
+
+def pass_diagnostics(passes, det, exact) -> dict:
+    """What an excess chi^2 is, from the render's own passes: chi^2/dof ÷ its expectation of
+    K/2 passes (the mean over the two halves) against that of K/2 passes of twice the
+    samples (consecutive passes merged). A bias b per pixel adds K b^2 / sigma^2 per pass
+    count and so doubles the excess when the passes are merged; a variance estimate that
+    the Student-t expectation misreads (skewed per-pass estimates: a low pass mean comes
+    with a low variance) shrinks it, since the skewness of a pass falls as 1/sqrt(spp).
+    Also the median over the pixels of the per-pass skewness."""
+    if passes is None or len(passes) // 2 < DIAG_MIN_HALF:
+        return {}
+    K = len(passes)
+    h = K // 2
+
+    def chi(sub):
+        return pixel_statistics(sub.mean(0), det, sub.var(0, ddof=1) / len(sub), exact, len(sub))["chi2_dof"]
+
+    halves = float(np.mean([chi(passes[:h]), chi(passes[h:2 * h])]))
+    merged = chi(0.5 * (passes[0:2 * h:2] + passes[1:2 * h:2]))
+    dev = passes - passes.mean(0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        skew = np.mean(dev ** 3, 0) / np.mean(dev ** 2, 0) ** 1.5
+    sel = exact & np.isfinite(skew)
+    excess, excess_merged = halves - 1.0, merged - 1.0
+    return {"half_passes": h, "chi2_half": halves, "chi2_half_double_spp": merged,
+            "signature": ("none" if excess < DIAG_MIN_EXCESS else "bias" if excess_merged > excess else "variance"),
+            "pass_skewness_median": float(np.median(skew[sel])) if sel.any() else float("nan")}
+
+
 def cause(stat: dict, has_panels: bool, params: dict, effect: dict | None = None) -> str:
     """The named cause of a disagreement, from its statistics (or "not explained");
     ``effect``: the measured panel effect of the same kind (:func:`panel_effects`)."""
@@ -250,6 +288,20 @@ def cause(stat: dict, has_panels: bool, params: dict, effect: dict | None = None
                 f"{'darken' if darker else 'brighten'} the field around them ({stat['mean_rel_diff']:+.2%}); the "
                 f"plane-parallel solution has no panels (the control with panels of albedo 1 shows how much of it "
                 f"is their front; a panel-free render of the same view has not been made)")
+    diag = stat.get("passes_test") or {}
+    if stat["no_bias"] and diag.get("signature") == "variance":
+        return (f"skewed per-pass estimates, not a bias (measured on this render's passes): the mean relative "
+                f"difference is {stat['mean_rel_diff']:+.2%} ± {stat['mean_rel_diff_se']:.2%}; the Student-t "
+                f"expectation nu/(nu-2) holds for Gaussian passes, while here a pass's pixel has median skewness "
+                f"{diag['pass_skewness_median']:.2f} (a low pass mean comes with a low variance, so z^2 exceeds it); "
+                f"chi^2/dof ÷ its expectation is {diag['chi2_half']:.2f} over {diag['half_passes']} passes and "
+                f"{diag['chi2_half_double_spp']:.2f} over {diag['half_passes']} passes of twice the samples (a bias "
+                f"would double the excess; a skewness shrinks it, as here)")
+    if diag.get("signature") == "bias":
+        return (f"a bias's signature (measured on this render's passes): chi^2/dof ÷ its expectation is "
+                f"{diag['chi2_half']:.2f} over {diag['half_passes']} passes and {diag['chi2_half_double_spp']:.2f} "
+                f"over {diag['half_passes']} passes of twice the samples (the excess grows with the samples, as a "
+                f"bias's does); mean relative difference {stat['mean_rel_diff']:+.2%} ± {stat['mean_rel_diff_se']:.2%}")
     if stat["median_z"] < HEAVY_TAIL_MEDIAN_Z:
         return (f"heavy-tailed path weights: the median pixel lies low (median z = {stat['median_z']:.2g}) while a "
                 f"few lie far high, so the per-pass variance misses the rare large contributions; a "

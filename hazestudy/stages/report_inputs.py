@@ -71,12 +71,19 @@ def references_section(ctx: Context, n: dict) -> tuple[str, str, str]:
     body += figure_html(ctx, "agreement")
     body += R.table(["case", "tau", "albedo", "g", "sun [deg]", "eye", "view", "pixels", "passes",
                      "χ²/dof ÷ ν/(ν−2)", "median z² ÷ its expectation", "|z| > 3", "mean rel. diff.", "± s.e.",
-                     "box-cut pixels", "verdict"],
+                     "χ²: half the passes", "… of twice the spp", "pass skewness", "box-cut pixels", "verdict"],
                     [[r["case"], r["tau"], r["albedo"], r["g"], r["sun_elevation"], r["eye"], r["view"], r["pixels"],
                       r["passes"], r["chi2_dof"], r["robust_chi2"], r["frac_z_gt_3"], r["mean_rel_diff"],
-                      r["mean_rel_diff_se"],
+                      r["mean_rel_diff_se"], (r.get("passes_test") or {}).get("chi2_half"),
+                      (r.get("passes_test") or {}).get("chi2_half_double_spp"),
+                      (r.get("passes_test") or {}).get("pass_skewness_median"),
                       r["excluded_box"], r["verdict"]] for r in agr.get("rows", [])],
                     classes=["good" if r["verdict"] == "agree" else "bad" for r in agr.get("rows", [])], left=1)
+    body += ("<p class=small>χ²: half the passes / … of twice the spp: chi²/dof ÷ its expectation over K/2 passes "
+             "(mean of the two halves) and over K/2 passes made of two consecutive passes each. A bias adds K b²/σ² "
+             "and so doubles the excess when passes are merged; skewed per-pass estimates (pass skewness: the median "
+             "over the pixels) make the Student-t expectation too low, an excess that shrinks when passes are "
+             "merged.</p>")
     causes = [f"<li><b>{R.esc(r['case'])}</b>: {R.esc(r['cause'])}</li>" for r in agr.get("rows", []) if r.get("cause")]
     if causes:
         body += "<p>Why the disagreeing cases disagree:</p><ul>" + "".join(causes) + "</ul>"
