@@ -197,3 +197,32 @@ def test_underestimated_majorant_is_detected(mi, S):
     z = (mean - math.exp(-tau)) / se
     print(f"majorant x0.7: T {mean:.5f} +- {se:.5f} vs exp(-tau) {math.exp(-tau):.5f}, z {z:.1f}")
     assert abs(z) > 2 * Z_MAX
+
+
+def test_adding_doubling_cases_draw_disjoint_seeds_and_no_absolute_allowance():
+    """Each case its own seeds (R and T apart too), so the rows are independent and the
+    pooled bias test is valid; the tolerance is the reference's quadrature error alone."""
+    from hazestudy import validation as V
+
+    cases = [(0.9, 1.0, 0.0), (0.99, 1.0, 0.0)]
+    out = V.validate(64, [5, 6], cases=cases)
+    seen = []
+    for row in out["rows"][::2]:  # one row per case carries its (R) seeds; T uses seeds + len(seeds)
+        s = row["seeds"]
+        seen += s + [x + len(s) for x in s]
+    assert len(seen) == len(set(seen)) == 8
+    for row in out["rows"]:
+        ref = V.adding_doubling_rt(row["albedo"], row["b"], row["g"])
+        check = V.adding_doubling_rt(row["albedo"], row["b"], row["g"], V.IAD_QUAD_PTS_CHECK)
+        i = ("R", "T").index(row["quantity"])
+        assert row["tolerance"] == pytest.approx(abs(ref[i] - check[i]), abs=1e-15)
+    assert set(out["pooled"]) == {"R", "T"} and all(p["n"] == 2 for p in out["pooled"].values())
+
+
+def test_pooled_bias_test_flags_a_shared_shift():
+    from hazestudy import validation as V
+
+    rows = [{"quantity": "T", "z": -1.2} for _ in range(8)] + [{"quantity": "R", "z": z} for z in (1, -1, 0.5, -0.5)]
+    pool = V.pooled(rows)
+    assert not pool["T"]["pass"] and pool["T"]["negative"] == 8  # -1.2 * sqrt(8) = -3.4
+    assert pool["R"]["pass"] and pool["R"]["z_pooled"] == 0
