@@ -7,10 +7,11 @@ import json
 import numpy as np
 import pytest
 
-from hazestudy import paths, stages
-from hazestudy.progress import Progress
+from hazestudy import stages
+from hazestudy.infra import paths
+from hazestudy.infra.progress import Progress
 from hazestudy.stages import agreement, references
-from hazestudy.study import study_from_dict
+from hazestudy.study.plan import study_from_dict
 
 TINY_PANELS = {
     "name": "tiny-panels",

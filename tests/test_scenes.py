@@ -201,7 +201,7 @@ def test_no_target_rows_is_the_same_view_without_panels(kind):
 def test_inside_without_panels_renders_as_the_bare_scene():
     """The panel-free ``inside`` view renders, seed for seed, as ``inside_up`` turned to the
     same view (the same scene file but for the target shape): the empty mesh changes nothing."""
-    from hazestudy.mitsuba_env import mitsuba
+    from hazestudy.infra.mitsuba_env import mitsuba
     mi = mitsuba()
     size = {"width": 6, "height": 4}
     bare = scenes.resolve("inside", {**size, "target_rows": 0, "view_elevation": 10})

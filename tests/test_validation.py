@@ -202,7 +202,7 @@ def test_underestimated_majorant_is_detected(mi, S):
 def test_adding_doubling_cases_draw_disjoint_seeds_and_no_absolute_allowance():
     """Each case its own seeds (R and T apart too), so the rows are independent and the
     pooled bias test is valid; the tolerance is the reference's quadrature error alone."""
-    from hazestudy import validation as V
+    from hazestudy.checks import adding_doubling as V
 
     cases = [(0.9, 1.0, 0.0), (0.99, 1.0, 0.0)]
     out = V.validate(64, [5, 6], cases=cases)
@@ -220,7 +220,7 @@ def test_adding_doubling_cases_draw_disjoint_seeds_and_no_absolute_allowance():
 
 
 def test_pooled_bias_test_flags_a_shared_shift():
-    from hazestudy import validation as V
+    from hazestudy.checks import adding_doubling as V
 
     rows = [{"quantity": "T", "z": -1.2} for _ in range(8)] + [{"quantity": "R", "z": z} for z in (1, -1, 0.5, -0.5)]
     pool = V.pooled(rows)

@@ -57,7 +57,7 @@ def compare(albedo, optical_thickness, g, spp: int, seeds) -> list[dict]:
 
 def case_seeds(seeds, index: int) -> list[int]:
     """The seeds of case ``index``: each case its own disjoint block (R uses ``seeds``, T
-    ``seeds + len(seeds)`` in :func:`hazestudy.slabscenes.measure_slab_rt`), so the cases'
+    ``seeds + len(seeds)`` in :func:`hazestudy.checks.slabscenes.measure_slab_rt`), so the cases'
     estimates are independent. With one seed list for every case the eight T rows shared
     their random numbers and all fell low together (0.1-0.6 %, z -0.2 to -1.1); 256 fresh
     seeds per case gave z of both signs."""
