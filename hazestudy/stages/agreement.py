@@ -271,7 +271,8 @@ def cause(stat: dict, has_panels: bool, params: dict, effect: dict | None = None
         d, dse = effect["with_minus_without_rel"], effect["with_minus_without_rel_se"]
         measured = abs(d) > AGREE_BIAS_SE * dse
         return (f"{'the target panels, measured' if bare_ok and measured else 'not the panels alone' if measured else 'not the panels'}"
-                f": the same view without panels (target_rows = 0, same seeds and settings) "
+                f": the same view without panels ({effect['without']}, target_rows = 0, same seeds and settings as "
+                f"{effect['with']}) "
                 f"{'agrees' if bare_ok else 'disagrees'} with discrete ordinates (mean relative difference "
                 f"{b['mean_rel_diff']:+.2%} ± {b['mean_rel_diff_se']:.2%}, chi^2/dof ÷ its expectation "
                 f"{b['chi2_dof']:.2f}) on the {effect['pixels']} sky and ground pixels where with panels it differs "
