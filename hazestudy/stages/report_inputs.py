@@ -39,6 +39,13 @@ def repro_section(ctx: Context, n: dict) -> tuple[str, str, str]:
                              "yes" if v["pass"] else "NO"] for v in val],
                            classes=["good" if v["pass"] else "bad" for v in val], left=0)
                  + f"<p class=small>{R.esc(n['validation'].get('criterion', ''))}</p>")
+        pool = n["validation"].get("pooled") or {}
+        if pool:
+            body += ("<p>A bias shared by the cases, per quantity (z of the cases pooled, sum z / sqrt(n); the cases' "
+                     "seeds are disjoint, so under no bias it is standard normal): "
+                     + "; ".join(f"{q}: {R.fmt(p['z_pooled'])} over {p['n']} cases, {p['negative']} of them below "
+                                 f"adding-doubling ({'no bias shown' if p['pass'] else 'BIASED'})"
+                                 for q, p in pool.items()) + ".</p>")
     if n.get("render_failures"):
         body += "<p>Renders that failed or were refused: " + R.esc(n["render_failures"]) + "</p>"
     return ("repro", "1. Reproducibility and validation of the references", body)
@@ -64,15 +71,38 @@ def references_section(ctx: Context, n: dict) -> tuple[str, str, str]:
     body += figure_html(ctx, "agreement")
     body += R.table(["case", "tau", "albedo", "g", "sun [deg]", "eye", "view", "pixels", "passes",
                      "χ²/dof ÷ ν/(ν−2)", "median z² ÷ its expectation", "|z| > 3", "mean rel. diff.", "± s.e.",
-                     "box-cut pixels", "verdict"],
+                     "χ²: half the passes", "… of twice the spp", "pass skewness", "box-cut pixels", "verdict"],
                     [[r["case"], r["tau"], r["albedo"], r["g"], r["sun_elevation"], r["eye"], r["view"], r["pixels"],
                       r["passes"], r["chi2_dof"], r["robust_chi2"], r["frac_z_gt_3"], r["mean_rel_diff"],
-                      r["mean_rel_diff_se"],
+                      r["mean_rel_diff_se"], (r.get("passes_test") or {}).get("chi2_half"),
+                      (r.get("passes_test") or {}).get("chi2_half_double_spp"),
+                      (r.get("passes_test") or {}).get("pass_skewness_median"),
                       r["excluded_box"], r["verdict"]] for r in agr.get("rows", [])],
                     classes=["good" if r["verdict"] == "agree" else "bad" for r in agr.get("rows", [])], left=1)
+    body += ("<p class=small>χ²: half the passes / … of twice the spp: chi²/dof ÷ its expectation over K/2 passes "
+             "(mean of the two halves) and over K/2 passes made of two consecutive passes each. A bias adds K b²/σ² "
+             "and so doubles the excess when passes are merged; skewed per-pass estimates (pass skewness: the median "
+             "over the pixels) make the Student-t expectation too low, an excess that shrinks when passes are "
+             "merged.</p>")
     causes = [f"<li><b>{R.esc(r['case'])}</b>: {R.esc(r['cause'])}</li>" for r in agr.get("rows", []) if r.get("cause")]
     if causes:
         body += "<p>Why the disagreeing cases disagree:</p><ul>" + "".join(causes) + "</ul>"
+    effects = agr.get("panel_effect") or []
+    if effects:
+        body += ("<p>The panels' effect on the field around them, measured: the same view path traced with its "
+                 "panels and without them (<code>target_rows = 0</code>), same seeds and settings, each against its "
+                 "discrete-ordinates twin on the sky and ground pixels off the panels, and the with-minus-without "
+                 "difference on those pixels (relative to discrete ordinates).</p>")
+        body += R.table(["with", "without", "pixels", "passes", "with − DISORT", "± s.e.", "χ²/dof ÷ ν/(ν−2)",
+                         "without − DISORT", "± s.e.", "χ²/dof ÷ ν/(ν−2)", "without: verdict",
+                         "with − without", "± s.e.", "share of the deficit"],
+                        [[e["with"], e["without"], e["pixels"], e["passes"], e["with_vs_disort"]["mean_rel_diff"],
+                          e["with_vs_disort"]["mean_rel_diff_se"], e["with_vs_disort"]["chi2_dof"],
+                          e["without_vs_disort"]["mean_rel_diff"], e["without_vs_disort"]["mean_rel_diff_se"],
+                          e["without_vs_disort"]["chi2_dof"], e["without_vs_disort"]["verdict"],
+                          e["with_minus_without_rel"], e["with_minus_without_rel_se"], e["share_of_deficit"]]
+                         for e in effects], left=2)
+    body += figure_html(ctx, "panel_effect")
     body += figure_html(ctx, "panel_approximation")
     return ("references", "1b. The path tracer against the discrete-ordinates solution", body)
 
