@@ -81,3 +81,28 @@ def fit_profile(depth: np.ndarray, n: np.ndarray, n_err: np.ndarray, mfp: float 
             out.update({"deep_delta": float(c[1]), "deep_delta_se": float(np.sqrt(cov[1, 1])),
                         "deep_exp_chi2_dof": chi2 / dof})
     return out
+
+
+#: Depths at which the asymptotic (diffusion) profile is tested: this many, evenly spaced
+#: from EDGE_MFP mean free paths below the top to EDGE_MFP above the ground [1].
+ASYMPTOTIC_DEPTHS = 13
+
+
+def asymptotic_depths(layer_depth: float, mfp: float, n: int = ASYMPTOTIC_DEPTHS) -> np.ndarray:
+    """Depths below the top [m] in the asymptotic regime of a layer ``layer_depth`` metres
+    thick: at least ``EDGE_MFP`` mean free paths ``mfp`` [m] from the top and from the
+    ground, where neither boundary's transient shapes the diffuse field (an empty array
+    where the layer is thinner than ``2 EDGE_MFP`` mean free paths)."""
+    lo, hi = EDGE_MFP * mfp, layer_depth - EDGE_MFP * mfp
+    return np.linspace(lo, hi, n) if hi > lo else np.zeros(0)
+
+
+def fit_asymptotic(depth: np.ndarray, n_diffuse: np.ndarray) -> dict:
+    """:func:`fit_profile` of a noise-free diffuse profile (``n_diffuse`` per depth, channel
+    mean taken) at depths of the asymptotic regime (:func:`asymptotic_depths`): the test
+    of (5), whose one-dimensional solution there is linear at albedo 1 and exponential
+    below it, free of the direct sun and of the boundary layers."""
+    f = fit_profile(depth, n_diffuse, np.zeros_like(np.asarray(n_diffuse, float)))
+    keep = ("delta", "n0", "lin_c0", "lin_c1", "better", "exp_fits", "lin_fits", "fit_test", "exp_max_rel_resid",
+            "lin_max_rel_resid", "n_depths")
+    return {k: f[k] for k in keep} | {"depth_min_m": float(np.min(depth)), "depth_max_m": float(np.max(depth))}

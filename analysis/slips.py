@@ -3,7 +3,10 @@ evidence (they are not methods a user should pick). docs/PHYSICS.md lists the sl
 
 from __future__ import annotations
 
+import types
+
 import numpy as np
+from scipy import stats
 
 from . import model as M
 
@@ -30,3 +33,24 @@ class Unweighted(M.Exact):
 
 
 VARIANTS = {v.name: v for v in (PrintedSign(), Unweighted())}
+
+#: The model module with the slip variants added to its METHODS, for the calibration's
+#: point fit (:func:`analysis.calibration.fit.map_fit` takes a ``model``): every other
+#: attribute is :mod:`analysis.model`'s own.
+MODEL_WITH_VARIANTS = types.SimpleNamespace(**{k: getattr(M, k) for k in dir(M) if not k.startswith("__")})
+MODEL_WITH_VARIANTS.METHODS = {**M.METHODS, **VARIANTS}
+
+
+def sign_test(worse: int, n: int) -> dict:
+    """One-sided exact sign test of "the printed form is worse" over ``n`` scenes of which
+    ``worse`` are: H0 each scene is worse with probability 1/2, independently;
+    ``p_worse = P(K >= worse)``, ``p_better = P(K <= worse)`` for K ~ Binomial(n, 1/2).
+    Ties count against the alternative (they are left in ``n``). With n scenes the
+    smallest attainable p is ``2**-n`` (0.0625 for 4)."""
+    if n == 0:
+        return {"test": "sign test", "n": 0, "worse": 0, "p_worse": float("nan"), "p_better": float("nan"),
+                "p_min": float("nan")}
+    return {"test": "exact sign test, one-sided (binomial, p = 1/2)", "n": int(n), "worse": int(worse),
+            "p_worse": float(stats.binomtest(worse, n, 0.5, alternative="greater").pvalue),
+            "p_better": float(stats.binomtest(worse, n, 0.5, alternative="less").pvalue),
+            "p_min": float(0.5**n)}

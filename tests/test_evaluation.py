@@ -51,19 +51,6 @@ def test_profile_shape_verdicts_are_tests_not_comparisons():
     assert fit_profile(depth, noisy, 0.01 * exp)["exp_fits"]
 
 
-def test_slip_verdicts_follow_the_numbers():
-    rows = [{"scene": s, "variant": v, "rel_median_haze": x}
-            for s, a, b in (("a", 0.1, 0.2), ("b", 0.3, 0.5)) for v, x in (("paper (physical sign)", a),
-                                                                          ("paper, printed sign", b))]
-    rows += [{"scene": "a", "variant": "exact (with 1/lambda)", "rel_median_haze": 0.5},
-             {"scene": "a", "variant": "exact, no 1/lambda weight", "rel_median_haze": 0.2}]
-    v = {x["slip"]: x["verdict"] for x in slip_verdicts(rows, {"p": {"albedo": [1.0] * 3, "better": "linear",
-                                                                     "fit_test": "t"}})}
-    assert v["sign of dz along the ray (section 4)"] == "confirmed"
-    assert v["1/lambda weight of (7)"] == "refuted"
-    assert next(x for k, x in v.items() if k.startswith("(5)")) == "confirmed"
-
-
 def test_atlas_counts_each_render_once():
     """``sweep/sun_azimuth/0`` renders the same image as ``scene/inside``: the atlas keeps
     one of them, detected by the render (its digest-named file), not by the job's name."""
@@ -153,3 +140,52 @@ def test_maps_vary_thickness_and_eye_depth_separately():
             else:
                 assert len(set().union(*depth[m].values())) == 1, (preset, m, depth[m])  # one eye depth for all h
         assert any("eye_depth_mfp" in (mp["x"]["param"], mp["y"]["param"]) for mp in study.maps.values())
+
+
+def _slip_rows(scenes, fixed, printed, lnl_fixed, lnl_printed):
+    return [{"scene": sc, "form": f, "variant": f, "rel_median_haze": 0.1, "refit": {"log_like": x}}
+            for sc in scenes for f, x in ((fixed, lnl_fixed), (printed, lnl_printed))]
+
+
+def test_slip_verdicts_follow_the_sign_test():
+    """Worse in every one of 4 scenes is a one-sided sign test p = 1/16 = 0.0625: not
+    significant at 0.05 (the old code called it confirmed); 5 of 5 (p = 1/32) is."""
+    sign = "sign of dz along the ray (section 4)"
+    four = {x["slip"]: x for x in slip_verdicts(_slip_rows("abcd", "paper", "paper, printed sign", 0.0, -5.0), {})}
+    assert four[sign]["verdict"] == "not significant"
+    assert abs(four[sign]["sign_test"]["p_worse"] - 0.0625) < 1e-12
+    assert "p = 0.0625" in four[sign]["evidence"] and "one-sided" in four[sign]["evidence"]
+    five = {x["slip"]: x for x in slip_verdicts(_slip_rows("abcde", "paper", "paper, printed sign", 0.0, -5.0), {})}
+    assert five[sign]["verdict"] == "confirmed" and abs(five[sign]["sign_test"]["p_worse"] - 1 / 32) < 1e-12
+    better = {x["slip"]: x for x in slip_verdicts(_slip_rows("abcde", "paper", "paper, printed sign", -5.0, 0.0), {})}
+    assert better[sign]["verdict"] == "refuted"
+
+
+def test_slip_absorbed_by_the_refit_when_no_scene_tells_the_forms_apart():
+    w = "1/lambda weight of (7)"
+    v = {x["slip"]: x for x in slip_verdicts(_slip_rows("abcd", "exact", "exact, no 1/lambda weight", 10.0, 10.2), {})}
+    assert v[w]["verdict"] == "absorbed by the refit"
+
+
+def test_profile_verdict_uses_the_asymptotic_diffuse_fit():
+    asym = {"better": "linear", "field": "diffuse N", "depth_min_m": 20, "depth_max_m": 80, "n_depths": 13,
+            "regime": "r", "lin_max_rel_resid": 0.005, "exp_max_rel_resid": 0.04, "fit_test": "t"}
+    prof = {"p": {"albedo": [1.0] * 3, "better": "neither fits", "asymptotic": asym}}
+    v = [x for x in slip_verdicts([], prof) if x["slip"].startswith("(5)")]
+    assert v[0]["verdict"] == "confirmed"
+
+
+def test_diffuse_profile_is_linear_at_albedo_1_and_exponential_below_in_the_asymptotic_regime():
+    """(5) in 1-D: the diffuse field away from the top and the ground (albedo 0.3) is linear
+    in depth at albedo 1 and exponential at albedo 0.8 (the old test, on N with the direct
+    sun at depths 2-80 m, fitted neither)."""
+    from analysis.profile import asymptotic_depths, fit_asymptotic
+    from hazestudy.stages.profiles import diffuse_profile
+
+    verdicts = {}
+    for albedo in (1.0, 0.8):
+        p = dict(scenes.resolve("probe", {"albedo": albedo}).params)
+        depth = asymptotic_depths(float(p["h"]), float(np.mean(p["mfp"])))
+        assert depth.min() >= 2 * np.mean(p["mfp"]) and depth.max() <= p["h"] - 2 * np.mean(p["mfp"])
+        verdicts[albedo] = fit_asymptotic(depth, diffuse_profile(p, depth))["better"]
+    assert verdicts == {1.0: "linear", 0.8: "exponential"}

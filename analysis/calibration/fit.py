@@ -12,7 +12,7 @@ from .. import perception
 from ..jsonio import write_json
 from . import settings as S
 from .corner import corner_plot
-from .datasets import joint_compatible
+from .datasets import CHANNELS, joint_compatible
 from .errors import CalibrationInputError, CalibrationWarning, MixedScenesError
 from .identifiability import degeneracies, fisher_fixes, hessian, laplace, structural_fixes
 from .likelihood import Posterior, Term, subsample
@@ -197,3 +197,55 @@ def calibrate(datasets, *, method: str = "paper", seed: int, joint: bool = True,
 def write_calibration(result: dict, path) -> Path:
     """Write a calibration result (``calibration.json``) atomically to ``path``."""
     return write_json(Path(path), result)
+
+
+def map_fit(datasets, *, method: str, seed: int, max_pixels: int | None = S.CAL_MAX_PIXELS, model=None,
+            starts=()) -> dict:
+    """The MAP of one set of datasets (no emcee): the point fit that compares forms of the
+    model with equal freedom.
+
+    Only the structural fixes apply (they depend on the data, never on the form), so two
+    methods fitted to the same datasets with the same ``seed`` (same pixels) have the same
+    free parameters and their maximum log-likelihoods compare directly. ``model``: a
+    module (or object) with the attributes :class:`BatchModel` uses, whose ``METHODS``
+    holds ``method`` (default :mod:`analysis.model`). ``starts``: further start points
+    (dicts of natural ``mfp``, ``delta``, ``n0``, ``a``, scalars or per channel; missing
+    ones and the discrepancy scales at their reference) beside the physical start; the
+    best MAP of all is kept (the posterior can have several maxima). Returns ``{"params": HazeParams dict,
+    "log_like": float, "free": [names], "fixed": [names], "n_values": int, "pixels": {key: used}}``.
+    """
+    if model is None:
+        from .. import model
+    datasets = list(datasets)
+    rng = np.random.default_rng(seed)
+    space, terms, n_pixels = _problem(datasets, False, max_pixels, method, model, rng)
+    notes = structural_fixes(datasets, space)
+    ref = {n: space.params[space.index[n]].to_theta(space.params[space.index[n]].ref) for n in notes}
+    post = Posterior(terms, space, ref)
+    cands = [post.base.copy()] + [_theta_of(space, post.base, st) for st in starts]
+    maps = [find_map(post, th[post.free]) for th in cands]
+    lnp = [float(post(x[None])[0]) for x in maps]
+    best = int(np.argmax(lnp))
+    x_map = maps[best]
+    nat = space.natural(post.full(x_map))[0]
+    return {"start": "the physical start" if best == 0 else f"given start {best}",
+            "params": {"mfp": nat[space.mfp_idx].tolist(), "delta": float(nat[space.index["delta"]]),
+                       "n0": nat[space.n0_idx].tolist(), "a": float(nat[space.index["a"]])},
+            "log_like": float(post.loglike(x_map[None])[0]), "free": [space.names[i] for i in post.free],
+            "fixed": sorted(notes), "n_values": int(sum(t.n_values for t in terms)),
+            "pixels": {k: v["used"] for k, v in n_pixels.items()}}
+
+
+def _theta_of(space: Space, base: np.ndarray, values: dict) -> np.ndarray:
+    """``base`` (sampling coordinates) with the natural ``values`` put in, clipped into the
+    prior box; per-channel names (``mfp_r``) take the channel's value."""
+    theta = base.copy()
+    for name, i in space.index.items():
+        key, _, ch = name.partition("_")
+        if key not in values or name.startswith(("s[", "t[")):
+            continue
+        v = np.atleast_1d(np.asarray(values[key], dtype=np.float64))
+        v = float(v[CHANNELS.index(ch)] if ch and v.size == 3 else v.mean())
+        lo, hi = space.lo[i], space.hi[i]
+        theta[i] = np.clip(space.params[i].to_theta(v), lo + 1e-9 * (hi - lo), hi - 1e-9 * (hi - lo))
+    return theta

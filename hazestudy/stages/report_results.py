@@ -104,23 +104,44 @@ def stability_section(ctx: Context, n: dict) -> tuple[str, str, str]:
 
 
 def slips_section(ctx: Context, n: dict) -> tuple[str, str, str]:
-    """Section 7: slips."""
+    """Section 7: slips, each form refitted to each scene (fits of equal freedom), the
+    sign test across scenes, and the profile shape on the diffuse field."""
     sl = n.get("slips", {})
-    body = R.table(["scene", "variant", "median |rel| looking up", "median |rel| looking down", "median |rel| in haze"],
-                   [[r["scene"], r["variant"], r["rel_median_up"], r["rel_median_down"], r["rel_median_haze"]]
-                    for r in sl.get("variants", [])], left=2)
-    body = R.table(["slip", "verdict", "evidence"], [[v["slip"], v["verdict"], v["evidence"]]
-                                                     for v in sl.get("verdicts", [])], left=3) + body
+    body = R.table(["slip", "verdict", "evidence"], [[R.esc(v["slip"]), R.esc(v["verdict"]), R.esc(v["evidence"])]
+                                                     for v in sl.get("verdicts", [])], left=3)
+    if sl.get("method"):
+        body += f"<p class=small>How: {R.esc(sl['method'])}.</p>"
+    body += R.table(["scene", "variant", "max ln L (refit)", "median |rel| looking up", "median |rel| looking down",
+                     "median |rel| in haze", "median |rel| in haze at the joint set"],
+                    [[R.esc(r["scene"]), R.esc(r["variant"]), (r.get("refit") or {}).get("log_like"),
+                      r["rel_median_up"], r["rel_median_down"], r["rel_median_haze"], r.get("rel_median_haze_shared")]
+                     for r in sl.get("variants", [])], left=2)
+    body += ("<p class=small>Each form refitted on its own to each scene (columns 3-6); the last column scores every "
+             "form with the joint set fitted for the corrected paper form, as the study did before (not a fair test "
+             "of a printed form).</p>")
     prof = n.get("light_profile", {})
     body += figure_html(ctx, "light_profile") + R.table(
-        ["probe", "albedo", "g", "delta [1/m]", "1/lambda", "sigma_tr", "delta·lambda", "delta/sigma_tr",
-         "largest rel. residual, exp", "largest rel. residual, linear", "χ²/dof exp", "χ²/dof linear", "verdict"],
-        [[k, str(v["albedo"]), v["g"], v["delta"], v["inv_mfp"], v["sigma_tr"], v["delta_over_inv_mfp"],
-          v["delta_over_sigma_tr"], v["exp_max_rel_resid"], v["lin_max_rel_resid"],
-          v["exp_chi2_dof"] if "noise-free" not in v["fit_test"] else None,
-          v["lin_chi2_dof"] if "noise-free" not in v["fit_test"] else None, v["better"]] for k, v in prof.items()], left=1)
-    body += ("<p class=small>A profile shape fits where " + R.esc(next(iter(prof.values()))["fit_test"]) + "; "
-             "χ²/dof only for noisy (path-traced) profiles.</p>" if prof else "")
+        ["probe", "albedo", "g", "delta [1/m], N with sun, all depths", "delta [1/m], same, >= 2 lambda",
+         "delta [1/m], diffuse N, asymptotic", "sigma_tr [1/m]", "delta·(1/sigma_t)", "delta/sigma_tr",
+         "largest rel. residual exp / linear (asymptotic)", "verdict (asymptotic)", "direct sun / N at the top depth"],
+        [[R.esc(k), str(v["albedo"]), v["g"], v["delta"], v.get("deep_delta"),
+          (v.get("asymptotic") or {}).get("delta"), v["sigma_tr"],
+          (v.get("asymptotic") or {}).get("delta_over_inv_mfp"), (v.get("asymptotic") or {}).get("delta_over_sigma_tr"),
+          R.esc(f"{R.fmt((v.get('asymptotic') or {}).get('exp_max_rel_resid'))} / "
+                f"{R.fmt((v.get('asymptotic') or {}).get('lin_max_rel_resid'))}"),
+          R.esc((v.get("asymptotic") or {}).get("better", "—")),
+          (v.get("direct_sun_fraction") or [None])[0]] for k, v in prof.items()], left=1)
+    if prof:
+        first = next(iter(prof.values()))
+        a = first.get("asymptotic") or {}
+        body += ("<p class=small>Three deltas per probe, each its own fit: (i) " + R.esc(first["delta_definition"])
+                 + "; (ii) " + R.esc(first.get("deep_delta_definition", "")) + "; (iii) "
+                 + R.esc(a.get("definition", "—")) + " in the asymptotic regime ("
+                 + R.esc(a.get("regime", "")) + "), the one the profile-shape verdict uses, where a shape fits "
+                 "when its " + R.esc(a.get("fit_test", "")) + ". The calibration's probe fit (section 2) is a fourth: "
+                 "the posterior of (6) on the probe's N with the direct sun over all depths, weighted by its "
+                 "discrepancy scale. Every ratio is against the scene's physical lambda = 1/sigma_t and the "
+                 "diffusion sigma_tr, never a fitted lambda.</p>")
     return ("slips", "7. The paper's slips: confirmed or refuted", body)
 
 
