@@ -9,6 +9,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.ticker  # noqa: E402,F401
 import numpy as np  # noqa: E402
 
 #: Common scales of the error maps.
@@ -123,9 +124,15 @@ def binned_error(path, title: str, xlabel: str, series: dict, thresholds=(1.0, 2
         ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.15)
     for t in thresholds or ():
         ax.axhline(t, color="k", lw=0.8, ls="--")
-        ax.text(ax.get_xlim()[0], t, f" {t:g}", va="bottom", fontsize=7)
+        ax.text(0.0, t, f" {t:g}", va="bottom", fontsize=7, transform=ax.get_yaxis_transform())
     if logx:
         ax.set_xscale("log")
+        # ticks at the swept values only, labelled plainly: the log axis's own minor labels
+        # (2x10^1, 3x10^1, ...) overlap the major ones
+        xs = sorted({float(v) for x, *_ in series.values() for v in np.atleast_1d(x) if np.isfinite(v) and v > 0})
+        if xs:
+            ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+            ax.set_xticks(xs, [f"{v:.3g}" for v in xs], fontsize=7)
     if logy:
         ax.set_yscale("log")
         ax.set_ylim(bottom=log_floor(series))

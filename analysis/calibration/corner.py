@@ -7,6 +7,18 @@ from pathlib import Path
 import numpy as np
 
 
+#: Unit of each fitted parameter, by the name before any channel or group suffix
+#: (``mfp_r``, ``s[inside]``): radiances are the renders' (sun irradiance in W m^-2).
+PARAM_UNITS = {"mfp": "m", "delta": "1/m", "n0": "W m^-2 sr^-1", "a": "1", "s": "1, relative", "t": "CIELAB"}
+
+
+def axis_label(name: str, log: bool) -> str:
+    """``log10 mfp [m]``: the parameter, its unit, and whether the axis is log10."""
+    base = name.split("[")[0].split("_")[0]
+    unit = PARAM_UNITS.get(base)
+    return ("log10 " if log else "") + name + (f" [{unit}]" if unit else "")
+
+
 def corner_plot(samples: dict, path, title: str = "") -> Path:
     """Corner plot (matplotlib): 1-D histograms on the diagonal, 2-D below; log axes for
     positive parameters spanning more than a factor 3."""
@@ -32,11 +44,11 @@ def corner_plot(samples: dict, path, title: str = "") -> Path:
             else:
                 ax.hist2d(y[:, j], y[:, i], bins=30, cmap="Greys")
             if i == k - 1:
-                ax.set_xlabel(("log10 " if logs[j] else "") + names[j], fontsize=7)
+                ax.set_xlabel(axis_label(names[j], logs[j]), fontsize=7)
             else:
                 ax.set_xticklabels([])
             if j == 0 and i > 0:
-                ax.set_ylabel(("log10 " if logs[i] else "") + names[i], fontsize=7)
+                ax.set_ylabel(axis_label(names[i], logs[i]), fontsize=7)
             elif j > 0:
                 ax.set_yticklabels([])
             ax.tick_params(labelsize=6)

@@ -29,7 +29,18 @@ def recommended_set(ctx: Context) -> dict:
         return {}
     ev = next((e for e in ctx.numbers.get("evaluation", {}).values() if e["group"] == "scene"), None)
     white = np.asarray(ev["white"], float) if ev else np.full(3, np.nan)
-    m = joint["map"]
+    # the posterior median (with its 16-84 % interval), as the glance and section 2 quote it
+    jp = joint.get("params") or {}
+
+    def channels(name, q):
+        keys = [k for k in (name, f"{name}_r", f"{name}_g", f"{name}_b") if k in jp]
+        v = [float(jp[k][q]) for k in keys]
+        return v * 3 if len(v) == 1 else v
+
+    m = {"mfp": channels("mfp", "median"), "delta": float(jp["delta"]["median"]), "a": float(jp["a"]["median"]),
+         "n0": channels("n0", "median")}
+    interval = {q: {"mfp_m": channels("mfp", q), "delta_per_m": float(jp["delta"][q]), "a": float(jp["a"][q]),
+                    "n0_over_white": (np.asarray(channels("n0", q), float) / white).tolist()} for q in ("p16", "p84")}
     validity = {}
     for quantity, label, bins, _ in ATLAS_AXES:
         by_case = {}
@@ -49,12 +60,16 @@ def recommended_set(ctx: Context) -> dict:
         validity[quantity] = {"axis": label, "by_case": by_case}
     rule = ((ctx.numbers["atlas"]["pixels"].get("images") or {}).get("rule") or {}).get("text", "")
     prof = ctx.numbers.get("light_profile") or {}
-    law = [{"probe": k, "albedo": f["albedo"], "g": f["g"], "delta_over_sigma_tr": f["delta_over_sigma_tr"]}
-           for k, f in prof.items()]
+    # delta of the diffuse field in the asymptotic regime (the light-profile stage's fit (iii))
+    law = [{"probe": k, "albedo": f["albedo"], "g": f["g"], "delta": (f.get("asymptotic") or {}).get("delta"),
+            "delta_over_sigma_tr": (f.get("asymptotic") or {}).get("delta_over_sigma_tr"),
+            "delta_definition": (f.get("asymptotic") or {}).get("definition")} for k, f in prof.items()]
     phys = joint.get("physical") or {}
     out = {"method": ctx.study.calibration.get("method", "paper"),
            "params": {"mfp_m": m["mfp"], "delta_per_m": m["delta"], "a": m["a"],
                       "n0_over_white": (np.asarray(m["n0"], float) / white).tolist()},
+           "params_statistic": "posterior median of the joint calibration",
+           "params_interval": interval,
            "white": white.tolist(),
            "white_definition": "radiance of a white Lambertian surface under the scene's sun and sky above the "
                                "layer, (E_sun sin(elevation) + pi L_sky) / pi",

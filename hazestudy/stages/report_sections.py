@@ -52,12 +52,19 @@ def recommended_html(n: dict) -> str:
     if not rec:
         return "<p>No joint calibration: no recommended set.</p>"
     p = rec["params"]
-    body = R.table(["parameter", "meaning", "unit", "value"], [
-        ["lambda", "mean free path of the transmission (2)", "m", float(np.mean(p["mfp_m"]))],
-        ["delta", "decay of the light profile (6)", "1/m", p["delta_per_m"]],
-        ["a", "Weber-Fechner parameter (9)", "", p["a"]],
+    iv = rec.get("params_interval") or {}
+
+    def span(key):
+        lo, hi = (iv.get(q, {}).get(key) for q in ("p16", "p84"))
+        return (f"{R.fmt(float(np.mean(lo)))} – {R.fmt(float(np.mean(hi)))}" if lo is not None and hi is not None
+                else "—")
+
+    body = R.table(["parameter", "meaning", "unit", "value (posterior median)", "16–84 %"], [
+        ["lambda", "mean free path of the transmission (2)", "m", float(np.mean(p["mfp_m"])), span("mfp_m")],
+        ["delta", "decay of the light profile (6)", "1/m", p["delta_per_m"], span("delta_per_m")],
+        ["a", "Weber-Fechner parameter (9)", "", p["a"], span("a")],
         ["N0 / white", "light at the layer top as a ratio to the white (a white Lambertian surface under sun and "
-                       "sky)", "", float(np.mean(p["n0_over_white"]))],
+                       "sky)", "", float(np.mean(p["n0_over_white"])), span("n0_over_white")],
     ], left=3)
     body += R.table(["atlas axis", "case", f"ranges where the paper's method holds ({rec['threshold_de00']:g} "
                                            f"CIEDE2000, decided bins only)", "undecided bins", "failing bins"],
@@ -78,10 +85,11 @@ def recommended_html(n: dict) -> str:
             f"listed in section 2).</p>") + body
     body += (f"<p>Measured relations, from this study's medium only (one optical thickness, albedo and g for lambda; "
              f"the probes for delta), not laws: the fitted lambda is {R.fmt(law['lambda_over_inv_sigma_t'])} x the "
-             f"physical mean free path 1/sigma_t; the light-profile decay of the probes' exponential fits (which fit "
-             f"their profiles only to the residuals in section 7) against diffusion theory's sigma_tr:</p>"
-             + R.table(["probe", "albedo", "g", "fitted delta / sigma_tr"],
-                       [[x["probe"], str(x["albedo"]), x["g"], x["delta_over_sigma_tr"]]
+             f"physical mean free path 1/sigma_t; the light-profile decay of each probe against diffusion theory's "
+             f"sigma_tr, delta from the exponential fit of the discrete-ordinates diffuse N in the asymptotic regime "
+             f"(section 7, fit (iii); it fits there only to the residuals shown in section 7):</p>"
+             + R.table(["probe", "albedo", "g", "delta [1/m]", "delta / sigma_tr"],
+                       [[x["probe"], str(x["albedo"]), x["g"], x.get("delta"), x["delta_over_sigma_tr"]]
                         for x in law["delta_over_sigma_tr_by_probe"]], left=2)
              + "<p class=small>Machine-readable in <code>results/recommended.json</code>; "
                f"{R.esc(rec['source'])}.</p>")
@@ -145,8 +153,10 @@ def glance_html(n: dict) -> str:
             f"Joint calibration ({'converged' if conv else 'NOT converged'}): lambda = {iv(mfp_key)} m against the "
             f"medium's 1/sigma_t = {R.fmt(np.mean(phys.get('inv_sigma_t', [np.nan])))} m; delta = {iv('delta')} /m, "
             f"{R.fmt(phys.get('ratio_delta_to_sigma_tr'))} x the diffusion sigma_tr "
-            f"({R.fmt(phys.get('sigma_tr'))} /m) and {R.fmt(phys.get('ratio_delta_to_inv_mfp'))} x 1/lambda "
-            f"(the paper suggests 1); a = {iv('a')} (the simulator uses {C.SIMULATOR_A:g}).")
+            f"({R.fmt(phys.get('sigma_tr'))} /m) and "
+            f"{R.fmt((jp.get('delta') or {}).get('median', np.nan) * np.mean(phys.get('inv_sigma_t', [np.nan])))} "
+            f"x sigma_t, the physical 1/lambda (the paper suggests delta = 1/lambda); a = {iv('a')} (the simulator "
+            f"uses {C.SIMULATOR_A:g}). Posterior medians with their 16-84 % intervals, as in the recommended set.")
     ev = [e for e in (n.get("evaluation") or {}).values() if e["group"] == "scene"]
     if ev:
         rows = []
