@@ -23,6 +23,11 @@ LEVEL_SIN_PHI = 0.05
 #: parameter counts, an AIC difference below 2) [1].
 EQUAL_FIT_DLNL = 1.0
 
+#: Pixels per scene of each point fit (at most; the calibration's stratified subsample):
+#: the references are converged, so a point fit needs no more, and each scene takes
+#: about twelve of them [1].
+SLIP_MAX_PIXELS = CS.CAL_MAX_PIXELS
+
 #: Significance level of the sign test across scenes [1].
 SIGN_TEST_ALPHA = 0.05
 
@@ -44,7 +49,7 @@ def slips(ctx: Context) -> None:
     same free parameters) and scored with its own fit; the score at the joint set fitted
     for the corrected form is kept beside it (``*_shared``)."""
     rows = []
-    max_pixels = ctx.study.calibration.get("max_pixels", CS.CAL_MAX_PIXELS)
+    max_pixels = min(int(ctx.study.calibration.get("max_pixels") or SLIP_MAX_PIXELS), SLIP_MAX_PIXELS)
     for job in ctx.study.scene_jobs():
         if job.id not in ctx.geometry:
             continue
@@ -145,10 +150,10 @@ def slip_verdicts(rows: list[dict], profiles: dict) -> list[dict]:
             verdict = "refuted"
         else:
             verdict = "not significant"
-        span = (f"{min(d_lnl.values()):.3g} to {max(d_lnl.values()):.3g}" if d_lnl else "—")
+        span = ", ".join(f"{k} {v:+.3g}" for k, v in d_lnl.items()) or "—"
         evidence = (f"refitted, the printed form is worse in {worse}, better in {better} and indistinguishable "
                     f"(|Δ ln L| < {EQUAL_FIT_DLNL:g}) in {len(d_lnl) - worse - better} of {len(d_lnl)} scenes "
-                    f"(Δ ln L printed − corrected: {span}); ")
+                    f"(Δ ln L, printed − corrected: {span}); ")
         evidence += (f"{test['test']} for 'worse': p = {test['p_worse']:.4g} over the {test['n']} scenes that tell "
                      f"the forms apart (the smallest p {test['n']} scenes can give is {test['p_min']:.4g})"
                      if test["n"] else "no scene tells the forms apart: no sign test")
