@@ -50,8 +50,8 @@ def light_profiles(ctx: Context) -> None:
         if deep.size:
             a = fit_asymptotic(deep, diffuse_profile(p, deep))
             a.update({"field": "the discrete-ordinates diffuse N (direct sun excluded)",
-                      "regime": f">= {EDGE_MFP:g} lambda below the top and above the ground "
-                                f"(ground albedo {np.mean(p['ground_albedo']):g})",
+                      "regime": f">= {EDGE_MFP:g} lambda below the top and above the ground, ground albedo "
+                                f"{np.mean(p['ground_albedo']):g}",
                       "ground_albedo": p["ground_albedo"],
                       "delta_over_inv_mfp": a["delta"] * mfp,
                       "delta_over_sigma_tr": a["delta"] / sigma_tr if sigma_tr > 0 else float("nan"),

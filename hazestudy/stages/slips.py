@@ -154,8 +154,9 @@ def slip_verdicts(rows: list[dict], profiles: dict) -> list[dict]:
         evidence = (f"refitted, the printed form is worse in {worse}, better in {better} and indistinguishable "
                     f"(|Δ ln L| < {EQUAL_FIT_DLNL:g}) in {len(d_lnl) - worse - better} of {len(d_lnl)} scenes "
                     f"(Δ ln L, printed − corrected: {span}); ")
-        evidence += (f"{test['test']} for 'worse': p = {test['p_worse']:.4g} over the {test['n']} scenes that tell "
-                     f"the forms apart (the smallest p {test['n']} scenes can give is {test['p_min']:.4g})"
+        scenes_n = f"{test['n']} scene{'s' if test['n'] != 1 else ''}"
+        evidence += (f"{test['test']} for 'worse': p = {test['p_worse']:.4g} over the {scenes_n} that tell "
+                     f"the forms apart (the smallest p {scenes_n} can give is {test['p_min']:.4g})"
                      if test["n"] else "no scene tells the forms apart: no sign test")
         out.append({"slip": name, "verdict": verdict, "evidence": evidence, "sign_test": test,
                     "delta_log_like": d_lnl, "rel_median_haze": rel})
