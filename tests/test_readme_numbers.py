@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from hazestudy import paths
+from hazestudy.infra import paths
 
 sys.path.insert(0, str(paths.ROOT / "scripts"))
 import readme_numbers as RN  # noqa: E402

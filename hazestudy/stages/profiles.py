@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from analysis import disort, figures, model
-from analysis.physics import ScenePhysics
+from analysis.corrected.physics import ScenePhysics
 from analysis.profile import EDGE_MFP, asymptotic_depths, fit_asymptotic, fit_profile, probe_profile
 
 from hazestudy.infra import paths
