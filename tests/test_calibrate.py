@@ -312,7 +312,7 @@ def test_fixed_parameters_are_not_reported_as_measured():
         res = cal.fit([above], seed=2, name="above", **SHORT)
     phys = res["physical"]
     assert res["params"]["delta"]["fixed"] and phys["fixed"]["delta"] and phys["fixed"]["mfp"]
-    for key in ("ratio_mfp", "ratio_delta_to_sigma_tr", "ratio_delta_to_inv_mfp"):
+    for key in ("ratio_mfp", "ratio_delta_to_sigma_tr", "ratio_delta_to_inv_mfp", "ratio_delta_to_sigma_t"):
         assert phys[key] is None and "fixed" in phys["not_measured"][key], key
     probe = synthetic_probe(true_params(), np.random.default_rng(8))
     with pytest.warns(cal.CalibrationWarning):
@@ -322,6 +322,9 @@ def test_fixed_parameters_are_not_reported_as_measured():
     assert phys["ratio_delta_to_sigma_tr"] == pytest.approx(res["params"]["delta"]["median"] / phys["sigma_tr"])
     assert phys["ratio_mfp"] is None and phys["ratio_delta_to_inv_mfp"] is None
     assert "ratio_delta_to_sigma_tr" not in phys["not_measured"]
+    # against the physical lambda 1/sigma_t, measured even where the fit fixes its own lambda
+    assert phys["ratio_delta_to_sigma_t"] == pytest.approx(res["params"]["delta"]["median"]
+                                                           * np.mean(phys["inv_sigma_t"]))
 
 
 def test_degenerate_pairs_are_reported():

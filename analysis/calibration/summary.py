@@ -70,6 +70,7 @@ def physical_ratios(space: Space, summ: dict, params: dict, white: np.ndarray) -
         not_measured["ratio_delta_to_sigma_tr"] = ("delta fixed by the fit (at its reference, the scene's sigma_tr): "
                                                    "not measured")
         not_measured["ratio_delta_to_inv_mfp"] = "delta fixed by the fit: not measured"
+        not_measured["ratio_delta_to_sigma_t"] = "delta fixed by the fit: not measured"
     elif mfp_fixed:
         not_measured["ratio_delta_to_inv_mfp"] = ("lambda fixed by the fit: delta * lambda would use the scene's "
                                                   "lambda, not a fitted one")
@@ -79,6 +80,7 @@ def physical_ratios(space: Space, summ: dict, params: dict, white: np.ndarray) -
         "ratio_mfp": (mfp_fit / mfp_scene).tolist(),
         "ratio_delta_to_sigma_tr": delta / st_mean if st_mean > 0 else None,
         "ratio_delta_to_inv_mfp": float(delta * np.mean(mfp_fit)),
+        "ratio_delta_to_sigma_t": float(delta * np.mean(mfp_scene)),
     }
     ratios = {k: (None if k in not_measured else v) for k, v in ratios.items()}
     return {
@@ -90,6 +92,8 @@ def physical_ratios(space: Space, summ: dict, params: dict, white: np.ndarray) -
         "not_measured": not_measured,
         "white_per_channel": [float(w) for w in white],
         "note": "sigma_tr = sqrt(3 sigma_a (sigma_a + sigma_s (1 - g))) of the scene, channel mean; "
-                "ratios use posterior medians; ratio_delta_to_inv_mfp = delta * mean fitted lambda; a ratio "
+                "ratios use posterior medians; ratio_delta_to_inv_mfp = delta * mean fitted lambda (the paper's delta = 1/lambda "
+                "in its own, fitted lambda), ratio_delta_to_sigma_t = delta * the physical lambda 1/sigma_t (the "
+                "one the light-profile probes and the report's glance quote); a ratio "
                 "of a parameter the fit fixed is None (not_measured); white = (E_sun sin(elev) + pi L_sky)/pi",
     }

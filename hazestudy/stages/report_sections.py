@@ -154,8 +154,7 @@ def glance_html(n: dict) -> str:
             f"medium's 1/sigma_t = {R.fmt(np.mean(phys.get('inv_sigma_t', [np.nan])))} m; delta = {iv('delta')} /m, "
             f"{R.fmt(phys.get('ratio_delta_to_sigma_tr'))} x the diffusion sigma_tr "
             f"({R.fmt(phys.get('sigma_tr'))} /m) and "
-            f"{R.fmt((jp.get('delta') or {}).get('median', np.nan) * np.mean(phys.get('inv_sigma_t', [np.nan])))} "
-            f"x sigma_t, the physical 1/lambda (the paper suggests delta = 1/lambda); a = {iv('a')} (the simulator "
+            f"{R.fmt(phys.get('ratio_delta_to_sigma_t'))} x sigma_t, the physical 1/lambda (the paper suggests delta = 1/lambda); a = {iv('a')} (the simulator "
             f"uses {C.SIMULATOR_A:g}). Posterior medians with their 16-84 % intervals, as in the recommended set.")
     ev = [e for e in (n.get("evaluation") or {}).values() if e["group"] == "scene"]
     if ev:
