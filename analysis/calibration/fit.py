@@ -129,6 +129,10 @@ def _result(datasets, space, post, terms, chain, x_map, notes, ratios, conv, whi
         "params": summ,
         "map": {"mfp": nat_map[space.mfp_idx].tolist(), "delta": float(nat_map[space.index["delta"]]),
                 "n0": nat_map[space.n0_idx].tolist(), "a": float(nat_map[space.index["a"]])},
+        # the posterior medians as one parameter set (what the report and recommended.json ship)
+        "median": {"mfp": [summ[space.names[i]]["median"] for i in space.mfp_idx],
+                   "delta": float(summ["delta"]["median"]), "n0": [summ[space.names[i]]["median"] for i in space.n0_idx],
+                   "a": float(summ["a"]["median"])},
         "fixed": sorted(notes),
         "fisher_ratio": ratios,
         "correlation": {"names": free_names, "matrix": corr.tolist()},
