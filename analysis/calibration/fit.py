@@ -204,7 +204,7 @@ def write_calibration(result: dict, path) -> Path:
 
 
 def map_fit(datasets, *, method: str, seed: int, max_pixels: int | None = S.CAL_MAX_PIXELS, model=None,
-            starts=()) -> dict:
+            starts=(), physical_start: bool = True) -> dict:
     """The MAP of one set of datasets (no emcee): the point fit that compares forms of the
     model with equal freedom.
 
@@ -215,7 +215,8 @@ def map_fit(datasets, *, method: str, seed: int, max_pixels: int | None = S.CAL_
     holds ``method`` (default :mod:`analysis.model`). ``starts``: further start points
     (dicts of natural ``mfp``, ``delta``, ``n0``, ``a``, scalars or per channel; missing
     ones and the discrepancy scales at their reference) beside the physical start; the
-    best MAP of all is kept (the posterior can have several maxima). Returns ``{"params": HazeParams dict,
+    best MAP of all is kept (the posterior can have several maxima); ``physical_start``
+    False leaves the physical start out (a caller that has tried it already). Returns ``{"params": HazeParams dict,
     "log_like": float, "free": [names], "fixed": [names], "n_values": int, "pixels": {key: used}}``.
     """
     if model is None:
@@ -226,13 +227,16 @@ def map_fit(datasets, *, method: str, seed: int, max_pixels: int | None = S.CAL_
     notes = structural_fixes(datasets, space)
     ref = {n: space.params[space.index[n]].to_theta(space.params[space.index[n]].ref) for n in notes}
     post = Posterior(terms, space, ref)
-    cands = [post.base.copy()] + [_theta_of(space, post.base, st) for st in starts]
+    cands = [post.base.copy()] * bool(physical_start) + [_theta_of(space, post.base, st) for st in starts]
+    if not cands:
+        raise CalibrationInputError("map_fit: no start point", key="")
     maps = [find_map(post, th[post.free]) for th in cands]
     lnp = [float(post(x[None])[0]) for x in maps]
     best = int(np.argmax(lnp))
     x_map = maps[best]
     nat = space.natural(post.full(x_map))[0]
-    return {"start": "the physical start" if best == 0 else f"given start {best}",
+    given = best + 1 - int(physical_start)  # 1-based index into starts; 0 is the physical start
+    return {"start": "the physical start" if given == 0 else f"given start {given}",
             "params": {"mfp": nat[space.mfp_idx].tolist(), "delta": float(nat[space.index["delta"]]),
                        "n0": nat[space.n0_idx].tolist(), "a": float(nat[space.index["a"]])},
             "log_like": float(post.loglike(x_map[None])[0]), "free": [space.names[i] for i in post.free],

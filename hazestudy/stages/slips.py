@@ -80,8 +80,9 @@ def scene_rows(label: str, path, ref: np.ndarray, geom, shared: HazeParams, seed
     masks = {"up": seg.entered & (geom.sin_phi > LEVEL_SIN_PHI),
              "down": seg.entered & (geom.sin_phi < -LEVEL_SIN_PHI), "haze": seg.entered}
     ds = load_dataset(label, [path], geometry=geom, perceptual=False)
-    fit = lambda form, starts: map_fit([ds], method=form, seed=seed, max_pixels=max_pixels,  # noqa: E731
-                                       model=MODEL_WITH_VARIANTS, starts=starts)
+    fit = lambda form, starts, physical=True: map_fit(  # noqa: E731
+        [ds], method=form, seed=seed, max_pixels=max_pixels, model=MODEL_WITH_VARIANTS, starts=starts,
+        physical_start=physical)
     # first from the physical start and the shared set, then each form of a slip again from
     # its partner's MAP (N0 as it is, the same light on the surfaces, and rescaled to the
     # same stray light: the unweighted form's N0 is the weighted one's / lambda), so that
@@ -93,7 +94,7 @@ def scene_rows(label: str, path, ref: np.ndarray, geom, shared: HazeParams, seed
             st = dict(first[partner]["params"])
             scale = _n0_scale(form, partner, np.asarray(st["mfp"], float))
             starts = [st | {"n0": (np.asarray(st["n0"], float) * scale).tolist()}] + ([st] if np.any(scale != 1) else [])
-            again = fit(form, starts)
+            again = fit(form, starts, physical=False)
             if again["log_like"] > fits[form]["log_like"]:
                 fits[form] = again | {"start": f"from the MAP of {partner!r}"}
     rows = []
