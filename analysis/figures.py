@@ -12,6 +12,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import matplotlib.ticker  # noqa: E402,F401
 import numpy as np  # noqa: E402
 
+#: A log x axis with at most this many distinct values is ticked at them [1].
+MAX_PLAIN_TICKS = 8
+
 #: Common scales of the error maps.
 REL_ERR_RANGE = 0.5  #: signed relative error shown at least in [-0.5, 0.5] ...
 DE00_RANGE = 10.0  #: ... CIEDE2000 at least in [0, 10]; wider where the data reach further
@@ -127,11 +130,11 @@ def binned_error(path, title: str, xlabel: str, series: dict, thresholds=(1.0, 2
         ax.text(0.0, t, f" {t:g}", va="bottom", fontsize=7, transform=ax.get_yaxis_transform())
     if logx:
         ax.set_xscale("log")
-        # ticks at the swept values only, labelled plainly: the log axis's own minor labels
-        # (2x10^1, 3x10^1, ...) overlap the major ones
+        # the log axis's own minor labels (2x10^1, 3x10^1, ...) overlap the major ones: none;
+        # a few swept values are ticked and labelled plainly instead
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         xs = sorted({float(v) for x, *_ in series.values() for v in np.atleast_1d(x) if np.isfinite(v) and v > 0})
-        if xs:
-            ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+        if 0 < len(xs) <= MAX_PLAIN_TICKS:
             ax.set_xticks(xs, [f"{v:.3g}" for v in xs], fontsize=7)
     if logy:
         ax.set_yscale("log")
