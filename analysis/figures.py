@@ -9,7 +9,11 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.ticker  # noqa: E402,F401
 import numpy as np  # noqa: E402
+
+#: A log x axis with at most this many distinct values is ticked at them [1].
+MAX_PLAIN_TICKS = 8
 
 #: Common scales of the error maps.
 REL_ERR_RANGE = 0.5  #: signed relative error shown at least in [-0.5, 0.5] ...
@@ -123,9 +127,15 @@ def binned_error(path, title: str, xlabel: str, series: dict, thresholds=(1.0, 2
         ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.15)
     for t in thresholds or ():
         ax.axhline(t, color="k", lw=0.8, ls="--")
-        ax.text(ax.get_xlim()[0], t, f" {t:g}", va="bottom", fontsize=7)
+        ax.text(0.0, t, f" {t:g}", va="bottom", fontsize=7, transform=ax.get_yaxis_transform())
     if logx:
         ax.set_xscale("log")
+        # the log axis's own minor labels (2x10^1, 3x10^1, ...) overlap the major ones: none;
+        # a few swept values are ticked and labelled plainly instead
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+        xs = sorted({float(v) for x, *_ in series.values() for v in np.atleast_1d(x) if np.isfinite(v) and v > 0})
+        if 0 < len(xs) <= MAX_PLAIN_TICKS:
+            ax.set_xticks(xs, [f"{v:.3g}" for v in xs], fontsize=7)
     if logy:
         ax.set_yscale("log")
         ax.set_ylim(bottom=log_floor(series))
