@@ -226,3 +226,87 @@ def test_twostream_solution_meets_its_boundary_conditions_and_conserves_flux():
         if albedo == 1.0:
             net = dn + beam - up
             np.testing.assert_allclose(net, np.broadcast_to(net[0], net.shape), rtol=tol)
+
+
+# ----------------------------------------------------------------- twostream's sun term
+def _single_scatter_quadrature(p, tau_a, mu, cos_sun, length, mu0):
+    """``int_0^length w E0/4pi P_HG exp(-(tau_a - mu t)/mu0) e^-t dt`` by adaptive quadrature."""
+    from scipy import integrate
+
+    from analysis.corrected import twostream as TS
+
+    amp = p.albedo[0] * p.sun_irradiance / (4 * np.pi) * TS.hg_phase(cos_sun, p.g)
+    f = lambda t: np.exp(-(tau_a - mu * t) / mu0 - t)
+    return amp * integrate.quad(f, 0.0, length, epsrel=1e-12, epsabs=0)[0]
+
+
+@pytest.mark.parametrize("tau", [1e-3, 1e-2, 1.0])
+def test_twostream_sun_term_is_exact_single_scattering(tau):
+    """The sun's own term (``sun_terms``' ``single``) is the single scattering of the
+    unscaled beam, ``exp(-tau/mu0)``, with the full phase function and the unscaled view
+    extinction, to 1e-10 against quadrature: toward the sun, away from it and looking down,
+    from ``tau`` below the top. The old term, the delta-scaled beam ``exp(-(1 - w g^2)
+    tau/mu0)`` in its place, is 1 + (1 - s) tau / 2 mu0 times this in the thin limit
+    (+1.7e-4 at tau 1e-3, 1.44x at tau 1 toward the sun) and fails it at every tau here."""
+    from analysis.corrected import twostream as TS
+
+    p = ScenePhysics(**GOOD)
+    ts = TS.coefficients(p)
+    mu0 = ts.mu0
+    cos_el = np.sqrt(1 - mu0 ** 2)
+    views = np.array([[cos_el, 0, mu0], [0, 1, 0.3], [0.6, 0, -0.8], [-cos_el, 0, mu0]])
+    views /= np.linalg.norm(views, axis=1)[:, None]
+    sun = np.array([cos_el, 0, mu0])
+    mu, cos_sun = views[:, 2], views @ sun
+    tau_a = np.full((4, 3), tau)
+    # to the top looking up, tau slant depths looking down
+    length = np.where(mu > 0, tau / np.where(mu > 0, mu, 1), tau)[:, None] * np.ones(3)
+    single, peak = TS.sun_terms(p, ts, tau_a, mu[:, None], cos_sun, length)
+    want = np.array([_single_scatter_quadrature(p, tau, m, c, L, mu0) for m, c, L in zip(mu, cos_sun, length[:, 0])])
+    np.testing.assert_allclose(single[:, 0], want, rtol=1e-10)
+    # the peak term is second order in tau: it vanishes against the single scattering as tau -> 0
+    assert np.all(peak[:, 0] >= 0) and np.all(peak[:, 0] / single[:, 0] < 2 * tau / mu0)
+
+
+def test_twostream_thin_layer_pixel_is_single_scattering():
+    """A layer of optical thickness 1e-4 with a black ground and sky: the pixel's haze light
+    is the single scattering of the sun to O(tau) relative (the diffuse field and the peak
+    are O(tau^2)), checked to 1e-3 relative against quadrature for views up through the
+    whole layer from the ground."""
+    from analysis.corrected import twostream as TS
+
+    p = ScenePhysics(**{**GOOD, "mfp": 1e6, "sky_radiance": 0.0, "ground_albedo": 0.0})
+    ts = TS.coefficients(p)
+    T = float(p.tau_total()[0])
+    assert T < 2e-4
+    views = np.array([[0.7, 0.0, 0.7], [0.0, 0.6, 0.8], [-0.9, 0.0, 0.3]])
+    views /= np.linalg.norm(views, axis=1)[:, None]
+    sun = np.array([np.sqrt(1 - ts.mu0 ** 2), 0, ts.mu0])
+    mu, cos_sun = views[:, 2], views @ sun
+    length = (T / mu)[:, None] * np.ones(3)
+    got = TS.path_radiance(p, ts, np.full((3, 3), T), mu, cos_sun, length)[:, 0]
+    want = np.array([_single_scatter_quadrature(p, T, m, c, L, ts.mu0) for m, c, L in zip(mu, cos_sun, length[:, 0])])
+    np.testing.assert_allclose(got, want, rtol=1e-3)
+
+
+def test_twostream_forward_peak_term_is_needed_looking_up_near_the_top(monkeypatch):
+    """Tells apart the two readings of ``twostream``'s error in ``inside_up`` (eye one mean
+    free path below the top, the full study's scene): (a) the old sun term's extra
+    (``peak``) over-counts and makes the method too bright; (b) the method is too dark and
+    the peak term is real light (second-order forward scattering) that the Eddington field
+    lacks. Against the discrete-ordinates engine (16x16, image means, measured): engine
+    0.3887 = exact single scattering 0.1742 + multiple 0.2145; the twostream diffuse field
+    gives 0.1069 of the multiple, the peak term 0.0799 more. Signed median relative error
+    -8.1 % with the peak, -25.7 % without (exact single scattering alone, the
+    Nakajima-Tanaka form), -20.4 % with the peak smoothed by (1 - g^2) HG(g/(1+g)).
+    Asserted: the method is darker than the engine with the peak and darker still without,
+    so (b); the path tracer says the same (+10.8 % is path tracer minus twostream)."""
+    from analysis.corrected import twostream as TS
+
+    spec, ref, g = _engine_and_geometry("inside_up", {"eye_z": 90})
+    physics = ScenePhysics.from_scene_params(spec.params)
+    with_peak = np.median((M.radiance(g, physics, "twostream") - ref) / ref)
+    single_only = TS.sun_terms
+    monkeypatch.setattr(TS, "sun_terms", lambda *a: (single_only(*a)[0], 0.0))
+    without = np.median((M.radiance(g, physics, "twostream") - ref) / ref)
+    assert without < with_peak - 0.1 and -0.15 < with_peak < -0.03, (with_peak, without)

@@ -13,12 +13,15 @@ with ``F_dn(0) = pi L_sky`` and a Lambertian ground ``F_up(T) = A (F_dn(T) + mu0
 exp(-T'/mu0))``: two modes ``exp(-k tau')`` and ``exp(-k (T' - tau'))``, ``k = sqrt(g1^2 -
 g2^2)``, plus the particular solution ``exp(-tau'/mu0)`` (:func:`coefficients`). Its
 Eddington radiance ``I0 + I1 mu`` (``I0 = (F_up + F_dn)/2pi``, ``I1 = 3 (F_up - F_dn)/4pi``)
-scattered once more, and the delta-scaled sun scattered once with the full
-Henyey-Greenstein phase function, give the source along a view ray ``w``::
+scattered once more, the sun's exact single scattering (unscaled beam, full
+Henyey-Greenstein phase function) and the forward-peak light (the scaled beam's excess
+over the unscaled one) scattered once more as if collimated give the source along a view
+ray ``w`` (unscaled extinction; derivation in docs/PHYSICS.md, 13.1)::
 
-    J(tau) = w E0/4pi P_HG(s.w) exp(-tau'/mu0) + w (I0 - g I1 w_z)
+    J(tau) = w E0/4pi P_HG(s.w) [exp(-tau/mu0) + (exp(-tau'/mu0) - exp(-tau/mu0))]
+             + w (I0 - g I1 w_z)
 
-a sum of three exponentials in ``tau``, so the path integral ``int J exp(-t) dt`` along
+a sum of four exponentials in ``tau``, so the path integral ``int J exp(-t) dt`` along
 the in-medium segment (:mod:`analysis.corrected.segments`) is closed form. A pixel is ``T L_bg +
 int J e^-t dt``: ``L_bg`` a surface's ``albedo/pi E_n`` (``E_n = E0 exp(-tau'/mu0)
 max(0, n.s) + F_up (1 - n_z)/2 + F_dn (1 + n_z)/2``), the sky above, or the ground at
@@ -128,14 +131,28 @@ def path_radiance(physics: ScenePhysics, ts: TwoStream, tau_a, mu, cos_sun, leng
     mu = mu[:, None]
     p, q = w / dt(2 * math.pi) * (1 - dt(1.5 * g) * mu), w / dt(2 * math.pi) * (1 + dt(1.5 * g) * mu)
     s, k, g1, g2 = (np.asarray(v, dt) for v in (ts.scale, ts.k, ts.gamma1, ts.gamma2))
-    sun = w * dt(physics.sun_irradiance / (4 * math.pi)) * hg_phase(cos_sun, g)[:, None]
-    a_sun = sun + p * dt(1) * ts.c_up.astype(dt) + q * ts.c_dn.astype(dt)
+    single, peak = sun_terms(physics, ts, tau_a, mu, cos_sun, length)
+    a_sun = p * dt(1) * ts.c_up.astype(dt) + q * ts.c_dn.astype(dt)
     a_top = ts.amp_top.astype(dt) * (p * g2 + q * (g1 + k))
     a_bot = ts.amp_bottom.astype(dt) * (p * (g1 + k) + q * g2)
     mu0 = dt(ts.mu0)
-    return (a_sun * _path(s * tau_a / mu0, 1 - s * mu / mu0, length)
+    return (single + peak + a_sun * _path(s * tau_a / mu0, 1 - s * mu / mu0, length)
             + a_top * _path(k * s * tau_a, 1 - k * s * mu, length)
             + a_bot * _path(k * (np.asarray(ts.tau_scaled, dt) - s * tau_a), 1 + k * s * mu, length))
+
+
+def sun_terms(physics: ScenePhysics, ts: TwoStream, tau_a, mu, cos_sun, length) -> tuple:
+    """The sun's two terms of :func:`path_radiance` (n, 3) each (arguments as there,
+    ``mu`` (n, 1)): ``single``, the exact single scattering of the unscaled beam,
+    ``int w E0/4pi P_HG exp(-tau/mu0) e^-t dt`` with ``tau = tau_a - mu t``; and ``peak``,
+    the forward-peak light ``E0 (exp(-tau'/mu0) - exp(-tau/mu0))`` (the scaled beam's excess
+    over the unscaled one: light the delta-Eddington field carries in the beam) scattered
+    once more with the full phase function as if collimated (docs/PHYSICS.md, 13.1)."""
+    dt = np.asarray(tau_a).dtype.type
+    w, g, s, mu0 = physics.albedo.astype(dt), physics.g, np.asarray(ts.scale, dt), dt(ts.mu0)
+    a_ss = w * dt(physics.sun_irradiance / (4 * math.pi)) * hg_phase(cos_sun, g)[:, None]
+    exact = _path(tau_a / mu0, 1 - mu / mu0, length)
+    return a_ss * exact, a_ss * (_path(s * tau_a / mu0, 1 - s * mu / mu0, length) - exact)
 
 
 def surface_irradiance(physics: ScenePhysics, ts: TwoStream, tau, n, sun):
@@ -182,7 +199,8 @@ def twostream_radiance(geometry, physics: ScenePhysics) -> np.ndarray:
 
 
 class TwoStreamMethod:
-    """``twostream``: delta-Eddington two-stream field, single-scattered sun, closed-form path."""
+    """``twostream``: delta-Eddington two-stream field, the sun's exact single scattering and
+    its forward-peak light, closed-form path."""
 
     name = "twostream"
     params_type = ScenePhysics

@@ -1,5 +1,6 @@
-// The corrected "twostream" method (analysis/twostream.py): the slab's delta-Eddington
-// two-stream field and the single-scattered sun (Henyey-Greenstein), the path integral of
+// The corrected "twostream" method (analysis/corrected/twostream.py): the slab's delta-Eddington
+// two-stream field, the sun's exact single scattering (Henyey-Greenstein, unscaled beam)
+// and its forward-peak light scattered once more, the path integral of
 // their source along the ray in closed form. No tables; the solution's constants are the
 // haze_ts_* uniforms (per channel).
 //   pixel = T L_bg + sum over the three exponentials of the source of int J e^-t dt
@@ -30,17 +31,23 @@ vec3 haze_surface_irradiance(vec3 tau, vec3 n, vec3 sun_dir) {
 }
 
 // The light scattered toward the eye along the segment from optical depth tau_a, L slant
-// optical depths long, view cosine mu (numpy's analysis.twostream.path_radiance).
+// optical depths long, view cosine mu (numpy's analysis.corrected.twostream.path_radiance).
 vec3 haze_path_radiance(vec3 tau_a, float mu, float cos_sun, vec3 L) {
     float g = haze_g;
     vec3 p = haze_albedo / (2.0 * HAZE_PI) * (1.0 - 1.5 * g * mu);
     vec3 q = haze_albedo / (2.0 * HAZE_PI) * (1.0 + 1.5 * g * mu);
     vec3 s = haze_ts_scale, k = haze_ts_k, g1 = haze_ts_gamma1, g2 = haze_ts_gamma2;
     float phase = (1.0 - g * g) / pow(1.0 + g * g - 2.0 * g * cos_sun, 1.5);
-    vec3 a_sun = haze_albedo * (haze_sun_irradiance / (4.0 * HAZE_PI)) * phase + p * haze_ts_c_up + q * haze_ts_c_dn;
+    // the sun (numpy's sun_terms): exact single scattering of the unscaled beam, and the
+    // forward-peak light (scaled beam minus unscaled) scattered once more as if collimated
+    vec3 a_ss = haze_albedo * (haze_sun_irradiance / (4.0 * HAZE_PI)) * phase;
+    vec3 exact = haze_path(tau_a / haze_ts_mu0, vec3(1.0 - mu / haze_ts_mu0), L);
+    vec3 scaled = haze_path(s * tau_a / haze_ts_mu0, 1.0 - s * mu / haze_ts_mu0, L);
+    vec3 single = a_ss * exact, peak = a_ss * (scaled - exact);
+    vec3 a_sun = p * haze_ts_c_up + q * haze_ts_c_dn;
     vec3 a_top = haze_ts_amp_top * (p * g2 + q * (g1 + k));
     vec3 a_bot = haze_ts_amp_bottom * (p * (g1 + k) + q * g2);
-    return a_sun * haze_path(s * tau_a / haze_ts_mu0, 1.0 - s * mu / haze_ts_mu0, L)
+    return single + peak + a_sun * scaled
          + a_top * haze_path(k * s * tau_a, 1.0 - k * s * mu, L)
          + a_bot * haze_path(k * (haze_ts_tau_scaled - s * tau_a), 1.0 + k * s * mu, L);
 }
