@@ -7,7 +7,9 @@ transmittance on shadow rays (next-event estimation to the sun and the sky with 
 against phase/BSDF sampling, power heuristic as volpath), and for patchy haze tracking
 only of the noise residual. Russian roulette from depth ``rr_depth`` keeps a path with
 probability ``min(max(throughput), 1)`` -- no cap of 0.95 per bounce, so a path's weight
-never exceeds 1 at high albedo.
+never exceeds 1 at high albedo. A pure absorber (albedo 0) is crossed with forced
+transmission: no collision is sampled, the path carries the closed-form transmittance
+(its expected weight), so an absorbing layer adds no noise of its own.
 
 The medium is found geometrically: a point is in the haze when it lies in the slab's box
 (the ``interior`` of the null-BSDF box shape). Surfaces with a null BSDF are passed

@@ -56,6 +56,8 @@ class SlabTracker:
         self.sigma_t0 = tuple(float(s) for s in medium.sigma_t0)
         self.albedo = tuple(float(a) for a in medium.albedo)
         self.grey = len(set(self.sigma_t0)) == 1
+        #: a pure absorber: free flights are forced through (see :meth:`free_flight`)
+        self.absorber = all(a == 0.0 for a in self.albedo)
         if self.amplitude > 0 and not self.grey:
             raise ValueError(f"haze integrator: patchy haze (noise_amplitude={self.amplitude}) needs a grey "
                              f"sigma_t, got {self.sigma_t0}")
@@ -114,7 +116,16 @@ class SlabTracker:
         ``[t0, t1]`` or none; the throughput factor ``f_k / m`` and the channels' free-flight
         densities ``p_c / m`` (Spectra), both over one common scale ``m`` (the largest
         ``p_c``). Grey extinction: albedo or 1, and 1. The path's estimate for channel k
-        is the product of the weights over the mean of the products of the ratios."""
+        is the product of the weights over the mean of the products of the ratios.
+
+        A pure absorber (albedo 0 in every channel) is *forced through*: a collision would
+        end the path with weight 0, so the flight's expected weight is the probability of
+        no collision, the transmittance; it never collides and carries ``T`` (per channel,
+        exact for smooth haze, ratio-tracked for patchy haze). Noise-free where the
+        sampled flight was all the noise (a pure absorber in front of a surface or the sky)."""
+        if self.absorber:
+            tr = self.transmittance(sampler, ray, t0, t1, active)
+            return self.mi.Bool(False), self.dr.select(active, t1, t0), tr, self.mi.Spectrum(1.0)
         if self.amplitude == 0.0:
             return self._smooth_flight(sampler, ray, t0, t1, channel, active)
         collided, t, weight = self._patchy_flight(sampler, ray, t0, t1, active)

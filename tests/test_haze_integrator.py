@@ -267,3 +267,78 @@ def test_rgb_extinction_agrees_with_discrete_ordinates(mi, channel):
     got = ic.render_spec(spec, "haze", PASSES, SPP, SEED, channel=channel)
     agreement = ic.compare(ic.Passes(np.repeat(exact[None], PASSES, 0), 0.0), got)
     assert agreement.ok, f"probe, mfp {RGB_MFP}, channel {channel}: {agreement}"
+
+
+# --- A pure absorber: forced transmission -------------------------------------------------
+@pytest.mark.parametrize("p", SLABS, ids=lambda p: p.profile)
+def test_pure_absorber_flights_carry_the_transmittance(mi, p):
+    """Albedo 0: no flight collides and every flight's weight is ``exp(-sigma_c tau)`` per
+    channel, tau from the medium's closed form (float32 to 1e-5 relative), RGB included."""
+    from plugins.haze_tracking import SlabTracker
+
+    sigma = (0.05, 0.1, 0.2)
+    medium = mi.load_dict({"type": "hazeslab", "sigma_t": mi.ScalarColor3f(*sigma), "albedo": 0.0,
+                           "profile": p.profile, "scale_height": p.scale_height, "edge_width": p.edge_width})
+    tracker = SlabTracker(mi, medium)
+    assert tracker.absorber
+    for z0, dz in RAYS[:4]:
+        d = np.array([math.sqrt(1 - dz * dz), 0.0, dz])
+        length = _box_length(medium.slab, z0, dz)
+        sampler, ray = _ray_batch(mi, (0.0, 0.0, z0), d)
+        collided, t, weight, ratio = tracker.free_flight(sampler, ray, mi.Float(0.0), mi.Float(length),
+                                                         mi.UInt32(1), mi.Bool(True))
+        tau = float(_reference_depth(medium.slab, z0, dz, length))
+        assert not np.any(np.array(collided))
+        np.testing.assert_allclose(np.array(weight)[:, 0], np.exp(-np.array(sigma) * tau), rtol=1e-5)
+        np.testing.assert_array_equal(np.array(ratio), 1.0)
+
+
+def test_pure_absorber_image_is_noise_free_exp_minus_tau(mi):
+    """The off-centre absorber of :func:`_offset_scene`: every pixel of every seed is
+    ``exp(-tau / cos theta)`` of its centre ray to 2e-5 (float32 rounding and the pixel's
+    footprint; the sampled-collision estimate had per-pixel noise sqrt(T (1 - T) / spp),
+    2.1 % at 256 spp)."""
+    imgs = np.array([np.array(mi.render(_offset_scene(mi, "haze"), seed=s))[..., 0] for s in (1, 2)])
+    # a pixel centre's ray through the 5 deg field of view crosses tau / cos(theta)
+    x = np.tan(np.radians(2.5)) * ((np.arange(32) + 0.5) / 16.0 - 1.0)
+    exact = np.exp(-OFFSET_TAU * np.sqrt(1.0 + x[:, None] ** 2 + x[None, :] ** 2))
+    np.testing.assert_allclose(imgs, np.broadcast_to(exact, imgs.shape), rtol=2e-5)
+
+
+#: Mean free path [m] of the absorber scenes: tau 2 over the 100 m layer, so that volpath's
+#: sampled collisions leave light to compare (at the default tau 10 its pixels are ~1e-8).
+ABSORBER_MFP = 50.0
+
+
+def _image_mean(p):
+    """Image mean of passes ``p`` and its standard error (pixels independent)."""
+    return float(p.mean.mean()), float(np.sqrt(p.var.sum()) / p.var.size)
+
+
+@pytest.mark.parametrize("kind", ["inside", "above_down"])
+def test_pure_absorber_agrees_with_sampled_collisions_and_volpath(mi, monkeypatch, kind):
+    """The study's scenes at albedo 0 (panels, ground, sky seen through the absorber):
+    forced transmission against the same integrator with sampled collisions (per pixel),
+    and against volpath on the image mean (volpath's pixels are too heavy-tailed at this
+    sample count for a per-pixel chi^2: 0.53-0.66 relative noise, chi^2/dof 3.4 against
+    the sampled-collision haze). Measured (seeds here): forced 3.8-5.0 % relative noise per
+    pixel, sampled 19-27 %, volpath 53-66 %; image means agree within 3 %."""
+    import plugins.haze_tracking as HT
+
+    spec = resolve(kind, {"width": FILM, "height": FILM, "albedo": 0.0, "mfp": ABSORBER_MFP})
+    forced = ic.render_spec(spec, "haze", PASSES, SPP, SEED)
+    ref = ic.render_spec(spec, "volpath", PASSES, SPP, SEED + PASSES)
+    init = HT.SlabTracker.__init__
+
+    def sampled_init(self, *args):
+        init(self, *args)
+        self.absorber = False  # collisions sampled as at any other albedo
+
+    monkeypatch.setattr(HT.SlabTracker, "__init__", sampled_init)
+    sampled = ic.render_spec(spec, "haze", PASSES, SPP, SEED + 2 * PASSES)
+    agreement = ic.compare(sampled, forced)
+    assert agreement.ok, f"{kind} at albedo 0, forced vs sampled: {agreement}"
+    (m_f, se_f), (m_v, se_v) = _image_mean(forced), _image_mean(ref)
+    assert abs(m_f - m_v) < 4.0 * math.hypot(se_f, se_v), (m_f, se_f, m_v, se_v)
+    noise = {k: np.sqrt(np.mean(p.var)) / p.mean.mean() for k, p in (("forced", forced), ("sampled", sampled))}
+    assert noise["forced"] < 0.3 * noise["sampled"], noise
