@@ -123,8 +123,8 @@ stability:
   render:
     - {name: "optical thickness 1000", kind: inside, set: {h: 1000, mfp: 1, eye_z: 990}}
     - {name: "albedo exactly 1", kind: inside, set: {albedo: 1.0}}
-    - {name: "albedo exactly 0", kind: inside, set: {albedo: 0.0}}
+    - {name: "albedo exactly 0", kind: inside_up, set: {albedo: 0.0, view_elevation: 10}}   # panel-free: its discrete-ordinates twin decides
     - {name: "grazing sun (1 deg)", kind: inside, set: {sun_elevation: 1}}
-    - {name: "eye exactly at the layer top", kind: inside_up, set: {eye_z: 100}}
+    - {name: "eye exactly at the layer top, looking at the horizon", kind: inside_up, set: {eye_z: 100, view_elevation: 1}}   # half the view looks down into the layer from tau = 0
     - {name: "looking straight up (phi = 90 deg)", kind: inside_up, set: {view_elevation: 90}}
   render_settings: {spp: 32, passes: 4, width: 32, height: 32}

@@ -42,7 +42,8 @@ def fit(datasets, *, method: str = "paper", seed: int, max_pixels: int | None = 
     rng = np.random.default_rng(seed)
     white = _shared_white(datasets, name)
     space, terms, n_pixels = _problem(datasets, joint_groups, max_pixels, method, model, rng)
-    post, x_map, notes, ratios = _identify(datasets, space, terms, n_pixels, name, progress)
+    search: dict = {}
+    post, x_map, notes, ratios = _identify(datasets, space, terms, n_pixels, name, progress, search)
     cov = laplace(hessian(post, x_map), np.array([space.params[i].prior_sd for i in post.free]))
     if progress:
         progress(f"  {name}: sampling {len(post.free)} free parameters")
@@ -51,8 +52,10 @@ def fit(datasets, *, method: str = "paper", seed: int, max_pixels: int | None = 
     if not conv["converged"]:
         warnings.warn(f"calibration {name}: chain not converged (n/tau = {conv['n_tau']:.1f}, need {n_tau}; "
                       f"acceptance {conv['acceptance']:.2f})", CalibrationWarning, stacklevel=2)
-    return _result(datasets, space, post, terms, chain, x_map, notes, ratios, conv, white, n_pixels,
-                   method, seed, time.perf_counter() - t_start)
+    out = _result(datasets, space, post, terms, chain, x_map, notes, ratios, conv, white, n_pixels,
+                  method, seed, time.perf_counter() - t_start)
+    out["map_search"] = search
+    return out
 
 
 def _shared_white(datasets, name: str) -> np.ndarray:
@@ -87,9 +90,10 @@ def _problem(datasets, joint_groups: bool, max_pixels, method: str, model, rng):
     return space, terms, n_pixels
 
 
-def _identify(datasets, space: Space, terms, n_pixels: dict, name: str, progress):
+def _identify(datasets, space: Space, terms, n_pixels: dict, name: str, progress, search=None):
     """The posterior with what the data cannot constrain fixed (structurally, then by the
-    Fisher information at the MAP), and its MAP: ``(post, x_map, notes, fisher ratios)``."""
+    Fisher information at the MAP), and its MAP: ``(post, x_map, notes, fisher ratios)``;
+    ``search`` (a dict) receives :func:`~.sampling.find_map`'s record."""
     def reference(names):
         return {n: space.params[space.index[n]].to_theta(space.params[space.index[n]].ref) for n in names}
 
@@ -98,7 +102,7 @@ def _identify(datasets, space: Space, terms, n_pixels: dict, name: str, progress
     if progress:
         progress(f"  {name}: {len(space.names)} parameters, fixed {sorted(notes)}, pixels "
                  f"{ {k: v['used'] for k, v in n_pixels.items()} }; finding the MAP")
-    x_map = find_map(post, post.base[post.free])
+    x_map = find_map(post, post.base[post.free], search)
     more, ratios = fisher_fixes(post, x_map, notes)
     if more:
         full_map = post.full(x_map)[0]
@@ -106,7 +110,7 @@ def _identify(datasets, space: Space, terms, n_pixels: dict, name: str, progress
         post.set_fixed(post.fixed | reference(more))
         if progress:
             progress(f"  {name}: Fisher information fixes {sorted(more)}; MAP again")
-        x_map = find_map(post, full_map[post.free])
+        x_map = find_map(post, full_map[post.free], search)
     for n, note in notes.items():
         warnings.warn(f"calibration {name}: {n} {note}", CalibrationWarning, stacklevel=3)
     return post, x_map, notes, ratios

@@ -12,9 +12,12 @@ from . import settings as S
 from .likelihood import Posterior
 
 
-def find_map(post: Posterior, x0: np.ndarray) -> np.ndarray:
+def find_map(post: Posterior, x0: np.ndarray, info: dict | None = None) -> np.ndarray:
     """MAP: Powell with the prior box as a barrier, then an L-BFGS-B polish; the best
-    point seen, the start included.
+    point seen, the start included. ``info``, if given, receives the search's record:
+    ``start_logp`` (of the first start it was given), ``map_logp``, ``chosen`` ("start",
+    "powell" or "polish") and ``converged`` (the chosen optimiser's own success flag;
+    False where the start itself was best).
 
     Powell runs without scipy's ``bounds``: its unbounded line searches bracket from the
     current point and never end worse than they began. With ``bounds`` every line is
@@ -34,7 +37,12 @@ def find_map(post: Posterior, x0: np.ndarray) -> np.ndarray:
     start = np.clip(best.x, lo + 1e-9, hi - 1e-9)
     polish = optimize.minimize(f, start, method="L-BFGS-B", bounds=bounds)
     cands = [(f(x0), 0, x0), (best.fun, 1, best.x), (polish.fun, 2, polish.x)]
-    return min(cands, key=lambda c: (c[0], -c[1]))[2]
+    fun, which, x = min(cands, key=lambda c: (c[0], -c[1]))
+    if info is not None:
+        info.setdefault("start_logp", -float(cands[0][0]))
+        info.update({"map_logp": -float(fun), "chosen": ("start", "powell", "polish")[which],
+                     "converged": bool(which and (best, polish)[which - 1].success)})
+    return x
 
 
 def run_chain(post: Posterior, x_map: np.ndarray, cov: np.ndarray, rng: np.random.Generator, *,

@@ -31,8 +31,9 @@ def report(ctx: Context) -> Path:
     out = paths.report_dir(ctx.out)
     sections = [section(ctx, n) for section in SECTIONS]
     write_json(out / "numbers.json", n)
-    write_csv(out / "stability.csv", ["part", "case", "finite", "time_s", "result"],
-               [[r["part"], r["case"], r.get("finite"), r.get("time_s"), r.get("result")] for r in n.get("stability", [])])
+    write_csv(out / "stability.csv", ["part", "case", "finite", "criterion", "time_s", "result"],
+               [[r["part"], r["case"], r.get("finite"), r.get("criterion"), r.get("time_s"), r.get("result")]
+                for r in n.get("stability", [])])
     write_csv(out / "errors.csv", ["render", "method", "params", "median_abs_rel", "median_de00", "model_error_share"],
                [[jid, m, w, s["haze"]["rel"]["median"], s["haze"]["de00"]["median"], s["haze"]["attribution"]["model error"]]
                 for jid, e in n.get("evaluation", {}).items() for m, r in e["methods"].items() for w, s in r.items()])

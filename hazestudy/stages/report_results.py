@@ -97,9 +97,9 @@ def time_section(ctx: Context, n: dict) -> tuple[str, str, str]:
 
 def stability_section(ctx: Context, n: dict) -> tuple[str, str, str]:
     """Section 6: stability."""
-    srows = [[r["part"], r["case"], "yes" if r.get("finite") else "NO", r.get("time_s"), R.esc(r.get("result", "")),
-              R.esc(r.get("handling", ""))] for r in n.get("stability", [])]
-    return ("stability", "6. Numerical stability on stiff and extreme cases", R.table(["part", "case", "passes", "time [s]", "result", "what the code does"], srows, left=6,
+    srows = [[r["part"], r["case"], "yes" if r.get("finite") else "NO", R.esc(r.get("criterion", "")), r.get("time_s"),
+              R.esc(r.get("result", "")), R.esc(r.get("handling", ""))] for r in n.get("stability", [])]
+    return ("stability", "6. Numerical stability on stiff and extreme cases", R.table(["part", "case", "passes", "pass criterion", "time [s]", "result", "what the code does"], srows, left=7,
                              classes=["good" if r.get("finite") else "bad" for r in n.get("stability", [])]))
 
 

@@ -1,4 +1,13 @@
-"""The stability audit: stiff and extreme cases of the model, the renders and the fits."""
+"""The stability audit: stiff and extreme cases of the model, the renders and the fits.
+
+A pass must mean something, so every row carries its criterion (``criterion``, shown in
+the report's table): a render passes when it is finite and agrees with its
+discrete-ordinates twin, or, where the twin omits the scene's panels (a plane-parallel
+reference), when it is finite and quiet, its difference from the twin reported beside;
+a model case when it raises no floating-point exception and stays finite and within its
+bounds; a fit when its MAP is finite, off the prior bounds, and was reached by the
+optimiser (the log-posterior rose above the start's and the optimiser converged).
+"""
 
 from __future__ import annotations
 
@@ -47,37 +56,8 @@ MODEL_CASES = [
 
 
 def stability(ctx: Context) -> None:
-    rows = []
-    for job in [j for j in ctx.study.jobs if j.group == "stability"]:
-        case = next(c for c in ctx.study.stability if c["name"] == job.label)
-        row = {"part": "renderer", "case": job.label, "handling": case.get("handling", "")}
-        if job.id in ctx.failures:
-            row.update({"finite": False, "result": ctx.failures[job.id]})
-        else:
-            layers, meta = ctx.read(job.id)
-            ref, var = layers[""], layers["var"]
-            finite = bool(np.isfinite(ref).all() and np.isfinite(var).all())
-            rel = np.sqrt(np.nanmean(var)) / max(float(np.nanmean(ref)), 1e-300)
-            twin = f"disort:{job.id}"
-            agree, checked, consistent = "", False, True
-            if twin in ctx.renders:
-                det = ctx.read(twin)[0][""]
-                m, d = float(np.nanmean(ref)), float(np.nanmean(det))
-                agree = f"; discrete ordinates {d:.4g} (image means"
-                # target panels darken the field around them (section 1b): no test with panels
-                if not ctx.specs[job.id].targets:
-                    checked = True
-                    se = float(np.sqrt(np.nansum(var)) / var.size)  # s.e. of the image mean (pixels independent)
-                    consistent = bool(abs(m - d) <= REF_REL_TOL * abs(d) or (se > 0 and abs(m - d) <= STABILITY_MAX_Z * se))
-                    agree += f"; {'consistent' if consistent else 'INCONSISTENT'} within {STABILITY_MAX_Z:g} s.e."
-                agree += ")"
-            # a render whose noise swamps its mean decides nothing: it does not pass unless its twin confirms it
-            ok = finite and consistent and (rel <= STABILITY_MAX_REL_NOISE or checked)
-            row.update({"finite": ok, "time_s": meta.get("wall_time_s"),
-                        "result": f"mean radiance {float(np.nanmean(ref)):.4g}, relative noise {rel:.2g}"
-                                  + ("" if rel <= STABILITY_MAX_REL_NOISE else
-                                     f" (above {STABILITY_MAX_REL_NOISE:g}: too noisy to count as a pass)") + agree})
-        rows.append(row)
+    """Every case's row states its pass criterion (``criterion``) beside its result."""
+    rows = [_render_case(ctx, job) for job in ctx.study.jobs if job.group == "stability"]
     for name, h, eye_z, change in MODEL_CASES:
         base = model.physical_params({})
         mfp = change.get("mfp", float(base.mfp[0]))
@@ -88,12 +68,84 @@ def stability(ctx: Context) -> None:
             corrected = method in model.CORRECTED_METHODS
             rows.append({"part": "model", "case": f"{name} [{method}]",
                          **_model_case(geom, physics if corrected else p, method, corrected),
+                         "criterion": MODEL_CRITERION[corrected],
                          "handling": ("closed-form optical depth, a table clamped to its range, T = exp(-tau) "
                                       "(analysis/corrected.py)" if corrected else
                                       "log-space exponents, relexp() for k d -> 0, masks for pixels outside "
                                       "the haze (analysis/model.py)")})
     rows.extend(fit_stability(ctx))
     ctx.numbers["stability"] = rows
+
+
+#: Pass criteria of the renders, by what they can be compared against.
+RENDER_CRITERION = {
+    "twin": "finite, and its image mean consistent with the discrete-ordinates twin's (within "
+            "STABILITY_MAX_Z s.e. or REF_REL_TOL relative)",
+    "panels": "finite and relative noise <= STABILITY_MAX_REL_NOISE only: its discrete-ordinates twin is a "
+              "plane-parallel reference that omits the panels, so the difference is reported, not tested",
+    "none": "finite and relative noise <= STABILITY_MAX_REL_NOISE (no reference to compare with)",
+}
+#: Pass criteria of the model cases (paper's methods, corrected methods).
+MODEL_CRITERION = {
+    False: "no floating-point exception, every pixel finite and within [0, max(N0, sky)]",
+    True: "no floating-point exception, every pixel finite and >= 0",
+}
+#: Pass criterion of the fits.
+FIT_CRITERION = ("a finite MAP off the prior bounds that the optimiser reached: the log-posterior rose above "
+                 "the start's and the optimiser that found it reports convergence")
+
+
+def _criterion(text: str) -> str:
+    """A criterion with the module's constants filled in."""
+    for name in ("STABILITY_MAX_Z", "REF_REL_TOL", "STABILITY_MAX_REL_NOISE"):
+        text = text.replace(name, f"{globals()[name]:g}")
+    return text
+
+
+def _base_panel_figure(ctx: Context, kind: str) -> str:
+    """The agreement stage's measured panel-free-pixel difference of the study's own scene
+    of ``kind`` (same panels), as text ('' if it was not measured)."""
+    for r in (ctx.numbers.get("agreement") or {}).get("rows", []):
+        if r.get("kind") == kind and np.isfinite(r.get("mean_rel_diff", np.nan)):
+            return (f"; the study's {r['case']}, same panels, measures {r['mean_rel_diff']:+.2%} "
+                    f"± {r['mean_rel_diff_se']:.2%} on its sky and ground pixels")
+    return ""
+
+
+def _render_case(ctx: Context, job) -> dict:
+    """One stability render: finite, its noise, and against its discrete-ordinates twin
+    where that twin is a valid reference (no panels)."""
+    case = next(c for c in ctx.study.stability if c["name"] == job.label)
+    twin = f"disort:{job.id}"
+    panels = bool(ctx.specs[job.id].targets) if job.id in ctx.specs else False
+    which = "none" if twin not in ctx.renders else "panels" if panels else "twin"
+    row = {"part": "renderer", "case": job.label, "handling": case.get("handling", ""),
+           "criterion": _criterion(RENDER_CRITERION[which])}
+    if job.id in ctx.failures:
+        return row | {"finite": False, "result": ctx.failures[job.id]}
+    layers, meta = ctx.read(job.id)
+    ref, var = layers[""], layers["var"]
+    finite = bool(np.isfinite(ref).all() and np.isfinite(var).all())
+    m = float(np.nanmean(ref))
+    rel = np.sqrt(np.nanmean(var)) / max(m, 1e-300)
+    quiet = rel <= STABILITY_MAX_REL_NOISE
+    result = f"mean radiance {m:.4g}, relative noise {rel:.2g}" + (
+        "" if quiet else f" (above {STABILITY_MAX_REL_NOISE:g}: too noisy to count as a pass)")
+    ok = finite and quiet
+    if which != "none":
+        d = float(np.nanmean(ctx.read(twin)[0][""]))
+        se = float(np.sqrt(np.nansum(var)) / var.size)  # s.e. of the image mean (pixels independent)
+        diff = (m - d) / d if d else float("nan")
+        result += f"; discrete ordinates {d:.4g} (image means), path tracer {diff:+.2%} ± {se / abs(d):.2%}"
+        if which == "panels":
+            result += (" against a plane-parallel reference that omits the panels (they darken the field "
+                       "around them)" + _base_panel_figure(ctx, job.kind) + ": not a pass test")
+        else:
+            consistent = bool(abs(m - d) <= REF_REL_TOL * abs(d) or (se > 0 and abs(m - d) <= STABILITY_MAX_Z * se))
+            result += f"; {'consistent' if consistent else 'INCONSISTENT'} within {STABILITY_MAX_Z:g} s.e."
+            # the twin decides: a noisy render that agrees with it has been measured
+            ok = finite and consistent
+    return row | {"finite": ok, "time_s": meta.get("wall_time_s"), "result": result}
 
 
 def _case_physics(h: float, mfp: float, change: dict) -> ScenePhysics:
@@ -149,7 +201,7 @@ STABILITY_FIT_STEPS = 300
 
 
 def fit_stability(ctx: Context) -> list[dict]:
-    """The fit on the stiff stability renders: a MAP fit must end finite."""
+    """The fit on the stiff stability renders: it passes on :data:`FIT_CRITERION`."""
     rows = []
     for job in [j for j in ctx.study.jobs if j.group == "stability" and j.id in ctx.renders and j.id in ctx.geometry]:
         t0 = time.perf_counter()
@@ -157,16 +209,37 @@ def fit_stability(ctx: Context) -> list[dict]:
             ds = cal.dataset_from_render(ctx.renders[job.id], key=job.label, geometry=ctx.geometry[job.id])
             fit = cal.fit([ds], method=ctx.study.calibration.get("method", "paper"), seed=ctx.study.seed,
                           max_pixels=ctx.study.calibration.get("max_pixels"), max_steps=STABILITY_FIT_STEPS)
-            finite = all(np.isfinite(np.asarray(v, float)).all() for v in fit["map"].values())
-            # the calibration's own flag, on the physical parameters (not the discrepancy scales)
-            bound = [k for k, v in fit["params"].items() if v.get("at_prior_bound") and not k.startswith(("s[", "t["))]
-            result = "MAP " + ", ".join(f"{k}={np.round(np.asarray(v, float), 4).tolist()}" for k, v in fit["map"].items())
-            if bound:  # a fit that ends on a prior bound has not found an answer: not a pass
-                finite = False
-                result += f"; on a prior bound: {', '.join(bound)}"
+            finite, result = fit_verdict(fit)
         except Exception as exc:  # noqa: BLE001 - the audit reports whatever happens
             finite, result = False, f"{type(exc).__name__}: {exc}"
         rows.append({"part": "fit", "case": job.label, "finite": finite, "time_s": time.perf_counter() - t0,
-                     "result": result, "handling": "bounded log-parameters, priors; the MAP is found by "
+                     "result": result, "criterion": FIT_CRITERION, "handling": "bounded log-parameters, priors; the MAP is found by "
                                                    "scipy.optimize from several starts (analysis/calibration/sampling.py)"})
     return rows
+
+
+def fit_verdict(fit: dict) -> tuple[bool, str]:
+    """``(passes, result text)`` of one fit result (:func:`analysis.calibration.fit`) on
+    :data:`FIT_CRITERION`: a finite MAP, no physical parameter on a prior bound, and a MAP
+    the optimiser reached (``map_search``: the log-posterior rose above the start's, and
+    the optimiser that found it converged)."""
+    ok = all(np.isfinite(np.asarray(v, float)).all() for v in fit["map"].values())
+    # the calibration's own flag, on the physical parameters (not the discrepancy scales)
+    bound = [k for k, v in fit["params"].items() if v.get("at_prior_bound") and not k.startswith(("s[", "t["))]
+    result = "MAP " + ", ".join(f"{k}={np.round(np.asarray(v, float), 4).tolist()}" for k, v in fit["map"].items())
+    if bound:  # a fit that ends on a prior bound has not found an answer: not a pass
+        ok = False
+        result += f"; on a prior bound: {', '.join(bound)}"
+    search = fit.get("map_search") or {}
+    moved = bool(search) and search["map_logp"] > search["start_logp"]
+    converged = bool(search.get("converged"))
+    result += (f"; log-posterior {search.get('start_logp', float('nan')):.6g} at the start, "
+               f"{search.get('map_logp', float('nan')):.6g} at the MAP ({search.get('chosen', '?')}, "
+               f"{'converged' if converged else 'NOT converged'})")
+    if not moved:  # a MAP equal to its start has not been searched for
+        ok = False
+        result += "; the MAP is its start: not a pass"
+    elif not converged:
+        ok = False
+        result += "; the optimiser did not converge: not a pass"
+    return ok, result
