@@ -97,6 +97,8 @@
     </shape>
 
     <sensor type="perspective" id="camera">
+        <!-- the default near clip (0.01 m) starts camera rays 0.01 m past the eye, skipping that much haze: +0.1 % transmittance at a 10 m mean free path -->
+        <float name="near_clip" value="1e-6"/>
         <float name="fov" value="$fov"/>
         <string name="fov_axis" value="x"/>
         <transform name="to_world">

@@ -342,3 +342,19 @@ def test_pure_absorber_agrees_with_sampled_collisions_and_volpath(mi, monkeypatc
     assert abs(m_f - m_v) < 4.0 * math.hypot(se_f, se_v), (m_f, se_f, m_v, se_v)
     noise = {k: np.sqrt(np.mean(p.var)) / p.mean.mean() for k, p in (("forced", forced), ("sampled", sampled))}
     assert noise["forced"] < 0.3 * noise["sampled"], noise
+
+
+def test_pure_absorber_sky_agrees_with_discrete_ordinates(mi):
+    """``inside_up`` at albedo 0: the sky seen through the absorber, ``L_sky exp(-tau/mu)``,
+    whose forced-transmission estimate is all but noise-free (0.6 % per pixel, the pixel
+    footprint), against the twin's 3x3 sub-pixel image (its quadrature error here 3e-5,
+    against 15x15): image means within 4 standard errors (about 0.02 %). With the camera's
+    default near clip (0.01 m: rays started 0.01 m past the eye) the path tracer was
+    +0.12-0.14 % bright (3 seeds), the 1e-3 optical depth it skipped."""
+    from hazestudy import disort_render
+
+    spec = resolve("inside_up", {"width": 2 * FILM, "height": 2 * FILM, "albedo": 0.0})
+    exact = float(disort_render.image(spec).mean())
+    got = ic.render_spec(spec, "haze", 4, 32, SEED)
+    m, se = _image_mean(got)
+    assert abs(m - exact) < 4.0 * se and se < 5e-4 * exact, (m / exact - 1, se / exact)
