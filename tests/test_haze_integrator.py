@@ -351,7 +351,7 @@ def test_pure_absorber_sky_agrees_with_discrete_ordinates(mi):
     against 15x15): image means within 4 standard errors (about 0.02 %). With the camera's
     default near clip (0.01 m: rays started 0.01 m past the eye) the path tracer was
     +0.12-0.14 % bright (3 seeds), the 1e-3 optical depth it skipped."""
-    from hazestudy import disort_render
+    from hazestudy.engines import disort as disort_render
 
     spec = resolve("inside_up", {"width": 2 * FILM, "height": 2 * FILM, "albedo": 0.0})
     exact = float(disort_render.image(spec).mean())
