@@ -16,8 +16,10 @@ def find_map(post: Posterior, x0: np.ndarray, info: dict | None = None) -> np.nd
     """MAP: Powell with the prior box as a barrier, then an L-BFGS-B polish; the best
     point seen, the start included. ``info``, if given, receives the search's record:
     ``start_logp`` (of the first start it was given), ``map_logp``, ``chosen`` ("start",
-    "powell" or "polish") and ``converged`` (the chosen optimiser's own success flag;
-    False where the start itself was best).
+    "powell" or "polish") and ``converged``: the chosen optimiser reports success, or the
+    polish, which starts from Powell's point and ends no worse, improved on a Powell that
+    did (L-BFGS-B's line search often stops "abnormally" at a sharp optimum); False where
+    the start itself was best.
 
     Powell runs without scipy's ``bounds``: its unbounded line searches bracket from the
     current point and never end worse than they began. With ``bounds`` every line is
@@ -41,7 +43,8 @@ def find_map(post: Posterior, x0: np.ndarray, info: dict | None = None) -> np.nd
     if info is not None:
         info.setdefault("start_logp", -float(cands[0][0]))
         info.update({"map_logp": -float(fun), "chosen": ("start", "powell", "polish")[which],
-                     "converged": bool(which and (best, polish)[which - 1].success)})
+                     "converged": bool(which == 1 and best.success or which == 2 and (polish.success or best.success)),
+                     "powell_converged": bool(best.success), "polish_converged": bool(polish.success)})
     return x
 
 

@@ -92,7 +92,8 @@ MODEL_CRITERION = {
 }
 #: Pass criterion of the fits.
 FIT_CRITERION = ("a finite MAP off the prior bounds that the optimiser reached: the log-posterior rose above "
-                 "the start's and the optimiser that found it reports convergence")
+                 "the start's, and the optimiser that found it converged (or the L-BFGS-B polish improved on a "
+                 "converged Powell point)")
 
 
 def _criterion(text: str) -> str:
