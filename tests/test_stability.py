@@ -23,8 +23,9 @@ class _Post:
         return (-0.5 * float(np.sum((np.asarray(x) - self.centre) ** 2)),)
 
 
-def _fit(search, at_bound=False):
-    return {"map": {"mfp": [10.0], "a": 0.2}, "params": {"a": {"at_prior_bound": at_bound}}, "map_search": search}
+def _fit(search, at_bound=False, mfp=10.0):
+    return {"map": {"mfp": [mfp], "a": 0.2}, "params": {"a": {"at_prior_bound": at_bound}, "mfp": {"fixed": False}},
+            "map_search": search}
 
 
 def test_find_map_records_whether_it_moved():
@@ -49,4 +50,7 @@ def test_fit_verdict_needs_convergence_and_no_bound():
     assert not S.fit_verdict(_fit({**moved, "converged": False}))[0]
     assert not S.fit_verdict(_fit(moved, at_bound=True))[0]
     assert not S.fit_verdict(_fit({}))[0]  # no record of the search: not a pass
+    # a MAP on the mean free path's lower prior bound (0.1 m) with the median off it
+    ok, text = S.fit_verdict(_fit(moved, mfp=0.1))
+    assert not ok and "MAP on a prior bound: mfp" in text
     assert not S.fit_verdict({**_fit(moved), "map": {"a": float("nan")}})[0]

@@ -91,7 +91,7 @@ MODEL_CRITERION = {
     True: "no floating-point exception, every pixel finite and >= 0",
 }
 #: Pass criterion of the fits.
-FIT_CRITERION = ("a finite MAP off the prior bounds that the optimiser reached: the log-posterior rose above "
+FIT_CRITERION = ("a finite MAP (and posterior median) off the prior bounds that the optimiser reached: the log-posterior rose above "
                  "the start's, and the optimiser that found it converged (or the L-BFGS-B polish improved on a "
                  "converged Powell point)")
 
@@ -231,6 +231,10 @@ def fit_verdict(fit: dict) -> tuple[bool, str]:
     if bound:  # a fit that ends on a prior bound has not found an answer: not a pass
         ok = False
         result += f"; on a prior bound: {', '.join(bound)}"
+    map_bound = _map_at_prior_bound(fit)
+    if map_bound:  # the flag above reads the posterior median; the MAP can sit on a bound alone
+        ok = False
+        result += f"; MAP on a prior bound: {', '.join(map_bound)}"
     search = fit.get("map_search") or {}
     moved = bool(search) and search["map_logp"] > search["start_logp"]
     converged = bool(search.get("converged"))
@@ -244,3 +248,23 @@ def fit_verdict(fit: dict) -> tuple[bool, str]:
         ok = False
         result += "; the optimiser did not converge: not a pass"
     return ok, result
+
+
+def _map_at_prior_bound(fit: dict) -> list[str]:
+    """The free physical parameters whose MAP lies within the calibration's
+    ``CAL_PRIOR_BOUND_FRACTION`` of a prior bound (log-space for the log parameters)."""
+    from analysis.calibration import settings as S  # noqa: PLC0415
+
+    priors = {"mfp": (S.CAL_MFP_PRIOR_M, True), "delta": (S.CAL_DELTA_PRIOR_PER_M, True),
+              "n0": (S.CAL_N0_PRIOR, True), "a": (S.CAL_A_PRIOR, False)}
+    out = []
+    for key, ((lo, hi), log) in priors.items():
+        entries = [v for k, v in fit["params"].items() if k == key or k.startswith(key + "_")]
+        if key not in fit["map"] or not entries or all(v.get("fixed") for v in entries):
+            continue
+        lo, hi = (np.log(lo), np.log(hi)) if log else (lo, hi)
+        t = np.asarray(fit["map"][key], float)
+        t = np.log(t) if log else t
+        if np.any(np.minimum(t - lo, hi - t) < S.CAL_PRIOR_BOUND_FRACTION * (hi - lo)):
+            out.append(key)
+    return out
