@@ -104,9 +104,16 @@ def _criterion(text: str) -> str:
 
 
 def _base_panel_figure(ctx: Context, kind: str) -> str:
-    """The agreement stage's measured panel-free-pixel difference of the study's own scene
-    of ``kind`` (same panels), as text ('' if it was not measured)."""
-    for r in (ctx.numbers.get("agreement") or {}).get("rows", []):
+    """The agreement stage's measured panel effect for a scene of ``kind`` (same panels):
+    the with-minus-without-panels difference of its panel-free pair where it rendered one,
+    else its own scene's difference from discrete ordinates on sky and ground pixels, as
+    text ('' if neither was measured)."""
+    agreement = ctx.numbers.get("agreement") or {}
+    for e in agreement.get("panel_effect") or []:
+        if e.get("kind") == kind and np.isfinite(e.get("with_minus_without_rel", np.nan)):
+            return (f"; the panels' own effect, measured with and without them ({e['with']} vs {e['without']}), "
+                    f"is {e['with_minus_without_rel']:+.2%} ± {e['with_minus_without_rel_se']:.2%}")
+    for r in agreement.get("rows", []):
         if r.get("kind") == kind and np.isfinite(r.get("mean_rel_diff", np.nan)):
             return (f"; the study's {r['case']}, same panels, measures {r['mean_rel_diff']:+.2%} "
                     f"± {r['mean_rel_diff_se']:.2%} on its sky and ground pixels")
