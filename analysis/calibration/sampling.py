@@ -12,9 +12,14 @@ from . import settings as S
 from .likelihood import Posterior
 
 
-def find_map(post: Posterior, x0: np.ndarray) -> np.ndarray:
+def find_map(post: Posterior, x0: np.ndarray, info: dict | None = None) -> np.ndarray:
     """MAP: Powell with the prior box as a barrier, then an L-BFGS-B polish; the best
-    point seen, the start included.
+    point seen, the start included. ``info``, if given, receives the search's record:
+    ``start_logp`` (of the first start it was given), ``map_logp``, ``chosen`` ("start",
+    "powell" or "polish") and ``converged``: the chosen optimiser reports success, or the
+    polish, which starts from Powell's point and ends no worse, improved on a Powell that
+    did (L-BFGS-B's line search often stops "abnormally" at a sharp optimum); False where
+    the start itself was best.
 
     Powell runs without scipy's ``bounds``: its unbounded line searches bracket from the
     current point and never end worse than they began. With ``bounds`` every line is
@@ -34,7 +39,13 @@ def find_map(post: Posterior, x0: np.ndarray) -> np.ndarray:
     start = np.clip(best.x, lo + 1e-9, hi - 1e-9)
     polish = optimize.minimize(f, start, method="L-BFGS-B", bounds=bounds)
     cands = [(f(x0), 0, x0), (best.fun, 1, best.x), (polish.fun, 2, polish.x)]
-    return min(cands, key=lambda c: (c[0], -c[1]))[2]
+    fun, which, x = min(cands, key=lambda c: (c[0], -c[1]))
+    if info is not None:
+        info.setdefault("start_logp", -float(cands[0][0]))
+        info.update({"map_logp": -float(fun), "chosen": ("start", "powell", "polish")[which],
+                     "converged": bool(which == 1 and best.success or which == 2 and (polish.success or best.success)),
+                     "powell_converged": bool(best.success), "polish_converged": bool(polish.success)})
+    return x
 
 
 def run_chain(post: Posterior, x_map: np.ndarray, cov: np.ndarray, rng: np.random.Generator, *,
