@@ -20,6 +20,11 @@ REL_ERR_RANGE = 0.5  #: signed relative error shown at least in [-0.5, 0.5] ...
 DE00_RANGE = 10.0  #: ... CIEDE2000 at least in [0, 10]; wider where the data reach further
 #: Percentile of the maps' values the colour scales reach, so that they do not saturate [%].
 MAP_SCALE_PERCENTILE = 99.5
+#: The side-by-side CIEDE2000 maps use one logarithmic scale for every method, from the
+#: lowest method's DE00_LOG_LOW_PERCENTILE-th percentile (not below DE00_LOG_MIN) to the
+#: top of the common scale, so that errors 0.001, 3 and 25 apart all show [%], [CIEDE2000].
+DE00_LOG_LOW_PERCENTILE = 10.0
+DE00_LOG_MIN = 1e-4
 DPI = 110
 
 
@@ -66,10 +71,12 @@ def side_by_side(path, title: str, reference: np.ndarray, models: dict, rel_err:
     de_all = np.concatenate([np.asarray(de00[n]).ravel() for n in names]) if names else [0]
     rel_max = max(REL_ERR_RANGE, float(np.nanpercentile(rel_all, MAP_SCALE_PERCENTILE)))
     de_max = max(DE00_RANGE, float(np.nanpercentile(de_all, MAP_SCALE_PERCENTILE)))
+    de_norm = matplotlib.colors.LogNorm(vmin=de00_log_floor(de00, de_max), vmax=de_max, clip=True)
     for j, name in enumerate(names, 1):
         rel_im = axes[1, j].imshow(np.nanmean(rel_err[name], axis=-1), cmap="RdBu_r", vmin=-rel_max,
                                    vmax=rel_max, interpolation="nearest")
-        de_im = axes[2, j].imshow(de00[name], cmap="magma", vmin=0, vmax=de_max, interpolation="nearest")
+        de_im = axes[2, j].imshow(np.maximum(de00[name], de_norm.vmin), cmap="magma", norm=de_norm,
+                                  interpolation="nearest")
         axes[1, j].set_title(f"{name}: rel. error", fontsize=8)
         axes[2, j].set_title(f"{name}: CIEDE2000", fontsize=8)
         if undecided is not None and np.any(undecided):
@@ -80,16 +87,28 @@ def side_by_side(path, title: str, reference: np.ndarray, models: dict, rel_err:
                 ax.contourf(excluded.astype(float), levels=[0.5, 1.5], colors="none", hatches=["xx"])
     axes[1, 0].text(0.5, 0.5, "signed relative error\n(model - ref) / ref\nhatched: reference\ntoo noisy to decide\ncrossed: left out\n(edges, finite box)",
                     ha="center", va="center", fontsize=8, transform=axes[1, 0].transAxes)
-    axes[2, 0].text(0.5, 0.5, "CIEDE2000 of the\nWeber-Fechner display\nwhite = scene white\n1 = just noticeable",
+    axes[2, 0].text(0.5, 0.5, "CIEDE2000 of what\nthe display shows\nwhite = scene white\nlog scale, one for all\n"
+                    "1 = just noticeable",
                     ha="center", va="center", fontsize=8, transform=axes[2, 0].transAxes)
     for ax in axes.ravel():
         ax.set_xticks([])
         ax.set_yticks([])
     if rel_im is not None:
         fig.colorbar(rel_im, ax=list(axes[1, 1:]), shrink=0.8, pad=0.01)
-        fig.colorbar(de_im, ax=list(axes[2, 1:]), shrink=0.8, pad=0.01)
+        cbar = fig.colorbar(de_im, ax=list(axes[2, 1:]), shrink=0.8, pad=0.01)
+        cbar.ax.axhline(1.0, color="c", lw=1.5)  # one just-noticeable difference
     fig.suptitle(title, fontsize=10)
     return _save(fig, path)
+
+
+def de00_log_floor(de00: dict, top: float) -> float:
+    """Bottom of the side-by-side CIEDE2000 log scale: the lowest method's
+    DE00_LOG_LOW_PERCENTILE-th percentile of its positive values (not below DE00_LOG_MIN,
+    and at least three decades under ``top``)."""
+    lows = [float(np.nanpercentile(v[v > 0], DE00_LOG_LOW_PERCENTILE))
+            for v in (np.asarray(x, float).ravel() for x in de00.values()) if np.any(v > 0)]
+    low = min(lows) if lows else top * 1e-3
+    return float(max(DE00_LOG_MIN, min(low, top * 1e-3)))
 
 
 #: Floor of a logarithmic error axis where every value lies above it [error units]; a

@@ -142,14 +142,25 @@ class Method:
         return p.a
 
     def display_term(self, seg, p, t):
-        """The additive display term ``(1 - T) N0 max(1 + a ln(N_stray/N0), clamp)``, (9)."""
-        return (1 - t) * p.n0 * self.wf_factor(self.log_stray_ratio(seg, p), p)
+        """The additive term of the display, ``(1 - T) S_shown`` (docs/PHYSICS.md, 3.6): the
+        haze colour (9) ``N0 max(1 + a ln(N_stray/N0), clamp)`` shown as the stray radiance
+        it stands for on the Weber-Fechner scale it was written on."""
+        return (1 - t) * p.n0 * np.exp(self.shown_log_ratio(self.log_stray_ratio(seg, p), p))
 
     def wf_factor(self, log_ratio, p):
         """Eq. (9): ``max(1 + a ln(N_stray/N0), clamp)``; never negative."""
         # ln(N_stray/N0) = -inf (light underflowed) with a = 0 is a factor of 1, not NaN
         log_ratio = np.maximum(log_ratio, -np.finfo(np.result_type(log_ratio)).max)
         return np.maximum(1 + self.a(p) * log_ratio, self.wf_clamp)
+
+    def shown_log_ratio(self, log_ratio, p):
+        """``ln(S_shown/N0)``: the haze colour (9) read back on its own Weber-Fechner scale,
+        ``(max(1 + a ln r, clamp) - 1) / a = max(ln r, (clamp - 1) / a)`` (exact in this
+        form; ``a -> 0`` is its limit ``ln r``). ``a`` acts only through the clamp's floor."""
+        a = np.asarray(self.a(p), dtype=np.result_type(log_ratio))
+        with np.errstate(divide="ignore", over="ignore"):  # a subnormal a: the floor is -inf
+            floor = np.where(a > 0, (self.wf_clamp - 1.0) / np.where(a > 0, a, 1.0), -np.inf)
+        return np.maximum(log_ratio, floor)
 
 
 class Exact(Method):
@@ -332,13 +343,17 @@ def method_radiance(m: Method, geometry: Geometry, params: HazeParams) -> np.nda
 
 
 def display(geometry: Geometry, params: HazeParams, method: str = "exact") -> np.ndarray:
-    """Weber-Fechner display image S + (3,), eqs. (9)/(10).
+    """The radiance the Weber-Fechner display (eqs. 9/10) shows, S + (3,): the one display
+    model of docs/PHYSICS.md (3.6), in the units of ``N0``.
 
-    Haze colour ``N0 * max(1 + a ln(N_stray/N0), clamp)`` (clamp 0 for ``exact`` and
-    ``paper``, so it never goes negative; ``SIMULATOR_WF_CLAMP`` for ``simulator``),
-    display pixel ``T * direct + (1 - T) * haze colour``, in the units of ``N0``
-    (``rgb_light``). ``N_stray`` is the path average ``I/(1 - T)`` for ``exact`` and (8)
-    otherwise; with (6), ``ln(N_stray/N0) = -delta dz``, so (10) holds with
+    Pixel ``T * direct + (1 - T) * S_shown``: the transmitted direct term is a radiance and
+    is shown as one; the haze colour ``N0 max(1 + a ln(N_stray/N0), clamp)`` (clamp 0 for
+    ``exact`` and ``paper``, ``SIMULATOR_WF_CLAMP`` for ``simulator``) is a value on the
+    Weber-Fechner lightness scale anchored at ``N0`` and shows the stray radiance it stands
+    for there, ``S_shown = max(N_stray, N0 e^((clamp - 1)/a))``. So the display equals
+    :func:`radiance` wherever the factor is not clamped, and ``a`` acts only through the
+    clamp's floor. ``N_stray`` is the path average ``I/(1 - T)`` for ``exact`` and (8)
+    otherwise; with (6), ``ln(N_stray/N0) = -delta dz``, so the haze colour is (10) with
     ``a delta`` in place of the paper's ``a / lambda``.
     """
     m = _method(method)

@@ -1,33 +1,43 @@
-"""The perceptual side of the comparison: CIE L*a*b* in one frame per scene, the scene white.
+"""The perceptual side of the comparison: one display model for every method, CIE L*a*b*
+in one frame per scene, the scene white.
 
-The frame. Both images are expressed relative to one white ``W`` per scene, fixed by
-the scene and never by a fit parameter: the radiance of a white Lambertian surface
-lit by the scene's sun and sky above the layer (:func:`scene_white`)::
+The frame. Every image is expressed relative to one white ``W`` per scene, fixed by the
+scene and never by a fit parameter: the radiance of a white Lambertian surface lit by
+the scene's sun and sky above the layer (:func:`scene_white`)::
 
     W = (E_sun sin(sun_elevation) + pi L_sky) / pi      per channel
 
 (:func:`analysis.model.physical_params` gives the same number as its ``n0``). A frame
-that moved with the model's fitted ``N0`` would let a fit change the white instead
-of matching the image (a fit reached ``N0`` = 28 W that way); the model's ``N0``
-enters the model's display, never the frame.
+that moved with the model's fitted ``N0`` would let a fit change the white instead of
+matching the image; the model's ``N0`` enters the model's image, never the frame.
 
-* The reference (linear radiance, Rec.709/sRGB primaries) is divided channel by
-  channel by ``W`` (a von Kries white balance to the scene's light), taken to XYZ
-  with the sRGB matrix and to L*a*b* with the white ``(1, 1, 1)`` -> D65. A pixel
-  as bright as ``W`` in every channel is ``L* = 100, a* = b* = 0``.
-* The model's display image (eqs. 9/10, in radiance units: ``T direct + (1 - T) N0
-  max(1 + a ln(N_stray/N0), clamp)``) is divided by the same ``W``; the value
-  ``v = display / W`` (one value per channel) is a *perceptual lightness*: the
-  Weber-Fechner law makes equal steps of ``v`` equal perceived steps. It is decoded
-  as ``L* = 100 v`` per channel with the inverse CIE lightness function (CIE
-  15:2004, eq. 8.1 inverted)::
+The display model (docs/PHYSICS.md, "3.6 Perception, (9)-(10): one display model").
+What a viewer sees of a pixel is fixed by the *linear radiance* the display shows,
+the same for the reference and for every method:
 
-      Y / Yn = ((L* + 16) / 116)^3          for L* > 8
-      Y / Yn = L* / kappa, kappa = 24389/27  for L* <= 8   (linear, also below 0)
+* the shown radiance ``L`` (linear, Rec.709/sRGB primaries) is divided channel by
+  channel by ``W`` (a von Kries white balance to the scene's light), taken to XYZ with
+  the sRGB matrix and to L*a*b* with the white ``(1, 1, 1)`` -> D65
+  (:func:`shown_lab`). A pixel as bright as ``W`` in every channel is ``L* = 100,
+  a* = b* = 0``; the CIE lightness function is the perceptual (compressive) step, one
+  for every image.
+* The reference shows its radiance. A corrected method shows its radiance. The paper's
+  methods show :func:`analysis.model.display`: ``T direct + (1 - T) S_shown``, where the
+  Weber-Fechner step (9) acts on the stray light alone, as the paper writes it: the
+  haze colour ``N0 max(1 + a ln(N_stray/N0), clamp)`` is a value on the Weber-Fechner
+  (logarithmic) lightness scale anchored at the layer-top light ``N0``, and the display
+  shows the stray radiance that value stands for on that scale,
+  ``S_shown = N0 exp((max(1 + a ln(N_stray/N0), clamp) - 1) / a) = max(N_stray, N0
+  e^((clamp - 1)/a))``. The transmitted direct term ``T direct`` is a radiance and is
+  shown as one.
 
-  giving a linear value relative to ``W``, which then goes through the same
-  XYZ -> L*a*b* conversion as the reference. A grey display value ``v`` therefore
-  decodes to exactly ``L* = 100 v``.
+Under this model a method whose pixels equal the reference's linear radiance scores 0,
+and ``a`` cancels wherever the factor is not clamped: it survives only as the floor
+``N0 e^((clamp - 1)/a)`` of the shown stray light (``clamp`` 0 for ``exact`` and
+``paper``, ``SIMULATOR_WF_CLAMP`` for ``simulator``). No image pins ``a``: it is a
+display preference (the calibration holds it at ``SIMULATOR_A``). Read instead as CIE
+lightness, the haze colour would make ``a`` mimic the cube root of CIELAB, whose
+logarithmic slope (:func:`cielab_log_slope`) is fixed by CIELAB, not by the haze.
 
 CIEDE2000 maps (:func:`delta_e_2000`) are colour-science's
 ``colour.delta_E(..., method="CIE 2000")``. CIEDE2000 is not smooth (hue terms,
@@ -54,8 +64,6 @@ WHITE_XYZ = RGB_TO_XYZ.sum(axis=1)
 #: CIE constants of the lightness function: epsilon = (6/29)^3, kappa = (29/3)^3.
 CIE_EPSILON = 216.0 / 24389.0
 CIE_KAPPA = 24389.0 / 27.0
-#: CIELAB units per unit of display value v (L* = 100 v).
-LIGHTNESS_PER_DISPLAY = 100.0
 #: One just-noticeable difference in CIEDE2000 (the metric is scaled so that 1 is about
 #: the smallest difference an observer sees side by side) [CIEDE2000 units].
 JND_DE00 = 1.0
@@ -108,14 +116,22 @@ def reference_lab(radiance: np.ndarray, white: np.ndarray) -> np.ndarray:
     return lab_from_relative_rgb(np.asarray(radiance, dtype=np.float64) / np.asarray(white, dtype=np.float64))
 
 
-def display_relative_rgb(display: np.ndarray) -> np.ndarray:
-    """Decode display values ``v = display / W`` (eqs. 9/10) per channel to linear values relative to W."""
-    return luminance_from_lightness(LIGHTNESS_PER_DISPLAY * np.asarray(display, dtype=np.float64))
+def shown_lab(shown: np.ndarray, white: np.ndarray) -> np.ndarray:
+    """L*a*b* of the radiance a display shows (..., 3) in the frame of ``white`` (..., 3):
+    the one display model (module docstring), for the reference and every method alike."""
+    return reference_lab(shown, white)
 
 
-def display_lab(display: np.ndarray) -> np.ndarray:
-    """L*a*b* of display values ``v = display / W`` (..., 3), decoded as in the module docstring."""
-    return lab_from_relative_rgb(display_relative_rgb(display))
+def cielab_log_slope(y: float | np.ndarray = 1.0) -> np.ndarray:
+    """The Weber-Fechner ``a`` that CIE lightness itself implies at relative luminance ``y``:
+    ``d(L*/L*(y)) / d ln Y`` = ``(116/3) y^(1/3) / L*(y)`` above the linear segment [1].
+
+    Reading the paper's haze colour ``1 + a ln(N_stray/N0)`` as CIE lightness relative to
+    the top's would make a fitted ``a`` approach this slope at ``y = N0 / W`` (
+    116/300 at the white): a property of CIELAB, not of the haze."""
+    y = np.asarray(y, dtype=np.float64)
+    lstar = 116.0 * _f(y) - 16.0
+    return (116.0 / 3.0) * np.cbrt(y) / lstar
 
 
 def lab_residual(lab_model: np.ndarray, lab_ref: np.ndarray, scale: float | np.ndarray) -> np.ndarray:
@@ -132,8 +148,8 @@ def delta_e_2000(lab_model: np.ndarray, lab_ref: np.ndarray) -> np.ndarray:
     return np.asarray(colour.delta_E(np.asarray(lab_model), np.asarray(lab_ref), method="CIE 2000"))
 
 
-def delta_e_map(radiance: np.ndarray, display: np.ndarray, white: np.ndarray) -> np.ndarray:
-    """CIEDE2000 map between a linear reference and display values ``display`` (already
-    divided by the frame's white, ``v = display / W``); the reference is taken relative to
-    ``white``. One frame: pass ``v = display / white``."""
-    return delta_e_2000(display_lab(display), reference_lab(radiance, white))
+def delta_e_map(radiance: np.ndarray, shown: np.ndarray, white: np.ndarray) -> np.ndarray:
+    """CIEDE2000 map between a linear reference and the radiance a method's display shows
+    (:func:`analysis.model.display` for the paper's methods, the image for a corrected
+    one), both relative to the scene white ``white``: 0 where they agree."""
+    return delta_e_2000(shown_lab(shown, white), reference_lab(radiance, white))

@@ -7,6 +7,7 @@ Gaussian noise of known size. Fixed seeds; statistical tolerances from the poste
 from __future__ import annotations
 
 import json
+import warnings
 
 import colour
 import numpy as np
@@ -16,7 +17,7 @@ from scipy import optimize, stats
 from analysis import calibration as cal
 from analysis.calibration import likelihood, summary
 from analysis.calibration import settings as S
-from analysis import model, perception
+from analysis import constants as C, model, perception
 from analysis.calibration.synthetic import (SYNTH_KINDS, scene_params, synthetic_dataset, synthetic_geometry, synthetic_probe,
                                       true_params)
 from analysis.exr import write_exr
@@ -40,14 +41,24 @@ def _lighting(white) -> dict:
             "sky_radiance": 0.0}
 
 
+#: Relative noise of the known-answer perceptual dataset (see _known_answer_sets) [1].
+PERCEPTUAL_REL_NOISE = 0.02
+
+
 def _known_answer_sets(seed=1, shape=(12, 12)):
     """A linear and a perceptual dataset of the truth, in a scene lit so that its white W
     equals the true N0 (the model's light at the top is then the scene's light)."""
     rng = np.random.default_rng(seed)
-    truth = true_params()
+    truth = true_params(a=C.SIMULATOR_A)  # the fit holds a there (a display preference)
     lit = scene_params(truth) | _lighting(truth.n0)
     lin = synthetic_dataset("inside", truth, rng, shape=shape, target="linear", scene=lit)
-    perc = synthetic_dataset("inside", truth, rng, shape=shape, target="perceptual", scene=lit)
+    # The perceptual term's variance is a stated tolerance (1 CIELAB unit + t), not the
+    # reference's noise: with 5 % noise drawn per channel the a*, b* noise of these dark
+    # pixels is 1.1-1.2 units while L*'s is 0.5 (measured), which no single t absorbs, and the
+    # perceptual posterior came out too narrow (truth at chi^2 p = 0.002 on this problem). At 2 % the noise lies
+    # inside the tolerance in every component, as the tolerance assumes.
+    perc = synthetic_dataset("inside", truth, rng, shape=shape, target="perceptual", scene=lit,
+                             rel_noise=PERCEPTUAL_REL_NOISE)
     return truth, lin, perc
 
 
@@ -72,14 +83,41 @@ def test_lab_matches_colour_science():
     np.testing.assert_allclose(perception.lab_from_relative_rgb(rgb), expected, atol=1e-7)
 
 
-def test_lightness_inverse_and_grey_display():
+def test_lightness_inverse():
     lstar = np.linspace(0.0, 120.0, 61)
     y = perception.luminance_from_lightness(lstar)
     np.testing.assert_allclose(colour.colorimetry.lightness_CIE1976(100 * y), lstar, atol=1e-9)
-    v = np.linspace(0.05, 1.0, 20)[:, None] * np.ones(3)
-    lab = perception.display_lab(v)
-    np.testing.assert_allclose(lab[:, 0], 100 * v[:, 0], atol=1e-9)
-    np.testing.assert_allclose(lab[:, 1:], 0.0, atol=1e-9)
+
+
+@pytest.mark.parametrize("kind", sorted(SYNTH_KINDS))
+@pytest.mark.parametrize("method", sorted(model.METHODS))
+def test_one_display_model_scores_equal_radiance_zero(kind, method):
+    # Old behaviour: the display was decoded as L* = 100 v, the transmitted direct term
+    # included, while the reference went through the CIELAB cube root: a clear-sky pixel
+    # with relative error 0 scored CIEDE2000 25.6 in the study's `above` scene. Under the one
+    # display model a method whose pixels equal the reference's radiance scores 0 (here the
+    # reference is the method's own radiance), except where the factor (9) is clamped.
+    geo = synthetic_geometry(kind, (12, 12))
+    p = true_params(a=C.SIMULATOR_A)
+    white = perception.scene_white({})
+    ref = model.radiance(geo, p, method)
+    shown = model.display(geo, p, method)
+    de = perception.delta_e_map(ref, shown, white)
+    clamped = np.any(shown != ref, axis=-1) & ~np.isclose(shown, ref, rtol=1e-12, atol=0).all(-1)
+    assert np.all(de[~clamped] < 1e-6), float(np.max(de[~clamped]))
+    # sky and other pixels outside the haze are shown as their radiance whatever a is
+    outside = ~model.ray_segments(geo).entered.reshape(geo.sin_phi.shape)
+    np.testing.assert_array_equal(shown[outside], ref[outside])
+
+
+def test_cielab_log_slope_is_the_cube_roots():
+    # the a a log law needs to follow CIE lightness at Y: d(L*/L*(Y)) / d ln Y
+    y = np.array([0.2, 0.5, 1.0])
+    h = 1e-6
+    lstar = lambda v: colour.colorimetry.lightness_CIE1976(100 * v)  # noqa: E731
+    numeric = (lstar(y * np.exp(h)) - lstar(y * np.exp(-h))) / (2 * h) / lstar(y)
+    np.testing.assert_allclose(perception.cielab_log_slope(y), numeric, rtol=1e-6)
+    assert perception.cielab_log_slope(1.0) == pytest.approx(116.0 / 300.0)
 
 
 def test_reference_white_is_100_and_delta_e():
@@ -119,7 +157,7 @@ def test_perceptual_frame_does_not_move_with_n0():
     space = cal.Space([perc], False, {}, {perc.key: perc.key})
     term = likelihood.Term(perc, np.flatnonzero(perc.valid_mask().ravel()), space, "paper", model)
     np.testing.assert_allclose(term.white, perception.scene_white(perc.params), rtol=TOL)
-    free = [space.index[n] for n in ("mfp", "delta", "a")]
+    free = [space.index[n] for n in ("mfp", "delta")]
 
     def profile(k):
         base = _theta(space, mfp=10.0, delta=truth.delta, a=truth.a, **{f"t[{perc.key}]": 0.5})
@@ -128,10 +166,10 @@ def test_perceptual_frame_does_not_move_with_n0():
         def nll(x):
             th = base.copy()
             th[free] = x
-            v = term(th[None])[0] if 0.0 <= x[2] <= 1.0 else -np.inf
+            v = term(th[None])[0]
             return -v if np.isfinite(v) else 1e30
 
-        starts = [base[free], base[free] + [0.0, 1.0, 0.3], base[free] + [0.0, 2.0, 0.5]]
+        starts = [base[free], base[free] + [0.0, 1.0], base[free] + [0.0, 2.0]]
         return -min(optimize.minimize(nll, x, method="Nelder-Mead",
                                       options={"maxfev": 2000, "xatol": 1e-6, "fatol": 1e-6}).fun for x in starts)
 
@@ -146,7 +184,11 @@ def test_fit_records_the_scene_white(known_answer):
     names = ["n0_r", "n0_g", "n0_b"]
     np.testing.assert_allclose(result["n0_over_white"],
                                [result["params"][n]["median"] / w for n, w in zip(names, result["white"])], rtol=TOL)
-    np.testing.assert_allclose(result["n0_over_white"], 1.0, atol=0.1)
+    # the truth N0 / W = 1 inside the posterior's 99.9 % interval (the interval says how
+    # well N0 is measured: N0 and delta trade off in this view, |rho| ~ 0.999)
+    lo, hi = (np.asarray(result["n0_over_white_interval"][q]) for q in ("p16", "p84"))
+    z = (np.asarray(result["n0_over_white"]) - 1.0) / (0.5 * (hi - lo))
+    assert np.all(np.abs(z) < stats.norm.isf(ALPHA / 2)), z
 
 
 # ------------------------------------------------------------------ grey scenes
@@ -253,11 +295,12 @@ def _posterior_stats(result, names):
 def test_known_answer_recovered(known_answer):
     truth, result = known_answer
     assert result["convergence"]["converged"], result["convergence"]
-    assert result["fixed"] == []
-    names = ["mfp_r", "mfp_g", "mfp_b", "delta", "n0_r", "n0_g", "n0_b", "a"]
-    values = np.concatenate([truth.mfp, [truth.delta], truth.n0, [truth.a]])
+    assert result["fixed"] == ["a"]  # a display preference: never fitted
+    assert result["map"]["a"] == C.SIMULATOR_A
+    names = ["mfp_r", "mfp_g", "mfp_b", "delta", "n0_r", "n0_g", "n0_b"]
+    values = np.concatenate([truth.mfp, [truth.delta], truth.n0])
     med, sd = _posterior_stats(result, names)
-    # joint test with the posterior correlation: chi^2 of the truth (log space; a > 0 here)
+    # joint test with the posterior correlation: chi^2 of the truth (log space)
     corr_names = result["correlation"]["names"]
     idx = [corr_names.index(n) for n in names]
     corr = np.asarray(result["correlation"]["matrix"])[np.ix_(idx, idx)]
@@ -292,7 +335,7 @@ def test_subsampling_keeps_the_result(known_answer):
     _, lin, perc = _known_answer_sets()
     sub = cal.fit([lin, perc], seed=6, max_pixels=48, name="sub")
     assert sub["pixels"]["inside_linear"]["used"] == 48 < full["pixels"]["inside_linear"]["used"]
-    names = ["mfp_g", "delta", "n0_g", "a"]
+    names = ["mfp_g", "delta", "n0_g"]
     med_f, sd_f = _posterior_stats(full, names)
     med_s, sd_s = _posterior_stats(sub, names)
     # the subsample's data are part of the full data: their difference has sd <= sd_sub
@@ -365,15 +408,33 @@ def test_reference_n0_is_the_scene_white():
         np.testing.assert_allclose(refs, perception.scene_white(ds.params), rtol=TOL)
 
 
-def test_perceptual_alone_is_detected_not_fitted():
+def test_a_cancels_where_the_radiances_agree():
+    # The finding behind holding a fixed: under the one display model the perceptual
+    # likelihood does not move with a while the factor (9) is unclamped (here every pixel:
+    # N_stray / N0 >= e^-4 at delta 0.04 and depth <= 100 m; the floor e^(-1/a) lies below
+    # for every a < 0.25), and moves once a is large enough for the floor to bite.
     truth, _, perc = _known_answer_sets(shape=(8, 8))
-    with pytest.warns(cal.CalibrationWarning) as rec:
+    space = cal.Space([perc], True, {}, {perc.key: perc.key})
+    term = likelihood.Term(perc, np.flatnonzero(perc.valid_mask().ravel()), space, "paper", model)
+    th = [_theta(space, mfp_r=12.0, mfp_g=10.0, mfp_b=8.0, delta=truth.delta, n0_r=0.3, n0_g=0.32, n0_b=0.35,
+                 a=a, **{f"t[{perc.key}]": 0.5}) for a in (0.02, 0.1, 0.2, 0.9)]
+    ll = term(np.array(th))
+    np.testing.assert_allclose(ll[:3], ll[1], rtol=1e-12)
+    assert ll[3] < ll[1] - 1.0
+
+
+def test_perceptual_alone_fits_delta_and_holds_a():
+    # Old behaviour: a and delta entered the decoded display only as a * delta, so
+    # perceptual data alone fixed delta and fitted a "conditional on it".
+    truth, _, perc = _known_answer_sets(shape=(8, 8))
+    with warnings.catch_warnings(record=True) as rec:
+        warnings.simplefilter("always")
         res = cal.fit([perc], seed=2, name="perc", **SHORT)
-    assert _warned(rec, "degenerate")
-    d = res["params"]["delta"]
-    assert d["fixed"] and "degenerate" in d["note"] and "a * delta" in d["note"]
-    assert not res["params"]["a"]["fixed"] and "conditional" in d["note"]
-    assert "a_delta" in res["params"]
+    assert not _warned(rec, "display preference")  # held by design, not for want of data
+    assert not res["params"]["delta"]["fixed"]
+    a = res["params"]["a"]
+    assert a["fixed"] and a["map"] == C.SIMULATOR_A and "display preference" in a["note"]
+    assert "a_delta" not in res["params"]
 
 
 def test_scene_outside_haze_fixes_haze_parameters():

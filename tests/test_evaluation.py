@@ -189,3 +189,58 @@ def test_diffuse_profile_is_linear_at_albedo_1_and_exponential_below_in_the_asym
         assert depth.min() >= 2 * np.mean(p["mfp"]) and depth.max() <= p["h"] - 2 * np.mean(p["mfp"])
         verdicts[albedo] = fit_asymptotic(depth, diffuse_profile(p, depth))["better"]
     assert verdicts == {1.0: "linear", 0.8: "exponential"}
+
+
+def _cal_numbers(n0, white, a=0.1):
+    fit = {"map": {"mfp": [30.0] * 3, "delta": 0.01, "n0": list(n0), "a": a}, "white": list(white)}
+    return {"calibration": {"scenes": {"inside": fit}, "joint": fit}}
+
+
+def test_parameter_sets_are_applied_in_the_scene_light():
+    """Old behaviour: the joint fit's N0 was used as an absolute radiance in every sweep
+    image (0.2745 at every sun elevation, while the scene white runs 0.078-0.364), 3.5 x
+    too bright at 5 deg. A set ships N0 as a fraction of the scene white: each scene gets
+    that fraction of its own white, per channel."""
+    from types import SimpleNamespace
+
+    from hazestudy.stages.parameters import SET_RULES, parameter_sets, sets_used
+
+    base = model.physical_params({"sun_elevation": 45.0})
+    ratio = np.array([0.998, 0.95, 1.02])
+    ctx = SimpleNamespace(numbers=_cal_numbers(ratio * base.n0, base.n0))
+    for elev in (5.0, 45.0, 80.0):
+        phys = model.physical_params({"sun_elevation": elev})
+        sets = parameter_sets(ctx, "inside", phys)
+        assert set(sets) == {"physical", "calibrated", "joint"}
+        for w in ("calibrated", "joint"):
+            np.testing.assert_allclose(sets[w].n0, ratio * phys.n0, rtol=1e-12)
+            np.testing.assert_allclose(sets[w].mfp, 30.0)  # the haze's parameters are not light: as fitted
+        np.testing.assert_allclose(sets["physical"].n0, phys.n0)
+        rec = sets_used(sets, phys.n0)
+        np.testing.assert_allclose(rec["joint"]["n0_over_white"], ratio, rtol=1e-12)
+        assert rec["joint"]["rule"] == SET_RULES["joint"] and rec["joint"]["n0"] == sets["joint"].n0.tolist()
+    low, high = (model.physical_params({"sun_elevation": e}).n0 for e in (5.0, 80.0))
+    assert np.all(high / low > 3)  # the light the old absolute N0 ignored
+
+
+def test_equal_radiance_scores_zero_in_the_one_display_model():
+    """Old behaviour: the display was decoded as L* = 100 v with the transmitted direct term
+    inside, so a pixel with relative error 0 (clear sky, `above`) scored CIEDE2000 25.6. A
+    model whose pixels are the reference's radiance scores 0, for every method; the paper's
+    display differs from its radiance only at the clamp's floor."""
+    from analysis.calibration.synthetic import synthetic_geometry, true_params
+
+    from hazestudy.stages.evaluation import evaluate_image
+
+    white = model.physical_params({}).n0
+    for kind in ("inside", "above"):
+        geo = synthetic_geometry(kind, (10, 10))
+        p = true_params(a=0.1)
+        for method in model.METHODS:
+            ref = model.radiance(geo, p, method)
+            ev = evaluate_image(ref, np.zeros(geo.sin_phi.shape), geo, p, white, method)
+            np.testing.assert_allclose(ev["de00_linear"], 0.0, atol=1e-9)
+            assert np.all(ev["de00"][~ev["floor"]] < 1e-6), (kind, method)
+            if kind == "above":  # the eye above the haze sees bare sky and the panels' tops unchanged
+                sky = np.asarray(geo.sky)
+                assert np.any(sky) and np.all(ev["de00"][sky] < 1e-9)

@@ -337,20 +337,31 @@ def test_simulator_terms():
     comp = M.components(g, p, "simulator")
     t = C.SIMULATOR_T_FACTOR * 30.0 / (C.KOSCHMIEDER * 10.0)
     np.testing.assert_allclose(comp.transmission, math.exp(-t - t**4), rtol=1e-14)
-    # the Weber-Fechner factor uses the hard-coded a (not params.a) and is clamped
-    log_r = -0.1 * 80.0
-    factor = max(1 + C.SIMULATOR_A * log_r, C.SIMULATOR_WF_CLAMP)
+    # the Weber-Fechner factor uses the hard-coded a (not params.a) and is clamped: the
+    # display shows the stray light the clamped factor stands for, the floor
+    # N0 e^((clamp - 1) / a) (here e^-8, which ln r = -8 just reaches)
     tt = math.exp(-t - t**4)
-    np.testing.assert_allclose(M.display(g, p, "simulator"), tt * 0.3 * math.exp(-8.0) + (1 - tt) * factor, rtol=1e-13)
+    for z_e, log_r in ((20.0, -0.1 * 80.0), (5.0, -0.1 * 95.0)):
+        g = one_ray(z_e, 0.0, 30.0)
+        shown = math.exp(max(log_r, (C.SIMULATOR_WF_CLAMP - 1) / C.SIMULATOR_A))
+        np.testing.assert_allclose(M.display(g, p, "simulator"), tt * 0.3 * math.exp(log_r) + (1 - tt) * shown,
+                                   rtol=1e-13)
 
 
-def test_display_never_negative_and_matches_eq10():
-    g = one_ray(0.0, 0.0, 20.0)
-    for a, expected_factor in ((0.05, 1 - 0.05 * 0.1 * 100.0), (0.5, 0.0)):
+def test_display_shows_the_stray_radiance_the_haze_colour_stands_for():
+    # Old behaviour: the display was the haze colour (9) itself, T direct + (1 - T) N0 (1 + a ln r),
+    # in radiance units (here 0.5 + ... for a = 0.05, 0 for a = 0.5). One display model
+    # (docs/PHYSICS.md 3.6): the haze colour read back on its Weber-Fechner scale, so the
+    # display is the radiance while the factor is unclamped, and the floor N0 e^(-1/a) where
+    # 1 + a ln r < 0 (clamp 0 for `paper`).
+    g = one_ray(0.0, 0.0, 20.0)  # ln r = -delta dz = -10 all along
+    t = math.exp(-2.0)
+    for a, shown in ((0.05, math.exp(-10.0)), (0.5, math.exp(-2.0)), (0.0, math.exp(-10.0))):
         p = params(mfp=10.0, delta=0.1, a=a)
-        t = math.exp(-2.0)
-        np.testing.assert_allclose(M.display(g, p, "paper"), t * 0.3 * math.exp(-10.0) + (1 - t) * expected_factor,
+        np.testing.assert_allclose(M.display(g, p, "paper"), t * 0.3 * math.exp(-10.0) + (1 - t) * shown,
                                    rtol=1e-13, atol=1e-300)
+        if a != 0.5:
+            np.testing.assert_allclose(M.display(g, p, "paper"), M.radiance(g, p, "paper"), rtol=1e-13)
 
 
 def test_any_shape_broadcasts():

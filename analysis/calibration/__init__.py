@@ -1,4 +1,4 @@
-"""Bayesian calibration of the paper's model with emcee: lambda, delta, N0, a.
+"""Bayesian calibration of the paper's model with emcee: lambda, delta, N0 (a held fixed).
 
 The package follows the fit's flow: :mod:`.datasets` (the data) -> :mod:`.parameters`
 (the space and priors, settings in :mod:`.settings`) -> :mod:`.likelihood` ->
@@ -25,11 +25,13 @@ the layer top). The log-likelihood is a sum of independent Gaussian terms:
   ``W = (E_sun sin(sun_elevation) + pi L_sky) / pi`` per channel
   (:func:`analysis.perception.scene_white`, the radiance of a white Lambertian
   surface under the scene's sun and sky above the layer), fixed by the scene and
-  never by a fit parameter. The reference is ``Lab(m / W)``; the model display (in
-  radiance units) is ``v = display / W``, decoded as ``L* = 100 v``. The fitted N0
-  enters the display as the model's light at the layer top, never the frame (a frame
-  that followed N0 let a fit move the white instead of matching the image). a enters
-  only as ``a * delta``: this data pins a once the linear data pin delta.
+  never by a fit parameter. One display model (docs/PHYSICS.md 3.6): the reference is
+  ``Lab(m / W)``, the model ``Lab(display / W)`` with ``display`` the radiance the
+  model's display shows (the haze colour (9) shown as the stray radiance it stands for
+  on its Weber-Fechner scale). The fitted N0 enters the display as the model's light at
+  the layer top, never the frame (a frame that followed N0 let a fit move the white
+  instead of matching the image). a cancels wherever the factor (9) is not clamped: no
+  image pins it, so the fit holds it at ``SIMULATOR_A`` (a display preference).
 
 A dataset with both kinds selected (the default for renders) puts the same reference
 pixels into both terms. The perceptual scale is a stated tolerance, not the
@@ -58,13 +60,13 @@ lighting. (The probe's shallowest depth measures the mean radiance, fluence / 4 
 which is a different quantity.)
 
 Priors (:mod:`analysis.calibration.settings`, ``CAL_*``): log-uniform lambda, delta, N0, s, t;
-uniform a in [0, 1]. Sampling is in ``log`` of the log-uniform parameters.
+a is held at ``SIMULATOR_A`` in every fit (``fixed: true``, a display preference; its
+prior ``CAL_A_PRIOR`` is unused). Sampling is in ``log`` of the log-uniform parameters.
 
 Parameters the data cannot constrain are detected and fixed (``fixed: true`` with a
-note), never silently fitted: (i) structurally (a probe says nothing about lambda or
-a; an image in which no pixel enters the haze says nothing about lambda, delta, a;
-perceptual data without linear data leave ``a * delta`` only, so delta is fixed at
-its physical reference ``sigma_tr``); (ii) from the Fisher information at the MAP:
+note), never silently fitted: (i) structurally (a always, see above; a probe says
+nothing about lambda; an image in which no pixel enters the haze says nothing about
+lambda or delta); (ii) from the Fisher information at the MAP:
 a parameter whose Laplace posterior sd (prior precision added) exceeds
 ``CAL_UNCONSTRAINED_RATIO`` of its prior sd is fixed at its reference value. A ratio
 in ``physical`` of a parameter the fit fixed is None (``not_measured`` says why).

@@ -112,7 +112,8 @@ def _identify(datasets, space: Space, terms, n_pixels: dict, name: str, progress
             progress(f"  {name}: Fisher information fixes {sorted(more)}; MAP again")
         x_map = find_map(post, full_map[post.free], search)
     for n, note in notes.items():
-        warnings.warn(f"calibration {name}: {n} {note}", CalibrationWarning, stacklevel=3)
+        if n != "a":  # a is held by design (a display preference), not for want of data
+            warnings.warn(f"calibration {name}: {n} {note}", CalibrationWarning, stacklevel=3)
     return post, x_map, notes, ratios
 
 
@@ -152,9 +153,11 @@ def _result(datasets, space, post, terms, chain, x_map, notes, ratios, conv, whi
         "likelihood": {"linear": "Gaussian, var = MC var + (s * model)^2 + floor; one channel for a grey "
                                  "dataset, else three with a diagonal covariance",
                        "perceptual": f"Gaussian per CIELAB component (L* only for a grey dataset), var = "
-                                     f"{S.CAL_PERCEPTUAL_SIGMA_DE}^2 + t^2 (CIELAB units); frame: the scene "
-                                     "white W for the reference (m / W) and the model display (display / W, "
-                                     "L* = 100 v)",
+                                     f"{S.CAL_PERCEPTUAL_SIGMA_DE}^2 + t^2 (CIELAB units); one display model "
+                                     "(docs/PHYSICS.md 3.6): CIELAB relative to the scene white W of the "
+                                     "reference m / W and of the radiance the model's display shows, "
+                                     "display / W (the haze colour (9) shown as the stray radiance it stands "
+                                     "for; a fixed, a display preference)",
                        "grey": {d.key: d.is_grey for d in datasets},
                        "n_values": int(sum(t.n_values for t in terms))},
         "log_prob_evals_per_s": post.n_evals / post.eval_time if post.eval_time > 0 else None,

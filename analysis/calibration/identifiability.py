@@ -39,6 +39,15 @@ def laplace(fisher: np.ndarray, prior_sd: np.ndarray) -> np.ndarray:
     return np.linalg.inv(fisher + np.diag(1.0 / prior_sd**2))
 
 
+#: Why the fit never varies a: under the one display model (docs/PHYSICS.md 3.6) the
+#: display shows the stray radiance the haze colour (9) stands for, so a cancels wherever
+#: the factor is not clamped and no image pins it.
+A_FIXED_NOTE = ("not fitted: a display preference, not a property of the haze. Under the one display model "
+                "(docs/PHYSICS.md 3.6) the haze colour (9) is shown as the stray radiance it stands for, so a "
+                "cancels wherever the model's radiance is shown unclamped and no image pins it; held at the "
+                f"simulator's a = {C.SIMULATOR_A}")
+
+
 def structural_fixes(datasets, space: Space) -> dict[str, str]:
     """Parameters no dataset of this fit can inform, with the reason."""
     notes = {}
@@ -49,15 +58,9 @@ def structural_fixes(datasets, space: Space) -> dict[str, str]:
         for n in space.physical:
             if n.startswith("mfp"):
                 notes[n] = f"not constrained: {reason}; fixed at the scene's mean free path"
-    if not any(d.perceptual and d.enters_haze() for d in images):
-        notes["a"] = ("not constrained: no perceptual data inside the haze; fixed at the simulator's "
-                      f"a = {C.SIMULATOR_A}")
-    if not any(d.linear and d.enters_haze() for d in datasets):
-        if any(d.perceptual and d.enters_haze() for d in images):
-            notes["delta"] = ("degenerate: perceptual data alone constrain only a * delta; delta fixed at "
-                              "the diffusion sigma_tr of the scene, a is conditional on it")
-        else:
-            notes["delta"] = "not constrained: no pixel enters the haze; fixed at the diffusion sigma_tr"
+    notes["a"] = A_FIXED_NOTE
+    if not any(d.enters_haze() for d in datasets):
+        notes["delta"] = "not constrained: no pixel enters the haze; fixed at the diffusion sigma_tr"
     return notes
 
 

@@ -129,9 +129,9 @@ class Term:
                 var = self.v[None] + (nat[:, self.s_idx][:, None, None] * lin) ** 2
                 out["linear"] = (lin - self.m[None], var)
             if disp is not None:
-                # one frame: the model display (radiance units) over the scene white W,
-                # decoded as L* = 100 v; the reference is m / W (precomputed)
-                lab_m = perception.display_lab(disp / self.white)[..., :self.channels]
+                # one display model: the radiance the model's display shows, in the scene
+                # white's CIELAB, as the reference m / W (precomputed)
+                lab_m = perception.shown_lab(disp, self.white)[..., :self.channels]
                 var = S.CAL_PERCEPTUAL_SIGMA_DE**2 + nat[:, self.t_idx][:, None, None] ** 2
                 out["perceptual"] = (perception.lab_residual(lab_m, self.lab_ref[None], 1.0), var)
         return out

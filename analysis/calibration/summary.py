@@ -15,7 +15,8 @@ QUANTILES = {"p2.5": 2.5, "p16": 16.0, "median": 50.0, "p84": 84.0, "p97.5": 97.
 
 
 def summaries(space: Space, post: Posterior, chain: np.ndarray, x_map: np.ndarray, notes: dict) -> dict:
-    """Quantiles, MAP and flags of every parameter (fixed, at_prior_bound) plus ``a_delta``."""
+    """Quantiles, MAP and flags of every parameter (fixed, at_prior_bound); ``a`` is always
+    fixed (a display preference: :data:`~.identifiability.A_FIXED_NOTE`)."""
     out = {}
     nat_chain = space.natural(post.full(chain))
     nat_map = space.natural(post.full(x_map))[0]
@@ -32,12 +33,6 @@ def summaries(space: Space, post: Posterior, chain: np.ndarray, x_map: np.ndarra
             entry["at_prior_bound"] = True
             entry["note"] = (entry["note"] + "; " if entry["note"] else "") + bound_note(p, space)
         out[p.name] = entry
-    # derived: the product a perceptual data constrain
-    prod = nat_chain[:, space.index["a"]] * nat_chain[:, space.index["delta"]]
-    qs = np.percentile(prod, list(QUANTILES.values()))
-    out["a_delta"] = {q: float(v) for q, v in zip(QUANTILES, qs)} | {
-        "map": float(nat_map[space.index["a"]] * nat_map[space.index["delta"]]), "fixed": False,
-        "note": "derived: a * delta, the combination perceptual data constrain [1/m]"}
     return out
 
 

@@ -14,7 +14,6 @@ import numpy as np
 from analysis import constants as C
 from analysis.calibration.datasets import Dataset
 from analysis.model import Geometry, HazeParams, display, light_profile, radiance
-from analysis.perception import display_relative_rgb, scene_white
 
 #: Eye heights of the synthetic scene kinds [m] and their elevation ranges [deg].
 SYNTH_KINDS = {
@@ -72,16 +71,16 @@ def synthetic_dataset(kind: str, truth: HazeParams, rng: np.random.Generator, *,
 
     ``target="linear"``: the reference is ``radiance(truth)`` plus Gaussian noise of
     relative sd ``rel_noise`` (its variance image says so); only the linear
-    likelihood is used. ``target="perceptual"``: the reference is the truth's display
-    decoded to linear in the scene's white ``W`` (``W * display_relative_rgb(display(truth) / W)``) with the same
-    noise; only the perceptual likelihood is used, so ``a`` has a true value.
+    likelihood is used. ``target="perceptual"``: the reference is the radiance the truth's
+    display shows (``display(truth)``, the one display model of docs/PHYSICS.md 3.6) with the
+    same noise; only the perceptual likelihood is used (``a`` acts only through the clamp's
+    floor: the fit holds it fixed).
     """
     geo = synthetic_geometry(kind, shape)
     if target == "linear":
         clean = radiance(geo, truth, method)
-    else:  # the display in the scene's one perceptual frame, its white (analysis.perception)
-        white = scene_white(scene if scene is not None else scene_params(truth))
-        clean = white * display_relative_rgb(display(geo, truth, method) / white)
+    else:  # what the truth's display shows (analysis.perception's one display model)
+        clean = display(geo, truth, method)
     var = (rel_noise * clean) ** 2
     mean = clean + np.sqrt(var) * rng.standard_normal(clean.shape)
     return Dataset(key or f"{kind}_{target}", kind, scene if scene is not None else scene_params(truth), mean, var,

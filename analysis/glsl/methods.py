@@ -34,7 +34,9 @@ def paper_family(method: str, physics: ScenePhysics, params) -> dict:
         Uniform("vec3", "haze_n0", params.n0, "N0, mean radiance at the layer top [radiance]"),
         Uniform("vec3", "haze_sky_radiance", physics.sky_radiance, "radiance of the sky dome [radiance]"),
     ]
-    note = f"Weber-Fechner a = {float(params.a):g} enters only the display (eq. 9), not this linear colour."
+    note = (f"Weber-Fechner a = {float(params.a):g} (a display preference, not fitted): under the study's one "
+            "display model (docs/PHYSICS.md 3.6) the display shows this linear colour; a acts only through the floor "
+            "N0 exp((clamp - 1) / a) of the stray light, which this function does not apply.")
     return {"sources": ["common.glsl", "paper.glsl"], "constants": consts, "uniforms": uniforms,
             "textures": {}, "notes": [note]}
 

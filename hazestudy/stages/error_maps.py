@@ -10,16 +10,17 @@ from hazestudy.infra import paths
 from .atlas import HOLDS_DE00, axis_label
 from .context import Context
 from .evaluation import evaluate_image, reference_noise
-from .parameters import parameter_sets, shown_set
+from .parameters import parameter_sets, sets_used, shown_set
 from .pixels import valid_pixels
 
 
 def error_maps(ctx: Context) -> None:
-    """Two-parameter maps of the paper's method's error (shipped parameters) on the
-    converged references: a cell is one image, and its verdict is that image's
+    """Two-parameter maps of the paper's method's error (shipped parameters, applied in each
+    cell's scene by their rule: N0 follows the cell's scene white) on the converged
+    references: a cell is one image, and its verdict is that image's
     (:func:`analysis.metrics.image_verdict` on the DECIDE_PERCENTILE of its haze pixels'
-    CIEDE2000, with the median and p95 beside); cells where the scene cannot be built
-    (an eye depth deeper than the layer) are absent."""
+    CIEDE2000, with the median and p95 beside) with the parameters and white it used; cells
+    where the scene cannot be built (an eye depth deeper than the layer) are absent."""
     out_fig = paths.report_dir(ctx.out)
     result = {}
     for name, mp in ctx.study.maps.items():
@@ -39,7 +40,8 @@ def error_maps(ctx: Context) -> None:
             v = metrics.image_verdict(e, noise[mask], HOLDS_DE00)
             fin = e[np.isfinite(e)]
             cells.append({"i": xs.index(str(job.value[1])), "j": ys.index(str(job.value[2])), "params": shown,
-                          "reference": job.engine, **v, "stat": v["q"],
+                          "reference": job.engine, "white": phys.n0.tolist(),
+                          "parameters_used": sets_used({shown: sets[shown]}, phys.n0)[shown], **v, "stat": v["q"],
                           "median": float(np.median(fin)) if fin.size else None,
                           "p95": float(np.percentile(fin, 95)) if fin.size else None,
                           "eye_depth_mfp": (float(meta["params"]["h"]) - float(meta["params"]["eye_z"]))

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from analysis import figures, metrics, model, perception
+from analysis.model import HazeParams
 
 from hazestudy.infra import paths
 from hazestudy.engines.renderfile import load_passes
@@ -22,6 +23,7 @@ from .parameters import (
     method_sets,
     parameter_sets,
     physics_params,
+    sets_used,
     shown_for,
     shown_set,
 )
@@ -42,19 +44,19 @@ def reference_noise(ref, var, white, passes=None) -> dict:
 
 
 def evaluate_image(ref, lum_var, geom, params, white, method: str) -> dict:
-    """Model image and its error maps against one reference, in one perceptual frame.
+    """Model image and its error maps against one reference, in one perceptual frame and
+    one display model (docs/PHYSICS.md 3.6).
 
     ``white`` (3,) is the scene's white, a white Lambertian surface under its sun and sky
     above the layer (:func:`analysis.model.physical_params`), fixed by the scene and never
-    by a fit parameter. CIEDE2000 compares the model's Weber-Fechner display (eqs. 9/10,
-    ``rgb_light * (1 + a ln(N_stray/N0))`` with ``rgb_light`` = N0), decoded as lightness
-    ``L* = 100 v`` with ``v = display / white``, against the reference's CIELAB relative
-    to ``white``; ``de00_linear`` compares the linear radiance of both in the same frame.
-    ``lum_var`` is the variance of the reference's channel mean (the z-scores).
-
-    A corrected method (:data:`analysis.model.CORRECTED_METHODS`) computes the linear
-    radiance a display shows as it shows the reference, without a Weber-Fechner stage: its
-    display is its image and its CIEDE2000 is ``de00_linear``."""
+    by a fit parameter. ``de00`` is the CIEDE2000 of what the display shows against the
+    reference, both as CIELAB relative to ``white``: for the paper's methods the radiance
+    their Weber-Fechner display shows (:func:`analysis.model.display`: the haze colour (9)
+    shown as the stray radiance it stands for, the transmitted direct term as a radiance),
+    for a corrected method its image. ``de00_linear`` compares the model's linear radiance
+    in the same frame; the two differ only where the factor (9) is clamped (``floor``,
+    the pixels whose shown stray light sits at the clamp's floor ``N0 e^((clamp-1)/a)``).
+    ``lum_var`` is the variance of the reference's channel mean (the z-scores)."""
     corrected = method in model.CORRECTED_METHODS
     t0 = time.perf_counter()
     img = model.radiance(geom, params, method)
@@ -63,9 +65,10 @@ def evaluate_image(ref, lum_var, geom, params, white, method: str) -> dict:
     rel = metrics.relative_error(img, ref)
     labels = metrics.attribute(np.nanmean(img, -1), np.nanmean(ref, -1), lum_var)
     de00_lin = perception.delta_e_2000(perception.reference_lab(img, white), perception.reference_lab(ref, white))
-    de00 = de00_lin if corrected else perception.delta_e_map(ref, disp / white, white)
+    de00 = de00_lin if corrected else perception.delta_e_map(ref, disp, white)
+    floor = np.any(np.abs(disp - img) > 1e-9 * np.maximum(np.abs(img), np.max(np.abs(white))), axis=-1)
     return {"image": img, "display": disp, "rel": rel, "labels": labels, "de00": de00, "de00_linear": de00_lin,
-            "eval_s": eval_s}
+            "floor": floor, "eval_s": eval_s}
 
 
 def summaries(ev: dict, mask) -> dict:
@@ -76,9 +79,15 @@ def summaries(ev: dict, mask) -> dict:
         "rel": metrics.robust_summary(rel, mask),
         "de00": metrics.robust_summary(ev["de00"], mask),
         "de00_linear": metrics.robust_summary(ev["de00_linear"], mask),
+        "display_floor_fraction": float(np.mean(ev["floor"][mask])) if np.any(mask) else None,
         "attribution": metrics.fractions(ev["labels"], mask),
         "eval_time_s": ev["eval_s"],
     }
+
+
+#: Sweeps that change the scene's light: beside the sets applied in the scene's light they
+#: record the joint set with its N0 as an absolute radiance (``joint_absolute_n0``).
+LIGHT_SWEEP_PARAMS = ("sun_elevation",)
 
 
 #: Sweeps whose renders join the pixel atlas (they vary geometry, not the haze).
@@ -101,10 +110,14 @@ def evaluation(ctx: Context) -> None:
         # and sky above the layer (model.physical_params' N0), for reference and model and
         # every parameter set alike; no fit parameter moves it.
         white = phys.n0
+        # every set as a user applies it in this scene (N0 follows the scene's light:
+        # parameters.SET_RULES); the record names the parameters actually used
         entry = {"kind": job.kind, "group": job.group, "label": job.label, "calibration_key": base_key,
+                 "sweep": job.sweep if job.group == "sweep" else None,
+                 "sweep_value": job.value if job.group == "sweep" else None,
                  "reference": job.engine, "white": white.tolist(),
                  **{w: sets[w].as_dict() if w in sets else None for w in PARAMETER_SETS}, "shown": shown,
-                 "methods": {}}
+                 "parameters_used": sets_used(sets, white), "methods": {}}
         seg = model.haze_segment(geom.eye_z, geom.sin_phi, geom.distance, geom.layer_top)
         d_haze = np.zeros(geom.sin_phi.shape)
         d_haze[seg.entered] = seg.length
@@ -124,6 +137,16 @@ def evaluation(ctx: Context) -> None:
                 entry["methods"][method][which] = {"all": summaries(ev, valid), "haze": summaries(ev, haze_mask)}
                 if which == shown_for(method, shown):
                     images[method] = ev
+        joint = ((ctx.numbers.get("calibration") or {}).get("joint") or {}).get("map")
+        if joint and job.group == "sweep" and ctx.study.sweeps[job.sweep]["param"] in LIGHT_SWEEP_PARAMS:
+            # the old evaluation beside it: the joint fit's N0 as an absolute radiance, as if
+            # the scene's light were the fitted scenes' (how much of the error was that)
+            p_abs = HazeParams.from_dict(joint)
+            ev = evaluate_image(ref, noise["lum_var"], geom, p_abs, white, "paper")
+            entry["joint_absolute_n0"] = {"params": p_abs.as_dict(), "haze": summaries(ev, haze_mask),
+                                          "note": "the paper's method with the joint fit's N0 as an absolute "
+                                                  "radiance (not scaled to this scene's white): the artefact "
+                                                  "the evaluation no longer makes, for comparison"}
         ev_numbers[job.id] = entry
         if job.group == "scene":
             undecided = np.asarray(images["paper"]["labels"] == "reference too noisy")
@@ -135,9 +158,12 @@ def evaluation(ctx: Context) -> None:
             ctx.figures[f"scene_{job.label}"] = (
                 path, f"Scene {job.label} against its {REFERENCE_NAMES[job.engine]} reference. Row 1: images with one "
                       f"common exposure (Reinhard tone map x/(1+x) of radiance / its 90th percentile, sRGB); row 2: "
-                      f"signed relative error of the linear radiance (blue: model too dark); row 3: CIEDE2000 of the "
-                      f"Weber-Fechner display (the corrected method's linear radiance) against the reference, both relative to the scene white (1 = just "
-                      f"noticeable). Grey crosses: pixels left out (edges, finite box).",
+                      f"signed relative error of the linear radiance (blue: model too dark); row 3: CIEDE2000 of what "
+                      f"the display shows (the paper's methods: their Weber-Fechner display, the haze colour (9) "
+                      f"shown as the stray radiance it stands for; a corrected method: its radiance) against the "
+                      f"reference, both as CIELAB relative to the scene white, on one logarithmic colour scale for "
+                      f"every method (cyan line on the colour bar: 1, just noticeable). Grey crosses: pixels left "
+                      f"out (edges, finite box).",
                 "analysis.figures.side_by_side")
         if job.group == "scene" or (job.sweep and ctx.study.sweeps[job.sweep]["param"] in ATLAS_SWEEP_PARAMS):
             cases = pixel_cases(geom)

@@ -24,15 +24,49 @@ SHOWN_ORDER = ("joint", "calibrated", "physical")
 PARAMETER_SETS = ("physical", "physics", "calibrated", "joint")
 
 
+#: How each parameter set follows the scene's light, as a user applies it in a scene: N0
+#: is light (it scales with the scene white W, per channel); lambda, delta and a describe
+#: the haze and the display and are used as they are.
+SET_RULES = {
+    "physical": "N0 = 1 x W, the scene white, per channel; lambda = 1/sigma_t and delta = 1/lambda of the scene",
+    "physics": "N0 = the scene's own discrete-ordinates mean radiance at the layer top (its sun and sky), per "
+               "channel; lambda = 1/sigma_t and delta = sigma_tr of the scene",
+    "calibrated": "N0 = (fitted N0 / W of the fitted scene) x W of this scene, per channel (MAP); lambda, delta, "
+                  "a as fitted",
+    "joint": "N0 = (fitted N0 / W of the joint fit's scenes) x W of this scene, per channel (MAP); lambda, "
+             "delta, a as fitted (what results/recommended.json ships)",
+}
+
+
+def fitted_set(entry: dict, white) -> HazeParams:
+    """A calibration result's MAP instantiated for a scene of white ``white`` (3,): N0 as the
+    fit's ratio to the white it was fitted under, times this scene's white (SET_RULES)."""
+    m = entry["map"]
+    scale = np.asarray(white, float) / np.asarray(entry["white"], float)  # exactly 1 in the fitted scene's light
+    return HazeParams(mfp=m["mfp"], delta=m["delta"], n0=np.asarray(m["n0"], float) * scale, a=m["a"])
+
+
 def parameter_sets(ctx: Context, key: str | None, phys) -> dict:
+    """The parameter sets as applied in a scene whose physical set is ``phys`` (its N0 is
+    the scene white W): the paper's guess, the calibration of scene ``key`` and the joint
+    fit, each instantiated for this scene by its rule in :data:`SET_RULES`."""
     cal = ctx.numbers.get("calibration") or {}
+    white = np.asarray(phys.n0, float)
     sets = {"physical": phys}
     entry = (cal.get("scenes") or {}).get(key) if key else None
     if entry and entry.get("map"):
-        sets["calibrated"] = HazeParams.from_dict(entry["map"])
+        sets["calibrated"] = fitted_set(entry, white)
     if (cal.get("joint") or {}).get("map"):
-        sets["joint"] = HazeParams.from_dict(cal["joint"]["map"])
+        sets["joint"] = fitted_set(cal["joint"], white)
     return sets
+
+
+def sets_used(sets: dict, white) -> dict:
+    """JSON record of the sets a case was evaluated with: each set's parameters as used,
+    its N0 / W per channel and the rule it was instantiated by."""
+    white = np.asarray(white, float)
+    return {w: {**p.as_dict(), "n0_over_white": (np.asarray(p.n0, float) / white).tolist(), "rule": SET_RULES[w]}
+            for w, p in sets.items()}
 
 
 def shown_set(sets) -> str:

@@ -10,6 +10,7 @@ from analysis.jsonio import write_json
 from hazestudy.infra import paths
 from .atlas import ATLAS_AXES, HOLDS_DE00
 from .context import Context
+from .parameters import SET_RULES
 
 
 def recommended(ctx: Context) -> None:
@@ -27,8 +28,7 @@ def recommended_set(ctx: Context) -> dict:
     joint = (ctx.numbers.get("calibration") or {}).get("joint") or {}
     if not joint.get("map"):
         return {}
-    ev = next((e for e in ctx.numbers.get("evaluation", {}).values() if e["group"] == "scene"), None)
-    white = np.asarray(ev["white"], float) if ev else np.full(3, np.nan)
+    white = np.asarray(joint["white"], float)  # the white the joint fit's scenes share
     # the posterior median (with its 16-84 % interval), as the glance and section 2 quote it
     jp = joint.get("params") or {}
 
@@ -71,6 +71,9 @@ def recommended_set(ctx: Context) -> dict:
            "params_statistic": "posterior median of the joint calibration",
            "params_interval": interval,
            "white": white.tolist(),
+           "apply": {"scales_with_light": {"n0": "N0 = n0_over_white x W of the scene it is used in, per channel"},
+                     "as_given": ["mfp_m", "delta_per_m", "a"], "rule": SET_RULES["joint"]},
+           "a_note": ((joint.get("params") or {}).get("a") or {}).get("note", ""),
            "white_definition": "radiance of a white Lambertian surface under the scene's sun and sky above the "
                                "layer, (E_sun sin(elevation) + pi L_sky) / pi",
            "threshold_de00": HOLDS_DE00, "validity": validity,

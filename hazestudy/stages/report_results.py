@@ -3,7 +3,9 @@ run time, stability and the paper's slips (each ``(anchor, title, html)``)."""
 
 from __future__ import annotations
 
-from analysis import constants as C, metrics as M, model, report as R
+import numpy as np
+
+from analysis import constants as C, metrics as M, model, perception, report as R
 
 from .atlas import ATLAS_AXES, HOLDS_DE00
 from .context import Context
@@ -19,13 +21,18 @@ def side_section(ctx: Context, n: dict) -> tuple[str, str, str]:
             "physics alone predicts (lambda = 1/sigma_t, delta = diffusion theory's sigma_tr, N0 = the discrete-"
             f"ordinates mean radiance at the layer top, a = {C.SIMULATOR_A:g}); <b>calibrated</b> = this scene's own fit; "
             "<b>joint</b> = the joint fit over the study's scenes (one set for the whole layer, what a shader would "
-            "use). Figures show the joint set where it exists. Compared images: the linear radiance (relative error) "
-            "and the model's Weber-Fechner display against the perceived lightness of the reference (CIEDE2000), "
-            "both in one perceptual frame per scene: the white is a white Lambertian surface under the scene's sun "
-            "and sky above the layer, fixed by the scene, never by a fit. Each scene states its reference. Error "
+            "use). Every set is applied as a user would apply it in each scene: N0 is light and follows the "
+            "scene's white W per channel (the fits' N0 as their ratio to the white they were fitted under, times "
+            "this scene's W; the physics set's N0 is the scene's own discrete-ordinates value); lambda, delta and a "
+            "are used as they are. <code>numbers.json</code> records per case (<code>evaluation</code>, "
+            "<code>maps</code>) the parameters used and the white. Figures show the joint set where it exists. "
+            "Compared images: the linear radiance (relative error) and what the display shows against the "
+            "reference (CIEDE2000, 'ΔE00'), both as CIELAB in one perceptual frame per scene: the white is a white "
+            "Lambertian surface under the scene's sun and sky above the layer, fixed by the scene, never by a fit; "
+            "'ΔE00 lin.' compares the model's linear radiance in the same frame. Each scene states its reference. Error "
             f"shares: a pixel's error is the model's where it exceeds {M.Z_SIGNIFICANT:g} standard errors of the reference (a "
             "noise-free reference counts as accurate to 1e-4 relative); 'undecided' pixels had references too noisy "
-            "to tell.</p>")
+            "to tell.</p>") + display_model_html(n) + low_sun_html(ctx, n)
     for jid, e in n.get("evaluation", {}).items():
         if e["group"] != "scene":
             continue
@@ -34,11 +41,118 @@ def side_section(ctx: Context, n: dict) -> tuple[str, str, str]:
             for which, s in r.items():
                 h = s["haze"]
                 srows.append([method, which, h["rel"]["median"], h["rel"]["p90"], h["de00"]["median"], h["de00"]["p90"],
+                              h["de00_linear"]["median"], h["de00_linear"]["p90"],
                               h["attribution"]["model error"], h["attribution"]["reference too noisy"]])
         body += figure_html(ctx, f"scene_{e['label']}") + R.table(
-            ["method", "parameters", "median |rel|", "p90 |rel|", "median ΔE00", "p90 ΔE00", "model-error share",
-             "undecided share"], srows, left=2)
+            ["method", "parameters", "median |rel|", "p90 |rel|", "median ΔE00", "p90 ΔE00", "median ΔE00 lin.",
+             "p90 ΔE00 lin.", "model-error share", "undecided share"], srows, left=2)
     return ("side", "3. Reference and model side by side", body)
+
+
+def display_model_html(n: dict) -> str:
+    """The one display model in words, with what it measured: where the display and the
+    linear radiance differ (the clamp's floor), and what a is then."""
+    rows = [(e["label"], m, w, s["haze"]) for e in n.get("evaluation", {}).values() if e["group"] == "scene"
+            for m, r in e["methods"].items() if m in model.METHODS for w, s in r.items()]
+    gap = max(rows, key=lambda r: abs(r[3]["de00"]["median"] - r[3]["de00_linear"]["median"]), default=None)
+    floor = max(rows, key=lambda r: r[3].get("display_floor_fraction") or 0.0, default=None)
+    joint = ((n.get("recommended") or {}).get("params") or {}).get("n0_over_white")
+    y = float(np.mean(joint)) if joint else 1.0
+    text = ("<p><b>One display model</b> (docs/PHYSICS.md 3.6). The paper's display value (9), "
+            "N0 (1 + a ln(N_stray/N0)), encodes the lightness of the stray light on a Weber-Fechner (logarithmic) "
+            "scale anchored at the light at the layer top; the transmitted direct term T x direct is a radiance. "
+            "The display shows the stray radiance that value stands for on the same scale, N0 exp((factor - 1)/a), "
+            "and the viewer perceives the pixel as CIELAB of that radiance relative to the scene white, as for the "
+            "reference and the corrected methods. A method whose pixels equal the reference's radiance therefore "
+            "scores 0, and a cancels wherever the factor (9) is not clamped: it acts only through the floor "
+            "N0 e^((clamp - 1)/a) of the shown stray light (clamp 0 for exact and paper, "
+            f"{C.SIMULATOR_WF_CLAMP:g} for the simulator).")
+    if gap is not None:
+        g = gap[3]
+        text += (f" Measured: the largest gap between the medians of ΔE00 and ΔE00 lin. over the scenes' haze pixels "
+                 f"is {R.fmt(abs(g['de00']['median'] - g['de00_linear']['median']))} ({R.esc(gap[1])}, "
+                 f"{R.esc(gap[2])} parameters, {R.esc(gap[0])})")
+        if floor is not None and floor[3].get("display_floor_fraction"):
+            text += (f"; the most haze pixels at the floor: {R.fmt(100 * floor[3]['display_floor_fraction'])} % "
+                     f"({R.esc(floor[1])}, {R.esc(floor[2])}, {R.esc(floor[0])})")
+        else:
+            text += "; no haze pixel of any scene reaches the floor"
+        text += "."
+    text += (" No image pins a, since a cancels wherever the radiances agree: a is a display preference, not a "
+             f"property of the haze, and the calibration holds it at the simulator's a = {C.SIMULATOR_A:g} instead "
+             "of fitting it. (Read instead as CIE lightness, L* = 100 x the value, the haze colour would make a "
+             "fitted a follow CIELAB's own logarithmic slope, "
+             f"{R.fmt(float(perception.cielab_log_slope(y)))} at the shipped N0 / W = {R.fmt(y)}: a property of "
+             "CIELAB, again not of the haze.)</p>")
+    return text
+
+
+def low_sun_html(ctx: Context, n: dict) -> str:
+    """The sun-elevation sweep with every set applied in each scene's light: how much of the
+    low-sun failure is the paper's own once the N0 artefact is gone."""
+    sweeps = [k for k, sw in ctx.study.sweeps.items() if sw.get("param") == "sun_elevation"]
+    ev = [e for e in n.get("evaluation", {}).values() if e.get("sweep") in sweeps]
+    if not ev:
+        return ""
+    ev.sort(key=lambda e: float(e["sweep_value"]))
+    sets = [w for w in ("joint", "physics", "physical") if all(w in e["methods"]["paper"] for e in ev)]
+    corrected = [m for m in model.CORRECTED_METHODS if all(m in e["methods"] for e in ev)]
+
+    def de(e, w, key="de00", m="paper"):
+        return e["methods"][m][w]["haze"][key]["median"]
+
+    def ratio(e, w):
+        return float(np.mean(e["parameters_used"][w]["n0_over_white"]))
+
+    def corr(e, m):
+        return next(iter(e["methods"][m].values()))["haze"]["de00"]["median"]
+
+    head = ["sun elevation [deg]", "white W (mean)"]
+    for w in sets:
+        head += [f"paper ({w}): N0 / W", f"ΔE00 ({w})", f"ΔE00 lin. ({w})"]
+    head += [f"ΔE00 {m} (physics)" for m in corrected]
+    rows = [[e["sweep_value"], float(np.mean(e["white"]))]
+            + [x for w in sets for x in (ratio(e, w), de(e, w), de(e, w, "de00_linear"))]
+            + [corr(e, m) for m in corrected] for e in ev]
+    lo, hi = ev[0], ev[-1]
+    text = (f"<p><b>Low sun, with every set applied in the scene's light</b> (sweep "
+            f"{R.esc(', '.join(sweeps))}, base scene {R.esc(ctx.study.sweeps[sweeps[0]]['base'])}; medians over the "
+            "haze pixels). ")
+    if "joint" in sets and "physics" in sets:
+        best = min(ev, key=lambda e: de(e, "joint"))
+        text += (f"The shipped (joint) set, its N0 now the same fraction {R.fmt(ratio(lo, 'joint'))} of each "
+                 f"scene's white, scores {R.fmt(de(lo, 'joint'))} at {R.fmt(lo['sweep_value'])} deg and "
+                 f"{R.fmt(de(hi, 'joint'))} at {R.fmt(hi['sweep_value'])} deg (best {R.fmt(de(best, 'joint'))} at "
+                 f"{R.fmt(best['sweep_value'])} deg); the physics set scores {R.fmt(de(lo, 'physics'))} at "
+                 f"{R.fmt(lo['sweep_value'])} deg and {R.fmt(de(hi, 'physics'))} at {R.fmt(hi['sweep_value'])} deg. ")
+        old = (lo.get("joint_absolute_n0") or {}).get("haze")
+        if old:
+            o = old["de00"]["median"]
+            text += (f"Evaluated as before, with the joint fit's N0 as an absolute radiance in every scene, the same "
+                     f"display model gives {R.fmt(o)} at {R.fmt(lo['sweep_value'])} deg: ")
+            text += (f"{R.fmt(o - de(lo, 'joint'))} of it was that artefact. " if o > de(lo, "joint") else
+                     "the artefact did not raise it there. ")
+        verdict = de(lo, "joint") > HOLDS_DE00
+        text += ((f"What is left at {R.fmt(lo['sweep_value'])} deg ({R.fmt(de(lo, 'joint'))}, above the atlas's "
+                  f"threshold {HOLDS_DE00:g}) is the paper's model itself, not the light it was given. ") if verdict
+                 else (f"At {R.fmt(lo['sweep_value'])} deg the shipped set stays within the atlas's threshold "
+                       f"{HOLDS_DE00:g}: the low-sun failure was the artefact. "))
+        text += (f"The physics set's N0 (the discrete-ordinates mean radiance "
+                 f"at the top, the direct sun's share included) is {R.fmt(ratio(lo, 'physics'))} W at "
+                 f"{R.fmt(lo['sweep_value'])} deg against {R.fmt(ratio(hi, 'physics'))} W at "
+                 f"{R.fmt(hi['sweep_value'])} deg")
+        if ratio(lo, "physics") > ratio(hi, "physics"):
+            text += (" (the mean radiance counts the low sun's direct beam, E/(4 pi), as light from every direction, "
+                     "while the white, the light on a horizontal surface, falls with sin(elevation): the physics "
+                     "set's N0 is too bright at low sun by its own definition)")
+        if corrected:
+            text += (", while the corrected methods, which carry the sun's direction, score "
+                     + ", ".join(f"{R.fmt(corr(lo, m))} ({R.esc(m)})" for m in corrected)
+                     + f" at {R.fmt(lo['sweep_value'])} deg")
+        text += ".</p>"
+    else:
+        text += "</p>"
+    return text + R.table(head, rows, left=0)
 
 
 def atlas_section(ctx: Context, n: dict) -> tuple[str, str, str]:

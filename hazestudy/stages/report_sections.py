@@ -62,7 +62,7 @@ def recommended_html(n: dict) -> str:
     body = R.table(["parameter", "meaning", "unit", "value (posterior median)", "16–84 %"], [
         ["lambda", "mean free path of the transmission (2)", "m", float(np.mean(p["mfp_m"])), span("mfp_m")],
         ["delta", "decay of the light profile (6)", "1/m", p["delta_per_m"], span("delta_per_m")],
-        ["a", "Weber-Fechner parameter (9)", "", p["a"], span("a")],
+        ["a", "Weber-Fechner parameter (9): a display preference, held, not fitted", "", p["a"], span("a")],
         ["N0 / white", "light at the layer top as a ratio to the white (a white Lambertian surface under sun and "
                        "sky)", "", float(np.mean(p["n0_over_white"])), span("n0_over_white")],
     ], left=3)
@@ -80,9 +80,10 @@ def recommended_html(n: dict) -> str:
             f"haze's mean free path (it gives a Koschmieder visibility of {KOSCHMIEDER:g} lambda = {R.fmt(KOSCHMIEDER * lam)} m, "
             f"where the medium's 1/sigma_t gives {R.fmt(KOSCHMIEDER * lam / law['lambda_over_inv_sigma_t'])} m: targets "
             f"fade far too fast, see the contrast figure); the one joint set is a compromise over scenes whose own fits "
-            f"differ widely (section 2), and it does worse than the paper's guess in some of them (section 3); a and "
-            f"delta enter the display only as their product where the data are perceptual (degenerate pairs are "
-            f"listed in section 2).</p>") + body
+            f"differ widely (section 2), and it does worse than the paper's guess in some of them (section 3); a is "
+            f"not fitted: under the one display model it cancels wherever the radiances agree, so it is a display "
+            f"preference, held at the simulator's {C.SIMULATOR_A:g} (section 3). N0 ships as a fraction of the "
+            f"scene white: multiply N0 / white by the white of the scene it is used in.</p>") + body
     body += (f"<p>Measured relations, from this study's medium only (one optical thickness, albedo and g for lambda; "
              f"the probes for delta), not laws: the fitted lambda is {R.fmt(law['lambda_over_inv_sigma_t'])} x the "
              f"physical mean free path 1/sigma_t; the light-profile decay of each probe against diffusion theory's "
