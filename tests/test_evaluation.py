@@ -244,3 +244,24 @@ def test_equal_radiance_scores_zero_in_the_one_display_model():
             if kind == "above":  # the eye above the haze sees bare sky and the panels' tops unchanged
                 sky = np.asarray(geo.sky)
                 assert np.any(sky) and np.all(ev["de00"][sky] < 1e-9)
+
+
+def test_calibration_file_n0_follows_the_scene_light(tmp_path):
+    """`hazestudy model --calibration` and `hazestudy shader --params` apply a fit's N0 in
+    the scene's light as the evaluation does (old: the fitted N0 as an absolute radiance)."""
+    import json
+
+    from analysis.calibration.calfile import read_calibration_file, resolve_params
+
+    base = model.physical_params({"sun_elevation": 45.0}).n0
+    path = tmp_path / "calibration.json"
+    path.write_text(json.dumps(_cal_numbers(0.9 * base, base)["calibration"]))
+    cal = read_calibration_file(path)
+    for elev in (5.0, 45.0):
+        scene = {"sun_elevation": elev}
+        for key in ("inside", "joint"):
+            p, sources = resolve_params(scene, None, cal, key)
+            assert sources["n0"] == f"calibration:{key}"
+            np.testing.assert_allclose(p.n0, 0.9 * model.physical_params(scene).n0, rtol=1e-12)
+    p, _ = resolve_params({"sun_elevation": 5.0}, {"n0": [0.5] * 3}, cal, "joint")
+    np.testing.assert_allclose(p.n0, 0.5)  # an explicit N0 is used as given

@@ -79,7 +79,14 @@ def read_calibration_file(path) -> dict:
     if joint is not None and not isinstance(joint, dict):
         raise CalibrationFileError(f"{path}: 'joint' must be an object, got {type(joint).__name__}")
     joint_map = _check_map(path, "joint.map", joint["map"]) if joint and joint.get("map") is not None else None
-    return {"scenes": maps, JOINT: joint_map}
+    # the scene white each fit was made under: its N0 is applied as N0 / that white x the
+    # white of the scene it is used in (docs/PHYSICS.md 3.6.1)
+    fits = {**{k: f for k, f in scenes.items() if k in maps}, **({JOINT: joint} if joint_map else {})}
+    whites = {}
+    for key, fit in fits.items():
+        if fit.get("white") is not None:
+            whites[key] = _check_map(path, f"{key}.white", {"n0": fit["white"]})["n0"]
+    return {"scenes": maps, JOINT: joint_map, "whites": whites}
 
 
 def keys_of(calibration: dict) -> list[str]:
@@ -91,21 +98,29 @@ def resolve_params(scene_params: dict, overrides: dict | None, calibration: dict
     """``(HazeParams, sources)``: each field from ``overrides``, the calibration's ``key``
     (a scene key, or ``joint``), the joint fit, else the scene's physics.
 
+    A calibration's N0 is light: it is applied in this scene's light, as the fit's N0 over
+    the white it was fitted under (the file's ``white``) times this scene's white
+    (docs/PHYSICS.md 3.6.1); a file without ``white`` gives N0 as it is.
+
     ``calibration`` is what :func:`read_calibration_file` returns (or None). ``sources``
     maps each field to ``"param"``, ``"calibration:<key>"``, ``"calibration:joint"`` or
     ``"physical"``.
     """
     physical = M.physical_params(scene_params).as_dict()
     calibration = calibration or {"scenes": {}, JOINT: None}
-    layers = [("param", overrides or {})]
+    layers = [("param", overrides or {}, None)]
+    whites = calibration.get("whites") or {}
     if key != JOINT:
-        layers.append((f"calibration:{key}", calibration["scenes"].get(key) or {}))
-    layers.append((f"calibration:{JOINT}", calibration.get(JOINT) or {}))
+        layers.append((f"calibration:{key}", calibration["scenes"].get(key) or {}, whites.get(key)))
+    layers.append((f"calibration:{JOINT}", calibration.get(JOINT) or {}, whites.get(JOINT)))
     values, sources = {}, {}
     for name in FIELDS:
-        for source, table in layers:
+        for source, table, white in layers:
             if table.get(name) is not None:
                 values[name], sources[name] = table[name], source
+                if name == "n0" and white is not None:
+                    values[name] = (np.asarray(table[name], float) * (np.asarray(physical["n0"], float)
+                                                                     / np.asarray(white, float))).tolist()
                 break
         else:
             values[name], sources[name] = physical[name], "physical"
