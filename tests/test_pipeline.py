@@ -75,7 +75,7 @@ def test_report_numbers_match_calibration_json(tiny_run):
     numbers = json.loads((paths.report_dir(out) / "numbers.json").read_text())
     assert numbers["calibration"] == cal
     ev = numbers["evaluation"]["scene/inside"]
-    assert ev["calibrated"] == {k: cal["scenes"]["inside"]["map"][k] for k in ("mfp", "delta", "n0", "a")}
+    assert ev["calibrated"] == {k: cal["scenes"]["inside"]["median"][k] for k in ("mfp", "delta", "n0", "a")}
 
 
 def _leaves(x):

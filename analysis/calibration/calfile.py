@@ -3,7 +3,7 @@ the paper's parameters for one scene.
 
 One reader for ``hazestudy model --calibration`` and ``hazestudy shader --params``: the
 file must be a JSON object whose ``scenes`` (an object of objects) and ``joint`` hold a
-``map`` of parameters; every parameter given there must be finite, in its range, and of its
+parameter set (the shipped posterior ``median``, else a ``map``); every parameter given there must be finite, in its range, and of its
 shape (``mfp``, ``n0``: one value or one per RGB channel; ``delta``, ``a``: one value). A
 ``null`` value is refused rather than silently replaced by another source. Errors are
 :class:`CalibrationFileError` (a ``ValueError``) naming the file and the entry.
@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from analysis import model as M
+from analysis.calibration.settings import CAL_SHIPPED_SET
 from analysis.jsonio import read_json
 
 #: The key of the joint fit (every scene at once): the parameter set to use.
@@ -59,6 +60,15 @@ def _check_map(path, where: str, table) -> dict:
     return out
 
 
+def _shipped(fit: dict) -> str | None:
+    """Which parameter set of a fit a user gets: the shipped one (``CAL_SHIPPED_SET``, the
+    posterior medians) where the file has it, else its ``map`` (a hand-written file)."""
+    for name in (CAL_SHIPPED_SET, "map"):
+        if fit.get(name) is not None:
+            return name
+    return None
+
+
 def read_calibration_file(path) -> dict:
     """``{"scenes": {key: map}, "joint": map or None}`` of the calibration JSON at ``path``,
     every map checked (:data:`FIELDS`). ``FileNotFoundError`` if there is no file;
@@ -73,12 +83,14 @@ def read_calibration_file(path) -> dict:
     for key, fit in scenes.items():
         if not isinstance(fit, dict):
             raise CalibrationFileError(f"{path}: scenes.{key} must be an object, got {type(fit).__name__}")
-        if fit.get("map") is not None:
-            maps[key] = _check_map(path, f"scenes.{key}.map", fit["map"])
+        name = _shipped(fit)
+        if name is not None:
+            maps[key] = _check_map(path, f"scenes.{key}.{name}", fit[name])
     joint = cal.get(JOINT)
     if joint is not None and not isinstance(joint, dict):
         raise CalibrationFileError(f"{path}: 'joint' must be an object, got {type(joint).__name__}")
-    joint_map = _check_map(path, "joint.map", joint["map"]) if joint and joint.get("map") is not None else None
+    name = _shipped(joint) if joint else None
+    joint_map = _check_map(path, f"joint.{name}", joint[name]) if name is not None else None
     # the scene white each fit was made under: its N0 is applied as N0 / that white x the
     # white of the scene it is used in (docs/PHYSICS.md 3.6.1)
     fits = {**{k: f for k, f in scenes.items() if k in maps}, **({JOINT: joint} if joint_map else {})}

@@ -50,3 +50,7 @@ CAL_GREY_RTOL = 1.0e-6
 #: Two fitted parameters whose posterior correlation exceeds this in absolute value are
 #: reported as a degenerate pair (``degenerate`` in the result) [1].
 CAL_DEGENERATE_RHO = 0.95
+#: The parameter set a fit ships (results/recommended.json, the report's evaluation of the
+#: calibrated and joint sets, ``model --calibration``, ``shader --params``): the posterior
+#: median of each parameter (the result also holds the ``map``).
+CAL_SHIPPED_SET = "median"

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from analysis import figures, metrics, model, perception
+from analysis.calibration.settings import CAL_SHIPPED_SET
 from analysis.model import HazeParams
 
 from hazestudy.infra import paths
@@ -137,7 +138,7 @@ def evaluation(ctx: Context) -> None:
                 entry["methods"][method][which] = {"all": summaries(ev, valid), "haze": summaries(ev, haze_mask)}
                 if which == shown_for(method, shown):
                     images[method] = ev
-        joint = ((ctx.numbers.get("calibration") or {}).get("joint") or {}).get("map")
+        joint = ((ctx.numbers.get("calibration") or {}).get("joint") or {}).get(CAL_SHIPPED_SET)
         if joint and job.group == "sweep" and ctx.study.sweeps[job.sweep]["param"] in LIGHT_SWEEP_PARAMS:
             # the old evaluation beside it: the joint fit's N0 as an absolute radiance, as if
             # the scene's light were the fitted scenes' (how much of the error was that)

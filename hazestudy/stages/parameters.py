@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from analysis import model
+from analysis.calibration.settings import CAL_SHIPPED_SET
 from analysis.model import HazeParams
 from analysis.corrected.physics import ScenePhysics
 
@@ -31,17 +32,18 @@ SET_RULES = {
     "physical": "N0 = 1 x W, the scene white, per channel; lambda = 1/sigma_t and delta = 1/lambda of the scene",
     "physics": "N0 = the scene's own discrete-ordinates mean radiance at the layer top (its sun and sky), per "
                "channel; lambda = 1/sigma_t and delta = sigma_tr of the scene",
-    "calibrated": "N0 = (fitted N0 / W of the fitted scene) x W of this scene, per channel (MAP); lambda, delta, "
+    "calibrated": "N0 = (fitted N0 / W of the fitted scene) x W of this scene, per channel (posterior medians); lambda, delta, "
                   "a as fitted",
-    "joint": "N0 = (fitted N0 / W of the joint fit's scenes) x W of this scene, per channel (MAP); lambda, "
+    "joint": "N0 = (fitted N0 / W of the joint fit's scenes) x W of this scene, per channel (posterior medians); lambda, "
              "delta, a as fitted (what results/recommended.json ships)",
 }
 
 
 def fitted_set(entry: dict, white) -> HazeParams:
-    """A calibration result's MAP instantiated for a scene of white ``white`` (3,): N0 as the
-    fit's ratio to the white it was fitted under, times this scene's white (SET_RULES)."""
-    m = entry["map"]
+    """A calibration result's shipped set (its posterior medians, ``CAL_SHIPPED_SET``)
+    instantiated for a scene of white ``white`` (3,): N0 as the fit's ratio to the white it was
+    fitted under, times this scene's white (SET_RULES)."""
+    m = entry[CAL_SHIPPED_SET]
     scale = np.asarray(white, float) / np.asarray(entry["white"], float)  # exactly 1 in the fitted scene's light
     return HazeParams(mfp=m["mfp"], delta=m["delta"], n0=np.asarray(m["n0"], float) * scale, a=m["a"])
 
@@ -54,9 +56,9 @@ def parameter_sets(ctx: Context, key: str | None, phys) -> dict:
     white = np.asarray(phys.n0, float)
     sets = {"physical": phys}
     entry = (cal.get("scenes") or {}).get(key) if key else None
-    if entry and entry.get("map"):
+    if entry and entry.get(CAL_SHIPPED_SET):
         sets["calibrated"] = fitted_set(entry, white)
-    if (cal.get("joint") or {}).get("map"):
+    if (cal.get("joint") or {}).get(CAL_SHIPPED_SET):
         sets["joint"] = fitted_set(cal["joint"], white)
     return sets
 
