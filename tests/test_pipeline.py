@@ -97,7 +97,8 @@ def test_every_number_in_the_tables_is_in_numbers_json(tiny_run):
 
     out, page = tiny_run
     numbers = json.loads((paths.report_dir(out) / "numbers.json").read_text())
-    known = {fmt(v) for v in _leaves(numbers) if isinstance(v, (int, float)) and not isinstance(v, bool)}
+    values = [v for v in _leaves(numbers) if isinstance(v, (int, float)) and not isinstance(v, bool)]
+    known = {fmt(v, digits) for v in values for digits in (3, 5)}  # 5 where differences of ln L matter
     known |= {fmt(float(np.mean(v))) for v in _walk_lists(numbers)}
     known |= {v for v in _leaves(numbers) if isinstance(v, str)}  # versions such as 3.9.1
     cells = re.findall(r"<td[^>]*>([^<]*)</td>", page.read_text())

@@ -227,7 +227,7 @@ def slips_section(ctx: Context, n: dict) -> tuple[str, str, str]:
         body += f"<p class=small>How: {R.esc(sl['method'])}.</p>"
     body += R.table(["scene", "variant", "max ln L (refit)", "median |rel| looking up", "median |rel| looking down",
                      "median |rel| in haze", "median |rel| in haze at the joint set"],
-                    [[R.esc(r["scene"]), R.esc(r["variant"]), f"{(r.get('refit') or {}).get('log_like', float('nan')):.1f}",
+                    [[R.esc(r["scene"]), R.esc(r["variant"]), R.fmt((r.get('refit') or {}).get('log_like'), 5),
                       r["rel_median_up"], r["rel_median_down"], r["rel_median_haze"], r.get("rel_median_haze_shared")]
                      for r in sl.get("variants", [])], left=2)
     body += ("<p class=small>Each form refitted on its own to each scene (columns 3-6); the last column scores every "
