@@ -196,14 +196,16 @@ def profile(path, title: str, depth: np.ndarray, series: dict, fits: dict) -> Pa
     return _finish(fig, ax, path, title, "depth below the layer top dz [m]", "mean radiance N")
 
 
-def agreement(path, rows: list[dict], chi2_range=(0.8, 1.25)) -> Path:
-    """Two panels over the agreement cases: normalised chi^2/dof (accepted band shaded) and
-    the mean relative difference with one standard error."""
+def agreement(path, rows: list[dict]) -> Path:
+    """Two panels over the agreement cases: normalised chi^2/dof (each case's accepted
+    range ``chi2_band`` as a grey bar) and the mean relative difference with one standard error."""
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(10.5, 0.28 * len(rows) + 1.6), sharey=True)
     y = np.arange(len(rows))
     labels = [r["case"] for r in rows]
     chi2 = np.array([r["chi2_dof"] for r in rows], float)
-    a1.axvspan(*chi2_range, color="0.85")
+    for yi, r in zip(y, rows):
+        if r.get("chi2_band") and np.all(np.isfinite(r["chi2_band"])):
+            a1.plot(r["chi2_band"], [yi, yi], color="0.8", lw=5, solid_capstyle="butt")
     a1.plot(chi2, y, "o", ms=4)
     a1.set_xscale("log")
     a1.set_xlabel("chi^2/dof / (nu/(nu-2))")

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .agreement import mean_and_variance
+
 #: Significance (in reference standard errors) above which a difference is the model's.
 Z_SIGNIFICANT = 3.0
 #: A reference whose relative standard error exceeds this cannot certify a model error
@@ -66,8 +68,7 @@ def channel_mean_variance(var: np.ndarray, passes: np.ndarray | None = None) -> 
     measured, ``var_k(mean_c) / K``; without them the bound of perfectly correlated
     channels, ``mean_c(sd)^2``, which is exact for grey scenes."""
     if passes is not None and len(passes) >= 2:
-        lum = np.asarray(passes, dtype=np.float64).mean(-1)
-        return lum.var(axis=0, ddof=1) / len(passes)
+        return mean_and_variance(np.asarray(passes, dtype=np.float64).mean(-1))[1]
     return np.mean(np.sqrt(np.maximum(np.asarray(var, dtype=np.float64), 0.0)), axis=-1) ** 2
 
 

@@ -181,16 +181,16 @@ def test_table_against_the_path_tracer(tmp_path):
     construction): per-pixel t-values of a path-traced ``inside_up`` (16 passes x 128 spp,
     seed 0) against the ``table`` image, on pixels whose sub-pixel rays agree (no edge
     inside), one channel (the scene is grey: the channels are the same numbers). If the
-    table is right each t follows Student's t with 15 degrees of freedom, so mean(t^2) is
-    15/13; asserted within [0.7, 1.5] of that, and the image-wide z-score of the summed
-    difference within 4 (0.3 % of the mean at this noise).
+    table is right each t follows Student's t with 15 degrees of freedom: the study's
+    agreement test (:func:`analysis.agreement.compare`, chi^2 of the t-values and the mean
+    relative difference at its stated significance) must accept it.
 
-    Measured: mean(t^2) / (15/13) = 0.99, image-wide z = 0.79, mean relative difference
-    +0.3 % at 5.8 % per-pixel noise. At 16 spp per pass the ratio was 1.56-1.62 for three
-    seeds with a mean difference of -1 to -2 %: the passes' means are then skewed (the
+    Measured (under the former fixed range): mean(t^2) / (15/13) = 0.99, image-wide z =
+    0.79, mean relative difference +0.3 % at 5.8 % per-pixel noise. At 16 spp per pass the
+    ratio was 1.56-1.62 for three seeds with a mean difference of -1 to -2 %: the passes' means are then skewed (the
     sun's peaked phase function), their sample variance correlates with their mean, and t
     is not Student's; 128 spp per pass makes them close enough to normal."""
-    from analysis import exr
+    from analysis import agreement, exr
     from hazestudy.engines.geometry import compute_geometry
     from hazestudy import scenes
     from hazestudy.engines import pathtracer as render
@@ -203,10 +203,8 @@ def test_table_against_the_path_tracer(tmp_path):
     model = M.radiance(g, ScenePhysics.from_scene_params(spec.params), "table")[..., 0]
     mean, var = layers[""][..., 0], layers["var"][..., 0]
     keep = ~g.mixed & (var > 0)
-    diff = mean[keep] - model[keep]
-    ratio = np.mean(diff ** 2 / var[keep]) / ((passes - 1) / (passes - 3))
-    z_all = diff.sum() / np.sqrt(var[keep].sum())
-    assert keep.sum() > 100 and 0.7 < ratio < 1.5 and abs(z_all) < 4, (float(ratio), float(z_all), int(keep.sum()))
+    got = agreement.compare(model, 0.0, None, mean, var, passes, keep)
+    assert got.pixels > 100 and got.ok, got
 
 
 def test_twostream_solution_meets_its_boundary_conditions_and_conserves_flux():

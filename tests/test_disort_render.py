@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy.special import expn
 
-from analysis import disort
+from analysis import agreement, disort
 from analysis.exr import read_exr
 from analysis.profile import probe_profile
 from hazestudy.engines.geometry import compute_geometry
@@ -106,9 +106,10 @@ AGREE = {
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", list(AGREE))
 def test_mitsuba_agrees_per_pixel(kind, tmp_path):
-    """z-scores of Mitsuba's mean against the discrete-ordinates image (per-pass variance,
-    16 passes: Student t with 15 dof, E[z^2] = 15/13) on the pixels where the latter is
-    exact; a 5 % bias at this noise would move mean(z) by ~1 and chi^2 far out."""
+    """Mitsuba's mean against the discrete-ordinates image with the study's agreement test
+    (:func:`analysis.agreement.compare`: chi^2 of the z-scores from 16 passes' variances and
+    the mean relative difference, at its stated significance) on the pixels where the
+    latter is exact; a 5 % bias at this noise would move mean(z) by ~1 and fail both."""
     size = {} if kind == "probe" else {"width": 16, "height": 16}
     spec = scenes.resolve(kind, {**AGREE[kind], **size})
     layers, _ = read_exr(R.render(spec, spp=16, passes=16, seed=3, out=tmp_path / "mi",
@@ -124,9 +125,5 @@ def test_mitsuba_agrees_per_pixel(kind, tmp_path):
     m = layers[""].mean(-1)
     exact = sel & (var == 0)  # the sky seen through no medium: both exact
     np.testing.assert_allclose(m[exact], det[exact], rtol=1e-5)
-    sel &= var > 0
-    z = ((m - det) / np.sqrt(np.where(sel, var, 1.0)))[sel]
-    assert z.size >= 48
-    chi2 = np.mean(z**2) / (15 / 13)
-    assert 0.6 < chi2 < 1.6, chi2
-    assert abs(np.mean(z)) < 4 / math.sqrt(z.size), np.mean(z)
+    got = agreement.compare(det, 0.0, None, m, var, len(passes), sel)
+    assert got.pixels >= 48 and got.ok, got

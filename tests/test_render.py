@@ -111,14 +111,6 @@ def test_interrupted_render_leaves_no_file_and_resumes(tmp_path, monkeypatch):
     assert not list((tmp_path / "partial").glob("*.npz"))
 
 
-def test_mean_and_variance_of_the_mean():
-    rng = np.random.default_rng(7)
-    passes = rng.normal(3.0, 2.0, size=(5, 2, 2, 3))
-    mean, var = R.mean_and_variance(passes.sum(0), (passes**2).sum(0), 5)
-    np.testing.assert_allclose(mean, passes.mean(0), rtol=1e-12)
-    np.testing.assert_allclose(var, passes.var(0, ddof=1) / 5, rtol=1e-10)
-
-
 def test_probe_matches_pure_absorber_under_uniform_sky(tmp_path):
     """albedo 0, black ground, no sun, sky L: N(z) = L/2 * E_2(sigma_t (h - z)) exactly
     (upward rays see the sky through the slab, downward rays the black ground)."""

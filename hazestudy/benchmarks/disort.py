@@ -15,11 +15,10 @@ import time
 
 import numpy as np
 
-from analysis import metrics
+from analysis import agreement, metrics
 
 from hazestudy.engines import disort as disort_render
 from hazestudy.infra.mitsuba_env import mitsuba
-from hazestudy.engines.pathtracer import mean_and_variance
 from hazestudy.engines.renderfile import load_passes
 from hazestudy.scenes import resolve
 
@@ -50,7 +49,7 @@ def _mitsuba_to_target(mi, kind: str, width: int, spp: int, passes: int, seed: i
         imgs.append(np.array(mi.render(scene, seed=seed + k, spp=spp), dtype=np.float64)[..., :3])
     wall = time.perf_counter() - t0
     stack = np.stack(imgs)
-    mean, var = mean_and_variance(stack.sum(0), (stack**2).sum(0), passes)
+    mean, var = agreement.mean_and_variance(stack)
     rel = metrics.relative_std(mean.mean(-1), metrics.channel_mean_variance(var, load_passes(
         {f"pass.{k}": im for k, im in enumerate(stack)})))
     r = float(np.nanmedian(rel[rel > 0]))

@@ -6,8 +6,8 @@ Efficiency per pixel is ``1 / (variance of one pass x CPU time of one pass)`` [1
 (:func:`hazestudy.checks.integrator_check.efficiency`); the figures are medians over pixels of
 the per-pixel ratios. Every engine renders the same scene (``SceneSpec``) with the
 references' depths (``rr_depth = RR_DEPTH``); ``haze`` is also timed with an early
-Russian roulette (:data:`EARLY_RR_DEPTH`), which its uncapped roulette allows. Timings
-are process CPU seconds (robust to other jobs on shared cores), one run, no
+Russian roulette (:data:`hazestudy.checks.integrator_check.EARLY_RR_DEPTH`), which its
+uncapped roulette allows. Timings are process CPU seconds (robust to other jobs on shared cores), one run, no
 repetitions -- printed, not tested.
 """
 
@@ -26,8 +26,6 @@ from hazestudy.scenes import KINDS, resolve
 BENCH_CASES = ("uniform", "exponential", "patchy")
 #: Film [px] (the probe: rows per depth), samples per pass, passes, seed of the benchmark.
 FILM, PROBE_ROWS, SPP, PASSES, SEED = 16, 2, 64, 16, 101
-#: Depth from which the haze integrator's uncapped roulette runs in the early-RR figure.
-EARLY_RR_DEPTH = 1
 #: The C++ medium that replaces ``hazeslab`` in the uniform comparison (same sigma_t,
 #: albedo, phase function; only valid for the uniform, noise-free profile).
 HOMOGENEOUS_MEDIUM = """<medium type="homogeneous" id="haze">
@@ -62,7 +60,7 @@ def _bench_case(kind: str, case: str, spp: int, passes: int, film: int, folder: 
     spec = resolve(kind, {"width": film, "height": PROBE_ROWS if kind == "probe" else film, **ic.CASES[case]})
     runs = {"volpath": ic.render_spec(spec, "volpath", passes, spp, SEED),
             "haze": ic.render_spec(spec, "haze", passes, spp, SEED),
-            "haze_early_rr": ic.render_spec(spec, "haze", passes, spp, SEED, rr_depth=EARLY_RR_DEPTH)}
+            "haze_early_rr": ic.render_spec(spec, "haze", passes, spp, SEED, rr_depth=ic.EARLY_RR_DEPTH)}
     if case == "uniform":
         runs["homogeneous"] = ic.render_spec(spec, "volpath", passes, spp, SEED, file=homogeneous_file(spec, folder))
     row = {"seconds": {k: r.seconds for k, r in runs.items()},

@@ -13,7 +13,7 @@ import contextlib
 
 import numpy as np
 
-from analysis import constants as C
+from analysis import agreement, constants as C
 from hazestudy.infra.floatmode import worker_float_mode
 from hazestudy.infra.mitsuba_env import drjit, mitsuba
 from plugins.haze_medium import extinction_field, slab_box
@@ -236,5 +236,5 @@ def render_passes(scene, passes, spp, base_seed=C.BASE_SEED) -> dict:
             img = np.asarray(mi.render(scene, seed=s, spp=int(spp)), dtype=np.float64)
         times.append(time.perf_counter() - t0)
         imgs.append(img)
-    stack = np.stack(imgs)
-    return {"mean": stack.mean(0), "var": stack.var(0, ddof=1) / passes, "seeds": seeds, "times": times}
+    mean, var = agreement.mean_and_variance(np.stack(imgs))
+    return {"mean": mean, "var": var, "seeds": seeds, "times": times}

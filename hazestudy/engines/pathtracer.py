@@ -5,7 +5,8 @@ Mitsuba's ``volpath``; ``max_depth``, ``rr_depth`` from :mod:`analysis.constants
 ``k`` with seed ``seed + k``, accumulated in float64 (one huge float32 accumulation biases
 low: docs/PHYSICS.md). The file (:mod:`hazestudy.engines.renderfile`) holds the mean
 (layer ``""``), the variance of that mean, ``var = s^2 / K`` with ``s^2`` the sample
-variance across passes (layer ``"var"``), and the passes. Renders are cached by
+variance across passes (layer ``"var"``; :func:`analysis.agreement.mean_and_variance`), and
+the passes. Renders are cached by
 :meth:`hazestudy.scenes.SceneSpec.digest` (scene file, plugins, parameters, render
 settings): a file with the same digest is reused unless ``force``. Finished passes are
 kept in a partial file (``paths.cache_dir()/partial``), so an interrupted render resumes;
@@ -21,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis import constants as C, exr
+from analysis import agreement, constants as C, exr
 from analysis.atomic import atomic_path
 from analysis.damaged import read_cached
 
@@ -102,7 +103,7 @@ def render(spec: SceneSpec, spp: int = C.SPP, passes: int = C.PASSES, seed: int 
               f"ETA {eta:.0f} s", file=stream, flush=True)
 
     stack = np.stack(state["images"])
-    mean, var = mean_and_variance(stack.sum(0), (stack * stack).sum(0), passes)
+    mean, var = agreement.mean_and_variance(stack)
     meta = spec.metadata()
     meta.update({
         "spp": spp, "passes": passes, "seeds": [seed + k for k in range(passes)], "threads": int(threads),
@@ -125,13 +126,6 @@ def _render_pass(mi, scene, seed: int, spp: int) -> np.ndarray:
     thread (the same bits at 1 thread as at 2: docs/PHYSICS.md 8.11)."""
     with worker_float_mode():
         return np.array(mi.render(scene, seed=seed, spp=spp), dtype=np.float64)[..., :3]
-
-
-def mean_and_variance(total: np.ndarray, total_sq: np.ndarray, passes: int) -> tuple[np.ndarray, np.ndarray]:
-    """Mean over ``passes`` and the variance of that mean, ``s^2 / K`` (float64 sums)."""
-    mean = total / passes
-    s2 = np.maximum(total_sq - passes * mean * mean, 0.0) / (passes - 1)
-    return mean, s2 / passes
 
 
 def _load_partial(path: Path, digest: str, passes: int, stream=None) -> dict | None:

@@ -4,9 +4,8 @@ bias test and a named cause for every disagreement."""
 from __future__ import annotations
 
 import numpy as np
-from scipy import stats
 
-from analysis import figures, metrics, report as R
+from analysis import agreement as A, figures, metrics, report as R
 from plugins.haze_medium import optical_depth
 
 from hazestudy.infra import paths
@@ -14,16 +13,9 @@ from hazestudy.engines.renderfile import load_passes
 from .context import Context
 from .pixels import exact_pixels, valid_pixels
 
-#: The agreement test: chi^2/dof of the per-pixel z-scores, divided by its expectation
-#: nu/(nu - 2) for z with a variance estimated from K passes (Student t, nu = K - 1), must
-#: lie in this range over at least AGREE_MIN_PIXELS pixels.
-AGREE_CHI2_RANGE = (0.8, 1.25)
-AGREE_MIN_PIXELS = 256
 #: A disagreement whose median z-score lies below this (the typical pixel low, a few far
 #: high) is the signature of heavy-tailed path weights, and is named so [1].
 HEAVY_TAIL_MEDIAN_Z = -0.3
-#: A mean relative difference within this many standard errors of 0 shows no bias [1].
-AGREE_BIAS_SE = 3.0
 
 
 def _regime(params: dict, kind: str) -> dict:
@@ -78,8 +70,8 @@ def agreement(ctx: Context) -> None:
         spec = ctx.specs.get(src)
         panels += panel_rows(src, spec.targets if spec is not None else [], m, det, var, panel,
                              float(np.mean(meta["params"]["mfp"])))
-    ctx.numbers["agreement"] = {"rows": rows, "panels": panels, "chi2_range": list(AGREE_CHI2_RANGE),
-                                "min_pixels": AGREE_MIN_PIXELS, "panel_effect": effects}
+    ctx.numbers["agreement"] = {"rows": rows, "panels": panels, "alpha": A.ALPHA,
+                                "resolvable_excess": A.RESOLVABLE_EXCESS, "panel_effect": effects}
     _figures(ctx, rows, panels)
     _panel_effect_figure(ctx, effects, effect_maps)
 
@@ -200,33 +192,14 @@ def _panel_effect_figure(ctx: Context, effects: list[dict], maps: list[dict]) ->
 
 def pixel_statistics(m, det, var, exact, passes: int) -> dict:
     """The agreement of a path-traced channel-mean image ``m`` (variance ``var`` of the
-    mean, from ``passes`` passes) with the noise-free ``det`` on the ``exact`` pixels."""
-    nu = passes - 1
-    with np.errstate(divide="ignore", invalid="ignore"):
-        z = (m - det) / np.sqrt(var)
-        rel = (m - det) / det
-    sel = exact & np.isfinite(z) & (var > 0)
-    n = int(np.count_nonzero(sel))
-    expect = nu / (nu - 2) if nu > 2 else float("nan")
-    chi2 = float(np.mean(z[sel] ** 2)) / expect if n else float("nan")
-    relsel = sel & np.isfinite(rel)
-    bias = float(np.mean(rel[relsel])) if relsel.any() else float("nan")
-    bias_se = float(np.std(rel[relsel], ddof=1) / np.sqrt(relsel.sum())) if relsel.sum() > 1 else float("nan")
-    lo, hi = AGREE_CHI2_RANGE
-    no_bias = bool(np.isfinite(bias_se) and abs(bias) <= AGREE_BIAS_SE * bias_se)
-    verdict = ("too few passes" if not np.isfinite(chi2) else "too few pixels" if n < AGREE_MIN_PIXELS else
-               "agree" if lo <= chi2 <= hi and no_bias else "DISAGREE")
-    return {"pixels": n, "passes": passes, "chi2_dof": chi2,
-            "median_z": float(np.median(z[sel])) if n else float("nan"),
-            # median z^2 against its Student-t expectation: insensitive to a few extreme pixels
-            "robust_chi2": float(np.median(z[sel] ** 2) / stats.f.median(1, nu)) if n and nu > 0 else float("nan"),
-            "frac_z_gt_3": float(np.mean(np.abs(z[sel]) > 3)) if n else float("nan"),
-            "mean_rel_diff": bias, "mean_rel_diff_se": bias_se, "no_bias": no_bias, "verdict": verdict}
+    mean, from ``passes`` passes) with the noise-free ``det`` on the ``exact`` pixels
+    (:func:`analysis.agreement.compare`)."""
+    return A.compare(det, 0.0, None, m, var, passes, exact).as_dict()
 
 
-#: Passes per half in :func:`pass_diagnostics` below which it is not made (nu = 3: the
-#: Student-t expectation nu/(nu-2) exists).
-DIAG_MIN_HALF = 4
+#: Passes per half in :func:`pass_diagnostics` below which it is not made: the agreement
+#: test's own least number of passes (:data:`analysis.agreement.MIN_PASSES`).
+DIAG_MIN_HALF = A.MIN_PASSES
 #: The smallest excess of chi^2/dof ÷ its expectation over half the passes that
 #: :func:`pass_diagnostics` reads a signature from (Gaussian unbiased passes over 2000
 #: pixels gave excesses of -0.002 to +0.04 in tests/test_agreement.py) [1].
@@ -264,12 +237,11 @@ def pass_diagnostics(passes, det, exact) -> dict:
 def cause(stat: dict, has_panels: bool, params: dict, effect: dict | None = None) -> str:
     """The named cause of a disagreement, from its statistics (or "not explained");
     ``effect``: the measured panel effect of the same kind (:func:`panel_effects`)."""
-    lo, hi = AGREE_CHI2_RANGE
     if has_panels and effect is not None:
         w, b = effect["with_vs_disort"], effect["without_vs_disort"]
         bare_ok = b["verdict"] == "agree"
         d, dse = effect["with_minus_without_rel"], effect["with_minus_without_rel_se"]
-        measured = abs(d) > AGREE_BIAS_SE * dse
+        measured = abs(d) > w["bias_limit"] * dse  # the agreement test's own bias limit
         return (f"{'the target panels, measured' if bare_ok and measured else 'not the panels alone' if measured else 'not the panels'}"
                 f": the same view without panels ({effect['without']}, target_rows = 0, same seeds and settings as "
                 f"{effect['with']}) "
@@ -307,7 +279,7 @@ def cause(stat: dict, has_panels: bool, params: dict, effect: dict | None = None
         return (f"heavy-tailed path weights: the median pixel lies low (median z = {stat['median_z']:.2g}) while a "
                 f"few lie far high, so the per-pass variance misses the rare large contributions; a "
                 f"convergence, not a bias, question (more samples move it toward agreement)")
-    if stat["no_bias"] and lo <= stat["robust_chi2"] <= hi:
+    if stat["no_bias"] and stat["chi2_band"][0] <= stat["robust_chi2"] <= stat["chi2_band"][1]:
         return (f"no bias (mean relative difference {stat['mean_rel_diff']:+.2%} ± {stat['mean_rel_diff_se']:.2%}) "
                 f"and the typical pixel as expected (median z^2 / its expectation = {stat['robust_chi2']:.2f}): the "
                 f"excess chi^2 comes from a few pixels whose variance, estimated from {stat['passes']} passes of "
@@ -336,10 +308,11 @@ def panel_rows(case: str, targets: list, m, det, var, panel, mfp: float) -> list
 def _figures(ctx: Context, rows: list, panels: list) -> None:
     out_fig = paths.report_dir(ctx.out)
     if rows:
-        path = figures.agreement(out_fig / "agreement.png", rows, AGREE_CHI2_RANGE)
+        path = figures.agreement(out_fig / "agreement.png", rows)
         ctx.figures["agreement"] = (path, "Path tracer against discrete ordinates, per case: chi^2/dof of the "
                                           "per-pixel z-scores over the pixels where the discrete-ordinates image is "
-                                          "exact, divided by its expectation nu/(nu-2) (grey band: accepted range), "
+                                          "exact, divided by its expectation nu/(nu-2) (grey bars: each case's accepted range, "
+                                          "analysis.agreement), "
                                           "and the mean relative difference with its standard error.",
                                     "analysis.figures.agreement")
     if panels:

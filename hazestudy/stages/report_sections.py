@@ -196,9 +196,9 @@ def glance_html(n: dict) -> str:
     if agr:
         ok = [r for r in agr if r["verdict"] == "agree"]
         items.append(f"Path tracer against discrete ordinates, per pixel: {len(ok)} of {len(agr)} cases agree "
-                     f"(chi^2/dof of the z-scores within {n['agreement']['chi2_range'][0]:g}-"
-                     f"{n['agreement']['chi2_range'][1]:g} of its expectation over at least "
-                     f"{n['agreement']['min_pixels']} pixels); the rest are listed in section 1b with their cause.")
+                     f"(chi^2/dof of the z-scores and the mean relative difference each within the range "
+                     f"that two agreeing images leave at significance {n['agreement']['alpha']:g}, derived per case "
+                     f"from its pixels and passes); the rest are listed in section 1b with their cause.")
     bad = [r for r in (n.get("stability") or []) if not r.get("finite")]
     items.append(f"Stability audit: {len(n.get('stability') or []) - len(bad)} of {len(n.get('stability') or [])} "
                  f"stiff or extreme cases pass" + (": failed: " + R.esc(", ".join(f"{r['part']} {r['case']}" for r in bad))
