@@ -21,11 +21,8 @@ from analysis import constants as C, model, perception
 from analysis.calibration.synthetic import (SYNTH_KINDS, scene_params, synthetic_dataset, synthetic_geometry, synthetic_probe,
                                       true_params)
 from analysis.exr import write_exr
+from tolerances import ALPHA, DETERMINISTIC
 
-#: Shared tolerance of deterministic maths.
-TOL = 1e-9
-#: Significance of the statistical checks (two-sided).
-ALPHA = 1e-3
 #: Small chains for tests that do not need convergence.
 SHORT = dict(burn=30, max_steps=120, check_every=60)
 
@@ -124,7 +121,7 @@ def test_reference_white_is_100_and_delta_e():
     white = np.array([0.3, 0.4, 0.5])
     np.testing.assert_allclose(perception.reference_lab(white, white), [100.0, 0.0, 0.0], atol=1e-9)
     lab = perception.reference_lab(np.array([[0.1, 0.2, 0.3], [0.3, 0.4, 0.5]]), white)
-    np.testing.assert_allclose(perception.delta_e_2000(lab, lab), 0.0, atol=TOL)
+    np.testing.assert_allclose(perception.delta_e_2000(lab, lab), 0.0, atol=DETERMINISTIC)
     assert np.all(perception.delta_e_2000(lab, lab + [1.0, 0.0, 0.0]) > 0)
     assert np.isnan(perception.reference_lab(np.array([np.nan, 0.1, 0.1]), white)).any()
 
@@ -132,9 +129,9 @@ def test_reference_white_is_100_and_delta_e():
 def test_scene_white_is_the_white_lambertian_radiance():
     p = {"sun_elevation": 30.0, "sun_irradiance": 2.0, "sky_radiance": 0.1}
     expected = (2.0 * 0.5 + np.pi * 0.1) / np.pi
-    np.testing.assert_allclose(perception.scene_white(p), [expected] * 3, rtol=TOL)
-    np.testing.assert_allclose(perception.scene_white(p), model.physical_params(p).n0, rtol=TOL)
-    np.testing.assert_allclose(perception.scene_white(_lighting([0.3, 0.32, 0.35])), [0.3, 0.32, 0.35], rtol=TOL)
+    np.testing.assert_allclose(perception.scene_white(p), [expected] * 3, rtol=DETERMINISTIC)
+    np.testing.assert_allclose(perception.scene_white(p), model.physical_params(p).n0, rtol=DETERMINISTIC)
+    np.testing.assert_allclose(perception.scene_white(_lighting([0.3, 0.32, 0.35])), [0.3, 0.32, 0.35], rtol=DETERMINISTIC)
 
 
 def _theta(space, **values):
@@ -156,7 +153,7 @@ def test_perceptual_frame_does_not_move_with_n0():
     perc = synthetic_dataset("inside", truth, np.random.default_rng(1), shape=(12, 12), target="perceptual")
     space = cal.Space([perc], False, {}, {perc.key: perc.key})
     term = likelihood.Term(perc, np.flatnonzero(perc.valid_mask().ravel()), space, "paper", model)
-    np.testing.assert_allclose(term.white, perception.scene_white(perc.params), rtol=TOL)
+    np.testing.assert_allclose(term.white, perception.scene_white(perc.params), rtol=DETERMINISTIC)
     free = [space.index[n] for n in ("mfp", "delta")]
 
     def profile(k):
@@ -180,10 +177,10 @@ def test_perceptual_frame_does_not_move_with_n0():
 
 def test_fit_records_the_scene_white(known_answer):
     truth, result = known_answer
-    np.testing.assert_allclose(result["white"], truth.n0, rtol=TOL)  # the scene is lit so that W = N0_true
+    np.testing.assert_allclose(result["white"], truth.n0, rtol=DETERMINISTIC)  # the scene is lit so that W = N0_true
     names = ["n0_r", "n0_g", "n0_b"]
     np.testing.assert_allclose(result["n0_over_white"],
-                               [result["params"][n]["median"] / w for n, w in zip(names, result["white"])], rtol=TOL)
+                               [result["params"][n]["median"] / w for n, w in zip(names, result["white"])], rtol=DETERMINISTIC)
     # the truth N0 / W = 1 inside the posterior's 99.9 % interval (the interval says how
     # well N0 is measured: N0 and delta trade off in this view, |rho| ~ 0.999)
     lo, hi = (np.asarray(result["n0_over_white_interval"][q]) for q in ("p16", "p84"))
@@ -278,8 +275,8 @@ def test_batch_model_equals_model(kind, method):
                        n0=np.array([p.n0 for p in ps])[:, None], a=np.array([p.a for p in ps])[:, None, None])
     lin, disp = cal.BatchModel(geo, method, model).images(batch, True, True)
     for i, p in enumerate(ps):
-        np.testing.assert_allclose(lin[i], model.radiance(geo, p, method).reshape(-1, 3), rtol=TOL, atol=1e-15)
-        np.testing.assert_allclose(disp[i], model.display(geo, p, method).reshape(-1, 3), rtol=TOL, atol=1e-15)
+        np.testing.assert_allclose(lin[i], model.radiance(geo, p, method).reshape(-1, 3), rtol=DETERMINISTIC, atol=1e-15)
+        np.testing.assert_allclose(disp[i], model.display(geo, p, method).reshape(-1, 3), rtol=DETERMINISTIC, atol=1e-15)
 
 
 # ------------------------------------------------------------------ known answer
@@ -326,7 +323,7 @@ def test_known_answer_output_layout(known_answer):
     assert conv["n_steps"] >= S.CAL_N_TAU * max(conv["tau"])
     assert S.CAL_ACCEPTANCE_RANGE[0] <= conv["acceptance"] <= S.CAL_ACCEPTANCE_RANGE[1]
     m = np.asarray(result["correlation"]["matrix"])
-    np.testing.assert_allclose(np.diag(m), 1.0, atol=TOL)
+    np.testing.assert_allclose(np.diag(m), 1.0, atol=DETERMINISTIC)
     json.dumps({k: v for k, v in result.items() if k != "samples"})  # JSON-ready (samples: plots)
 
 
@@ -405,7 +402,7 @@ def test_reference_n0_is_the_scene_white():
     for ds in (probe, lin):
         space = cal.Space([ds], True, {ds.key: ds.key}, {})
         refs = [space.params[i].ref for i in space.n0_idx]
-        np.testing.assert_allclose(refs, perception.scene_white(ds.params), rtol=TOL)
+        np.testing.assert_allclose(refs, perception.scene_white(ds.params), rtol=DETERMINISTIC)
 
 
 def test_a_cancels_where_the_radiances_agree():

@@ -1,9 +1,10 @@
 """The ``haze`` integrator: its closed-form free flights, its tracking of patchy haze, and
 per-pixel agreement with ``volpath`` + ``hazeslab`` and with the discrete-ordinates engine.
 
-Agreement (:mod:`hazestudy.checks.integrator_check`): per-pixel ``z`` from per-pass variances,
-``chi^2/dof`` over its Student-t expectation within ``CHI2_RANGE`` and the mean relative
-difference within ``MEAN_SIGMAS`` standard errors of 0. Renders are small and seeded.
+Agreement (:func:`hazestudy.checks.integrator_check.compare`, i.e. the study's one test
+:func:`analysis.agreement.compare` at its stated significance): per-pixel ``z`` from
+per-pass variances, ``chi^2/dof`` over its Student-t expectation and the mean relative
+difference, each within its derived acceptance. Renders are small and seeded.
 """
 
 from __future__ import annotations
@@ -18,27 +19,21 @@ from hazestudy.checks import integrator_check as ic
 from hazestudy.scenes import SceneError, resolve
 from plugins import slab_optics as so
 from plugins.haze_medium import SlabParams, extinction_field, extinction_profile, optical_depth, slab_box
+from tolerances import ks_bound
 
 #: Film of the agreement renders [pixels] (the probe: rows per depth), samples per pass,
 #: passes, base seed.
 FILM, PROBE_ROWS, SPP, PASSES, SEED = 16, 2, 64, 8, 11
-#: Samples of the free-flight CDF tests, and their Kolmogorov-Smirnov bound at 0.1 %
-#: significance (1.95 / sqrt(N)) [1].
-FLIGHTS = 40000
-KS_BOUND = 1.95 / math.sqrt(FLIGHTS)
 #: Extinction [1/m] of the unit-level tests (mean free path 10 m, the study's default).
 SIGMA = 0.1
+#: Samples of the free-flight CDF tests, and their Kolmogorov-Smirnov bound at the
+#: suite's significance ALPHA [1].
+FLIGHTS = 40000
+KS_BOUND = ks_bound(FLIGHTS)
 SLABS = [SlabParams(profile="uniform"), SlabParams(profile="exponential", scale_height=30.0),
          SlabParams(profile="soft_top", edge_width=8.0)]
 #: Rays (start height [m], direction z) of the unit-level tests: up, down, slanted, ~flat.
 RAYS = [(20.0, 1.0), (99.0, -1.0), (60.0, 0.45), (30.0, -0.2), (97.0, 1e-4), (50.0, -3e-6)]
-
-
-@pytest.fixture(scope="module")
-def mi():
-    from hazestudy.infra.mitsuba_env import mitsuba
-
-    return mitsuba()
 
 
 def _box_length(p, z0, dz):
@@ -197,8 +192,7 @@ def test_agrees_with_volpath(mi, kind, case):
                          ids=lambda v: str(v))
 def test_uncapped_roulette_from_the_first_bounce_agrees_with_volpath(mi, kind, case):
     """Throughput-driven roulette is unbiased from depth 1 (weights stay <= 1)."""
-    from hazestudy.benchmarks.integrator import EARLY_RR_DEPTH
-
+    EARLY_RR_DEPTH = ic.EARLY_RR_DEPTH
     spec = _case(kind, case)
     ref = ic.render_spec(spec, "volpath", PASSES, SPP, SEED)
     got = ic.render_spec(spec, "haze", PASSES, SPP, SEED + PASSES, rr_depth=EARLY_RR_DEPTH)

@@ -19,22 +19,14 @@ from plugins.haze_medium import (
     optical_depth,
     slab_box,
 )
+from tolerances import QUADRATURE
 
-#: One tolerance for deterministic float64 maths (quadrature vs closed form).
-RTOL = 1e-8
 
 SLABS = [
     dict(bottom=0.0, top=100.0, profile="uniform", scale_height=50.0, edge_width=5.0),
     dict(bottom=0.0, top=100.0, profile="exponential", scale_height=30.0, edge_width=5.0),
     dict(bottom=-3.0, top=40.0, profile="soft_top", scale_height=50.0, edge_width=8.0),
 ]
-
-
-@pytest.fixture(scope="module")
-def mi():
-    from hazestudy.infra.mitsuba_env import mitsuba
-
-    return mitsuba()
 
 
 def _load(mi, **props):
@@ -53,7 +45,7 @@ def test_optical_depth_matches_quadrature(slab):
         lo, hi = max(lo, zmin), min(hi, zmax)
         num = integrate.quad(lambda z: extinction_profile(z, 0.37, **slab), lo, hi, epsabs=0, epsrel=1e-12)[0] \
             if hi > lo else 0.0
-        assert optical_depth(z0, z1, 0.37, **slab) == pytest.approx(num, rel=RTOL, abs=1e-12)
+        assert optical_depth(z0, z1, 0.37, **slab) == pytest.approx(num, rel=QUADRATURE, abs=1e-12)
 
 
 @pytest.mark.parametrize("slab", SLABS, ids=lambda s: s["profile"])
@@ -61,7 +53,7 @@ def test_profile_is_one_at_bottom_and_non_increasing(slab):
     zmin, zmax = slab_box(slab["bottom"], slab["top"], 1.0, slab["profile"], slab["edge_width"])
     z = np.linspace(zmin, zmax, 2001)
     f = extinction_profile(z, 1.0, **slab)
-    assert f[0] == pytest.approx(1.0, rel=RTOL)
+    assert f[0] == pytest.approx(1.0, rel=QUADRATURE)
     assert np.all(np.diff(f) <= 0.0)
     assert np.all(extinction_profile([zmin - 1e-3, zmax + 1e-3], 1.0, **slab) == 0.0)
 
@@ -70,7 +62,7 @@ def test_profile_broadcasts_rgb_and_propagates_nan():
     sig = [0.1, 0.2, 0.3]
     out = extinction_profile(np.zeros((4, 5)), sig, profile="exponential")
     assert out.shape == (4, 5, 3)
-    np.testing.assert_allclose(out[0, 0], sig, rtol=RTOL)
+    np.testing.assert_allclose(out[0, 0], sig, rtol=QUADRATURE)
     assert optical_depth(np.zeros(7), 100.0, sig).shape == (7, 3)
     assert extinction_profile(np.nan, 1.0, profile="uniform") == 0.0  # NaN is outside the box
 

@@ -18,13 +18,8 @@ from scipy.integrate import quad
 
 from analysis import model as M
 from analysis import constants as C
+from tolerances import DETERMINISTIC, EXACT, FLOAT32
 
-#: One tolerance for deterministic float64 maths against quadrature.
-RTOL_QUAD = 1e-9
-#: float32 evaluation against float64 (from the same float32-rounded inputs).
-RTOL_F32 = 1e-4
-#: Slack on bounds (rounding of the largest terms).
-BOUND_SLACK = 1e-12
 SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 N_RAYS = 8
 
@@ -144,7 +139,7 @@ def test_interval_matches_case_analysis(case):
 @given(cases(), st.sampled_from(list(M.METHODS)))
 def test_outputs_finite_nonnegative_bounded(case, method):
     g, p = case
-    bound = upper_bound(g, p) * (1 + BOUND_SLACK)
+    bound = upper_bound(g, p) * (1 + EXACT)
     for image in (M.radiance(g, p, method), M.display(g, p, method)):
         assert image.shape == (N_RAYS, 3)
         assert np.all(np.isfinite(image))
@@ -152,7 +147,7 @@ def test_outputs_finite_nonnegative_bounded(case, method):
         assert np.all(image <= bound)
     comp = M.components(g, p, method)
     assert np.all((comp.transmission >= 0) & (comp.transmission <= 1))
-    assert np.all(comp.stray <= p.n0 * (1 + BOUND_SLACK))  # the average of N <= N0 over the layer
+    assert np.all(comp.stray <= p.n0 * (1 + EXACT))  # the average of N <= N0 over the layer
     # rays that never enter the haze are the thin limit: pixel = direct, exactly
     outside = ~comp.entered
     np.testing.assert_array_equal(M.radiance(g, p, method)[outside], comp.direct[outside])
@@ -181,7 +176,7 @@ def test_exact_against_quadrature(case):
                 continue
             got = rad[i, c] - comp.transmission[i, c] * comp.direct[i, c]
             # the subtraction costs a few ulps of the direct term
-            tol = RTOL_QUAD * expected + 4e-16 * comp.transmission[i, c] * comp.direct[i, c]
+            tol = DETERMINISTIC * expected + 4e-16 * comp.transmission[i, c] * comp.direct[i, c]
             assert abs(got - expected) <= tol, (i, c, got, expected)
             assert comp.transmission[i, c] == pytest.approx(math.exp(-(t1 - t0) / lam), rel=1e-12)
 
@@ -219,7 +214,7 @@ def test_float32_agrees_with_float64(case, method):
             # amplified by a|ln r| / factor there; compare where it is conditioned
             conditioned &= (wf > 1e-2) | ~comp.entered[:, None]
         ok = normal & conditioned
-        np.testing.assert_allclose(got[ok], ref[ok], rtol=RTOL_F32, atol=0)
+        np.testing.assert_allclose(got[ok], ref[ok], rtol=FLOAT32, atol=0)
         assert np.all(got[(ref < tiny) & conditioned] <= 1e3 * tiny)  # underflows cleanly towards 0
 
 

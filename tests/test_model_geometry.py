@@ -19,13 +19,6 @@ TARGET_ALBEDO = 0.6
 W, H = 9, 7  # odd: the middle column's centre ray meets the target edge x = 0
 
 
-@pytest.fixture(scope="module")
-def mi():
-    from hazestudy.infra.mitsuba_env import mitsuba
-
-    return mitsuba()
-
-
 def own_scene(mi):
     """Camera looking straight down at a ground and a half-plane target (x >= 0),
     through a null-BSDF box as the haze box would be (z from -1 to 5)."""

@@ -3,14 +3,14 @@
 For every method of ``analysis.model.ALL_METHODS`` and geometries of every camera scene
 kind (a 16x16 Mitsuba trace each) plus stiff synthetic rays, the shader's float32 output
 must match numpy's float64 evaluation (on the same float32-rounded inputs) to
-``RTOL`` wherever numpy's own float32 evaluation does (as tests/test_model.py treats
+``FLOAT32`` wherever numpy's own float32 evaluation does (as tests/test_model.py treats
 float32), and be finite everywhere. No EGL: the tests fail and say what to install.
 
 The ``table`` shader interpolates by the sampler (LINEAR): Mesa's llvmpipe filters float
 textures with float weights (3.5e-6 relative at most against float64 numpy, measured on
 32x32 traces). Hardware that filters with 8-bit fractional weights differs by more:
 emulated in numpy on 64x64 traces, median 4e-5 and max 2.1e-4 relative, CIEDE2000 at most
-0.005, below the table's own error against the solver (~8e-4) but above RTOL at a few
+0.005, below the table's own error against the solver (~8e-4) but above FLOAT32 at a few
 pixels: on such a GPU this comparison would fail there, by design of the filter.
 """
 
@@ -26,9 +26,8 @@ from analysis import model as M
 from analysis.glsl import EXPORTERS, export_shader
 from analysis.glsl.runner import context, run_shader
 from analysis.corrected.physics import ScenePhysics
+from tolerances import FLOAT32
 
-#: Shader against float64 numpy, where float32 numpy is this close [1].
-RTOL = 1e-4
 #: Camera scene kinds (the probe kind has no camera image).
 KINDS = ("inside", "inside_up", "above_down", "above")
 #: Trace size per kind [px].
@@ -77,10 +76,10 @@ def _compare(ctx, method, physics, hp, rays):
     assert np.all(np.isfinite(got)), f"{method}: non-finite shader output"
     tiny = 1e6 * float(np.finfo(f32).tiny)
     normal = np.abs(ref) > tiny  # clear of float32's subnormal range (light deep in a thick layer)
-    ok = (np.abs(single - ref) <= RTOL * np.abs(ref)) & normal
+    ok = (np.abs(single - ref) <= FLOAT32 * np.abs(ref)) & normal
     frac = ok.sum() / max(normal.sum(), 1)
     assert normal.any() and frac >= MIN_COMPARABLE, f"{method}: only {frac:.0%} of values conditioned in float32"
-    np.testing.assert_allclose(got[ok], ref[ok], rtol=RTOL, atol=0, err_msg=method)
+    np.testing.assert_allclose(got[ok], ref[ok], rtol=FLOAT32, atol=0, err_msg=method)
     return got, ref
 
 

@@ -17,19 +17,11 @@ import pytest
 
 from analysis import constants as C
 from plugins.haze_medium import extinction_field, optical_depth
+from tolerances import Z_MAX
 
-#: Two-sided significance of every scalar z-test: |z| < Z_MAX (p ~ 6e-5 under H0).
-Z_MAX = 4.0
 #: Per-pixel test: |z| < PIXEL_Z in at least PIXEL_PASS of the pixels.
 PIXEL_Z = 3.0
 PIXEL_PASS = 0.97
-
-
-@pytest.fixture(scope="module")
-def mi():
-    from hazestudy.infra.mitsuba_env import mitsuba
-
-    return mitsuba()
 
 
 @pytest.fixture(scope="module")
