@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .agreement import mean_and_variance
+from .passes import mean_and_variance
 
 #: Significance (in reference standard errors) above which a difference is the model's.
 Z_SIGNIFICANT = 3.0

@@ -1,6 +1,6 @@
 """The study's one agreement test (:mod:`analysis.agreement`): the mean and variance of a
-mean over passes, the moments and the simulated band of the chi^2 statistic, its power on
-synthetic images, and its empirical null: independent renders of one scene (different
+mean over passes (:mod:`analysis.passes`), the moments and the simulated band of the chi^2
+statistic, its power on synthetic images, and its empirical null: independent renders of one scene (different
 seeds, heavy-tailed path weights at albedo 0.999 included) must be accepted."""
 
 from __future__ import annotations

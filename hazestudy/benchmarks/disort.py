@@ -15,7 +15,8 @@ import time
 
 import numpy as np
 
-from analysis import agreement, metrics
+from analysis import metrics
+from analysis.passes import mean_and_variance
 
 from hazestudy.engines import disort as disort_render
 from hazestudy.infra.mitsuba_env import mitsuba
@@ -49,7 +50,7 @@ def _mitsuba_to_target(mi, kind: str, width: int, spp: int, passes: int, seed: i
         imgs.append(np.array(mi.render(scene, seed=seed + k, spp=spp), dtype=np.float64)[..., :3])
     wall = time.perf_counter() - t0
     stack = np.stack(imgs)
-    mean, var = agreement.mean_and_variance(stack)
+    mean, var = mean_and_variance(stack)
     rel = metrics.relative_std(mean.mean(-1), metrics.channel_mean_variance(var, load_passes(
         {f"pass.{k}": im for k, im in enumerate(stack)})))
     r = float(np.nanmedian(rel[rel > 0]))

@@ -13,7 +13,8 @@ import contextlib
 
 import numpy as np
 
-from analysis import agreement, constants as C
+from analysis import constants as C
+from analysis.passes import mean_and_variance
 from hazestudy.infra.floatmode import worker_float_mode
 from hazestudy.infra.mitsuba_env import drjit, mitsuba
 from plugins.haze_medium import extinction_field, slab_box
@@ -236,5 +237,5 @@ def render_passes(scene, passes, spp, base_seed=C.BASE_SEED) -> dict:
             img = np.asarray(mi.render(scene, seed=s, spp=int(spp)), dtype=np.float64)
         times.append(time.perf_counter() - t0)
         imgs.append(img)
-    mean, var = agreement.mean_and_variance(np.stack(imgs))
+    mean, var = mean_and_variance(np.stack(imgs))
     return {"mean": mean, "var": var, "seeds": seeds, "times": times}

@@ -5,7 +5,7 @@ Mitsuba's ``volpath``; ``max_depth``, ``rr_depth`` from :mod:`analysis.constants
 ``k`` with seed ``seed + k``, accumulated in float64 (one huge float32 accumulation biases
 low: docs/PHYSICS.md). The file (:mod:`hazestudy.engines.renderfile`) holds the mean
 (layer ``""``), the variance of that mean, ``var = s^2 / K`` with ``s^2`` the sample
-variance across passes (layer ``"var"``; :func:`analysis.agreement.mean_and_variance`), and
+variance across passes (layer ``"var"``; :func:`analysis.passes.mean_and_variance`), and
 the passes. Renders are cached by
 :meth:`hazestudy.scenes.SceneSpec.digest` (scene file, plugins, parameters, render
 settings): a file with the same digest is reused unless ``force``. Finished passes are
@@ -22,7 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis import agreement, constants as C, exr
+from analysis import constants as C, exr
+from analysis.passes import mean_and_variance
 from analysis.atomic import atomic_path
 from analysis.damaged import read_cached
 
@@ -103,7 +104,7 @@ def render(spec: SceneSpec, spp: int = C.SPP, passes: int = C.PASSES, seed: int 
               f"ETA {eta:.0f} s", file=stream, flush=True)
 
     stack = np.stack(state["images"])
-    mean, var = agreement.mean_and_variance(stack)
+    mean, var = mean_and_variance(stack)
     meta = spec.metadata()
     meta.update({
         "spp": spp, "passes": passes, "seeds": [seed + k for k in range(passes)], "threads": int(threads),
