@@ -84,16 +84,23 @@ def run_study(study: Study, out=None, validation: bool = True, progress: Progres
     }
     skip = set() if validation else {"validation"}
     page = None
-    for i, (name, title, steps) in enumerate(stages.STAGES, 1):
-        progress.stage(f"{i}/{len(stages.STAGES)} {title}"
-                       + (f" ({len(study.jobs)} renders, study {study.name!r})" if name == "references" else ""))
-        if name in skip:
-            progress.info("skipped (--skip-validation)")
-            continue
-        for step in steps:
-            if isinstance(step, tuple):
-                progress.info(step[0])
-                step = step[1]
-            page = step(ctx)  # the last stage, the report, returns its page
+    ctx.numbers["warnings"] = progress.warnings  # one entry per distinct warning, with its count
+    ctx.numbers["stage_times"] = progress.times  # wall and CPU seconds of each stage finished before the report
+    with progress.capturing_warnings():
+        for i, (name, title, steps) in enumerate(stages.STAGES, 1):
+            progress.stage(f"{i}/{len(stages.STAGES)} {title}"
+                           + (f" ({len(study.jobs)} renders, study {study.name!r})" if name == "references" else ""))
+            if name in skip:
+                progress.info("skipped (--skip-validation)")
+                continue
+            for j, step in enumerate(steps, 1):
+                label, step = step if isinstance(step, tuple) else (step.__name__.replace("_", " "), step)
+                if len(steps) > 1:
+                    progress.step(j, len(steps), label)
+                page = step(ctx)  # the last stage, the report, returns its page
+    progress.summary()
+    if progress.warnings:
+        progress.info(f"{sum(w['count'] for w in progress.warnings)} warnings ({len(progress.warnings)} distinct, "
+                      f"each printed once above; listed under 'warnings' in the report's numbers)")
     progress.info(f"done in {time.perf_counter() - ctx.started:.0f} s")
     return page

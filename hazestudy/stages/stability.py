@@ -57,7 +57,10 @@ MODEL_CASES = [
 
 def stability(ctx: Context) -> None:
     """Every case's row states its pass criterion (``criterion``) beside its result."""
-    rows = [_render_case(ctx, job) for job in ctx.study.jobs if job.group == "stability"]
+    renders = [j for j in ctx.study.jobs if j.group == "stability"]
+    ctx.progress.info(f"{len(renders)} stiff renders, {len(MODEL_CASES)} x {len(model.ALL_METHODS)} model cases, "
+                      f"then a fit on each stiff render")
+    rows = [_render_case(ctx, job) for job in renders]
     for name, h, eye_z, change in MODEL_CASES:
         base = model.physical_params({})
         mfp = change.get("mfp", float(base.mfp[0]))
@@ -211,7 +214,9 @@ STABILITY_FIT_STEPS = 300
 def fit_stability(ctx: Context) -> list[dict]:
     """The fit on the stiff stability renders: it passes on :data:`FIT_CRITERION`."""
     rows = []
-    for job in [j for j in ctx.study.jobs if j.group == "stability" and j.id in ctx.renders and j.id in ctx.geometry]:
+    jobs = [j for j in ctx.study.jobs if j.group == "stability" and j.id in ctx.renders and j.id in ctx.geometry]
+    for i, job in enumerate(jobs, 1):
+        ctx.progress.step(i, len(jobs), f"stability fit: {job.label}")
         t0 = time.perf_counter()
         try:
             ds = cal.dataset_from_render(ctx.renders[job.id], key=job.label, geometry=ctx.geometry[job.id])
