@@ -207,7 +207,8 @@ def agreement(path, rows: list[dict]) -> Path:
         if r.get("chi2_band") and np.all(np.isfinite(r["chi2_band"])):
             a1.plot(r["chi2_band"], [yi, yi], color="0.8", lw=5, solid_capstyle="butt")
     a1.plot(chi2, y, "o", ms=4)
-    a1.set_xscale("log")
+    if np.any(np.isfinite(chi2) & (chi2 > 0)):  # cases with too few passes have none
+        a1.set_xscale("log")
     a1.set_xlabel("chi^2/dof / (nu/(nu-2))")
     a2.axvline(0, color="k", lw=0.8)
     a2.errorbar([r["mean_rel_diff"] for r in rows], y, xerr=[r["mean_rel_diff_se"] for r in rows], fmt="o", ms=4)

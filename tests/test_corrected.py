@@ -94,6 +94,7 @@ def test_optical_depth_matches_the_plugin(profile):
 
 
 # ----------------------------------------------------------------- the table against the solver
+@pytest.mark.slow
 def test_table_interpolation_error_at_the_default_resolution():
     """Measured (module docstring): radiance median 1.7e-4, p95 2.9e-3; irradiance median
     2.6e-3, p95 2.6e-2. Asserted at 2.5x those: other seeds move the percentiles by up to

@@ -172,8 +172,10 @@ def _case(kind, case):
     return resolve(kind, {**size, **ic.CASES[case]})
 
 
-FAST = [("inside", "uniform"), ("inside_up", "patchy"), ("probe", "exponential")]
-SLOW = [("inside", "exponential"), ("inside", "patchy"), ("inside_up", "uniform"), ("inside_up", "soft_top"),
+#: In the fast loop (make test-fast); patchy haze there through its unit tests above, the
+#: slowest case (inside_up/patchy, 94 s of the fast loop's ~800 s measured on shared cores) slow.
+FAST = [("inside", "uniform"), ("probe", "exponential")]
+SLOW = [("inside_up", "patchy"), ("inside", "exponential"), ("inside", "patchy"), ("inside_up", "uniform"), ("inside_up", "soft_top"),
         ("above_down", "uniform"), ("above_down", "patchy"), ("above", "uniform"), ("above", "patchy"),
         ("probe", "uniform"), ("probe", "patchy")]
 
