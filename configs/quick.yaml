@@ -1,4 +1,5 @@
-# The default study: small renders, every report section supported, about 5 min on 2 cores.
+# The default study: small renders, every report section supported, under 5 min on 2 cores
+# (the run prints each stage's wall and CPU seconds; the full preset carries what this cannot afford).
 # Scene parameters use the names of `hazestudy render --set` (see hazestudy/scenes/params.py);
 # anything not given takes the scene's default (analysis/constants.py).
 name: quick
@@ -13,8 +14,8 @@ render:                   # the path-traced references of the study's scenes
   width: 24
   height: 24
 truth:                    # noise-free discrete-ordinates images of the plane-parallel scenes and sweeps
-  width: 64
-  height: 64
+  width: 32               # 1024 px an image (full: more): the evaluation's model images, their
+  height: 32              # CIEDE2000 and the discrete-ordinates solves scale with it
 validation:               # slab R, T against adding-doubling (8 cases)
   spp: 2048              # 16 seeds: the standard error of heavy-tailed estimates needs many
   seeds: 16
@@ -24,7 +25,8 @@ shader_cost:              # every method as GLSL on the headless OpenGL here: px
   repeats: 3
 calibration:
   method: paper           # the model whose parameters are tuned (the shader's)
-  max_pixels: 300         # per scene, deterministic stratified subsample (documented in analysis/calibration)
+  max_pixels: 150         # per scene, deterministic stratified subsample (documented in analysis/calibration);
+                          # the likelihood's cost scales with it (full: 1500)
   max_steps: 2000         # most production steps per chain (an unconverged chain is flagged)
 
 # The scenes that are calibrated and shown side by side.
