@@ -25,8 +25,8 @@ shader_cost:              # every method as GLSL on the headless OpenGL here: px
   repeats: 3
 calibration:
   method: paper           # the model whose parameters are tuned (the shader's)
-  max_pixels: 150         # per scene, deterministic stratified subsample (documented in analysis/calibration);
-                          # the likelihood's cost scales with it (full: 1500)
+  max_pixels: 300         # per scene, deterministic stratified subsample (documented in analysis/calibration);
+                          # 150 saved a third of the calibration's CPU but left above_down's chains unconverged
   max_steps: 2000         # most production steps per chain (an unconverged chain is flagged)
 
 # The scenes that are calibrated and shown side by side.
