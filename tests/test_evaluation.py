@@ -7,6 +7,7 @@ import io
 
 import numpy as np
 
+from analysis.calibration.settings import CAL_SHIPPED_SET
 from analysis import model
 from analysis.exr import read_exr
 from hazestudy.engines.geometry import compute_geometry
@@ -192,7 +193,8 @@ def test_diffuse_profile_is_linear_at_albedo_1_and_exponential_below_in_the_asym
 
 
 def _cal_numbers(n0, white, a=0.1):
-    fit = {"map": {"mfp": [30.0] * 3, "delta": 0.01, "n0": list(n0), "a": a}, "white": list(white)}
+    shipped = {"mfp": [30.0] * 3, "delta": 0.01, "n0": list(n0), "a": a}
+    fit = {CAL_SHIPPED_SET: shipped, "map": shipped, "white": list(white)}
     return {"calibration": {"scenes": {"inside": fit}, "joint": fit}}
 
 
