@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from analysis.passes import mean_and_variance
 from analysis import agreement as A, figures, metrics, report as R
 from plugins.haze_medium import optical_depth
 
@@ -122,7 +123,7 @@ def panel_effects(ctx: Context) -> tuple[list[dict], list[dict]]:
         bare_all = pixel_statistics(m_b, det_b, var_b, valid_pixels(lb[""], gb) & exact_pixels(gb), K_b)
         if p_w is not None and p_b is not None and len(p_w) == len(p_b) and len(p_w) >= 2:
             d = p_w - p_b
-            diff, diff_var = d.mean(0), d.var(0, ddof=1) / len(d)
+            diff, diff_var = mean_and_variance(d)
         else:  # no passes stored: independent errors, an upper bound for renders sharing seeds
             diff, diff_var = m_w - m_b, var_w + var_b
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -220,7 +221,8 @@ def pass_diagnostics(passes, det, exact) -> dict:
     h = K // 2
 
     def chi(sub):
-        return pixel_statistics(sub.mean(0), det, sub.var(0, ddof=1) / len(sub), exact, len(sub))["chi2_dof"]
+        m, var = mean_and_variance(sub)
+        return pixel_statistics(m, det, var, exact, len(sub))["chi2_dof"]
 
     halves = float(np.mean([chi(passes[:h]), chi(passes[h:2 * h])]))
     merged = chi(0.5 * (passes[0:2 * h:2] + passes[1:2 * h:2]))
