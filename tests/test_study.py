@@ -32,9 +32,9 @@ def _minimal(**extra):
 @pytest.mark.parametrize(
     "bad, match",
     [
-        ({"render": {"spp": 1, "passes": 1, "width": 4, "height": 4}}, "passes >= 2"),
+        ({"render": {"spp": 1, "passes": 1, "width": 4, "height": 4}}, "render.passes: 1 is out of range: expected an integer >= 2"),
         ({"render": {"spp": "x", "passes": 2, "width": 4, "height": 4}}, "integer"),
-        ({"scenes": {"a": {}}}, "needs a 'kind'"),
+        ({"scenes": {"a": {}}}, "scenes.a: needs 'kind'"),
         ({"sweeps": {"s": {"base": "nope", "param": "g", "values": [0]}}}, "not a scene"),
         ({"sweeps": {"s": {"base": "a", "param": "g"}}}, "needs 'values'"),
     ],

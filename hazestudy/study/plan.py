@@ -7,15 +7,17 @@ parameter overrides and render settings, identified by a stable, readable id.
 
 from __future__ import annotations
 
+import difflib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
 
 from analysis import constants as C
+from analysis.model import METHODS
 
 from hazestudy.infra import paths
-from hazestudy.scenes import INTEGRATORS, STUDY_INTEGRATOR, resolve
+from hazestudy.scenes import INTEGRATORS, KINDS, STUDY_INTEGRATOR, resolve
 
 
 class StudyError(ValueError):
@@ -107,12 +109,20 @@ class Study:
 def preset_path(preset: str) -> Path:
     """A preset name (``quick``, ``full``) or a path to a YAML file."""
     p = Path(preset)
-    if p.suffix in (".yaml", ".yml") and p.is_file():
-        return p
-    candidate = paths.CONFIGS_DIR / f"{preset}.yaml"
-    if not candidate.exists():
+    if not str(preset).strip():
+        raise StudyError("--preset '': empty; give a preset name or a .yaml file")
+    if p.is_dir():
+        raise StudyError(f"{p}: is a folder, not a preset file; give a .yaml file or a preset name")
+    if p.suffix in (".yaml", ".yml"):
+        if p.is_file():
+            return p
+        if p.parent != Path("."):
+            raise StudyError(f"{p}: no such preset file")
+    candidate = paths.CONFIGS_DIR / f"{p.stem if p.suffix in ('.yaml', '.yml') else preset}.yaml"
+    if not candidate.is_file():
         known = sorted(f.stem for f in paths.CONFIGS_DIR.glob("*.yaml"))
-        raise StudyError(f"unknown preset {preset!r} (known: {', '.join(known)}; or give a .yaml path)")
+        raise StudyError(f"unknown preset {preset!r}{_did_you_mean(preset, known)} (known: {', '.join(known)}; "
+                         f"or give the path of a .yaml file)")
     return candidate
 
 
@@ -140,6 +150,221 @@ def read_preset(path: Path) -> dict:
     return raw
 
 
+
+# ------------------------------------------------------------------ the preset schema
+#
+# One declarative table (:data:`PRESET`) says every key a preset may hold, its type and
+# range; :func:`check_preset` checks a whole preset against it before anything is built,
+# so a typo, a wrong type or a value out of range is one line naming the file and the key
+# path (``render.spp``), never a silently ignored or truncated entry. To add a key, add a
+# row to the table of its section (and read it in :func:`study_from_dict`).
+
+
+@dataclass(frozen=True)
+class Int:
+    """An integer (not a bool, not 4.5) in ``[low, high]``."""
+    low: int | None = None
+    high: int | None = None
+
+    def check(self, value, key):
+        if isinstance(value, bool) or not isinstance(value, int):
+            return f"expected {self.wanted()}, got {_shown(value)}"
+        if (self.low is not None and value < self.low) or (self.high is not None and value > self.high):
+            return f"{value} is out of range: expected {self.wanted()}"
+        return None
+
+    def wanted(self):
+        bounds = [f">= {self.low}" if self.low is not None else "", f"<= {self.high}" if self.high is not None else ""]
+        return " ".join(["an integer", " and ".join(b for b in bounds if b)]).strip()
+
+
+@dataclass(frozen=True)
+class Num:
+    """A finite number (an integer or a float, not a bool)."""
+
+    def check(self, value, key):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or value != value \
+                or value in (float("inf"), float("-inf")):
+            return f"expected a finite number, got {_shown(value)}"
+        return None
+
+
+@dataclass(frozen=True)
+class Text:
+    """A string; with ``choices``, one of them (did-you-mean for a near miss)."""
+    choices: tuple = ()
+    nonempty: bool = True
+
+    def check(self, value, key):
+        if not isinstance(value, str):
+            return f"expected text, got {_shown(value)}"
+        if self.nonempty and not value.strip():
+            return "must not be empty"
+        if self.choices and value not in self.choices:
+            return f"{value!r} is not one of {', '.join(self.choices)}{_did_you_mean(value, self.choices)}"
+        return None
+
+
+@dataclass(frozen=True)
+class SceneValue:
+    """A scene parameter's value as ``--set`` takes it: a number, text, or a list of
+    numbers (the scene layer checks its meaning; see :func:`check_refusals`)."""
+
+    def check(self, value, key):
+        if isinstance(value, list):
+            return None if value and all(not isinstance(v, (bool, list, dict)) and v is not None for v in value) \
+                else f"expected a number, text or a non-empty list of numbers, got {_shown(value)}"
+        if value is None or isinstance(value, (bool, dict)):
+            return f"expected a number, text or a list of numbers, got {_shown(value)}"
+        return None
+
+
+@dataclass(frozen=True)
+class Record:
+    """A mapping with known ``fields`` (name -> schema); ``required`` names must be there."""
+    fields: dict
+    required: tuple = ()
+
+
+@dataclass(frozen=True)
+class MapOf:
+    """A mapping of free names (scene ids, sweep names) to ``value``s; ``min_len`` entries at least."""
+    value: object
+    min_len: int = 0
+
+
+@dataclass(frozen=True)
+class ListOf:
+    """A list of ``item``s, ``min_len <= len <= max_len``."""
+    item: object
+    min_len: int = 1
+    max_len: int | None = None
+
+
+def _shown(value) -> str:
+    text = "null" if value is None else repr(value)
+    kind = "null" if value is None else type(value).__name__
+    return text if len(text) <= 40 else f"a {kind}"
+
+
+def _did_you_mean(name, known) -> str:
+    close = difflib.get_close_matches(str(name), [str(k) for k in known], n=1, cutoff=0.6)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+#: Seeds: numpy's generators take 32-bit seeds [1].
+MAX_SEED = 2**32 - 1
+#: Largest image side of any render of a preset [px].
+MAX_SIDE_PX = 8192
+#: Most production steps of a calibration chain [steps].
+MAX_CAL_STEPS = 10**7
+
+_SIDE = Int(1, MAX_SIDE_PX)
+#: Render settings (``render:``, ``agreement.render_settings``, ``stability.render_settings``,
+#: ``truth:`` and ``maps.size``, which take a subset and the rest from ``render:``).
+RENDER_FIELDS = {"spp": Int(1, 2**24), "passes": Int(2, 10_000), "width": _SIDE, "height": _SIDE,
+                 "threads": Int(1, C.MAX_RENDER_THREADS), "integrator": Text(tuple(INTEGRATORS))}
+_RENDER_KEYS = ("spp", "passes", "width", "height")
+#: A scene parameter override table (``set:``): names and values as for ``--set``.
+SETS = MapOf(SceneValue())
+#: A named render case (agreement, stability).
+CASE = Record({"name": Text(), "kind": Text(tuple(KINDS)), "set": SETS}, required=("name", "kind"))
+AXIS = Record({"param": Text(), "values": ListOf(SceneValue())}, required=("param", "values"))
+
+#: The whole preset.
+PRESET = Record({
+    "name": Text(),
+    "description": Text(nonempty=False),
+    "seed": Int(0, MAX_SEED),
+    "render": Record(RENDER_FIELDS, required=_RENDER_KEYS),
+    "truth": Record({"width": _SIDE, "height": _SIDE}),
+    "validation": Record({"spp": Int(1, 2**24), "seeds": Int(2, 10_000), "cases": ListOf(ListOf(Num(), 3, 3))}),
+    "shader_cost": Record({"px": Int(16, 4096), "frames": Int(3, 10_000), "repeats": Int(1, 10_000)}),
+    "calibration": Record({"method": Text(tuple(METHODS)), "max_pixels": Int(0, 10**9),
+                           "max_steps": Int(1, MAX_CAL_STEPS), "burn": Int(0, MAX_CAL_STEPS),
+                           "check_every": Int(1, MAX_CAL_STEPS)}),
+    "scenes": MapOf(Record({"kind": Text(tuple(KINDS)), "set": SETS}, required=("kind",)), min_len=1),
+    "sweeps": MapOf(Record({"base": Text(), "param": Text(), "values": ListOf(SceneValue())},
+                           required=("base", "param", "values"))),
+    "maps": Record({"size": Record({"width": _SIDE, "height": _SIDE}),
+                    "maps": MapOf(Record({"base": Text(), "x": AXIS, "y": AXIS}, required=("base", "x", "y")))}),
+    "agreement": Record({"render_settings": Record(RENDER_FIELDS, required=_RENDER_KEYS), "cases": ListOf(CASE, 0)}),
+    "stability": Record({"render": ListOf(CASE, 0), "render_settings": Record(RENDER_FIELDS, required=_RENDER_KEYS)}),
+}, required=("name", "render", "scenes"))
+
+
+def schema_problems(schema, value, key: str = ""):
+    """Yield ``(key path, problem)`` for every place ``value`` breaks ``schema``."""
+    here = key or "the preset"
+    if isinstance(schema, Record):
+        if not isinstance(value, dict):
+            yield here, f"must be a mapping, not {_shown(value)}"
+            return
+        for name in value:  # a typo first: it also explains a missing key
+            if name not in schema.fields:
+                yield (f"{key}.{name}" if key else str(name)), (
+                    f"unknown key{_did_you_mean(name, schema.fields)}; known: {', '.join(schema.fields)}")
+        for name in schema.required:
+            if name not in value:
+                yield here, f"needs {name!r}"
+        for name, item in value.items():
+            if name in schema.fields:
+                yield from schema_problems(schema.fields[name], item, f"{key}.{name}" if key else str(name))
+    elif isinstance(schema, MapOf):
+        if not isinstance(value, dict):
+            yield here, f"must be a mapping, not {_shown(value)}"
+            return
+        if len(value) < schema.min_len:
+            yield here, f"needs at least {schema.min_len} entry"
+        for name, item in value.items():
+            yield from schema_problems(schema.value, item, f"{key}.{name}")
+    elif isinstance(schema, ListOf):
+        if not isinstance(value, list):
+            yield here, f"must be a list, not {_shown(value)}"
+            return
+        if len(value) < schema.min_len or (schema.max_len is not None and len(value) > schema.max_len):
+            n = (f"{schema.min_len}" if schema.max_len == schema.min_len else
+                 f"at least {schema.min_len}" + (f" and at most {schema.max_len}" if schema.max_len else ""))
+            yield here, f"must hold {n} item(s), got {len(value)}" + (" (nothing would run)" if not value else "")
+        for i, item in enumerate(value):
+            yield from schema_problems(schema.item, item, f"{key}[{i}]")
+    else:
+        problem = schema.check(value, key)
+        if problem:
+            yield here, problem
+
+
+def check_preset(raw, source: str) -> None:
+    """:class:`StudyError` naming ``source`` and the first key path that breaks :data:`PRESET`,
+    or a part of the preset the study would silently drop; nothing is built before."""
+    for path, problem in schema_problems(PRESET, raw):
+        raise StudyError(f"{source}: {path}: {problem}")
+    scenes = raw["scenes"]
+    bases = [(f"sweeps.{n}.base", e["base"]) for n, e in (raw.get("sweeps") or {}).items()]
+    bases += [(f"maps.maps.{n}.base", e["base"]) for n, e in ((raw.get("maps") or {}).get("maps") or {}).items()]
+    for path, base in bases:
+        if base not in scenes:
+            raise StudyError(f"{source}: {path}: {base!r} is not a scene of the study"
+                             f"{_did_you_mean(base, scenes)}; known: {', '.join(map(str, scenes))}")
+    for i, case in enumerate((raw.get("agreement") or {}).get("cases") or []):
+        if not plane_parallel(case.get("set") or {}):
+            raise StudyError(f"{source}: agreement.cases[{i}] ({case['name']!r}): has density noise, so the "
+                             f"discrete-ordinates comparison it exists for cannot be made; remove "
+                             f"noise_amplitude or move the case to stability.render")
+    for section, field_name in (("agreement", "cases"), ("stability", "render")):
+        names = [c["name"] for c in (raw.get(section) or {}).get(field_name) or []]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise StudyError(f"{source}: {section}.{field_name}: duplicate case names {dup}")
+    for path, values in [(f"sweeps.{n}.values", e["values"]) for n, e in (raw.get("sweeps") or {}).items()] + [
+            (f"maps.maps.{n}.{a}.values", e[a]["values"])
+            for n, e in ((raw.get("maps") or {}).get("maps") or {}).items() for a in ("x", "y")]:
+        texts = [str(v) for v in values]
+        dup = sorted({t for t in texts if texts.count(t) > 1})
+        if dup:
+            raise StudyError(f"{source}: {path}: duplicate values {dup}")
+
+
 def _mapping(raw: dict, key: str, where: str) -> dict:
     """``raw[key]`` (a mapping, ``{}`` if absent); :class:`StudyError` if it is something else."""
     value = raw.get(key) or {}
@@ -149,10 +374,9 @@ def _mapping(raw: dict, key: str, where: str) -> dict:
 
 
 def study_from_dict(raw: dict, source: str = "<dict>") -> Study:
+    """The study of the preset mapping ``raw``, checked whole first (:func:`check_preset`)."""
     where = source
-    for key in ("name", "render", "scenes"):
-        if key not in raw:
-            raise StudyError(f"{where}: missing key {key!r}")
+    check_preset(raw, source)
     settings = RenderSettings.from_dict(_mapping(raw, "render", where), f"{where}: render")
     scenes = {}
     for sid, entry in _mapping(raw, "scenes", where).items():
