@@ -56,7 +56,8 @@ def write_exr(path, layers: dict[str, np.ndarray], meta: dict, dtype=np.float32)
         "type": OpenEXR.scanlineimage,
         META_KEY: json.dumps(meta, sort_keys=True, default=json_default),
     }
-    with atomic_path(path) as tmp, OpenEXR.File(header, channels) as f:
+    needed = sum(c.nbytes for c in channels.values())  # uncompressed: an upper bound
+    with atomic_path(path, needed) as tmp, OpenEXR.File(header, channels) as f:
         f.write(str(tmp))
     return path
 

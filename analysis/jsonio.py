@@ -26,7 +26,7 @@ def write_json(path, data) -> Path:
     """Write ``data`` as JSON atomically (temporary file, then rename)."""
     path = Path(path)
     text = json.dumps(data, indent=1, sort_keys=True, default=json_default)
-    with atomic_path(path) as tmp:
+    with atomic_path(path, len(text.encode())) as tmp:
         tmp.write_text(text)
     return path
 

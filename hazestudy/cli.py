@@ -10,9 +10,11 @@ import argparse
 import importlib
 import sys
 
+from analysis.atomic import DiskFullError, is_disk_full
 from analysis.damaged import DamagedFileError
 
-from hazestudy.infra.errors import UsageError
+from hazestudy.infra.errors import UsageError, interrupted
+from hazestudy.infra.mitsuba_env import RenderingUnavailableError
 
 #: name -> (module, one-line help)
 COMMANDS = {
@@ -55,7 +57,37 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one command; every way it can end is one line on stderr, except a bug (a traceback):
+    a usage error or a file not what it claims (exit 2), a full disk (exit 1, naming the file
+    and the space), no rendering here (exit 2), Ctrl-C (``interrupted``, exit 130, also when
+    it arrives inside Dr.Jit, which wraps it in a ``RuntimeError``)."""
     argv = sys.argv[1:] if argv is None else list(argv)
+    command = next((a for a in argv if not a.startswith("-")), None)
+    shown = f"hazestudy {command}" if command in COMMANDS else "hazestudy"
+    try:
+        return _main(argv)
+    except (UsageError, DamagedFileError) as exc:  # a damaged file no command caught names itself
+        print(f"{shown}: error: {exc}", file=sys.stderr)
+        return 2
+    except RenderingUnavailableError as exc:
+        print(f"{shown}: error: cannot render here: {exc}", file=sys.stderr)
+        return 2
+    except BaseException as exc:  # noqa: BLE001 - sorted below; anything else is re-raised
+        if interrupted(exc):
+            print(f"{shown}: interrupted", file=sys.stderr)
+            return 130
+        if isinstance(exc, DiskFullError):
+            print(f"{shown}: error: {exc}", file=sys.stderr)
+            return 1
+        if is_disk_full(exc):
+            where = getattr(exc, "filename", None) or "a file"
+            print(f"{shown}: error: {where}: no space left on the device; free some space or choose another "
+                  f"folder", file=sys.stderr)
+            return 1
+        raise
+
+
+def _main(argv: list[str]) -> int:
     first = next((a for a in argv if not a.startswith("-")), None)
     parser = build_parser(first if first in COMMANDS else None)
     try:
@@ -66,14 +98,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"hazestudy: error: command {args.command!r} is not available ({args._missing} is missing)",
               file=sys.stderr)
         return 2
-    try:
-        return int(args._main(args) or 0)
-    except (UsageError, DamagedFileError) as exc:  # a damaged file no command caught names itself
-        print(f"hazestudy {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"hazestudy {args.command}: interrupted", file=sys.stderr)
-        return 130
+    return int(args._main(args) or 0)
 
 
 if __name__ == "__main__":

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures
+import hashlib
 import os
 import subprocess
 import sys
@@ -150,8 +151,148 @@ def _cli() -> list[Case]:
     return [Case("(no command)", []), Case("nosuch", ["nosuch"]), Case("render --bogus", RENDER + ["--bogus"])]
 
 
+# ------------------------------------------------------------------ issue 19 and beyond (helper "inputs")
+SCENE_XML = Path(__file__).resolve().parent.parent / "scenes" / "inside.xml"  # this checkout's scene file
+CAL_MAPS = {"mfp 'ten'": '{"mfp": "ten"}', "mfp negative": '{"mfp": -1}', "mfp NaN": '{"mfp": NaN}',
+            "mfp null": '{"mfp": null}', "a 2": '{"a": 2}', "mfp a list of 2": '{"mfp": [1, 2]}'}
+SHADER = ["shader", "--method", "paper"]
+
+
+def _cal_file(map_text: str) -> str:
+    return '{"scenes": {"inside": {"map": %s}}}' % map_text
+
+
+def _preset_cases() -> list[Case]:
+    a = "  a: {kind: inside}\n"
+    bad = {"render.sp typo": PRESET.replace("spp", "sp") + a, "unknown top-level key": PRESET + a + "bogus: 1\n",
+           "spp 4.5": PRESET.replace("spp: 4", "spp: 4.5") + a, "values []": PRESET + a +
+           "sweeps: {s: {base: a, param: g, values: []}}\n", "values null": PRESET + a +
+           "sweeps: {s: {base: a, param: g, values: null}}\n", "agreement case with noise": PRESET + a +
+           "agreement: {cases: [{name: n, kind: inside, set: {noise_amplitude: 0.5}}]}\n",
+           "seed twenty": PRESET + a + "seed: twenty\n", "seed -5": PRESET + a + "seed: -5\n",
+           "calibration.max_steps 0": PRESET + a + "calibration: {max_steps: 0}\n",
+           "calibration.method magic": PRESET + a + "calibration: {method: magic}\n",
+           "calibration.max_stps typo": PRESET + a + "calibration: {max_stps: 10}\n",
+           "width true": PRESET.replace("width: 8", "width: true") + a, "threads 0": PRESET.replace(
+               "height: 8", "height: 8, threads: 0") + a, "integrator nosuch": PRESET.replace(
+               "height: 8", "height: 8, integrator: nosuch") + a, "truth width 0": PRESET + a + "truth: {width: 0}\n",
+           "scene kind insde": PRESET + "  a: {kind: insde}\n", "set a list": PRESET + "  a: {kind: inside, set: [1]}\n",
+           "map axis values []": PRESET + a + "maps: {maps: {m: {base: a, x: {param: g, values: []}, y: {param: h, "
+           "values: [30]}}}}\n", "map base unknown": PRESET + a + "maps: {maps: {m: {base: b, x: {param: g, "
+           "values: [0]}, y: {param: h, values: [30]}}}}\n", "sweep values duplicate": PRESET + a +
+           "sweeps: {s: {base: a, param: g, values: [0.1, 0.1]}}\n", "stability case without name": PRESET + a +
+           "stability: {render: [{kind: inside}]}\n", "shader_cost px 8": PRESET + a + "shader_cost: {px: 8}\n",
+           "validation cases of two": PRESET + a + "validation: {cases: [[0.9, 1]]}\n",
+           "name a list": PRESET.replace("name: t", "name: [t]") + a, "no scenes": PRESET + "  {}\n",
+           "description a mapping": PRESET + a + "description: {x: 1}\n"}
+    cases = [Case(f"run --preset ({k})", ["run", "--preset", "bad.yaml", "--out", "out"], files={"bad.yaml": v})
+             for k, v in bad.items()]
+    cases += [Case("run --preset (a folder, no suffix)", ["run", "--preset", "d"], files={"d": None}),
+              Case("run --preset sub/missing.yaml", ["run", "--preset", "sub/missing.yaml"]),
+              Case("run --preset quik (typo)", ["run", "--preset", "quik"]),
+              Case("run --scheduler garbage", ["run", "--scheduler", "garbage", "--preset", "bad.yaml", "--out", "out"],
+                   files={"bad.yaml": PRESET + a})]
+    return cases
+
+
+def _scene_file_cases() -> list[Case]:
+    text = SCENE_XML.read_bytes()
+    files = {"binary": b"\x00\xff\xfe\x01" * 64, "truncated": text[: len(text) // 2], "empty": b"",
+             "malformed (kind declared)": b'<scene version="3.0.0"><default name="hazestudy_kind" value="inside"/>'
+             b"<shape type=", "unknown kind": text.replace(b'value="inside"', b'value="nosuch"')}
+    cases = [Case(f"render scene.xml ({k})", ["render", "scene.xml", "--spp", "4", "--passes", "2"],
+                  files={"scene.xml": v}) for k, v in files.items()]
+    cases += [Case("render missing.xml", ["render", "missing.xml"])]
+    return cases
+
+
+def _calibration_json_cases() -> list[Case]:
+    cases = [Case(f"shader --params ({k})", SHADER + ["--params", "c.json", "--out", "exp"],
+                  files={"c.json": _cal_file(v)}) for k, v in CAL_MAPS.items()]
+    cases += [Case(f"model --calibration ({k})", MODEL + ["--calibration", "c.json"], files={"c.json": _cal_file(v)})
+              for k, v in CAL_MAPS.items()]
+    lists = {"scenes a list": '{"scenes": [1, 2]}', "scene a list": '{"scenes": {"inside": [1]}}',
+             "map a list": '{"scenes": {"inside": {"map": [1]}}}', "joint a list": '{"joint": [1]}'}
+    cases += [Case(f"shader --params ({k})", SHADER + ["--params", "c.json", "--out", "exp"], files={"c.json": v})
+              for k, v in lists.items()]
+    joint = '{"scenes": {"inside": {"map": {"delta": 0.1}}}, "joint": {"map": {"delta": 0.05}}}'
+    cases += [Case("model --calibration-key joint (valid)", MODEL + ["--calibration", "c.json", "--calibration-key",
+                                                                      "joint", "--out", "m.exr"],
+                   files={"c.json": joint}, expect="ok"),
+              Case("shader --key joint (valid)", SHADER + ["--params", "c.json", "--key", "joint", "--out", "exp"],
+                   files={"c.json": joint}, expect="ok"),
+              Case("shader --key nosuch", SHADER + ["--params", "c.json", "--key", "nosuch", "--out", "exp"],
+                   files={"c.json": joint})]
+    return cases
+
+
+def _overwrite_cases() -> list[Case]:
+    mine = {"README.md": "the user's own README\n"}
+    small4 = [a.replace("=8", "=4") for a in SCENE]  # the same scene at 4 x 4 px
+    render4, model4 = ["render", *small4, "--spp", "4", "--passes", "2"], ["model", *small4]
+    cases = [Case("shader --out '' (README.md in the folder)", SHADER + ["--out", ""], files=mine),
+              Case("shader --out . (README.md in it)", SHADER + ["--out", "."], files=mine),
+              Case("shader --out d (a folder of other files)", SHADER + ["--out", "d"], files={"d/README.md": "x"}),
+              Case("shader --out notes.txt (an existing file)", SHADER + ["--out", "notes.txt"],
+                   files={"notes.txt": "x"}),
+              Case("render --out o.exr (a text file)", RENDER + ["--out", "o.exr"], files={"o.exr": "text"}),
+              Case("render --out o.exr (a render of another size)", RENDER + ["--out", "o.exr"],
+                   setup=render4 + ["--out", "o.exr"]),
+              Case("render --out o.exr (a model image)", RENDER + ["--out", "o.exr"], setup=MODEL + ["--out", "o.exr"]),
+              Case("render --engine disort --out o.exr (a text file)", RENDER + ["--engine", "disort", "--out",
+                                                                                  "o.exr"], files={"o.exr": "text"}),
+              Case("model --out o.exr (a text file)", MODEL + ["--out", "o.exr"], files={"o.exr": "text"}),
+              Case("model --out o.exr (a render)", MODEL + ["--out", "o.exr"], setup=RENDER + ["--out", "o.exr"]),
+              Case("model --out o.exr (a model of another size)", MODEL + ["--out", "o.exr"],
+                   setup=model4 + ["--out", "o.exr"])]
+    return cases
+
+
+def _command_line_cases() -> list[Case]:
+    env = {"DRJIT_LIBLLVM_PATH": "{dir}/libLLVM.so"}
+    cases = [Case("render --engine disort, DRJIT_LIBLLVM_PATH garbage", RENDER + ["--engine", "disort", "--out",
+                                                                                  "x.exr"],
+                  env=env, files={"libLLVM.so": b"not a library"}),
+             Case("model, DRJIT_LIBLLVM_PATH garbage", MODEL + ["--out", "x.exr"], env=env,
+                  files={"libLLVM.so": b"not a library"})]
+    cases += [Case(f"bench integrator {' '.join(a)}", ["bench", "integrator", *a]) for a in (
+        ["--kinds", "outside"], ["--cases", "gaussian"], ["--kinds", ""], ["--cases", ""], ["--kinds", "inside,,x"])]
+    cases += [Case(f"bench shader {' '.join(a)}", ["bench", "shader", *a]) for a in (
+        ["--shader-px", "0"], ["--frames", "0"], ["--shader-px", "-4"], ["--frames", "x"])]
+    setup = RENDER + ["--out", "r.exr"]
+    cases += [Case("calibrate --scenes =r.exr", ["calibrate", "--scenes", "=r.exr", "--no-plots"], setup=setup),
+              Case("calibrate --scenes k=r.exr k=r.exr (duplicate key)", ["calibrate", "--scenes", "k=r.exr",
+                                                                           "k=r.exr", "--no-plots"], setup=setup),
+              Case("calibrate --scenes k=r.exr,,r.exr", ["calibrate", "--scenes", "k=r.exr,,r.exr", "--no-plots"],
+                   setup=setup),
+              Case("calibrate --scenes inside=<model EXR>", ["calibrate", "--scenes", "inside=m.exr", "--no-plots"],
+                   setup=MODEL + ["--out", "m.exr"]),
+              Case("calibrate --out notes.txt", ["calibrate", "--scenes", "k=r.exr", "--out", "notes.txt"],
+                   files={"notes.txt": "x"}, setup=setup)]
+    cases += [Case(f"render --set {a} --set {b} (duplicate)", RENDER + ["--set", a, "--set", b])
+              for a, b in (("albedo=0.9", "albedo=0.8"), ("width=8", "width=4"))]
+    cases += [Case("shader --set g=0.1 --set g=0.2 (duplicate)", SHADER + ["--set", "g=0.1", "--set", "g=0.2",
+                                                                          "--out", "exp"])]
+    cases += [Case(f"model --param {v}", MODEL + ["--param", v]) for v in (
+        "a=2", "a=-0.1", "delta=nan", "delta=0", "lambda=inf", "delta=-1", "a=0.5 (twice)")]
+    cases[-1] = Case("model --param a=0.5 --param a=0.6 (duplicate)", MODEL + ["--param", "a=0.5", "--param", "a=0.6"])
+    cases += [Case(f"render --set {v}", RENDER + ["--set", v]) for v in ("h=nan", "h=inf", "albedo=nan", "g=0.7,0.7")]
+    cases += [Case(f"render --threads {v}", RENDER + ["--threads", v]) for v in ("0", "99999")]
+    cases += [Case("shader --method nosuch", ["shader", "--method", "nosuch", "--out", "exp"]),
+              Case("shader --scene nosuch", SHADER + ["--scene", "nosuch", "--out", "exp"]),
+              Case("shader --params missing.json", SHADER + ["--params", "missing.json", "--out", "exp"]),
+              Case("shader --set albedo=2", SHADER + ["--set", "albedo=2", "--out", "exp"])]
+    return cases
+
+
+def new_cases() -> list[Case]:
+    return _preset_cases() + _scene_file_cases() + _calibration_json_cases() + _overwrite_cases() + \
+        _command_line_cases()
+
+
 def all_cases() -> list[Case]:
-    return _numbers() + _scene_parameters() + _output_paths() + _named_files() + _damaged_caches() + _llvm() + _cli()
+    return _numbers() + _scene_parameters() + _output_paths() + _named_files() + _damaged_caches() + _llvm() + \
+        _cli() + new_cases()
 
 
 # ------------------------------------------------------------------ running one case
@@ -176,9 +317,18 @@ def prepare(case: Case, folder: Path) -> None:
 
 
 def snapshot(folder: Path) -> set:
+    """Every folder and file under ``folder``, files with a hash of their content (so a file
+    overwritten counts as left behind: ``~name``)."""
     found = set()
     for root, dirs, files in os.walk(folder):
-        found.update(os.path.relpath(os.path.join(root, n), folder) for n in dirs + files)
+        found.update(os.path.relpath(os.path.join(root, n), folder) + "/" for n in dirs)
+        for n in files:
+            p = os.path.join(root, n)
+            try:
+                digest = hashlib.sha256(Path(p).read_bytes()).hexdigest()[:12] if not os.path.islink(p) else "link"
+            except OSError:
+                digest = "?"
+            found.add(f"{os.path.relpath(p, folder)}@{digest}")
     return found
 
 
@@ -223,7 +373,9 @@ def try_case(tree: Path, root: Path, index: int, case: Case, timeout: float) -> 
         return case, Answer("setup", "", "", []), "setup failed"
     before = snapshot(folder)
     answer = run_cli(tree, folder, case, timeout)
-    answer.leftovers = sorted(snapshot(folder) - before)
+    after = snapshot(folder)
+    changed = {x.split("@")[0] for x in before - after} & {x.split("@")[0] for x in after - before}
+    answer.leftovers = sorted({x.split("@")[0] for x in after - before} - changed) + sorted("~" + c for c in changed)
     return case, answer, verdict(case, answer)
 
 
@@ -237,6 +389,8 @@ def verdict(case: Case, a: Answer) -> str:
     if case.expect == "recompute":
         damaged = [line for line in lines if "damaged" in line.lower()]
         return "good" if a.rc == 0 and len(damaged) == 1 else "BAD: not reported in one line and recomputed"
+    if case.expect == "ok":
+        return "good" if a.rc == 0 and not [x for x in a.leftovers if x.startswith("~")] else f"BAD: exit {a.rc}"
     if case.expect == "doctor":
         return "good" if a.rc == 1 and "NOT POSSIBLE" in a.stdout else f"BAD: doctor exit {a.rc}"
     if a.rc == 0:
@@ -264,9 +418,10 @@ def main(argv=None) -> int:
     parser.add_argument("--jobs", type=int, default=2, help="cases run at once")
     parser.add_argument("--timeout", type=float, default=90.0, help="seconds per run")
     parser.add_argument("--only", default="", help="run only cases whose label contains this")
+    parser.add_argument("--new", action="store_true", help="only the cases added for issue 19")
     parser.add_argument("--verbose", action="store_true", help="print the stderr of every case not answered well")
     args = parser.parse_args(argv)
-    cases = [c for c in all_cases() if args.only in c.label]
+    cases = [c for c in (new_cases() if args.new else all_cases()) if args.only in c.label]
     print(f"{'#':>3}  {'input':<58}  {'exit':>7}  {'lines':>5}  traceback  {'leftovers':<24}  verdict")
     good = 0
     with tempfile.TemporaryDirectory(prefix="hz-bad-inputs-") as tmp, \

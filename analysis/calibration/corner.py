@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from analysis.atomic import atomic_path
 
 
 #: Unit of each fitted parameter, by the name before any channel or group suffix
@@ -54,7 +55,9 @@ def corner_plot(samples: dict, path, title: str = "") -> Path:
             ax.tick_params(labelsize=6)
     fig.suptitle(f"posterior {title} (analysis/calibration)", fontsize=9)
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
+    try:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=80)
+    finally:
+        plt.close(fig)
     return path

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from analysis.atomic import atomic_folder
+
 from .methods import EXPORTERS
 
 GLSL_VERSION = "#version 330 core"
@@ -35,18 +37,61 @@ class ShaderExport:
         """A complete fragment shader: the library plus :file:`harness.glsl` (geometry textures in)."""
         return self.library + "\n" + glsl_source("harness.glsl")
 
+    def file_names(self) -> list:
+        """The names :meth:`write` writes, in order."""
+        return [f"haze_{self.method}.glsl", *(f"{n}.npy" for n in self.textures), "harness.glsl", "README.md"]
+
     def write(self, out_dir) -> list:
-        """Write ``haze_<method>.glsl``, one ``<sampler>.npy`` per table and ``README.md``."""
+        """Write ``haze_<method>.glsl``, one ``<sampler>.npy`` per table, ``harness.glsl`` and
+        ``README.md`` into ``out_dir`` as one unit (all land or none: a full disk leaves no half
+        export), and list them in :data:`MANIFEST` there. A folder holding files an export did
+        not write is refused (:class:`ExportConflict`), so no user's file is ever replaced; the
+        files of an earlier export there are replaced."""
         out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        files = [out / f"haze_{self.method}.glsl"]
-        files[0].write_text(self.library)
-        for name, arr in self.textures.items():
-            np.save(out / f"{name}.npy", np.ascontiguousarray(arr, dtype=np.float32))
-            files.append(out / f"{name}.npy")
-        (out / "harness.glsl").write_text(glsl_source("harness.glsl"))
-        (out / "README.md").write_text(readme(self))
-        return files + [out / "harness.glsl", out / "README.md"]
+        earlier = check_export_folder(out)
+        arrays = {n: np.ascontiguousarray(a, dtype=np.float32) for n, a in self.textures.items()}
+        texts = {f"haze_{self.method}.glsl": self.library, "harness.glsl": glsl_source("harness.glsl"),
+                 "README.md": readme(self)}
+        names = self.file_names()
+        needed = sum(len(t.encode()) for t in texts.values()) + sum(a.nbytes + 128 for a in arrays.values())
+        with atomic_folder(out, needed) as tmp:
+            for name, text in texts.items():
+                (tmp / name).write_text(text)
+            for name, arr in arrays.items():
+                np.save(tmp / f"{name}.npy", arr)
+            (tmp / MANIFEST).write_text("".join(f"{n}\n" for n in names))
+        for stale in earlier - set(names):
+            (out / stale).unlink(missing_ok=True)
+        return [out / n for n in names]
+
+
+#: The list of files an export wrote, beside them (how a later export knows them as its own).
+MANIFEST = ".hazestudy-export"
+
+
+class ExportConflict(ValueError):
+    """The export's folder is a file, or holds files that no export wrote."""
+
+
+def check_export_folder(out) -> set:
+    """The names an earlier export wrote in ``out`` (empty if new or empty); raise
+    :class:`ExportConflict` if ``out`` is a file or holds any other file."""
+    out = Path(out)
+    if not out.exists():
+        return set()
+    if not out.is_dir():
+        raise ExportConflict(f"{out}: exists and is not a folder; give a new or empty folder for the export")
+    manifest = out / MANIFEST
+    try:
+        earlier = set(manifest.read_text().split()) if manifest.is_file() else set()
+    except (OSError, UnicodeDecodeError):
+        earlier = set()
+    foreign = sorted(p.name for p in out.iterdir() if p.name not in earlier | {MANIFEST})
+    if foreign:
+        shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3 else "")
+        raise ExportConflict(f"{out}: holds files this export did not write ({shown}); nothing was written: give a "
+                             f"new or empty folder")
+    return earlier
 
 
 def export_shader(method: str, physics, params=None) -> ShaderExport:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import time
 from pathlib import Path
 
@@ -21,12 +22,12 @@ import numpy as np
 
 from analysis import exr, model as M
 from hazestudy.engines.geometry import compute_geometry, geometry_digest
-from analysis.calibration.calfile import read_calibration_file, resolve_params
+from analysis.calibration.calfile import FIELDS, read_calibration_file, resolve_params
 
 from hazestudy.infra import paths
 from hazestudy.infra.calibration_arg import named_calibration
 from hazestudy.infra.errors import UsageError
-from hazestudy.infra.outpaths import check_output_file
+from hazestudy.infra.outpaths import check_output_file, check_replaceable
 from hazestudy.infra.argtypes import parse_sets
 from hazestudy.scenes import KINDS, SceneError, resolve
 
@@ -47,6 +48,8 @@ def add_arguments(parser) -> None:
                         help="calibration JSON (default results/calibration.json)")
     parser.add_argument("--calibration-key", default=None, help="scene key in the calibration (default: the kind)")
     parser.add_argument("--out", default=None, help="output .exr file or folder (default results/model/)")
+    parser.add_argument("--force", action="store_true",
+                        help="replace a file at --out that is not this model image (refused otherwise)")
 
 
 def main(args) -> int:
@@ -59,6 +62,9 @@ def main(args) -> int:
     overrides = parse_params(args.params)
     calibration = named_calibration("--calibration", args.calibration, args.calibration_key, "--calibration-key")
     check_output_file(args.out, paths.model_dir())
+    if args.out is not None and str(args.out).lower().endswith(".exr"):
+        params, _ = resolve_params(spec.params, overrides, calibration, args.calibration_key or spec.kind)
+        check_replaceable(args.out, model_digest(spec, args.method, params), args.force)
     try:
         path = model_image(spec, args.method, overrides=overrides, calibration=calibration,
                            calibration_key=args.calibration_key, out=args.out)
@@ -71,7 +77,7 @@ def main(args) -> int:
 def parse_params(items: list[str]) -> dict:
     """``["lambda=10", "n0=1,1,1.2"]`` -> ``{"mfp": [10.0], "n0": [1.0, 1.0, 1.2]}``."""
     out = {}
-    for name, text in parse_sets(items).items():
+    for name, text in parse_sets(items, "--param").items():
         if name not in PARAM_NAMES:
             raise UsageError(f"--param {name}: unknown (choose from {', '.join(PARAM_NAMES)})")
         field = PARAM_NAMES[name]
@@ -82,8 +88,19 @@ def parse_params(items: list[str]) -> dict:
         n_ok = (1, 3) if field in RGB_FIELDS else (1,)
         if len(values) not in n_ok:
             raise UsageError(f"--param {name}={text!r}: expected {' or '.join(map(str, n_ok))} value(s)")
+        sizes, lo, hi, inclusive = FIELDS[field]
+        for v in values:
+            if not (math.isfinite(v) and (v >= lo if inclusive else v > lo) and v <= hi):
+                span = f"in [{lo:g}, {hi:g}]" if inclusive else f"> {lo:g}" + (f" and <= {hi:g}" if hi < math.inf else "")
+                raise UsageError(f"--param {name}={text!r}: must be finite and {span}")
         out[field] = values
     return out
+
+
+def model_digest(spec, method: str, params) -> str:
+    """The digest of a model image: its scene, method and parameters."""
+    inputs = {"scene": spec.digest(), "method": method, "params": params.as_dict()}
+    return hashlib.sha256(json.dumps(inputs, sort_keys=True).encode()).hexdigest()
 
 
 def model_image(spec, method: str, overrides: dict | None = None, calibration=None, calibration_key: str | None = None,
@@ -104,8 +121,7 @@ def model_image(spec, method: str, overrides: dict | None = None, calibration=No
     t_model = time.perf_counter()
     mixed = np.broadcast_to(np.asarray(geometry.mixed, dtype=np.float64)[..., None], radiance.shape)
     scene_digest = spec.digest()
-    inputs = {"scene": scene_digest, "method": method, "params": params.as_dict()}
-    digest = hashlib.sha256(json.dumps(inputs, sort_keys=True).encode()).hexdigest()
+    digest = model_digest(spec, method, params)
     meta = spec.metadata() | {
         "kind": "model",
         "method": method,

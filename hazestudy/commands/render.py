@@ -13,12 +13,13 @@ from analysis import constants as C
 
 from hazestudy.engines import disort as disort_render
 from hazestudy.engines.errors import EngineError
+from hazestudy.engines import pathtracer as R
 from hazestudy.engines.pathtracer import MAX_PASSES, MAX_SPP, render
 from hazestudy.infra import paths
 from hazestudy.infra.argtypes import int_in, nonnegative_int, parse_sets, positive_int
 from hazestudy.infra.errors import UsageError
 from hazestudy.infra.mitsuba_env import RenderingUnavailableError
-from hazestudy.infra.outpaths import check_output_file
+from hazestudy.infra.outpaths import check_output_file, check_replaceable
 from hazestudy.scenes import INTEGRATORS, KINDS, STUDY_INTEGRATOR, SceneError, describe, resolve
 
 #: Reference engines of ``--engine``: the path tracer, and the discrete-ordinates
@@ -64,10 +65,14 @@ def main(args) -> int:
     check_output_file(args.out, paths.renders_dir())
     if args.engine == "disort" and args.integrator != STUDY_INTEGRATOR:
         raise UsageError("--integrator applies to the path tracer (--engine mitsuba), not to --engine disort")
+    if args.out is not None and str(args.out).lower().endswith(".exr"):
+        settings = disort_render.render_settings() if args.engine == "disort" else R.render_settings(
+            args.spp, args.passes, args.seed, args.threads, args.integrator)
+        check_replaceable(args.out, spec.digest(settings), args.force)
     if args.engine == "disort":
         try:
             path = disort_render.render(spec, out=args.out, force=args.force)
-        except SceneError as exc:
+        except (SceneError, EngineError) as exc:
             raise UsageError(str(exc)) from exc
         print(path)
         return 0

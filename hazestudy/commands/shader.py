@@ -10,14 +10,18 @@ kind unless ``--key``) or, without it, from the scene's physics
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from analysis import model as M
 from analysis.glsl import export_shader
+from analysis.glsl.export import ExportConflict, check_export_folder
 from analysis.calibration.calfile import resolve_params
 from analysis.corrected.physics import ScenePhysics
 
 from hazestudy.infra.errors import UsageError
 from hazestudy.infra.calibration_arg import named_calibration
 from hazestudy.infra.argtypes import parse_sets
+from hazestudy.infra.outpaths import check_output_folder
 from hazestudy.scenes import KINDS, SceneError, resolve
 
 
@@ -43,10 +47,30 @@ def main(args) -> int:
         key = args.key or spec.kind
         cal = named_calibration("--params", args.params, key, "--key")
         params, _ = resolve_params(spec.params, None, cal, key)
+    elif args.params is not None or args.key is not None:
+        raise UsageError(f"--params/--key: method {args.method!r} takes no calibration (it is computed from the "
+                         f"scene alone)")
+    out = _check_out(args.out)  # before the tables are computed
     try:
-        files = export_shader(args.method, physics, params).write(args.out)
-    except (ValueError, OSError) as exc:
+        files = export_shader(args.method, physics, params).write(out)
+    except ExportConflict as exc:
+        raise UsageError(f"--out {exc}") from None
+    except ValueError as exc:
         raise UsageError(str(exc)) from exc
     for f in files:
         print(f)
     return 0
+
+
+def _check_out(out: str) -> Path:
+    """``--out``: a new folder, an empty one or one an earlier export wrote; never the
+    current folder by way of an empty name, a file, or a folder of the user's own files."""
+    if not out.strip():
+        raise UsageError("--out '': empty path; give a folder for the export (a new or empty one)")
+    path = Path(out)
+    try:
+        check_export_folder(path)
+    except ExportConflict as exc:
+        raise UsageError(f"--out {exc}") from None
+    check_output_folder(path, "--out")
+    return path

@@ -41,12 +41,15 @@ def nonnegative_int(maximum: int | None = None):
     return int_in(0, maximum, "a whole number")
 
 
-def parse_sets(items: list[str]) -> dict[str, str]:
-    """``["name=value", ...]`` -> dict (a later value of a name wins)."""
+def parse_sets(items: list[str], flag: str = "--set") -> dict[str, str]:
+    """``["name=value", ...]`` -> dict; a name given twice is refused (which one was meant?)."""
     out = {}
     for item in items:
         name, sep, value = item.partition("=")
         if not sep or not name.strip():
-            raise UsageError(f"--set {item!r}: expected NAME=VALUE")
-        out[name.strip()] = value.strip()
+            raise UsageError(f"{flag} {item!r}: expected NAME=VALUE")
+        name = name.strip()
+        if name in out:
+            raise UsageError(f"{flag} {name}: given twice ({name}={out[name]} and {item}); give each name once")
+        out[name] = value.strip()
     return out

@@ -74,3 +74,44 @@ def _check_lengths(shown, flag: str) -> None:
     if len(os.fsencode(str(path))) > path_max - 64:
         raise UsageError(f"{flag}: the path is {len(os.fsencode(str(path)))} bytes long "
                          f"(at most {path_max - 64}); use a shorter path")
+
+
+#: The first four bytes of every OpenEXR file.
+EXR_MAGIC = b"\x76\x2f\x31\x01"
+
+
+def check_replaceable(path, digest: str, force: bool, flag: str = "--out") -> None:
+    """An existing file at an output ``path`` the user named is replaced only if it is the same
+    product (its header's ``digest``: then it is reused), a damaged EXR image (the engine names
+    it and recomputes it), or with ``--force``; anything else (a text file, a foreign image, a
+    render of another scene or size, a model image) is refused, never silently overwritten."""
+    from analysis import exr  # noqa: PLC0415 - OpenEXR only where a file is there to read
+    from analysis.damaged import READ_ERRORS, DamagedFileError  # noqa: PLC0415
+
+    path = Path(path)
+    if force or not path.is_file():
+        return
+    try:
+        with open(path, "rb") as f:
+            magic = f.read(4)
+    except OSError as exc:
+        raise UsageError(f"{flag} {path}: exists and cannot be read ({exc.strerror or exc}); "
+                         f"give another name") from None
+    if magic != EXR_MAGIC:
+        raise UsageError(f"{flag} {path}: exists and is not an EXR image; not overwritten: give another name, or "
+                         f"--force to replace it")
+    try:
+        meta = exr.read_meta(path)
+    except (DamagedFileError, *READ_ERRORS):
+        return  # a damaged image: reported and recomputed
+    if meta.get("digest") == digest:
+        return
+    if "digest" not in meta or "scene" not in meta:
+        what = "an EXR image hazestudy did not write"
+    else:
+        kind = "model image" if meta.get("kind") == "model" else "render"
+        p = meta.get("params") or {}
+        size = f", {p['width']} x {p['height']} px" if "width" in p and "height" in p else ""
+        what = f"another {kind} (scene {meta['scene']}{size}, digest {str(meta['digest'])[:12]})"
+    raise UsageError(f"{flag} {path}: holds {what}, not this one; not overwritten: give another name, or --force "
+                     f"to replace it")
