@@ -14,7 +14,10 @@ the output file is written atomically only when every pass is done.
 
 from __future__ import annotations
 
+import contextlib
 import datetime
+import fcntl
+import os
 import sys
 import time
 from pathlib import Path
@@ -29,6 +32,7 @@ from hazestudy.engines.errors import EngineError
 from hazestudy.engines.renderfile import PASS_LAYER, cached_digest, output_path, read_partial
 from hazestudy.infra import paths
 from hazestudy.infra.digests import product_code
+from hazestudy.infra.errors import interrupted
 from hazestudy.infra.floatmode import worker_float_mode
 from hazestudy.infra.mitsuba_env import drjit, mitsuba, versions
 from hazestudy.scenes import STUDY_INTEGRATOR, SceneSpec, check_integrator
@@ -79,8 +83,49 @@ def render(spec: SceneSpec, spp: int = C.SPP, passes: int = C.PASSES, seed: int 
 
     partial = Path(partial_dir) if partial_dir is not None else paths.cache_dir() / "partial"
     partial_file = partial / f"{spec.kind}-{digest}.npz"
-    state = _load_partial(partial_file, digest, passes, stream) if not force else None
+    with _claimed(partial_file, spec.kind, stream):
+        # another process may have finished this very render while this one waited
+        if path.is_file() and not force and cached_digest(path, stream) == digest:
+            print(f"render {spec.kind}: reusing {path} (rendered by another process meanwhile)", file=stream,
+                  flush=True)
+            return path
+        return _render_claimed(spec, spp, passes, seed, path, force, partial_file, stream, threads, integrator,
+                               settings, digest)
 
+
+@contextlib.contextmanager
+def _claimed(partial_file: Path, kind: str, stream):
+    """Hold an exclusive lock (``fcntl``) on ``<partial>.lock`` for the render: a second
+    identical render waits here, then reuses the first's file or resumes its partial."""
+    partial_file.parent.mkdir(parents=True, exist_ok=True)
+    lock_path = partial_file.with_suffix(".lock")
+    said = False
+    while True:
+        lock = open(lock_path, "a+b")
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            if not said:
+                print(f"render {kind}: the same render is running in another process; waiting for it "
+                      f"({lock_path})", file=stream, flush=True)
+                said = True
+            fcntl.flock(lock, fcntl.LOCK_EX)
+        try:  # the holder before removed the lock file on its way out: lock the new one
+            if os.stat(lock_path).st_ino == os.fstat(lock.fileno()).st_ino:
+                break
+        except FileNotFoundError:
+            pass
+        lock.close()
+    try:
+        yield
+    finally:
+        lock_path.unlink(missing_ok=True)
+        lock.close()
+
+
+def _render_claimed(spec, spp, passes, seed, path, force, partial_file, stream, threads, integrator, settings,
+                    digest) -> Path:
+    state = _load_partial(partial_file, digest, passes, stream) if not force else None
     mi = mitsuba()
     drjit().set_thread_count(int(threads))  # the image depends on it (RENDER_THREADS)
     t_start = time.perf_counter()
@@ -90,9 +135,19 @@ def render(spec: SceneSpec, spp: int = C.SPP, passes: int = C.PASSES, seed: int 
     elif state["done"]:
         print(f"render {spec.kind}: resuming after {state['done']}/{passes} passes ({partial_file})",
               file=stream, flush=True)
-    for k in range(len(state["pass_times"]), passes):
+    resumed = len(state["pass_times"])
+    for k in range(resumed, passes):
         t0 = time.perf_counter()
-        image = _render_pass(mi, scene, seed + k, spp)
+        try:
+            image = _render_pass(mi, scene, seed + k, spp)
+        except BaseException as exc:
+            if interrupted(exc):
+                done = len(state["pass_times"])
+                kept = f"{done} finished pass(es) kept in {partial_file} (the same command resumes)" if done \
+                    else "no pass had finished"
+                print(f"render {spec.kind}: interrupted in pass {k + 1}/{passes}; {kept}", file=stream, flush=True)
+                raise KeyboardInterrupt from None
+            raise
         state["images"].append(image)
         state["pass_times"].append(time.perf_counter() - t0)
         _save_partial(partial_file, digest, state)
@@ -109,11 +164,14 @@ def render(spec: SceneSpec, spp: int = C.SPP, passes: int = C.PASSES, seed: int 
         "integrator": settings["integrator"], "variant": mi.variant(),
         "wall_time_s": float(np.sum(state["pass_times"])), "pass_times_s": state["pass_times"],
         "load_and_write_s": None, "versions": versions(), "digest": digest,
+        "resumed_after_passes": resumed,
         "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
     })
     meta.update({k: meta["versions"][k] for k in ("mitsuba", "drjit", "llvm")})
-    meta["load_and_write_s"] = time.perf_counter() - t_start - meta["wall_time_s"]
-    # the passes themselves are kept (layers pass.k): error against render time uses them
+    # this process's time besides its own passes (passes of an earlier, interrupted run are not in it)
+    meta["load_and_write_s"] = time.perf_counter() - t_start - float(np.sum(state["pass_times"][resumed:]))
+    # the passes themselves are kept (layers pass.k): error against render time uses them; on a full
+    # disk the partial file stays (every pass is in it: a rerun only writes the image)
     exr.write_exr(path, {"": mean, "var": var, **{f"{PASS_LAYER}.{k}": im for k, im in enumerate(stack)}}, meta)
     partial_file.unlink(missing_ok=True)
     print(f"render {spec.kind}: wrote {path} ({meta['wall_time_s']:.1f} s)", file=stream, flush=True)
@@ -147,6 +205,7 @@ def _load_partial(path: Path, digest: str, passes: int, stream=None) -> dict | N
 
 
 def _save_partial(path: Path, digest: str, state: dict) -> None:
-    with atomic_path(path) as tmp:
+    needed = sum(np.asarray(im).nbytes for im in state["images"]) + 1024
+    with atomic_path(path, needed) as tmp:
         np.savez(tmp, digest=np.array(digest), images=np.asarray(state["images"]),
                  pass_times=np.array(state["pass_times"], dtype=np.float64))

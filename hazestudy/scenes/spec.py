@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import re
 import tempfile
+from xml.etree import ElementTree
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -125,9 +126,17 @@ def scene_file_kind(path) -> str:
     none (the kind says which parameters, camera and targets the file expects)."""
     p = Path(path)
     try:
-        text = p.read_text()
-    except (OSError, UnicodeDecodeError) as exc:
+        text = p.read_bytes().decode("utf-8")
+    except UnicodeDecodeError:
+        raise SceneError(f"scene file {p}: not a text file (not UTF-8); give a Mitsuba scene XML", "scene",
+                         str(p)) from None
+    except OSError as exc:
         raise SceneError(f"scene file {p}: cannot read it ({exc.strerror or exc})", "scene", str(p)) from None
+    try:
+        ElementTree.fromstring(text)
+    except ElementTree.ParseError as exc:
+        raise SceneError(f"scene file {p}: not well-formed XML ({exc}); fix it or start again from a copy of "
+                         f"scenes/<kind>.xml", "scene", str(p)) from None
     m = KIND_DECLARATION.search(text)
     if not m:
         raise SceneError(f"scene file {p} declares no kind: it needs <default name=\"hazestudy_kind\" "

@@ -40,13 +40,22 @@ def calibration(ctx: Context) -> None:
             ctx.numbers[name] = fixed
         else:
             todo.append((name, jobs, target, tag, key))
-    results = ctx.runner.run([_task(ctx, jobs, tag, key) for _, jobs, _, tag, key in todo], ctx.progress)
+    # each task writes its file as soon as its fit finishes (a kill later keeps it for the rerun)
+    results = ctx.runner.run([_task(ctx, jobs, tag, key, target) for _, jobs, target, tag, key in todo],
+                             ctx.progress)
     for name, jobs, target, tag, key in todo:
-        result = _relative_inputs(results[f"calibration-{key}"], ctx.out)
-        result["inputs_digest"] = key
-        result["references"] = {j.label: j.engine for j in jobs}
-        write_json(target, result)
-        ctx.numbers[name] = result
+        ctx.numbers[name] = results[f"calibration-{key}"]
+
+
+def calibrate_and_write(target: str, out: str, key: str, references: dict, *args) -> dict:
+    """:func:`~hazestudy.study.tasks.calibration_task` of ``args``, written to ``target`` the
+    moment it is done (with its ``inputs_digest`` ``key``), so a finished fit survives a kill
+    of the run before the other one finishes; returns what it wrote."""
+    result = _relative_inputs(calibration_task(*args), Path(out))
+    result["inputs_digest"] = key
+    result["references"] = references
+    write_json(target, result)
+    return result
 
 
 def _relative_inputs(result: dict, out: Path) -> dict:
@@ -76,11 +85,12 @@ def _inputs_digest(ctx: Context, jobs: list) -> str:
                    "code": product_code("calibration")})
 
 
-def _task(ctx: Context, jobs: list, tag: str, key: str) -> Task:
+def _task(ctx: Context, jobs: list, tag: str, key: str, target: Path) -> Task:
     opts = {k: v for k, v in ctx.study.calibration.items() if k != "method"}
     figdir = paths.results_dir(ctx.out) / "calibration"
     figdir = figdir / tag if tag else figdir
-    return Task(f"calibration-{key}", calibration_task,
-                ({j.label: str(ctx.renders[j.id]) for j in jobs}, {j.label: ctx.geometry.get(j.id) for j in jobs},
+    return Task(f"calibration-{key}", calibrate_and_write,
+                (str(target), str(ctx.out), key, {j.label: j.engine for j in jobs},
+                 {j.label: str(ctx.renders[j.id]) for j in jobs}, {j.label: ctx.geometry.get(j.id) for j in jobs},
                  ctx.study.calibration.get("method", "paper"), ctx.study.seed, str(figdir), opts),
                 f"the {tag or 'main'} calibration ({len(jobs)} scenes)")
