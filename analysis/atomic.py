@@ -12,19 +12,23 @@ from __future__ import annotations
 import contextlib
 import errno
 import os
+import re
 import shutil
 from pathlib import Path
 
 #: errno values of a full disk or an exhausted quota.
 _FULL = {errno.ENOSPC, errno.EDQUOT}
+#: A short write reported without an errno.
+_SHORT_WRITE = re.compile(r"\d+ requested and \d+ written")
 
 
 class DiskFullError(OSError):
     """A write that found no space left: ``path``, bytes ``needed`` (None: unknown), bytes ``free``."""
 
-    def __init__(self, path, needed: int | None, free: int | None):
+    def __init__(self, path, needed: int | None, free: int | None, at_least: bool = False):
         self.path, self.needed, self.free = Path(path), needed, free
-        need = f"about {_size(needed)} needed" if needed else "more space needed than there is"
+        about = "more than" if at_least else "about"
+        need = f"{about} {_size(needed)} needed" if needed else "more space needed than there was"
         have = f", {_size(free)} free" if free is not None else ""
         super().__init__(errno.ENOSPC, f"{path}: no space left on the device ({need}{have}); nothing was "
                                        f"written there: free some space or choose another folder")
@@ -45,6 +49,8 @@ def is_disk_full(exc: BaseException) -> bool:
     ``RuntimeError`` such as OpenEXR's "No space left on device")."""
     if isinstance(exc, OSError) and exc.errno in _FULL:
         return True
+    if isinstance(exc, OSError) and exc.errno is None and _SHORT_WRITE.search(str(exc)):
+        return True  # numpy's tofile on a full disk: "500240 requested and 992 written"
     return isinstance(exc, RuntimeError) and any(os.strerror(e) in str(exc) for e in _FULL)
 
 
@@ -78,7 +84,8 @@ def atomic_path(path, needed: int | None = None):
     except (OSError, RuntimeError) as exc:
         if is_disk_full(exc):
             tmp.unlink(missing_ok=True)
-            raise DiskFullError(path, needed, free_bytes(path.parent)) from None
+            free = free_bytes(path.parent)  # with the partial temporary gone: it needed more than this
+            raise DiskFullError(path, needed or free or None, free, at_least=not needed) from None
         raise
     finally:
         tmp.unlink(missing_ok=True)

@@ -7,6 +7,8 @@ goes); ``--json PATH`` saves them.
 
 from __future__ import annotations
 
+import difflib
+
 from analysis.jsonio import write_json
 from hazestudy.benchmarks.integrator import BENCH_CASES
 from hazestudy.benchmarks.medium import BENCH_PASSES, BENCH_REPEATS, BENCH_SPP, BENCH_TAUS, BENCH_WIDTH_PX
@@ -27,12 +29,34 @@ def add_arguments(parser) -> None:
                         help="repeats (the median is reported)")
     parser.add_argument("--taus", type=float, nargs="+", default=list(BENCH_TAUS),
                         help="optical thicknesses of the cost sweep")
-    parser.add_argument("--shader-px", type=int, default=None, help="shader benchmark image side [px] (1024)")
-    parser.add_argument("--frames", type=int, default=None, help="shader benchmark: timed frames per shader (15)")
+    parser.add_argument("--shader-px", type=positive_int(MAX_SHADER_PX), default=None,
+                        help=f"shader benchmark image side [px], 1..{MAX_SHADER_PX} (1024)")
+    parser.add_argument("--frames", type=int_in(MIN_FRAMES, 10_000), default=None,
+                        help=f"shader benchmark: timed frames per shader, >= {MIN_FRAMES} (15)")
     parser.add_argument("--kinds", default=",".join(KINDS), help="integrator benchmark: comma-separated scene kinds")
     parser.add_argument("--cases", default=",".join(BENCH_CASES),
                         help="integrator benchmark: comma-separated profiles (uniform, exponential, patchy)")
     parser.add_argument("--json", metavar="PATH", help="also write the figures as JSON")
+
+
+#: Largest image side of the shader benchmark [px]; fewest timed frames (the median of 5 or more).
+MAX_SHADER_PX = 8192
+MIN_FRAMES = 5
+
+
+def _listed(text: str, flag: str, known) -> list:
+    """A comma-separated list of known names: none empty, none unknown, none twice, at least one."""
+    items = [t.strip() for t in text.split(",")]
+    if not text.strip() or any(not t for t in items):
+        raise UsageError(f"{flag} {text!r}: give a comma-separated list of {', '.join(known)} (no empty item)")
+    unknown = [t for t in items if t not in known]
+    if unknown:
+        close = difflib.get_close_matches(unknown[0], list(known), n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise UsageError(f"{flag}: unknown {', '.join(map(repr, unknown))}{hint}; choose from {', '.join(known)}")
+    if len(set(items)) != len(items):
+        raise UsageError(f"{flag} {text!r}: an item given twice")
+    return items
 
 
 def main(args) -> int:
@@ -45,6 +69,9 @@ def main(args) -> int:
             raise UsageError(f"--{k}={getattr(args, k)} is too small")
     if any(not 0 < t < float("inf") for t in getattr(args, "taus", [1.0])):
         raise UsageError(f"--taus must be finite and > 0, got {args.taus}")
+    if "integrator" in names:
+        args.kinds = ",".join(_listed(args.kinds, "--kinds", KINDS))
+        args.cases = ",".join(_listed(args.cases, "--cases", BENCH_CASES))
     if args.json is not None:
         check_output_file(args.json, None, "--json", suffix=".json", folder_ok=False)
     results = {}

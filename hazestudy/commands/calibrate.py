@@ -49,6 +49,9 @@ def add_arguments(parser):
 
 def _geometry_for(meta: dict, out, path):
     """The geometry of the scene a render's header names (a damaged cache entry recomputed)."""
+    if meta.get("kind") == "model":
+        raise CalibrationInputError(f"{path}: a model image (hazestudy model), not a render; give a render",
+                                    path=str(path))
     if "scene" not in meta:
         raise CalibrationInputError(f"{path}: not a hazestudy render (its header names no scene)", path=str(path))
     spec = resolve(meta["scene"], meta.get("params", {}))
@@ -65,9 +68,15 @@ def main(args) -> int:
     if args.scenes:
         for item in args.scenes:
             key, sep, files = item.partition("=")
-            if not sep or not files:
-                raise UsageError(f"--scenes wants KEY=FILE[,FILE...], not {item!r}")
-            groups.setdefault(key, []).extend(files.split(","))
+            names = files.split(",")
+            if not sep or not key.strip() or not files or not all(n.strip() for n in names):
+                raise UsageError(f"--scenes wants KEY=FILE[,FILE...] (a key and no empty file name), not {item!r}")
+            if key in groups:
+                raise UsageError(f"--scenes: the key {key!r} is given twice; give it once with all its files "
+                                 f"({key}=A.exr,B.exr)")
+            if key == "joint":
+                raise UsageError("--scenes: 'joint' is the name of the fit of all scenes at once; choose another key")
+            groups[key] = names
     else:
         for f in sorted(paths.renders_dir(args.out).glob("*.exr")):
             groups.setdefault(f.stem, []).append(str(f))

@@ -6,6 +6,8 @@ calls :func:`hazestudy.stages.pipeline.run_study`.
 
 from __future__ import annotations
 
+import re
+
 from hazestudy.infra import paths
 from hazestudy.infra.argtypes import positive_int
 from hazestudy.infra.errors import UsageError
@@ -32,7 +34,23 @@ def add_arguments(parser) -> None:
     parser.add_argument("--dashboard", action="store_true", help="print the Dask dashboard's address")
 
 
+#: A Dask scheduler address: ``[scheme://]host:port`` (scheme tcp, tls, ucx, ws, wss) or ``inproc://...``.
+SCHEDULER_ADDRESS = re.compile(r"^(?:(?:tcp|tls|ucx|ws|wss)://)?(?:\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.\-]+):(\d{1,5})$"
+                               r"|^inproc://\S+$")
+
+
+def check_scheduler(address: str) -> None:
+    """``--scheduler``: an address Dask can dial (checked before Dask is asked, which answers a
+    malformed one with a page of log lines)."""
+    m = SCHEDULER_ADDRESS.match(address.strip())
+    if not m or (m.group(1) and not 1 <= int(m.group(1)) <= 65535):
+        raise UsageError(f"--scheduler {address!r}: not a scheduler address; expected [tcp://]HOST:PORT, "
+                         f"e.g. tcp://10.0.0.1:8786")
+
+
 def main(args) -> int:
+    if args.scheduler is not None:
+        check_scheduler(args.scheduler)
     check_output_folder(args.out if args.out is not None else paths.results_dir(), "--out")
     try:
         study = load_study(args.preset)
