@@ -83,9 +83,10 @@ def atomic_path(path, needed: int | None = None):
         os.replace(tmp, path)
     except (OSError, RuntimeError) as exc:
         if is_disk_full(exc):
+            written = tmp.stat().st_size if tmp.is_file() else 0
             tmp.unlink(missing_ok=True)
             free = free_bytes(path.parent)  # with the partial temporary gone: it needed more than this
-            raise DiskFullError(path, needed or free or None, free, at_least=not needed) from None
+            raise DiskFullError(path, needed or max(written, free or 0) or None, free, at_least=not needed) from None
         raise
     finally:
         tmp.unlink(missing_ok=True)

@@ -153,10 +153,10 @@ _OPTIONAL = ("view_dir", "normal", "sun_dir")
 def save_geometry(path, geometry: Geometry, digest: str = "") -> Path:
     """Write ``geometry`` to an ``.npz`` (atomically: a file that exists is complete)."""
     path = Path(path)
-    with atomic_path(path) as tmp:
-        np.savez(tmp, digest=np.array(digest), version=np.array(GEOMETRY_VERSION),
-                 **{k: np.asarray(getattr(geometry, k)) for k in _FIELDS},
-                 **{k: np.asarray(getattr(geometry, k)) for k in _OPTIONAL if getattr(geometry, k) is not None})
+    arrays = {k: np.asarray(getattr(geometry, k)) for k in _FIELDS}
+    arrays.update({k: np.asarray(getattr(geometry, k)) for k in _OPTIONAL if getattr(geometry, k) is not None})
+    with atomic_path(path, needed=sum(a.nbytes + 128 for a in arrays.values())) as tmp:
+        np.savez(tmp, digest=np.array(digest), version=np.array(GEOMETRY_VERSION), **arrays)
     return path
 
 
