@@ -181,7 +181,7 @@ def test_damaged_render_given_to_calibrate_is_refused(capsys, results):
 
 # ------------------------------------------------------------------ a study with a refused part
 @pytest.mark.parametrize("scene, names", [
-    ("a: {kind: bogus}", ["scene/a", "bogus"]),
+    ("a: {kind: bogus}", ["scenes.a.kind", "bogus"]),  # the schema: before the scene layer is asked
     ("a: {kind: inside, set: {albedo: 1.5}}", ["scene/a", "albedo"]),
 ])
 def test_study_with_a_refused_part_fails_before_any_stage(capsys, results, monkeypatch, scene, names):
