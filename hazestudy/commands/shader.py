@@ -10,6 +10,7 @@ kind unless ``--key``) or, without it, from the scene's physics
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from analysis import model as M
@@ -47,9 +48,9 @@ def main(args) -> int:
         key = args.key or spec.kind
         cal = named_calibration("--params", args.params, key, "--key")
         params, _ = resolve_params(spec.params, None, cal, key)
-    elif args.params is not None or args.key is not None:
-        raise UsageError(f"--params/--key: method {args.method!r} takes no calibration (it is computed from the "
-                         f"scene alone)")
+    elif args.params is not None or args.key is not None:  # said, not silently dropped
+        print(f"hazestudy shader: note: method {args.method!r} takes no calibration (computed from the scene "
+              f"alone); --params/--key not used", file=sys.stderr)
     out = _check_out(args.out)  # before the tables are computed
     try:
         files = export_shader(args.method, physics, params).write(out)
