@@ -183,7 +183,7 @@ def _preset_cases() -> list[Case]:
            "sweeps: {s: {base: a, param: g, values: [0.1, 0.1]}}\n", "stability case without name": PRESET + a +
            "stability: {render: [{kind: inside}]}\n", "shader_cost px 8": PRESET + a + "shader_cost: {px: 8}\n",
            "validation cases of two": PRESET + a + "validation: {cases: [[0.9, 1]]}\n",
-           "name a list": PRESET.replace("name: t", "name: [t]") + a
+           "name a list": PRESET.replace("name: t", "name: [t]") + a,
            "description a mapping": PRESET + a + "description: {x: 1}\n"}
     cases = [Case(f"run --preset ({k})", ["run", "--preset", "bad.yaml", "--out", "out"], files={"bad.yaml": v})
              for k, v in bad.items()]
