@@ -83,6 +83,7 @@ def render(spec: SceneSpec, spp: int = C.SPP, passes: int = C.PASSES, seed: int 
 
     partial = Path(partial_dir) if partial_dir is not None else paths.cache_dir() / "partial"
     partial_file = partial / f"{spec.kind}-{digest}.npz"
+    mitsuba()  # no rendering here: said before any file or folder is made
     with _claimed(partial_file, spec.kind, stream):
         # another process may have finished this very render while this one waited
         if path.is_file() and not force and cached_digest(path, stream) == digest:
