@@ -306,6 +306,12 @@ def test_pure_absorber_image_is_noise_free_exp_minus_tau(mi):
 ABSORBER_MFP = 50.0
 
 
+def _image_mean_from_passes(p):
+    """Image mean of passes ``p`` and its standard error from the K passes' image means."""
+    per_pass = np.asarray(p.passes, float).reshape(len(p.passes), -1).mean(1)
+    return float(per_pass.mean()), float(per_pass.std(ddof=1) / np.sqrt(per_pass.size))
+
+
 def _image_mean(p):
     """Image mean of passes ``p`` and its standard error (pixels independent)."""
     return float(p.mean.mean()), float(np.sqrt(p.var.sum()) / p.var.size)
@@ -314,7 +320,7 @@ def _image_mean(p):
 @pytest.mark.parametrize("kind", ["inside", "above_down"])
 def test_pure_absorber_agrees_with_sampled_collisions_and_volpath(mi, monkeypatch, kind):
     """The study's scenes at albedo 0 (panels, ground, sky seen through the absorber):
-    forced transmission against the same integrator with sampled collisions (per pixel),
+    forced transmission against the same integrator with sampled collisions (image mean),
     and against volpath on the image mean (volpath's pixels are too heavy-tailed at this
     sample count for a per-pixel chi^2: 0.53-0.66 relative noise, chi^2/dof 3.4 against
     the sampled-collision haze). Measured (seeds here): forced 3.8-5.0 % relative noise per
@@ -332,8 +338,16 @@ def test_pure_absorber_agrees_with_sampled_collisions_and_volpath(mi, monkeypatc
 
     monkeypatch.setattr(HT.SlabTracker, "__init__", sampled_init)
     sampled = ic.render_spec(spec, "haze", PASSES, SPP, SEED + 2 * PASSES)
-    agreement = ic.compare(sampled, forced)
-    assert agreement.ok, f"{kind} at albedo 0, forced vs sampled: {agreement}"
+    # On the image mean, not per pixel: the sampled estimator's passes are mostly zero at this
+    # sample count, so its per-pixel variance is often 0 and a per-pixel test must select on it
+    # (the pixels where it happened to be > 0 read -9.6 +- 2.6 % against forced: a selection
+    # bias of the test, not of either estimator). Measured at these seeds: z = +0.21 (inside),
+    # +0.03 (above_down); a forced image scaled by 0.9 reads -3.6 and -4.9, so 3 s.e. has the
+    # power to fail on a 10 % error.
+    # the image mean's error from the spread of the passes' own image means (a pixel whose
+    # passes are all zero would claim no error)
+    (m_s, se_s), (m_f0, se_f0) = (_image_mean_from_passes(p) for p in (sampled, forced))
+    assert abs(m_f0 - m_s) < 3.0 * math.hypot(se_f0, se_s), (kind, m_f0, se_f0, m_s, se_s)
     (m_f, se_f), (m_v, se_v) = _image_mean(forced), _image_mean(ref)
     assert abs(m_f - m_v) < 4.0 * math.hypot(se_f, se_v), (m_f, se_f, m_v, se_v)
     noise = {k: np.sqrt(np.mean(p.var)) / p.mean.mean() for k, p in (("forced", forced), ("sampled", sampled))}
