@@ -116,9 +116,10 @@ def calibrations_compared(n: dict) -> str:
     why = ""
     if apart:
         why = (f"<p>The fits differ beyond their 95 % intervals in {R.esc(', '.join(apart))}. "
-               + (f"A likely cause, not tested by a separate fit: the path-traced references are not the "
-                  f"plane-parallel slab where target panels change the field around them ({R.esc(', '.join(panels))}, "
-                  f"section 1b), and the fit absorbs that difference." if panels else "No cause is established.")
+               + (f"A likely cause: the path-traced references are not the plane-parallel slab where target panels "
+                  f"change the field around them ({R.esc(', '.join(panels))}; their effect on the radiance is measured "
+                  f"in section 1b with a panel-free render); that the fit absorbs it is not tested by a separate fit."
+                  if panels else "No cause is established.")
                + "</p>")
     return ("<h3>The joint fit on discrete-ordinates references against the joint fit on path-traced renders</h3>"
             + R.table(["parameter", "median (discrete ordinates)", "95 %", "median (path traced)", "95 %",
