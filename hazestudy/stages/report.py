@@ -28,6 +28,10 @@ def report(ctx: Context) -> Path:
     n = ctx.numbers
     n["wall_time_s"] = time.perf_counter() - ctx.started
     n["tasks"] = task_summary(ctx.runner.records, ctx.runner.name)
+    # the rendering the study's images cost when they were made (their headers), each distinct
+    # render once: unlike this run's wall time, it does not shrink when renders are reused
+    n["study"]["render_seconds"] = sum({r["file"]: r.get("wall_time_s") or 0
+                                        for r in n.get("renders", {}).values()}.values())
     out = paths.report_dir(ctx.out)
     sections = [section(ctx, n) for section in SECTIONS]
     write_json(out / "numbers.json", n)

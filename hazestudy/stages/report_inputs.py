@@ -22,7 +22,7 @@ def repro_section(ctx: Context, n: dict) -> tuple[str, str, str]:
     body = R.table(["item", "value"], env_rows, left=2)
     body += (f"<p>Study <b>{R.esc(st['name'])}</b> ({R.esc(st['source'])}): {R.esc(st['description'])} "
              f"Base seed {st['seed']}; {st['n_renders']} renders taking "
-             f"{R.fmt(sum({r['file']: r.get('wall_time_s') or 0 for r in n.get('renders', {}).values()}.values()))} s "
+             f"{R.fmt(st.get('render_seconds'))} s "
              f"of rendering in all (each distinct render once); "
              f"this run's wall time {R.fmt(n.get('wall_time_s'))} s (work already on disk is reused). "
              + _tasks_text(n.get("tasks") or {}) + "</p>")
