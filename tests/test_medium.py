@@ -248,14 +248,17 @@ def test_volpath_gives_the_same_bits_at_any_thread_count_in_the_worker_float_mod
 
 def test_the_thread_count_still_changes_the_last_bits_of_a_pixel_sum(mi):
     """Why the thread count stays in every render's digest: when Dr.Jit's blocks split one
-    pixel's samples between threads, the pixel is a sum of per-thread float32 sums. haze at
-    8 x 8 x 64 spp: 2 threads give the 1-thread bits, 3 threads do not (rounding only)."""
+    pixel's samples between threads, the pixel is a sum of per-thread float32 sums, whose
+    split can follow the threads' scheduling. haze at 8 x 8 x 64 spp: 3 threads do not give the
+    1-thread bits; 2 threads gave them in every run tried at 8 x 8 x 64 and 16 x 16 x 4, but at
+    33 x 17 x 5 once not, on a loaded machine (docs/PHYSICS.md 8.11): rounding only, never
+    another realisation."""
     from hazestudy.scenes import resolve
 
     for w, h, spp in ((8, 8, 64), (16, 16, 4), (33, 17, 5)):
         haze = resolve("inside", {"width": w, "height": h, "noise_amplitude": 0.5}).load("haze", spp=spp)
         one = _image(mi, haze, 1, spp)
-        assert np.array_equal(one, _image(mi, haze, 2, spp)), (w, h, spp)
+        np.testing.assert_allclose(_image(mi, haze, 2, spp), one, rtol=1e-5, err_msg=str((w, h, spp)))
         if spp == 64:
             three = _image(mi, haze, 3, spp)
             assert not np.array_equal(one, three)
