@@ -249,12 +249,12 @@ def verdict_map(path, grid: dict, xlabel: str, ylabel: str) -> Path:
     vals = np.full((len(ye) - 1, len(xe) - 1), np.nan)
     for c in grid["cells"]:
         vals[c["j"], c["i"]] = c["stat"]
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    fig, ax = plt.subplots(figsize=(7.6, 5.0))
     vmax = max(4 * grid["threshold"], float(np.nanmax(vals)) if np.isfinite(vals).any() else 1.0)
     im = ax.imshow(vals, origin="lower", cmap="viridis", vmin=0, vmax=vmax, aspect="auto")
     letter = {"holds": "H", "fails": "F", "undecided": "?"}
     for c in grid["cells"]:
-        count = f"k={c['images']} n={c.get('n_all', c['n'])}" if "images" in c else f"n={c['n']}"
+        count = f"k={c['images']}\nn={c.get('n_all', c['n'])}" if "images" in c else f"n={c['n']}"  # one per line: fits a cell
         stat = f"{c['stat']:.2g}" if np.isfinite(c["stat"]) else "—"
         ax.text(c["i"], c["j"], f"{letter[c['verdict']]}\n{stat}\n{count}", ha="center", va="center",
                 fontsize=6, color="w" if c["stat"] < 0.6 * vmax else "k")
