@@ -104,6 +104,8 @@ agreement:
     - {name: "panels of albedo 1 (control)", kind: inside, set: {target_albedo: 1}}
     - {name: "inside, with panels", kind: inside}             # the panels' effect: this view with its panels
     - {name: "inside, no panels", kind: inside, set: {target_rows: 0}}   # ... and without (same seeds)
+    - {name: "above_down, with panels", kind: above_down}     # the ground targets seen from above: with ...
+    - {name: "above_down, no panels", kind: above_down, set: {target_rows: 0}}   # ... and without (same seeds)
     - {name: "default, horizon view", kind: inside_up, set: {view_elevation: 10}}
     - {name: "tau 100", kind: inside_up, set: {view_elevation: 10, h: 1000, eye_z: 900}}
     - {name: "tau 100, albedo 0.999", kind: inside_up, set: {view_elevation: 10, h: 1000, eye_z: 900, albedo: 0.999}}

@@ -65,7 +65,7 @@ def agreement(ctx: Context) -> None:
         stat["passes_test"] = pass_diagnostics(pass_means, det, exact)
         has_panels = ctx.specs.get(src) is not None and bool(ctx.specs[src].targets)
         rows.append({"case": src, "kind": twin.kind, **_regime(meta["params"], twin.kind), **stat,
-                     "cause": (cause(stat, has_panels, meta["params"], _effect_for(effects, twin.kind))
+                     "cause": (cause(stat, has_panels, meta["params"], _effect_for(effects, twin.kind), src)
                                if stat["verdict"] == "DISAGREE" else ""),
                      "excluded_box": int(ctx.numbers.get("box_clipped_pixels", {}).get(src, 0))})
         spec = ctx.specs.get(src)
@@ -181,10 +181,11 @@ def _panel_effect_figure(ctx: Context, effects: list[dict], maps: list[dict]) ->
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=figures.DPI, bbox_inches="tight")
     plt.close(fig)
-    e = effects[0]
+    kinds = " and ".join(e["kind"] for e in effects)
     ctx.figures["panel_effect"] = (
-        path, f"The panels' effect, measured: the {e['kind']} view path traced with its target panels and without "
-              f"them (target_rows = 0), same seeds and settings ({e['passes']} passes), each against its discrete-"
+        path, f"The panels' effect, measured (one row per view: {kinds}): the view path traced with its target "
+              f"panels and without them (target_rows = 0), same seeds and settings ({effects[0]['passes']} passes), "
+              f"each against its discrete-"
               f"ordinates twin per pixel on the sky and ground pixels off the panels (panel pixels grey), and the "
               f"with-minus-without difference (relative to discrete ordinates; its variance from the per-pass "
               f"differences of the two renders, which share their seeds).",
@@ -236,9 +237,16 @@ def pass_diagnostics(passes, det, exact) -> dict:
             "pass_skewness_median": float(np.median(skew[sel])) if sel.any() else float("nan")}
 
 
-def cause(stat: dict, has_panels: bool, params: dict, effect: dict | None = None) -> str:
-    """The named cause of a disagreement, from its statistics (or "not explained");
-    ``effect``: the measured panel effect of the same kind (:func:`panel_effects`)."""
+def cause(stat: dict, has_panels: bool, params: dict, effect: dict | None = None, case: str | None = None) -> str:
+    """The named cause of a disagreement of render ``case``, from its statistics (or "not
+    explained"); ``effect``: the measured panel effect of the same kind (:func:`panel_effects`),
+    which is this row's own measurement only where ``case`` is its render with panels."""
+    if has_panels and effect is not None and case is not None and case != effect["with"]:
+        d, dse = effect["with_minus_without_rel"], effect["with_minus_without_rel_se"]
+        return (f"likely the target panels (albedo {R.fmt(np.mean(params['target_albedo']))}): this render differs by "
+                f"{stat['mean_rel_diff']:+.2%} ± {stat['mean_rel_diff_se']:.2%} and has no panel-free twin of its own; "
+                f"the panels' effect was measured on {effect['with']} against {effect['without']} "
+                f"(panels of albedo {R.fmt(effect['target_albedo'])}): {d:+.2%} ± {dse:.2%}, another configuration")
     if has_panels and effect is not None:
         w, b = effect["with_vs_disort"], effect["without_vs_disort"]
         bare_ok = b["verdict"] == "agree"

@@ -215,8 +215,9 @@ def pixel_atlas(ctx: Context, pixels: list[dict], out_fig) -> dict:
                                HOLDS_DE00 if metric == "de00" else None)
                     if b["x"]:
                         table[f"{case} | {method}"] = b
-                        # the paper's method per case, every other method over all cases
-                        if (method == "paper") != (case == ALL_CASES):
+                        # the paper's method per case and pooled (the curve the verdicts decide on),
+                        # every other method over all cases
+                        if method == "paper" or case == ALL_CASES:
                             series[f"{case} | {method}"] = (b["x"], b["median"], b["p16"], b["p84"])
                 if method == "paper":
                     nb = binned(x, noise, P["mask"], bins, logx, P["source"], P["image"])

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from analysis import metrics
@@ -82,5 +84,18 @@ def recommended_set(ctx: Context) -> dict:
            "laws": {"lambda_over_inv_sigma_t": float(np.mean(m["mfp"])) / float(np.mean(phys.get("inv_sigma_t", [np.nan]))),
                     "delta_over_sigma_tr_by_probe": law},
            "source": "the joint calibration on the converged references (results/calibration.json)"}
-    write_json(paths.results_dir(ctx.out) / "recommended.json", out)
+    # a shader author's file is strict JSON: an undefined ratio (delta / sigma_tr where sigma_tr
+    # is 0 at albedo 1) is null, not NaN
+    write_json(paths.results_dir(ctx.out) / "recommended.json", _strict(out))
     return out
+
+
+def _strict(x):
+    """``x`` with every non-finite float replaced by None (strict JSON)."""
+    if isinstance(x, dict):
+        return {k: _strict(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_strict(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x

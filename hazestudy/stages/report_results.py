@@ -66,7 +66,11 @@ def display_model_html(n: dict) -> str:
             "reference and the corrected methods. A method whose pixels equal the reference's radiance therefore "
             "scores 0, and a cancels wherever the factor (9) is not clamped: it acts only through the floor "
             "N0 e^((clamp - 1)/a) of the shown stray light (clamp 0 for exact and paper, "
-            f"{C.SIMULATOR_WF_CLAMP:g} for the simulator).")
+            f"{C.SIMULATOR_WF_CLAMP:g} for the simulator). So ΔE00 and ΔE00 lin. coincide by the definition of "
+            "this display model, except at the floor, and that a cancels follows from the definition, not from a "
+            "measurement: read back on the scale it was written on, (9) leaves a no role that an image could pin. "
+            "A shader that shows the factor (9) itself as a colour shows another image, which the study does not "
+            "score.")
     if gap is not None:
         g = gap[3]
         text += (f" Measured: the largest gap between the medians of ΔE00 and ΔE00 lin. over the scenes' haze pixels "
@@ -276,10 +280,16 @@ def corrected_section(ctx: Context, n: dict) -> tuple[str, str, str]:
             "light by the objects themselves (the panels' effect, section 1b).</p>"
             "<p><b>twostream</b>: a closed form, no table: the delta-Eddington two-stream diffuse field of the "
             "slab (its two exponentials in optical depth and the boundary conditions at the sky and the ground) "
-            "plus the sun scattered once with the full Henyey-Greenstein phase function, integrated along the ray "
-            "in closed form (analysis/twostream.py). Its angular shape is linear in the view cosine: good for "
-            "views into the layer from inside, poor for grazing views of the layer top from above (the per-case "
-            "atlas tables in section 4 show where).</p>")
+            "plus the sun's light in two named terms, integrated along the ray in closed form "
+            "(analysis/corrected/twostream.py, docs/PHYSICS.md 13.1): the exact single scattering of the unscaled "
+            "beam with the full Henyey-Greenstein phase function and unscaled view extinction, and the "
+            "forward-peak light (the delta-scaled beam minus the unscaled one) scattered once more as if still "
+            "collimated. The two add up to the sun term of earlier versions, so its images are unchanged; the "
+            "peak term is kept because without it the method is far darker against discrete ordinates near the "
+            "top (measured in PHYSICS 13.1). Its remaining deficit there (it reads dark against the path tracer "
+            "looking up through the top, the table of section 8) is the Eddington field's angular shape, linear "
+            "in the view cosine, which is not corrected: good for views into the layer from inside, poor for "
+            "grazing views of the layer top and from above (the per-case atlas tables in section 4 show where).</p>")
     if overall:
         body += "<h3>Over the whole atlas</h3>" + R.table(
             ["method", "median CIEDE2000", "p90 CIEDE2000", "p95 CIEDE2000", "images", "pixels"],

@@ -75,7 +75,15 @@ def recommended_html(n: dict) -> str:
     body += f"<p class=small>Decision rule: {R.esc(rec.get('validity_rule', ''))}.</p>"
     law = rec["laws"]
     lam = float(np.mean(p["mfp_m"]))
-    body = (f"<p>For the paper's method (8) with the Weber-Fechner display (9)/(10); the simulator's variant hard-codes "
+    nowhere = not any(c["holds_ranges"] for v in rec["validity"].values() for c in v["by_case"].values())
+    verdict = ("<p><b>With these parameters the paper's method holds in no decided bin of any atlas axis or case</b> "
+               "(a bin holds where the 90th percentile CIEDE2000 of every one of its images is at most the threshold): "
+               "this study validates it nowhere; the table below lists where it fails and where its images "
+               "disagree.</p>" if nowhere else "")
+    body = verdict + (f"<p>For the paper's method (8), scored under the study's one display model (docs/PHYSICS.md "
+            f"3.6: the display shows the stray radiance that the Weber-Fechner value (9)/(10) stands for, read back "
+            f"on the log scale it was written on; a shader that shows the value (9) directly as a colour was not "
+            f"scored); the simulator's variant hard-codes "
             f"a = 0.1 and is not what these values were fitted for. Read before use: the fitted lambda is not the "
             f"haze's mean free path (it gives a Koschmieder visibility of {KOSCHMIEDER:g} lambda = {R.fmt(KOSCHMIEDER * lam)} m, "
             f"where the medium's 1/sigma_t gives {R.fmt(KOSCHMIEDER * lam / law['lambda_over_inv_sigma_t'])} m: targets "
@@ -156,8 +164,9 @@ def glance_html(n: dict) -> str:
             f"medium's 1/sigma_t = {R.fmt(np.mean(phys.get('inv_sigma_t', [np.nan])))} m; delta = {iv('delta')} /m, "
             f"{R.fmt(phys.get('ratio_delta_to_sigma_tr'))} x the diffusion sigma_tr "
             f"({R.fmt(phys.get('sigma_tr'))} /m) and "
-            f"{R.fmt(phys.get('ratio_delta_to_sigma_t'))} x sigma_t, the physical 1/lambda (the paper suggests delta = 1/lambda); a = {iv('a')} (the simulator "
-            f"uses {C.SIMULATOR_A:g}). Posterior medians with their 16-84 % intervals, as in the recommended set.")
+            f"{R.fmt(phys.get('ratio_delta_to_sigma_t'))} x sigma_t, the physical 1/lambda (the paper suggests delta = 1/lambda); a held at "
+            f"{C.SIMULATOR_A:g}, the simulator's (a display preference no image can pin: section 3). Posterior medians "
+            f"with their 16-84 % intervals, as in the recommended set.")
     ev = [e for e in (n.get("evaluation") or {}).values() if e["group"] == "scene"]
     if ev:
         rows = []
@@ -178,15 +187,20 @@ def glance_html(n: dict) -> str:
                        f"solution; section 3 separates noise from model error pixel by pixel).")
     items += corrected_items(n)
     prof = (n.get("light_profile") or {})
-    for key, f in prof.items():
+    for key, f0 in prof.items():
+        # the shape test of (5)/(6) on the diffuse field where one shape can hold (section 7, fit iii)
+        f = f0.get("asymptotic") or f0
         verdict = {"exponential": "only the exponential (6) fits", "linear": "only the linear profile fits",
                    "both fit": "both the exponential and the linear profile fit",
                    "neither fits": "neither the exponential nor the linear profile fits"}[f["better"]]
-        items.append(f"Light profile ({R.esc(key)}, albedo {R.esc(f['albedo'])}): {verdict} ({R.esc(f['fit_test'])}; "
-                     f"largest relative residual {R.fmt(f['exp_max_rel_resid'])} exponential, "
-                     f"{R.fmt(f['lin_max_rel_resid'])} linear); "
-                     f"fitted delta = {R.fmt(f['delta'])} /m = {R.fmt(f['delta_over_sigma_tr'])} sigma_tr = "
-                     f"{R.fmt(f['delta_over_inv_mfp'])} / lambda.")
+        where = (f"{R.esc(f['field'])} at {R.fmt(f['depth_min_m'])}-{R.fmt(f['depth_max_m'])} m, {R.esc(f['regime'])}"
+                 if "field" in f else "the probe's N")
+        ratio = (f"{R.fmt(f['delta_over_sigma_tr'])} sigma_tr = " if np.isfinite(f.get("delta_over_sigma_tr", np.nan))
+                 else "(sigma_tr = 0 at albedo 1) ")
+        items.append(f"Light profile ({R.esc(key)}, albedo {R.esc(f0['albedo'])}), on {where}: {verdict} "
+                     f"({R.esc(f['fit_test'])}; largest relative residual {R.fmt(f['exp_max_rel_resid'])} exponential, "
+                     f"{R.fmt(f['lin_max_rel_resid'])} linear); its exponential fit's delta = {R.fmt(f['delta'])} /m = "
+                     f"{ratio}{R.fmt(f['delta_over_inv_mfp'])} / lambda (section 7 shows the other fits).")
     cross = [(scene, m["crossover"]) for scene, t in (n.get("error_vs_time") or {}).items()
              for name, m in t["models"].items() if name == "paper"]
     if cross:

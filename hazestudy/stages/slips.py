@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from analysis import metrics, model
+from analysis import metrics, model, report as R
 from analysis.calibration import settings as CS
 from analysis.calibration.datasets import load_dataset
 from analysis.calibration.fit import map_fit
@@ -30,6 +30,8 @@ SLIP_MAX_PIXELS = CS.CAL_MAX_PIXELS
 
 #: Significance level of the sign test across scenes [1].
 SIGN_TEST_ALPHA = 0.05
+#: A refit parameter within this log-distance of a prior bound sits on it [1].
+PRIOR_BOUND_RTOL = 1e-3
 
 #: The paper's slips: (name, the corrected form, the printed form), forms named as in
 #: :data:`analysis.slips.MODEL_WITH_VARIANTS` ``.METHODS``.
@@ -119,6 +121,16 @@ def _n0_scale(form: str, partner: str, mfp: np.ndarray) -> np.ndarray:
     return np.ones_like(mfp)
 
 
+def _on_prior_bound(refit: dict) -> str:
+    """Which of a refit's mean free path and delta sit on their prior bounds ('' if none)."""
+    out = []
+    for name, (lo, hi) in (("mfp", CS.CAL_MFP_PRIOR_M), ("delta", CS.CAL_DELTA_PRIOR_PER_M)):
+        v = np.asarray(refit["params"][name], float)
+        if np.any(np.abs(np.log(v / lo)) < PRIOR_BOUND_RTOL) or np.any(np.abs(np.log(v / hi)) < PRIOR_BOUND_RTOL):
+            out.append(f"{name} = {R.fmt(float(np.mean(v)))}")
+    return ", ".join(out)
+
+
 def slip_verdicts(rows: list[dict], profiles: dict) -> list[dict]:
     """A verdict per slip from the refits: per scene the printed form is worse, better or
     indistinguishable (maximum log-likelihoods, :data:`EQUAL_FIT_DLNL`); across the scenes
@@ -133,9 +145,13 @@ def slip_verdicts(rows: list[dict], profiles: dict) -> list[dict]:
         for r in rows:
             if r.get("form") in (fixed, printed):
                 by_scene.setdefault(r["scene"], {})[r["form"]] = r
-        d_lnl, rel = {}, {}
+        d_lnl, rel, bounded = {}, {}, {}
         for scene, forms in by_scene.items():
             if fixed in forms and printed in forms:
+                on_bound = {FORM_LABELS[f]: b for f in (fixed, printed) if (b := _on_prior_bound(forms[f]["refit"]))}
+                if on_bound:  # a fit stuck on a prior bound is no maximum of the likelihood to compare
+                    bounded[scene] = on_bound
+                    continue
                 d_lnl[scene] = forms[printed]["refit"]["log_like"] - forms[fixed]["refit"]["log_like"]
                 rel[scene] = (forms[fixed]["rel_median_haze"], forms[printed]["rel_median_haze"])
         worse = sum(d <= -EQUAL_FIT_DLNL for d in d_lnl.values())
@@ -149,18 +165,29 @@ def slip_verdicts(rows: list[dict], profiles: dict) -> list[dict]:
             verdict = "confirmed"
         elif test["p_better"] <= SIGN_TEST_ALPHA:
             verdict = "refuted"
+        elif test["p_min"] > SIGN_TEST_ALPHA:
+            verdict = "undecided: too few scenes tell the forms apart for the sign test"
         else:
             verdict = "not significant"
         span = ", ".join(f"{k} {v:+.3g}" for k, v in d_lnl.items()) or "—"
         evidence = (f"refitted, the printed form is worse in {worse}, better in {better} and indistinguishable "
                     f"(|Δ ln L| < {EQUAL_FIT_DLNL:g}) in {len(d_lnl) - worse - better} of {len(d_lnl)} scenes "
                     f"(Δ ln L, printed − corrected: {span}); ")
+        tied = [k for k, v in d_lnl.items() if abs(v) < EQUAL_FIT_DLNL]
+        if tied and "1/lambda" in name:
+            evidence += (f"where the forms are indistinguishable ({', '.join(tied)}) the refit's N0 absorbs the "
+                         "factor lambda the weight makes (N0' = N0 / lambda gives the same image where N0 lights "
+                         "nothing else in view); ")
+        if bounded:
+            evidence += ("left out, a refit on a prior bound (no maximum of the likelihood): "
+                         + "; ".join(f"{k} ({', '.join(f'{f}: {b}' for f, b in v.items())})" for k, v in bounded.items())
+                         + "; ")
         scenes_n = f"{test['n']} scene{'s' if test['n'] != 1 else ''}"
         evidence += (f"{test['test']} for 'worse': p = {test['p_worse']:.4g} over the {scenes_n} that tell "
                      f"the forms apart (the smallest p {scenes_n} can give is {test['p_min']:.4g})"
                      if test["n"] else "no scene tells the forms apart: no sign test")
         out.append({"slip": name, "verdict": verdict, "evidence": evidence, "sign_test": test,
-                    "delta_log_like": d_lnl, "rel_median_haze": rel})
+                    "delta_log_like": d_lnl, "rel_median_haze": rel, "on_prior_bound": bounded})
     for key, f in profiles.items():
         alb = np.atleast_1d(np.asarray(f["albedo"], float))
         a = f.get("asymptotic")

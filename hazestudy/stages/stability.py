@@ -114,8 +114,10 @@ def _base_panel_figure(ctx: Context, kind: str) -> str:
     agreement = ctx.numbers.get("agreement") or {}
     for e in agreement.get("panel_effect") or []:
         if e.get("kind") == kind and np.isfinite(e.get("with_minus_without_rel", np.nan)):
-            return (f"; the panels' own effect, measured with and without them ({e['with']} vs {e['without']}), "
-                    f"is {e['with_minus_without_rel']:+.2%} ± {e['with_minus_without_rel_se']:.2%}")
+            return (f"; the panels' own effect, measured with and without them in another configuration of this "
+                    f"view ({e['with']} vs {e['without']}: the base haze, not this case's), is "
+                    f"{e['with_minus_without_rel']:+.2%} ± {e['with_minus_without_rel_se']:.2%}; at this case's "
+                    f"settings it was not measured")
     for r in agreement.get("rows", []):
         if r.get("kind") == kind and np.isfinite(r.get("mean_rel_diff", np.nan)):
             return (f"; the study's {r['case']}, same panels, measures {r['mean_rel_diff']:+.2%} "
@@ -247,6 +249,10 @@ def fit_verdict(fit: dict) -> tuple[bool, str]:
     if map_bound:  # the flag above reads the posterior median; the MAP can sit on a bound alone
         ok = False
         result += f"; MAP on a prior bound: {', '.join(map_bound)}"
+    if any(k.startswith("n0") for k in bound + map_bound) and np.all(np.asarray(fit["map"]["n0"], float) < 1e-6):
+        result += ("; N0 on its lower bound is what a scene without stray light gives (at albedo 0 nothing is "
+                   "scattered, so the physical N0 is 0): the criterion cannot tell that answer from a fit that "
+                   "found none, and fails it")
     search = fit.get("map_search") or {}
     moved = bool(search) and search["map_logp"] > search["start_logp"]
     converged = bool(search.get("converged"))
