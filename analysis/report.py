@@ -82,7 +82,8 @@ def page(title: str, sections: list[tuple[str, str, str]], numbers: dict) -> str
             f"<style>{CSS}</style></head><body><h1>{esc(title)}</h1>"
             f"<p class=small>Generated {stamp} by <code>hazestudy run</code> from code commit "
             f"<code>{esc(env.get('commit', 'unknown'))}</code>. Every number and figure on this page was computed "
-            f"by the pipeline; numbers are also in <code>numbers.json</code> beside this page.</p>"
+            f"by the pipeline; every number in its tables is in <code>numbers.json</code> beside this page, and a "
+            f"few in the text are derived from them as the text says (a difference, a visibility 3.912 lambda).</p>"
             f"<nav>{nav}</nav>{body}</body></html>")
 
 

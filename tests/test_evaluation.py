@@ -149,11 +149,12 @@ def _slip_rows(scenes, fixed, printed, lnl_fixed, lnl_printed):
 
 
 def test_slip_verdicts_follow_the_sign_test():
-    """Worse in every one of 4 scenes is a one-sided sign test p = 1/16 = 0.0625: not
-    significant at 0.05 (the old code called it confirmed); 5 of 5 (p = 1/32) is."""
+    """Worse in every one of 4 scenes is a one-sided sign test p = 1/16 = 0.0625: 4 scenes
+    can never reach 0.05, so the test cannot decide (the old code called it confirmed);
+    5 of 5 (p = 1/32) is significant."""
     sign = "sign of dz along the ray (section 4)"
     four = {x["slip"]: x for x in slip_verdicts(_slip_rows("abcd", "paper", "paper, printed sign", 0.0, -5.0), {})}
-    assert four[sign]["verdict"] == "not significant"
+    assert four[sign]["verdict"].startswith("undecided: too few scenes")
     assert abs(four[sign]["sign_test"]["p_worse"] - 0.0625) < 1e-12
     assert "p = 0.0625" in four[sign]["evidence"] and "one-sided" in four[sign]["evidence"]
     five = {x["slip"]: x for x in slip_verdicts(_slip_rows("abcde", "paper", "paper, printed sign", 0.0, -5.0), {})}

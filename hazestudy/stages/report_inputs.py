@@ -95,7 +95,7 @@ def references_section(ctx: Context, n: dict) -> tuple[str, str, str]:
                  "difference on those pixels (relative to discrete ordinates).</p>")
         body += R.table(["with", "without", "pixels", "passes", "with − DISORT", "± s.e.", "χ²/dof ÷ ν/(ν−2)",
                          "without − DISORT", "± s.e.", "χ²/dof ÷ ν/(ν−2)", "without: verdict",
-                         "with − without", "± s.e.", "share of the deficit"],
+                         "with − without", "± s.e.", "share of the path tracer's difference"],
                         [[e["with"], e["without"], e["pixels"], e["passes"], e["with_vs_disort"]["mean_rel_diff"],
                           e["with_vs_disort"]["mean_rel_diff_se"], e["with_vs_disort"]["chi2_dof"],
                           e["without_vs_disort"]["mean_rel_diff"], e["without_vs_disort"]["mean_rel_diff_se"],

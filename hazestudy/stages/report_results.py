@@ -46,7 +46,30 @@ def side_section(ctx: Context, n: dict) -> tuple[str, str, str]:
         body += figure_html(ctx, f"scene_{e['label']}") + R.table(
             ["method", "parameters", "median |rel|", "p90 |rel|", "median ΔE00", "p90 ΔE00", "median ΔE00 lin.",
              "p90 ΔE00 lin.", "model-error share", "undecided share"], srows, left=2)
+        body += own_fit_worse_html(n, jid, e)
     return ("side", "3. Reference and model side by side", body)
+
+
+def own_fit_worse_html(n: dict, jid: str, e: dict) -> str:
+    """A warning where a scene's own calibration scores worse on that scene than a set not
+    fitted to it (the paper's method): its fit did not reach the likelihood's maximum, for
+    example with parameters the identifiability rule held fixed (section 2)."""
+    paper = e["methods"].get("paper") or {}
+    if "calibrated" not in paper:
+        return ""
+    own = paper["calibrated"]["haze"]["de00"]["median"]
+    better = {w: s["haze"]["de00"]["median"] for w, s in paper.items() if w != "calibrated"
+              and s["haze"]["de00"]["median"] < own}
+    if not better:
+        return ""
+    fit = ((n.get("calibration") or {}).get("scenes") or {}).get(e["label"]) or {}
+    held = [k for k, v in (fit.get("params") or {}).items() if v.get("fixed") and not k.startswith(("s[", "t[", "a"))]
+    return (f"<p class=bad>{R.esc(e['label'])}: its own calibration scores median CIEDE2000 {R.fmt(own)} on this "
+            f"scene, worse than " + ", ".join(f"the {R.esc(w)} set ({R.fmt(v)})" for w, v in better.items())
+            + ": that fit is not the best the paper's method can do here"
+            + (f" (it held {R.esc(', '.join(held))} at their reference values for lack of information, section 2)"
+               if held else "")
+            + "; do not read it as this scene's parameters.</p>")
 
 
 def display_model_html(n: dict) -> str:
@@ -286,7 +309,7 @@ def corrected_section(ctx: Context, n: dict) -> tuple[str, str, str]:
             "forward-peak light (the delta-scaled beam minus the unscaled one) scattered once more as if still "
             "collimated. The two add up to the sun term of earlier versions, so its images are unchanged; the "
             "peak term is kept because without it the method is far darker against discrete ordinates near the "
-            "top (measured in PHYSICS 13.1). Its remaining deficit there (it reads dark against the path tracer "
+            "top (a measurement in docs/PHYSICS.md 13.1, not repeated by this run). Its remaining deficit there (it reads dark against the path tracer "
             "looking up through the top, the table of section 8) is the Eddington field's angular shape, linear "
             "in the view cosine, which is not corrected: good for views into the layer from inside, poor for "
             "grazing views of the layer top and from above (the per-case atlas tables in section 4 show where).</p>")

@@ -125,6 +125,8 @@ def _on_prior_bound(refit: dict) -> str:
     """Which of a refit's mean free path and delta sit on their prior bounds ('' if none)."""
     out = []
     for name, (lo, hi) in (("mfp", CS.CAL_MFP_PRIOR_M), ("delta", CS.CAL_DELTA_PRIOR_PER_M)):
+        if name not in (refit.get("params") or {}):
+            continue
         v = np.asarray(refit["params"][name], float)
         if np.any(np.abs(np.log(v / lo)) < PRIOR_BOUND_RTOL) or np.any(np.abs(np.log(v / hi)) < PRIOR_BOUND_RTOL):
             out.append(f"{name} = {R.fmt(float(np.mean(v)))}")

@@ -16,6 +16,7 @@ import time
 import numpy as np
 
 from analysis import calibration as cal, constants as C, model
+from analysis.calibration import settings as CS
 from analysis.model import Geometry
 from analysis.corrected.physics import ScenePhysics
 
@@ -244,12 +245,13 @@ def fit_verdict(fit: dict) -> tuple[bool, str]:
     result = "MAP " + ", ".join(f"{k}={np.round(np.asarray(v, float), 4).tolist()}" for k, v in fit["map"].items())
     if bound:  # a fit that ends on a prior bound has not found an answer: not a pass
         ok = False
-        result += f"; on a prior bound: {', '.join(bound)}"
-    map_bound = _map_at_prior_bound(fit)
+        result += f"; posterior median on a prior bound: {', '.join(bound)}"
+    map_bound = [k for k in _map_at_prior_bound(fit) if k not in bound]
     if map_bound:  # the flag above reads the posterior median; the MAP can sit on a bound alone
         ok = False
         result += f"; MAP on a prior bound: {', '.join(map_bound)}"
-    if any(k.startswith("n0") for k in bound + map_bound) and np.all(np.asarray(fit["map"]["n0"], float) < 1e-6):
+    if (any(k.startswith("n0") for k in bound + map_bound)
+            and np.all(np.asarray(fit["map"]["n0"], float) < 10 * CS.CAL_N0_PRIOR[0])):  # at the lower bound
         result += ("; N0 on its lower bound is what a scene without stray light gives (at albedo 0 nothing is "
                    "scattered, so the physical N0 is 0): the criterion cannot tell that answer from a fit that "
                    "found none, and fails it")
