@@ -4,6 +4,7 @@ results/report/numbers.json, and this checks the committed pair agrees."""
 from __future__ import annotations
 
 import json
+import subprocess
 import sys
 
 import pytest
@@ -51,14 +52,28 @@ def test_fill_replaces_stale_numbers_and_reports_them():
     assert RN.fill(new, NUMBERS)[1] == []
 
 
-def test_the_readme_quotes_numbers_json():
-    """Every marked number in README.md equals what numbers.json gives (run
-    ``python scripts/readme_numbers.py`` after regenerating the study)."""
+def _committed_full_numbers() -> dict | None:
+    """The full study's numbers.json the README quotes: the one on disk if it is the full
+    study's, else the committed one (``make study`` writes the quick study's over it)."""
     numbers_file = paths.ROOT / "results" / "report" / "numbers.json"
-    if not numbers_file.is_file():
-        pytest.skip("no committed report")
+    if numbers_file.is_file():
+        numbers = json.loads(numbers_file.read_text())
+        if (numbers.get("study") or {}).get("name") == "full":
+            return numbers
+    shown = subprocess.run(["git", "show", "HEAD:results/report/numbers.json"], cwd=paths.ROOT,
+                           capture_output=True, check=False)
+    return json.loads(shown.stdout) if shown.returncode == 0 else None
+
+
+def test_the_readme_quotes_numbers_json():
+    """Every marked number in README.md equals what the full study's numbers.json gives
+    (run ``python scripts/readme_numbers.py`` after regenerating the full study)."""
+    numbers = _committed_full_numbers()
+    if numbers is None:
+        pytest.skip("no full-study report, on disk or committed")
+    assert (numbers.get("study") or {}).get("name") == "full"
     text = (paths.ROOT / "README.md").read_text()
     assert len(RN.MARK.findall(text)) >= 40
-    _, changed = RN.fill(text, json.loads(numbers_file.read_text()))
+    _, changed = RN.fill(text, numbers)
     assert changed == [], "README.md is stale: run python scripts/readme_numbers.py\n" + "\n".join(
         f"{e}: README {o}, numbers.json {n}" for e, o, n in changed)
