@@ -273,10 +273,8 @@ def fit_verdict(fit: dict) -> tuple[bool, str]:
 def _map_at_prior_bound(fit: dict) -> list[str]:
     """The free physical parameters whose MAP lies within the calibration's
     ``CAL_PRIOR_BOUND_FRACTION`` of a prior bound (log-space for the log parameters)."""
-    from analysis.calibration import settings as S  # noqa: PLC0415
-
-    priors = {"mfp": (S.CAL_MFP_PRIOR_M, True), "delta": (S.CAL_DELTA_PRIOR_PER_M, True),
-              "n0": (S.CAL_N0_PRIOR, True), "a": (S.CAL_A_PRIOR, False)}
+    priors = {"mfp": (CS.CAL_MFP_PRIOR_M, True), "delta": (CS.CAL_DELTA_PRIOR_PER_M, True),
+              "n0": (CS.CAL_N0_PRIOR, True), "a": (CS.CAL_A_PRIOR, False)}
     out = []
     for key, ((lo, hi), log) in priors.items():
         entries = [v for k, v in fit["params"].items() if k == key or k.startswith(key + "_")]
@@ -285,6 +283,6 @@ def _map_at_prior_bound(fit: dict) -> list[str]:
         lo, hi = (np.log(lo), np.log(hi)) if log else (lo, hi)
         t = np.asarray(fit["map"][key], float)
         t = np.log(t) if log else t
-        if np.any(np.minimum(t - lo, hi - t) < S.CAL_PRIOR_BOUND_FRACTION * (hi - lo)):
+        if np.any(np.minimum(t - lo, hi - t) < CS.CAL_PRIOR_BOUND_FRACTION * (hi - lo)):
             out.append(key)
     return out
