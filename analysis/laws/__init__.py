@@ -1,0 +1,36 @@
+"""Transferable laws of the paper's parameters across haze states (issue 20).
+
+A *haze state* is what a simulator knows about its haze: the scene parameters of
+``hazestudy render --set`` (``h``, ``mfp`` per channel or ``visibility`` + ``angstrom``,
+``albedo``, ``g``, ``sun_elevation``, ``eye_z``). The laws map its dimensionless
+variables (:data:`analysis.laws.features.VARIABLES`, computed per colour channel by
+:func:`analysis.laws.features.variables`) to the paper's parameters in dimensionless
+form, per regime (``inside``: eye below the layer top; ``above``: eye above it):
+
+* ``log_mfp_ratio``      log(lambda_fit / lambda_c), lambda_c the channel's true mean free path;
+* ``log_delta_lambda``   log(delta * lambda_c);
+* ``log_n0_over_white``  log(N0 / W_c), W the scene white (:func:`analysis.perception.scene_white`);
+* ``a`` is a display preference (held at the simulator's 0.1), not a law.
+
+The laws document (``results/laws.json``, ``numbers["laws"]``) is::
+
+    {"schema": 1,
+     "regimes": {REGIME: {
+         "domain": {VARIABLE: [lo, hi], ...},      # what was calibrated (per channel)
+         "targets": {TARGET: LAW, ...},
+         ...evidence: states, residuals, held-out errors...}},
+     ...}
+
+    LAW = {"form": "loglinear", "features": [FEATURE, ...], "coef": [c, ...],
+           "residual_rms": ..., "heldout_rms": ..., ...}
+          # TARGET = sum_i coef_i * FEATURE_i(variables)   (feature "one" is the intercept)
+        | {"form": "table", "axes": [{"feature": FEATURE, "values": [x0 < x1 < ...]}, ...],
+           "values": nested list (one level per axis), ...}
+          # multilinear interpolation in the features' coordinates, clamped at the edges
+
+Features are named entries of :data:`analysis.laws.features.FEATURES`, each with its
+NumPy and its GLSL expression in one place, so the law a shader evaluates is the law
+the study fitted. The fitting is :mod:`analysis.laws.fit`; the evaluation (NumPy, and
+the model parameters it gives) :mod:`analysis.laws.evaluate`; the GLSL export
+:mod:`analysis.glsl.laws`.
+"""
