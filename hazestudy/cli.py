@@ -25,6 +25,7 @@ COMMANDS = {
     "run": ("hazestudy.commands.run", "the main job: renders, model, calibration, report"),
     "bench": ("hazestudy.commands.bench", "benchmarks that print their figures"),
     "shader": ("hazestudy.commands.shader", "export a model method as a GLSL 330 shader with its tables"),
+    "params": ("hazestudy.commands.params", "the paper's parameters for a haze state from the laws (text, JSON, GLSL)"),
 }
 
 
