@@ -40,7 +40,8 @@ ABOVE_N0 = {"form": "loglinear", "features": ["one", "log_mu_sun", "angstrom"], 
 INSIDE_DOMAIN = {"tau_h": [0.5, 10.0], "albedo": [0.8, 0.99], "g": [0.0, 0.9], "mu_sun": [0.2, 1.0],
                  "eye_depth_mfp": [0.1, 5.0]}
 ABOVE_DOMAIN = {"tau_h": [0.2, 5.0], "mu_sun": [0.2, 1.0], "eye_height_h": [0.01, 1.0]}
-METHODS = ("paper", "paper_own_fit", "table", "twostream")
+#: The methods the laws' stage scores at each state (the paper's with three sources of parameters).
+METHODS = ("paper_law_heldout", "paper_law", "paper_fit", "table", "twostream")
 #: Settings every designed state shares (a state with another profile is warned about).
 SETTINGS = {"profile": C.PROFILE, "sun_irradiance": C.SUN_IRRADIANCE, "sky_radiance": [C.SKY_RADIANCE] * 3}
 

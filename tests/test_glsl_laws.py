@@ -18,9 +18,10 @@ import numpy as np
 import pytest
 
 from analysis.glsl.export import MANIFEST
-from analysis.glsl.laws import SIGNATURE, export_laws, laws_glsl, run_laws
-from analysis.glsl.runner import context
+from analysis.glsl.laws import MFP_SIGNATURE, SIGNATURE, channel_mfp_glsl, export_laws, laws_glsl, run_laws
+from analysis.glsl.runner import QUAD, VERTEX, context
 from analysis.laws.evaluate import LawsError, evaluate, outside_domain
+from hazestudy.scenes import PARAMS, resolve
 from laws_fixture import laws_document
 from tolerances import FLOAT32
 
@@ -80,6 +81,12 @@ def test_glsl_laws_match_numpy_on_random_states(ctx):
     print(f"max relative difference GLSL (llvmpipe, float32) vs NumPy (float64): {worst:.2e}")
 
 
+def test_glsl_laws_of_a_target_without_a_law_match_numpy(ctx):
+    doc = laws_document()
+    doc["regimes"]["above"]["targets"]["log_delta_lambda"] = {"form": "none", "note": "too few states"}
+    _compare(ctx, doc)
+
+
 def test_glsl_laws_with_one_regime_return_false_for_the_other(ctx):
     doc = laws_document()
     del doc["regimes"]["above"]
@@ -104,3 +111,26 @@ def test_export_writes_the_library_and_a_readme(tmp_path):
     assert [f.name for f in files] == ["haze_laws.glsl", "README.md"]
     assert SIGNATURE in files[0].read_text() and SIGNATURE in files[1].read_text()
     assert (tmp_path / "out" / MANIFEST).read_text().split() == ["haze_laws.glsl", "README.md"]
+
+
+MFP_HARNESS = """
+uniform float mfp_reference;
+uniform float angstrom;
+out vec4 colour;
+void main() { colour = vec4(haze_laws_channel_mfp(mfp_reference, angstrom), 1.0); }
+"""
+
+
+@pytest.mark.skipif("angstrom" not in PARAMS or not channel_mfp_glsl(),
+                    reason="no chromatic haze here (the scene has no 'angstrom' parameter)")
+@pytest.mark.parametrize("angstrom", [0.0, 0.7, 1.3, 2.5])
+def test_glsl_channel_mfp_is_what_the_scenes_resolve(ctx, angstrom):
+    prog = ctx.program(vertex_shader=VERTEX, fragment_shader=laws_glsl(laws_document()) + MFP_HARNESS)
+    prog["mfp_reference"].value, prog["angstrom"].value = 20.0, angstrom
+    fbo = ctx.framebuffer(color_attachments=[ctx.texture((1, 1), 4, dtype="f4")])
+    fbo.use()
+    ctx.vertex_array(prog, [(ctx.buffer(QUAD.tobytes()), "2f", "pos")]).render(mode=ctx.TRIANGLE_STRIP)
+    got = np.frombuffer(fbo.read(components=4, dtype="f4"), dtype="f4")[:3]
+    want = resolve("inside", {"mfp": 20.0, "angstrom": angstrom}).params["mfp"]
+    np.testing.assert_allclose(got, want, rtol=FLOAT32)
+    assert MFP_SIGNATURE in laws_glsl(laws_document())

@@ -18,7 +18,7 @@ import pytest
 from analysis.laws.evaluate import LawsError, check_document, evaluate, expected_error
 from analysis.perception import scene_white
 from hazestudy import cli
-from hazestudy.commands.params import JSON_KEYS
+from hazestudy.commands.params import JSON_KEYS, state_names
 from hazestudy.infra import paths
 from hazestudy.scenes import PARAMS
 from laws_fixture import ABOVE_STATES, INSIDE_STATES, bilinear, laws_document
@@ -76,7 +76,7 @@ def test_chromatic_state_per_channel_and_one_delta():
     close(lp.mfp_m, mfp * np.exp(0.2 - 0.1 * np.log(tau) + 0.05 * math.log(0.1)))
     delta_c = np.exp(lp.targets["log_delta_lambda"]) / mfp
     close(lp.delta_channels_per_m, delta_c)
-    close(lp.delta_per_m, np.exp(np.mean(np.log(delta_c))))
+    close(lp.delta_per_m, np.mean(delta_c))
     assert len(set(lp.mfp_m.tolist())) == 3
 
 
@@ -85,14 +85,14 @@ def test_expected_error_at_a_designed_state_and_between_two():
     lp = evaluate(doc, INSIDE_STATES[1][0])
     e = expected_error(doc, "inside", lp.variables)
     assert e["nearest_distance"] == 0.0 and e["states"] == 3
-    assert e["methods"]["paper"] == {"median": 3.0, "p90": 6.0} and e["methods"]["twostream"]["median"] == 6.0
+    assert e["methods"]["paper_law_heldout"] == {"median": 3.0, "p90": 6.0} and e["methods"]["twostream"]["median"] == 7.0
     # above: states at eye heights 0.5 h and 0.9 h; their geometric mean is equidistant on the log scale
     mid = 100.0 + 100.0 * math.sqrt(0.5 * 0.9)
     lp = evaluate(doc, _state(eye_z=mid))
     e = expected_error(doc, "above", lp.variables)
     (s0, b0), (s1, b1) = ABOVE_STATES
-    close(e["methods"]["paper"]["median"], 0.5 * (b0 + b1))
-    close(e["methods"]["table"]["p90"], b0 + b1 + 4.0)
+    close(e["methods"]["paper_law_heldout"]["median"], 0.5 * (b0 + b1))
+    close(e["methods"]["table"]["p90"], b0 + b1 + 2 * 3.0)
     close(e["nearest_distance"], abs(math.log(0.5) - math.log(math.sqrt(0.45))) / (0 - math.log(0.01)))
 
 
@@ -159,7 +159,7 @@ def test_command_prints_the_parameters_and_the_errors(capsys, laws_file):
     rc, out, err = run(capsys, *STATE_SETS, "--laws", str(laws_file))
     assert rc == 0, err
     assert "lambda [m]" in out and "delta [1/m]" in out and "N0 / W" in out
-    assert "paper " in out and "twostream" in out and "warning" not in out
+    assert "paper, laws (held out)" in out and "twostream" in out and "warning" not in out
     lam = evaluate(laws_document(), _state()).mfp_m[0]
     assert f"{lam:.4g}" in out
 
@@ -173,7 +173,8 @@ def test_command_json_parses_with_its_keys(capsys, laws_file):
     close(d["params"]["mfp_m"], lp.mfp_m)
     close(d["params"]["delta_per_m"], lp.delta_per_m)
     assert d["regime"] == "inside" and d["in_domain"] and d["warnings"] == []
-    assert d["expected_error_de00"]["methods"]["paper"] == {"median": 1.0, "p90": 2.0}
+    assert d["expected_error_de00"]["methods"]["paper_law_heldout"] == {"median": 1.0, "p90": 2.0}
+    assert set(d["state"]) <= set(state_names()) and "width" not in d["state"]
 
 
 def test_command_warns_outside_the_calibrated_range(capsys, laws_file):
@@ -260,9 +261,38 @@ def test_command_takes_the_angstrom_exponent(capsys, laws_file):
 @pytest.mark.skipif("visibility" not in PARAMS, reason="the scene has no 'visibility' parameter (chromatic haze "
                                                        "is not on this branch yet)")
 def test_command_takes_the_visibility(capsys, laws_file):
-    sets = [a for a in STATE_SETS if a != "mfp=20"]
-    sets.remove("--set")
+    i = STATE_SETS.index("mfp=20")
+    sets = STATE_SETS[:i - 1] + STATE_SETS[i + 1:]
     rc, out, err = run(capsys, *sets, "--set", "visibility=78.24", "--laws", str(laws_file), "--json")
     assert rc == 0, err
     d = json.loads(out)  # grey (no Angstrom exponent): every channel's mfp is V / 3.912
     close(d["params"]["mfp_true_m"], [78.24 / 3.912] * 3)
+
+
+def test_a_target_without_a_law_takes_its_physical_value(capsys, tmp_path):
+    doc = laws_document()
+    doc["regimes"]["inside"]["targets"]["log_delta_lambda"] = {"form": "none", "note": "identified at 2 state(s)"}
+    lp = evaluate(doc, _state(mfp=[10.0, 20.0, 40.0]))
+    close(lp.delta_channels_per_m, [0.1, 0.05, 0.025])
+    assert lp.no_law == {"log_delta_lambda": "identified at 2 state(s)"}
+    path = tmp_path / "none.json"
+    path.write_text(json.dumps(doc))
+    rc, out, err = run(capsys, *STATE_SETS, "--laws", str(path), "--json")
+    assert rc == 0, err
+    d = json.loads(out)
+    assert d["no_law"] == ["log_delta_lambda"] and any("no law" in w for w in d["warnings"])
+
+
+def test_unscored_states_are_skipped_by_the_error_interpolation():
+    doc = laws_document()
+    doc["regimes"]["inside"]["states"][0]["error_de00"]["table"] = {"median": float("nan"), "p90": None}
+    lp = evaluate(doc, INSIDE_STATES[0][0])
+    e = expected_error(doc, "inside", lp.variables)
+    assert e["methods"]["paper_law_heldout"]["median"] == 1.0  # its own, at distance 0
+    assert 1.0 + 3 < e["methods"]["table"]["median"] < 5.0 + 3  # from the other two states
+
+
+def test_a_setting_the_states_do_not_record_is_compared_with_the_default(capsys, laws_file):
+    rc, out, _ = run(capsys, *STATE_SETS, "--set", "ground_albedo=0.5", "--laws", str(laws_file))
+    assert rc == 0
+    assert "warning: ground_albedo=0.5,0.5,0.5: the laws were calibrated at ground_albedo=" in out

@@ -8,7 +8,7 @@ each regime becomes one function of the per-channel variables
 (:data:`analysis.laws.features.VARIABLES`, as floats of those names), and
 :data:`SIGNATURE` computes the variables and combines the laws exactly as
 :func:`analysis.laws.evaluate.evaluate` does (the same clamped tables, the same
-geometric-mean delta). :func:`run_laws` executes it headless (llvmpipe) for the tests.
+channel-mean delta; a target without a law, form ``none``, gives 0, its physical value). :func:`run_laws` executes it headless (llvmpipe) for the tests.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from analysis import constants as C
 from analysis.atomic import atomic_folder
 from analysis.laws.evaluate import DELTA_RULE, DOMAIN_SLACK, TARGETS, check_document
 from analysis.laws.features import FEATURES, REGIMES, VARIABLES
@@ -30,6 +31,10 @@ from .uniforms import glsl_float
 #: calibrated domain of its regime (every variable of every channel).
 SIGNATURE = ("bool haze_laws(float h, vec3 mfp, vec3 albedo, float g, float sun_elevation, float eye_z, "
              "float angstrom, out vec3 lambda_fit, out float delta, out vec3 n0_over_white)")
+#: The per-channel mean free path of a chromatic haze from its value at the reference
+#: wavelength (or visibility / KOSCHMIEDER) and its Angstrom exponent, as the scenes resolve
+#: it; exported where the constants of chromatic haze exist (:func:`channel_mfp_glsl`).
+MFP_SIGNATURE = "vec3 haze_laws_channel_mfp(float mfp_reference, float angstrom)"
 #: The exported file's name.
 FILE_NAME = "haze_laws.glsl"
 #: The per-channel variables as the laws' functions take them (GLSL floats).
@@ -86,6 +91,15 @@ def _table(fn: str, law: dict) -> str:
     return "\n".join(lines)
 
 
+def _none(fn: str, law: dict) -> str:
+    note = " ".join(str(law.get("note", "")).split())
+    return f"// no law ({note or 'none fitted'}): the physical value\nfloat {fn}({_ARGS}) {{\n    return 0.0;\n}}\n"
+
+
+#: The GLSL writer of each form of :data:`analysis.laws.evaluate.FORMS`.
+LAW_WRITERS = {"loglinear": _loglinear, "table": _table, "none": _none}
+
+
 def _domain(regime: str, domain: dict) -> str:
     checks = []
     for var, (lo, hi) in domain.items():
@@ -101,6 +115,20 @@ def _regime_branch(regime: str, present: bool) -> str:
     return "".join(f"        {var}[c] = {_name(regime, t)}({_CALL});\n"
                    for var, t in zip(("t_mfp", "t_delta", "t_n0"), TARGETS)) + \
         f"        ok = ok && haze_laws_in_domain_{regime}({_CALL});\n"
+
+
+def channel_mfp_glsl() -> str:
+    """GLSL of :data:`MFP_SIGNATURE`: ``mfp_c = mfp_ref (wl_c / wl_ref)^angstrom`` at the channels'
+    effective wavelengths (``analysis.constants.CHANNEL_WAVELENGTHS_NM``,
+    ``REFERENCE_WAVELENGTH_NM``); "" where those constants do not exist (grey scenes only)."""
+    wl = getattr(C, "CHANNEL_WAVELENGTHS_NM", None)
+    ref = getattr(C, "REFERENCE_WAVELENGTH_NM", None)
+    if wl is None or ref is None:
+        return ""
+    ratios = ", ".join(glsl_float(w / ref) for w in wl)
+    return (f"// mfp per channel at {'/'.join(f'{w:g}' for w in wl)} nm from mfp at {ref:g} nm (visibility = "
+            f"{C.KOSCHMIEDER:g} mfp there) and the Angstrom exponent\n"
+            f"{MFP_SIGNATURE} {{\n    return mfp_reference * pow(vec3({ratios}), vec3(angstrom));\n}}\n")
 
 
 def laws_glsl(doc: dict, source: str = "") -> str:
@@ -122,8 +150,9 @@ def laws_glsl(doc: dict, source: str = "") -> str:
         for t in TARGETS:
             law = body["targets"][t]
             parts.append(f"// {r} {t}: {law['form']}")
-            parts.append((_loglinear if law["form"] == "loglinear" else _table)(_name(r, t), law))
+            parts.append(LAW_WRITERS[law["form"]](_name(r, t), law))
         parts.append(_domain(r, body["domain"]))
+    parts.append(channel_mfp_glsl())
     branches = {r: _regime_branch(r, r in doc["regimes"]) for r in REGIMES}
     parts.append(f"""{SIGNATURE} {{
     bool eye_inside = eye_z < h;
@@ -143,8 +172,8 @@ def laws_glsl(doc: dict, source: str = "") -> str:
         }}
     }}
     lambda_fit = exp(t_mfp) * mfp;
-    vec3 log_delta = t_delta - log(mfp);
-    delta = exp((log_delta.r + log_delta.g + log_delta.b) / 3.0);
+    vec3 delta_c = exp(t_delta) / mfp;
+    delta = (delta_c.r + delta_c.g + delta_c.b) / 3.0;
     n0_over_white = exp(t_n0);
     return ok;
 }}
@@ -168,7 +197,9 @@ albedo per channel, `g` the Henyey-Greenstein asymmetry, `sun_elevation` [deg], 
 the eye's height above the ground [m], `angstrom` the Angstrom exponent (0 for a grey haze).
 It writes the paper's parameters: `lambda_fit` per channel [m], `delta` [1/m] ({DELTA_RULE})
 and `n0_over_white` = N0 / W per channel (multiply by your scene white W, the radiance of a
-white Lambertian surface under the sun and sky). It returns false where the state lies
+white Lambertian surface under the sun and sky). For a chromatic haze given as `mfp` (or `visibility` / 3.912) at the reference wavelength and
+an Angstrom exponent, `{MFP_SIGNATURE}` (where exported) gives the per-channel `mfp`.
+`haze_laws` returns false where the state lies
 outside the range the laws were calibrated on (the values are then extrapolated, or
 clamped for tables: treat them with care). The Weber-Fechner `a` is a display preference
 (the simulator's value), not a law.

@@ -7,15 +7,18 @@ give each target ``T`` of the state's regime:
 
 * ``loglinear``: ``T_c = sum_i coef_i FEATURE_i(v_c)``;
 * ``table``: multilinear interpolation of ``values`` at the features ``FEATURE_k(v_c)`` of
-  the axes, each clamped to its axis' first and last value (no extrapolation).
+  the axes, each clamped to its axis' first and last value (no extrapolation);
+* ``none``: the study found no law for the target (too few states identify it; its
+  ``note`` says why): the target is 0, the physical value (lambda_fit = lambda_c,
+  delta_c = 1 / lambda_c, N0 = W), and the target is listed in ``no_law``.
 
 The model's parameters (:class:`analysis.model.HazeParams`) follow:
 
 * ``mfp_m``          ``lambda_fit,c = exp(log_mfp_ratio_c) lambda_c`` [m], lambda_c the channel's true mfp;
-* ``delta_per_m``    one value (the model's delta is one number): the geometric mean over the
-  channels of ``delta_c = exp(log_delta_lambda_c) / lambda_c`` [1/m], i.e. the mean of the
-  channels' laws in the log space where they were fitted (:data:`DELTA_RULE`); for a grey
-  haze the three are equal;
+* ``delta_per_m``    one value (the model's delta is one number): the mean over the channels
+  of ``delta_c = exp(log_delta_lambda_c) / lambda_c`` [1/m] (:data:`DELTA_RULE`, as the laws'
+  stage scores the laws: :func:`analysis.laws.fit.law_params`); for a grey haze the three
+  are equal;
 * ``n0_over_white``  ``exp(log_n0_over_white_c)`` [1]; ``N0 = n0_over_white W`` with W the scene
   white (:func:`analysis.perception.scene_white`) [radiance];
 * ``a``              the simulator's :data:`analysis.constants.SIMULATOR_A` (a display preference, not a law).
@@ -42,10 +45,10 @@ from .features import FEATURES, REGIMES, VARIABLES, regime as regime_of, variabl
 SCHEMA = 1
 #: The targets every regime must give (``log`` of the dimensionless parameters).
 TARGETS = ("log_mfp_ratio", "log_delta_lambda", "log_n0_over_white")
-#: The forms of a law.
-FORMS = ("loglinear", "table")
+#: The forms of a law (``none``: the study found none; the target takes its physical value 0).
+FORMS = ("loglinear", "table", "none")
 #: How the model's one delta comes from the channels' laws.
-DELTA_RULE = "geometric mean over the channels of exp(log_delta_lambda_c) / lambda_c"
+DELTA_RULE = "mean over the channels of exp(log_delta_lambda_c) / lambda_c"
 #: Designed states whose errors are interpolated (the nearest ones) [1].
 ERROR_NEIGHBOURS = 4
 #: Inverse-distance power of the interpolation [1].
@@ -103,6 +106,8 @@ def check_law(law, where: str) -> dict:
         coef = _finite_list(law.get("coef"), f"{where}.coef")
         if coef.shape != (len(feats),):
             raise LawsError(f"{where}.coef", f"must be {len(feats)} numbers (one per feature), got shape {coef.shape}")
+        return law
+    if form == "none":
         return law
     axes = law.get("axes")
     if not isinstance(axes, list) or not axes:
@@ -187,9 +192,9 @@ def _check_state(s, where: str) -> None:
             continue
         if not isinstance(e, dict):
             raise LawsError(f"{where}.error_de00.{m}", "must be an object {'median', 'p90'} or null")
-        for k in ("median", "p90"):
-            if e.get(k) is not None:
-                _finite_list(e[k], f"{where}.error_de00.{m}.{k}")
+        for k in ("median", "p90"):  # NaN (no pixels to score) and null are allowed: skipped
+            if e.get(k) is not None and not isinstance(e[k], (int, float)):
+                raise LawsError(f"{where}.error_de00.{m}.{k}", f"must be a number, got {e[k]!r:.60}")
 
 
 # --- evaluating ---------------------------------------------------------------------------
@@ -224,6 +229,8 @@ def evaluate_law(law: dict, v: dict) -> np.ndarray:
     if law["form"] == "loglinear":
         x = np.stack([np.broadcast_to(FEATURES[f].numpy(v), (3,)) for f in law["features"]], axis=-1)
         return x @ np.asarray(law["coef"], dtype=np.float64)
+    if law["form"] == "none":
+        return np.zeros(3)
     return _table(law, v)
 
 
@@ -243,6 +250,7 @@ class LawParams:
     n0: np.ndarray  #: N0 = n0_over_white W [radiance]
     a: float  #: Weber-Fechner a [1]
     outside: dict = field(default_factory=dict)  #: variable -> {"values": [...], "domain": [lo, hi]} outside it
+    no_law: dict = field(default_factory=dict)  #: target -> the study's note, for targets without a law (value 0)
 
     @property
     def in_domain(self) -> bool:
@@ -285,9 +293,11 @@ def evaluate(doc: dict, state: dict) -> LawParams:
     n0w = np.exp(targets["log_n0_over_white"])
     return LawParams(regime=r, variables={k: np.asarray(x, dtype=np.float64) for k, x in v.items()},
                      targets=targets, mfp_true_m=lam, mfp_m=np.exp(targets["log_mfp_ratio"]) * lam,
-                     delta_per_m=float(np.exp(np.mean(np.log(delta_c)))), delta_channels_per_m=delta_c,
+                     delta_per_m=float(np.mean(delta_c)), delta_channels_per_m=delta_c,
                      n0_over_white=n0w, white=white, n0=n0w * white, a=float(C.SIMULATOR_A),
-                     outside=outside_domain(body["domain"], v))
+                     outside=outside_domain(body["domain"], v),
+                     no_law={t: str(body["targets"][t].get("note", "no law")) for t in TARGETS
+                             if body["targets"][t]["form"] == "none"})
 
 
 # --- expected error -----------------------------------------------------------------------
@@ -344,7 +354,8 @@ def expected_error(doc: dict, regime: str, v: dict) -> dict:
         res = {}
         for q in ("median", "p90"):
             have = [(d, float(s["error_de00"][m][q])) for d, s in zip(dists, states)
-                    if (s.get("error_de00") or {}).get(m) and s["error_de00"][m].get(q) is not None]
+                    if (s.get("error_de00") or {}).get(m) and s["error_de00"][m].get(q) is not None
+                    and math.isfinite(float(s["error_de00"][m][q]))]
             if not have:
                 continue
             have.sort(key=lambda dv: dv[0])

@@ -37,12 +37,17 @@ MAKES_LAWS = "hazestudy run (its laws stage writes results/laws.json)"
 NOT_STATE = ("view_elevation", "fov", "width", "height", "target_albedo", "target_distances", "target_rows",
              "target_columns", "probe_depths")
 #: Keys of ``--json`` (stable; see :func:`report`).
-JSON_KEYS = ("laws", "state", "regime", "variables", "targets", "params", "in_domain", "outside", "warnings",
-             "expected_error_de00")
-#: Scene parameters that enter the laws' variables (:func:`analysis.laws.features.variables`)
-#: or only place the scene (not compared with the designed states' fixed settings).
+JSON_KEYS = ("laws", "state", "regime", "variables", "targets", "params", "in_domain", "outside", "no_law",
+             "warnings", "expected_error_de00")
+#: Scene parameters that enter the laws' variables (:func:`analysis.laws.features.variables`),
+#: only place the scene, or matter only with another setting that is compared (the profile's
+#: shape with ``profile``, the noise's with ``noise_amplitude``): not compared with the
+#: settings the laws were calibrated at.
 _NOT_SETTINGS = ("h", "mfp", "albedo", "g", "sun_elevation", "eye_z", "angstrom", "visibility", "sun_azimuth",
-                 "extent", "noise_seed")
+                 "extent", "noise_seed", "noise_scale", "scale_height", "edge_width")
+#: How the text names the methods of the designed states' ``error_de00`` (others by their key).
+METHOD_NAMES = {"paper_law_heldout": "paper, laws (held out)", "paper_law": "paper, laws (in sample)",
+                "paper_fit": "paper, own fit", "table": "table", "twostream": "twostream"}
 
 
 def state_names() -> list:
@@ -69,8 +74,9 @@ def main(args) -> int:
             raise UsageError("--glsl exports the laws for every haze state; --set is not used with it (drop one)")
         return _export(doc, path, args.glsl)
     spec = _state(parse_sets(args.sets))
+    state = {k: v for k, v in spec.params.items() if k in state_names()}
     try:
-        out = report(doc, spec.params, str(path))
+        out = report(doc, state, str(path))
     except LawsError as exc:
         raise UsageError(f"--laws {path}: {exc}") from None
     if args.json:
@@ -113,16 +119,24 @@ def _state(sets: dict):
 
 
 def _settings_warnings(doc: dict, regime: str, state: dict) -> list:
-    """Scene settings that every designed state of ``regime`` shares and ``state`` does not."""
-    states = [s.get("state") for s in doc["regimes"][regime].get("states", [])]
-    if not states or not all(isinstance(s, dict) for s in states):
-        return []
+    """Scene settings of ``state`` (not the laws' variables) other than those the laws were
+    calibrated at: the one value every designed state of ``regime`` records, or, where no
+    state records the setting, the scene's default (the design varies only what it records)."""
+    states = [s["state"] for s in doc["regimes"][regime].get("states", []) if isinstance(s.get("state"), dict)]
+    key_of = lambda v: json.dumps(v, sort_keys=True, default=json_default)  # noqa: E731
     lines = []
-    for key in sorted(set.intersection(*(set(s) for s in states)) - set(_NOT_SETTINGS)):
-        values = {json.dumps(s[key], sort_keys=True) for s in states}
-        if len(values) == 1 and key in state and json.dumps(state[key], sort_keys=True, default=json_default) \
-                not in values:
-            lines.append(f"{key}={_show(state[key])}: every calibrated state has {key}={_show(states[0][key])}")
+    for key in sorted(set(state) - set(_NOT_SETTINGS)):
+        recorded = [s[key] for s in states if key in s]
+        if states and len(recorded) == len(states):
+            if len({key_of(v) for v in recorded}) > 1:
+                continue  # the design varied it
+            ref = recorded[0]
+        elif not recorded and key in PARAMS and PARAMS[key].default is not None:
+            ref = PARAMS[key].parse(PARAMS[key].default)
+        else:
+            continue
+        if key_of(state[key]) != key_of(ref):
+            lines.append(f"{key}={_show(state[key])}: the laws were calibrated at {key}={_show(ref)}")
     return lines
 
 
@@ -140,6 +154,7 @@ def report(doc: dict, state: dict, source: str) -> dict:
     * ``params``: ``mfp_m`` [r, g, b] [m], ``delta_per_m`` [1/m], ``delta_channels_per_m``
       [r, g, b], ``n0_over_white`` [r, g, b], ``white`` W and ``n0`` [r, g, b] [radiance],
       ``a``, ``mfp_true_m`` [r, g, b] [m], ``delta_rule``;
+    * ``no_law``: the targets the laws give no law for (their physical value is used);
     * ``in_domain``: every variable inside the regime's calibrated domain; ``outside``: variable ->
       {values, domain} of those that are not; ``warnings``: one line each for those and for scene
       settings that differ from what every calibrated state shared (e.g. the profile);
@@ -148,7 +163,9 @@ def report(doc: dict, state: dict, source: str) -> dict:
     lp = evaluate(doc, state)
     warnings = [f"{var} = {_show(o['values'])} lies outside the calibrated range "
                 f"[{o['domain'][0]:g}, {o['domain'][1]:g}] of the {lp.regime!r} laws" for var, o in lp.outside.items()]
-    warnings += [f"{w} (the laws were not calibrated there)" for w in _settings_warnings(doc, lp.regime, state)]
+    warnings += [f"{t}: the laws have no law for it here ({note}); its physical value is used"
+                 for t, note in lp.no_law.items()]
+    warnings += _settings_warnings(doc, lp.regime, state)
     return {
         "laws": source,
         "state": state,
@@ -161,6 +178,7 @@ def report(doc: dict, state: dict, source: str) -> dict:
                    "delta_rule": DELTA_RULE},
         "in_domain": lp.in_domain,
         "outside": lp.outside,
+        "no_law": sorted(lp.no_law),
         "warnings": warnings,
         "expected_error_de00": expected_error(doc, lp.regime, lp.variables),
     }
@@ -181,8 +199,9 @@ def text(out: dict) -> str:
     if e["methods"]:
         lines.append(f"expected CIEDE2000 error at this state (from {e['states']} calibrated states; nearest at "
                      f"distance {e['nearest_distance']:.3g}):")
-        lines += [f"  {m:<16} median {v.get('median', float('nan')):.3g}  p90 {v.get('p90', float('nan')):.3g}"
-                  for m, v in e["methods"].items()]
+        order = [m for m in METHOD_NAMES if m in e["methods"]] + sorted(set(e["methods"]) - set(METHOD_NAMES))
+        lines += [f"  {METHOD_NAMES.get(m, m):<24} median {e['methods'][m].get('median', float('nan')):.3g}  "
+                  f"p90 {e['methods'][m].get('p90', float('nan')):.3g}" for m in order]
     else:
         lines.append("expected error: the laws document has no calibrated states with errors for this regime")
     for w in out["warnings"]:
