@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from analysis.laws.evaluate import LawsError, check_document, evaluate, expected_error
+from analysis.model import HazeParams
 from analysis.perception import scene_white
 from hazestudy import cli
 from hazestudy.commands.params import JSON_KEYS, state_names
@@ -172,6 +173,9 @@ def test_command_json_parses_with_its_keys(capsys, laws_file):
     lp = evaluate(laws_document(), d["state"])
     close(d["params"]["mfp_m"], lp.mfp_m)
     close(d["params"]["delta_per_m"], lp.delta_per_m)
+    hp = HazeParams.from_dict(d["params"]["haze_params"])
+    close(hp.mfp, lp.mfp_m)
+    close(hp.n0, lp.n0)
     assert d["regime"] == "inside" and d["in_domain"] and d["warnings"] == []
     assert d["expected_error_de00"]["methods"]["paper_law_heldout"] == {"median": 1.0, "p90": 2.0}
     assert set(d["state"]) <= set(state_names()) and "width" not in d["state"]

@@ -153,7 +153,9 @@ def report(doc: dict, state: dict, source: str) -> dict:
     * ``variables``, ``targets``: name -> [r, g, b] (the laws' dimensionless inputs and outputs);
     * ``params``: ``mfp_m`` [r, g, b] [m], ``delta_per_m`` [1/m], ``delta_channels_per_m``
       [r, g, b], ``n0_over_white`` [r, g, b], ``white`` W and ``n0`` [r, g, b] [radiance],
-      ``a``, ``mfp_true_m`` [r, g, b] [m], ``delta_rule``;
+      ``a``, ``mfp_true_m`` [r, g, b] [m], ``delta_rule``, and ``haze_params``: the model's
+      parameters as :meth:`analysis.model.HazeParams.as_dict` writes them (``mfp``, ``delta``,
+      ``n0``, ``a``);
     * ``no_law``: the targets the laws give no law for (their physical value is used);
     * ``in_domain``: every variable inside the regime's calibrated domain; ``outside``: variable ->
       {values, domain} of those that are not; ``warnings``: one line each for those and for scene
@@ -175,7 +177,7 @@ def report(doc: dict, state: dict, source: str) -> dict:
         "params": {"mfp_m": lp.mfp_m.tolist(), "delta_per_m": lp.delta_per_m,
                    "delta_channels_per_m": lp.delta_channels_per_m.tolist(), "n0_over_white": lp.n0_over_white.tolist(),
                    "white": lp.white.tolist(), "n0": lp.n0.tolist(), "a": lp.a, "mfp_true_m": lp.mfp_true_m.tolist(),
-                   "delta_rule": DELTA_RULE},
+                   "delta_rule": DELTA_RULE, "haze_params": lp.haze_params()},
         "in_domain": lp.in_domain,
         "outside": lp.outside,
         "no_law": sorted(lp.no_law),
