@@ -8,6 +8,7 @@ started. Each damaged cache entry: one line naming it, then it is recomputed.
 from __future__ import annotations
 
 import io
+import json
 import os
 import subprocess
 import sys
@@ -20,6 +21,7 @@ from analysis import exr
 from hazestudy import cli
 from hazestudy.infra import paths
 from hazestudy.engines import pathtracer as R
+from laws_fixture import laws_document
 
 SCENE = ["--set", "width=8", "--set", "height=8", "--set", "h=30", "--set", "eye_z=10"]
 RENDER = ["render", "inside", *SCENE, "--spp", "4", "--passes", "2"]
@@ -519,6 +521,7 @@ FULL_DISK_COMMANDS = {
     "render --engine disort": ["render", "inside", "--set", "width=32", "--set", "height=32", "--engine", "disort"],
     "model": ["model", "inside", "--set", "width=32", "--set", "height=32"],
     "shader": ["shader", "--method", "table", "--out", "{disk}/exp"],
+    "params --glsl": ["params", "--laws", "{tmp}/laws.json", "--glsl", "{disk}/laws"],
     "calibrate": ["calibrate", "--scenes", "k={tmp}/r.exr", "--max-steps", "50", "--no-joint", "--quiet",
                   "--out", "{disk}/res"],
 }
@@ -528,6 +531,8 @@ FULL_DISK_COMMANDS = {
 def test_full_disk_is_one_line_and_leaves_nothing_half_written(capsys, tmp_path, monkeypatch, full_disk, name):
     import re
 
+    if name == "params --glsl":  # its input on another disk
+        (tmp_path / "laws.json").write_text(json.dumps(laws_document()))
     if name == "calibrate":  # its input on another disk
         monkeypatch.setattr(paths, "RESULTS_DIR", tmp_path / "elsewhere")
         assert R.render(*_tiny_spec(), out=tmp_path / "r.exr", spp=2, passes=2, stream=io.StringIO())
