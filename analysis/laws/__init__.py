@@ -27,6 +27,9 @@ The laws document (``results/laws.json``, ``numbers["laws"]``) is::
         | {"form": "table", "axes": [{"feature": FEATURE, "values": [x0 < x1 < ...]}, ...],
            "values": nested list (one level per axis), ...}
           # multilinear interpolation in the features' coordinates, clamped at the edges
+        | {"form": "none", "note": why}
+          # too few states identify the target: it takes its physical value (0: lambda_fit =
+          # lambda_c, delta = 1/lambda_c, N0 = W) and a user is warned
 
 Features are named entries of :data:`analysis.laws.features.FEATURES`, each with its
 NumPy and its GLSL expression in one place, so the law a shader evaluates is the law
