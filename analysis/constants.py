@@ -33,6 +33,21 @@ NOISE_SCALE_M = 20.0
 #: Lateral half-width of the (quasi-infinite) layer, ground and scene [m].
 LATERAL_EXTENT_M = 2000.0
 
+# --- Chromatic haze (hazestudy/scenes/params.py: angstrom, visibility) ---------------
+#: Angstrom exponent alpha of the extinction, sigma_t(wl) ~ wl^-alpha [1]: 0 is grey (fog,
+#: droplets much larger than the wavelength), about 1 to 1.5 for haze; the default is grey.
+ANGSTROM = 0.0
+#: Effective wavelengths of the R, G, B channels [nm]: the dominant wavelengths of the
+#: sRGB / Rec.709 primaries seen from the D65 white, as colour-science's
+#: ``colour.dominant_wavelength`` gives them (CIE 1931 2-degree observer, 1 nm table;
+#: tests/test_colour_haze.py recomputes them). A primary's dominant wavelength is the
+#: monochromatic light that matches its hue, so a channel's extinction is taken there.
+CHANNEL_WAVELENGTHS_NM = (611.0, 549.0, 464.0)
+#: Reference wavelength [nm] at which ``mfp`` and ``visibility`` are given: 550 nm, the
+#: wavelength at which meteorological visibility is conventionally stated (near the
+#: 555 nm peak of photopic sensitivity), so ``mfp_c = mfp (wl_c / 550 nm)^alpha``.
+REFERENCE_WAVELENGTH_NM = 550.0
+
 # --- Lighting ---------------------------------------------------------------------
 #: Sun elevation above the horizon [deg].
 SUN_ELEVATION_DEG = 45.0

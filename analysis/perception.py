@@ -153,3 +153,53 @@ def delta_e_map(radiance: np.ndarray, shown: np.ndarray, white: np.ndarray) -> n
     (:func:`analysis.model.display` for the paper's methods, the image for a corrected
     one), both relative to the scene white ``white``: 0 where they agree."""
     return delta_e_2000(shown_lab(shown, white), reference_lab(radiance, white))
+
+
+#: The CIEDE2000 parametric factors k_L, k_C, k_H (reference conditions: 1) [1].
+DE2000_K = (1.0, 1.0, 1.0)
+
+
+def delta_e_2000_terms(lab_model: np.ndarray, lab_ref: np.ndarray) -> dict:
+    """CIEDE2000 split into its lightness, chroma and hue terms (..., each), model minus
+    reference, after Sharma, Wu and Dalal (2005), "The CIEDE2000 color-difference formula:
+    implementation notes", Color Res. Appl. 30, eqs. (2)-(22):
+
+    ``lightness = dL' / (k_L S_L)``, ``chroma = dC' / (k_C S_C)``, ``hue = dH' / (k_H S_H)``
+    (signed) and the rotation factor ``R_T``, which couples chroma and hue in the blue
+    region, so that ``total = sqrt(lightness^2 + chroma^2 + hue^2 + R_T chroma hue)`` is
+    the CIEDE2000 of :func:`delta_e_2000` (colour-science; tests/test_colour_haze.py
+    checks the recombination). A grey lambda on a chromatic haze errs where the channels'
+    attenuation differs: in chroma and hue, which a lightness-only figure would not show.
+    """
+    lab_model = np.asarray(lab_model, dtype=np.float64)
+    lab_ref = np.asarray(lab_ref, dtype=np.float64)
+    L1, a1, b1 = np.moveaxis(lab_ref, -1, 0)
+    L2, a2, b2 = np.moveaxis(lab_model, -1, 0)
+    kL, kC, kH = DE2000_K
+    c_bar = 0.5 * (np.hypot(a1, b1) + np.hypot(a2, b2))
+    G = 0.5 * (1.0 - np.sqrt(c_bar**7 / (c_bar**7 + 25.0**7)))
+    a1p, a2p = (1.0 + G) * a1, (1.0 + G) * a2
+    c1p, c2p = np.hypot(a1p, b1), np.hypot(a2p, b2)
+    h1p = np.where(c1p == 0, 0.0, np.degrees(np.arctan2(b1, a1p)) % 360.0)
+    h2p = np.where(c2p == 0, 0.0, np.degrees(np.arctan2(b2, a2p)) % 360.0)
+    zero = (c1p * c2p) == 0
+    dh = h2p - h1p
+    dh = np.where(zero, 0.0, np.where(dh > 180.0, dh - 360.0, np.where(dh < -180.0, dh + 360.0, dh)))
+    dL, dC = L2 - L1, c2p - c1p
+    dH = 2.0 * np.sqrt(c1p * c2p) * np.sin(np.radians(dh) / 2.0)
+    L_bar, cp_bar = 0.5 * (L1 + L2), 0.5 * (c1p + c2p)
+    hsum = h1p + h2p
+    h_bar = np.where(zero, hsum, np.where(np.abs(h1p - h2p) <= 180.0, 0.5 * hsum,
+                                          np.where(hsum < 360.0, 0.5 * (hsum + 360.0), 0.5 * (hsum - 360.0))))
+    hr = np.radians(h_bar)
+    T = (1.0 - 0.17 * np.cos(hr - np.radians(30.0)) + 0.24 * np.cos(2.0 * hr)
+         + 0.32 * np.cos(3.0 * hr + np.radians(6.0)) - 0.20 * np.cos(4.0 * hr - np.radians(63.0)))
+    d_theta = 30.0 * np.exp(-(((h_bar - 275.0) / 25.0) ** 2))
+    RC = 2.0 * np.sqrt(cp_bar**7 / (cp_bar**7 + 25.0**7))
+    SL = 1.0 + 0.015 * (L_bar - 50.0) ** 2 / np.sqrt(20.0 + (L_bar - 50.0) ** 2)
+    SC = 1.0 + 0.045 * cp_bar
+    SH = 1.0 + 0.015 * cp_bar * T
+    RT = -np.sin(np.radians(2.0 * d_theta)) * RC
+    lt, ct, ht = dL / (kL * SL), dC / (kC * SC), dH / (kH * SH)
+    total = np.sqrt(np.maximum(lt**2 + ct**2 + ht**2 + RT * ct * ht, 0.0))
+    return {"lightness": lt, "chroma": ct, "hue": ht, "rotation": RT, "total": total}

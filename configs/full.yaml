@@ -78,6 +78,11 @@ sweeps:
     param: eye_z
     values: [10, 30, 50, 70, 90, 99]
 
+  angstrom:               # chromatic haze: Angstrom exponent of the extinction (0 grey; mfp given at 550 nm);
+    base: inside          # its non-zero values are also the states of the colour stage (lambda per channel vs grey)
+    param: angstrom
+    values: [0, 0.5, 1, 1.5, 2]
+
 # Two-parameter maps of the model's error on discrete-ordinates references (cheap: no noise).
 maps:
   size: {width: 48, height: 48}
@@ -119,6 +124,7 @@ agreement:
     - {name: "looking away from the sun", kind: inside_up, set: {view_elevation: 10, sun_azimuth: 180}}
     - {name: "eye above, toward", kind: above_down, set: {view_elevation: -30, target_rows: 1, target_columns: 1}}
     - {name: "eye above, away, sun 10 deg", kind: above_down, set: {view_elevation: -30, target_rows: 1, target_columns: 1, sun_azimuth: 180, sun_elevation: 10}}
+    - {name: "chromatic haze, Angstrom 1.3, visibility 39 m", kind: inside, set: {angstrom: 1.3, visibility: 39, target_rows: 0}}   # per channel: hazestudy/stages/colour.py
 
 # Stability audit: stiff and extreme cases for the renderer, the model and the fit.
 stability:

@@ -77,6 +77,11 @@ sweeps:
     param: eye_z
     values: [50, 80, 95, 99]
 
+  angstrom:               # chromatic haze: Angstrom exponent of the extinction (0 grey; mfp given at 550 nm);
+    base: inside          # its non-zero values are also the states of the colour stage (lambda per channel vs grey)
+    param: angstrom
+    values: [0, 1.3]
+
 # Two-parameter maps of the model's error on discrete-ordinates references (cheap: no noise).
 maps:
   size: {width: 24, height: 24}
@@ -109,6 +114,7 @@ agreement:
     - {name: "g 0.85, sun 10 deg", kind: inside_up, set: {view_elevation: 10, g: 0.85, sun_elevation: 10}}
     - {name: "looking away from the sun", kind: inside_up, set: {view_elevation: 10, sun_azimuth: 180}}
     - {name: "eye above, across", kind: above_down, set: {view_elevation: -30, target_rows: 1, target_columns: 1, sun_azimuth: 90}}
+    - {name: "chromatic haze, Angstrom 1.3, visibility 39 m", kind: inside, set: {angstrom: 1.3, visibility: 39, target_rows: 0}}   # per channel: hazestudy/stages/colour.py
 
 # Stability audit: stiff and extreme cases for the renderer, the model and the fit.
 stability:

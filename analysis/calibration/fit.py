@@ -71,11 +71,12 @@ def _shared_white(datasets, name: str) -> np.ndarray:
     return white
 
 
-def _problem(datasets, joint_groups: bool, max_pixels, method: str, model, rng):
-    """The parameter space and one likelihood term per dataset on its subsampled pixels."""
+def _problem(datasets, joint_groups: bool, max_pixels, method: str, model, rng, grey_mfp: bool = False):
+    """The parameter space and one likelihood term per dataset on its subsampled pixels
+    (``grey_mfp``: one lambda for the three channels even where the scenes' mfp differs)."""
     # a grey fit (every dataset's channels are copies of one): one shared n0 and lambda
     grey = all(d.is_grey for d in datasets)
-    per_channel = not grey and any(len(set(scene_mfp(d.params).tolist())) > 1 for d in datasets)
+    per_channel = not grey and not grey_mfp and any(len(set(scene_mfp(d.params).tolist())) > 1 for d in datasets)
     group = (lambda d: "probe" if d.is_probe else "images") if joint_groups else (lambda d: d.key)
     space = Space(datasets, per_channel,
                   lin_groups={d.key: group(d) for d in datasets if d.linear},
@@ -211,7 +212,7 @@ def write_calibration(result: dict, path) -> Path:
 
 
 def map_fit(datasets, *, method: str, seed: int, max_pixels: int | None = S.CAL_MAX_PIXELS, model=None,
-            starts=(), physical_start: bool = True) -> dict:
+            starts=(), physical_start: bool = True, grey_mfp: bool = False) -> dict:
     """The MAP of one set of datasets (no emcee): the point fit that compares forms of the
     model with equal freedom.
 
@@ -223,14 +224,17 @@ def map_fit(datasets, *, method: str, seed: int, max_pixels: int | None = S.CAL_
     (dicts of natural ``mfp``, ``delta``, ``n0``, ``a``, scalars or per channel; missing
     ones and the discrepancy scales at their reference) beside the physical start; the
     best MAP of all is kept (the posterior can have several maxima); ``physical_start``
-    False leaves the physical start out (a caller that has tried it already). Returns ``{"params": HazeParams dict,
+    False leaves the physical start out (a caller that has tried it already). ``grey_mfp``
+    True fits one lambda for all channels where the scenes' mfp differs per channel (which
+    otherwise gives ``mfp_r, mfp_g, mfp_b``): the grey shader's fit of a chromatic haze,
+    whose physical start is the channel-mean mfp. Returns ``{"params": HazeParams dict,
     "log_like": float, "free": [names], "fixed": [names], "n_values": int, "pixels": {key: used}}``.
     """
     if model is None:
         from .. import model
     datasets = list(datasets)
     rng = np.random.default_rng(seed)
-    space, terms, n_pixels = _problem(datasets, False, max_pixels, method, model, rng)
+    space, terms, n_pixels = _problem(datasets, False, max_pixels, method, model, rng, grey_mfp=grey_mfp)
     notes = structural_fixes(datasets, space)
     ref = {n: space.params[space.index[n]].to_theta(space.params[space.index[n]].ref) for n in notes}
     post = Posterior(terms, space, ref)

@@ -10,7 +10,7 @@ from analysis import constants as C
 from hazestudy.infra import paths
 from .params import PARAMS
 
-_HAZE = ("h", "mfp", "albedo", "g", "profile", "scale_height", "edge_width", "noise_amplitude",
+_HAZE = ("h", "mfp", "angstrom", "visibility", "albedo", "g", "profile", "scale_height", "edge_width", "noise_amplitude",
          "noise_scale", "noise_seed", "extent", "sun_elevation", "sun_azimuth", "sun_irradiance",
          "sky_radiance", "ground_albedo")
 
@@ -58,6 +58,7 @@ def describe() -> str:
     lines.append("parameters (name, default, unit: doc):")
     for s in PARAMS.values():
         kinds = ",".join(k.name for k in KINDS.values() if s.name in k.params)
-        default = s.default if s.default is not None else "per kind"
+        per_kind = any(s.name in k.defaults for k in KINDS.values())
+        default = s.default if s.default is not None else ("per kind" if per_kind else "unset")
         lines.append(f"  {s.name:<17} {str(default):<22} {s.unit:<13} {s.doc} [{kinds}]")
     return "\n".join(lines)

@@ -91,6 +91,13 @@ PARAMS: dict[str, ParamSpec] = {p.name: p for p in (
     ParamSpec("h", C.LAYER_TOP_M, "m", "float", 0, _INF, lo_open=True, doc="layer top height"),
     ParamSpec("mfp", C.MEAN_FREE_PATH_M, "m", "rgb", 0, _INF, lo_open=True,
               doc="mean free path lambda = 1/sigma_t at the profile maximum (ground), per channel"),
+    ParamSpec("angstrom", C.ANGSTROM, "", "float", 0, 4,
+              doc="Angstrom exponent of the extinction (0 grey, fog; ~1-1.5 haze): mfp_c = mfp (wl_c/"
+                  f"{C.REFERENCE_WAVELENGTH_NM:g} nm)^angstrom at wl = "
+                  + "/".join(f"{w:g}" for w in C.CHANNEL_WAVELENGTHS_NM) + " nm"),
+    ParamSpec("visibility", None, "m", "float", 0, _INF, lo_open=True,
+              doc=f"meteorological visibility at {C.REFERENCE_WAVELENGTH_NM:g} nm, instead of mfp: "
+                  f"mfp = visibility / {C.KOSCHMIEDER:g}"),
     ParamSpec("albedo", C.ALBEDO, "", "rgb", 0, 1, doc="single-scattering albedo, per channel"),
     ParamSpec("g", C.HG_G, "", "float", -1, 1, lo_open=True, hi_open=True, doc="Henyey-Greenstein asymmetry"),
     ParamSpec("profile", C.PROFILE, "", "choice", doc="density profile",
@@ -129,6 +136,52 @@ PARAMS: dict[str, ParamSpec] = {p.name: p for p in (
     ParamSpec("probe_depths", list(C.PROBE_DEPTHS_M), "m", "list", 0, _INF,
               doc="probe depths below the layer top"),
 )}
+
+
+#: Relative tolerance within which per-channel ``mfp`` values already follow the Angstrom
+#: law of the given exponent (a resolved scene's own parameters, read back from a render's
+#: header, resolve to themselves) [1].
+ANGSTROM_CONSISTENT_RTOL = 1e-9
+
+
+def angstrom_factors(angstrom: float) -> np.ndarray:
+    """``(wl_c / wl_ref)^angstrom`` per channel (3,): the channel's mean free path over the
+    one at the reference wavelength (extinction ~ wl^-angstrom) [1]."""
+    wl = np.asarray(C.CHANNEL_WAVELENGTHS_NM, dtype=np.float64)
+    return (wl / C.REFERENCE_WAVELENGTH_NM) ** float(angstrom)
+
+
+def chromatic_mfp(p: dict, given: set) -> dict:
+    """Resolve the extinction parameters of parsed ``p`` in place (``given``: the names the
+    caller set) and return what the derived record keeps.
+
+    ``visibility`` (at the reference wavelength) stands for ``mfp = visibility /
+    KOSCHMIEDER``; a non-zero ``angstrom`` spreads the reference ``mfp`` over the channels
+    (:func:`angstrom_factors`). Afterwards ``p["mfp"]`` is per channel and
+    ``p["visibility"]`` is None (it is absorbed into ``mfp``), so the resolved parameters
+    resolve to themselves. Refused (:class:`SceneError`): ``mfp`` and ``visibility``
+    together; unequal per-channel ``mfp`` with a non-zero ``angstrom`` (unless they
+    already follow its law: a resolved scene's own values)."""
+    a, vis = float(p.get("angstrom") or 0.0), p.get("visibility")
+    if vis is not None and "mfp" in given:
+        fail("visibility", vis, f"give mfp or visibility, not both (visibility = {C.KOSCHMIEDER:g} mfp at "
+             f"{C.REFERENCE_WAVELENGTH_NM:g} nm)")
+    mfp = [vis / C.KOSCHMIEDER] * 3 if vis is not None else [float(m) for m in p["mfp"]]
+    factors = angstrom_factors(a)
+    if a != 0.0 and len(set(mfp)) > 1:
+        ref = np.asarray(mfp) / factors
+        if not np.allclose(ref, ref[1], rtol=ANGSTROM_CONSISTENT_RTOL, atol=0.0):
+            fail("mfp", mfp, f"per-channel values with angstrom={a:g}: give mfp at "
+                 f"{C.REFERENCE_WAVELENGTH_NM:g} nm as one number (the exponent sets the channels) or angstrom=0")
+        mfp_ref = float(ref[1])
+    else:  # grey at the reference, spread by the exponent; or per channel as given (angstrom 0)
+        mfp_ref = mfp[0] if len(set(mfp)) == 1 else None
+        if a != 0.0:
+            mfp = (mfp_ref * factors).tolist()
+    p["mfp"], p["visibility"] = [float(m) for m in mfp], None
+    return {"angstrom": a, "mfp_reference_m": mfp_ref, "reference_wavelength_nm": C.REFERENCE_WAVELENGTH_NM,
+            "channel_wavelengths_nm": list(C.CHANNEL_WAVELENGTHS_NM),
+            "visibility_reference_m": None if mfp_ref is None else C.KOSCHMIEDER * mfp_ref}
 
 
 def fail(param, value, why):

@@ -19,7 +19,7 @@ from hazestudy.infra.mitsuba_env import mitsuba
 from .camera import place_camera, sun_vector
 from .integrators import DEFAULT_INTEGRATOR, check_integrator
 from .kinds import KINDS, SceneKind
-from .params import PARAMS, SceneError, floats_text
+from .params import PARAMS, SceneError, chromatic_mfp, floats_text
 from .probe import place_probe
 from .targets import place_targets
 
@@ -105,8 +105,13 @@ def resolve(kind: str, overrides: dict | None = None, scene_file=None) -> SceneS
     for name in k.params:
         spec = PARAMS[name]
         default = k.defaults.get(name, spec.default)
-        p[name] = spec.parse(overrides[name] if name in overrides else default)
+        raw = overrides[name] if name in overrides else default
+        p[name] = None if raw is None else spec.parse(raw)  # None: unset (visibility)
+    given = {n for n, v in overrides.items() if v is not None}
+    chroma = chromatic_mfp(p, given) if "mfp" in p else None
     spec = _build(k, p)
+    if chroma is not None:
+        spec.derived["extinction"] = chroma
     spec.scene_file = Path(scene_file) if scene_file is not None else None
     return spec
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 from . import (
     agreement,
     calibration,
+    colour,
     corrected,
     error_maps,
     error_time,
@@ -35,6 +36,7 @@ STAGES = (
                                   evaluation.evaluation, corrected.corrected_against_pathtraced,
                                   error_maps.error_maps, error_time.error_vs_time,
                                   profiles.light_profiles, recommended.recommended, slips.slips,
+                                  ("chromatic haze: lambda per channel", colour.colour),
                                   ("stability audit", stability.stability),
                                   ("shader cost (GLSL on the headless OpenGL here)", shader_cost.shader_cost))),
     ("report", "report", (report.report,)),

@@ -9,6 +9,7 @@ from analysis import report as R
 from analysis.jsonio import write_json
 
 from hazestudy.infra import paths
+from .colour import colour_section
 from .context import Context
 from .report_inputs import calibration_section, references_section, repro_section
 from .report_results import (
@@ -66,4 +67,5 @@ def recommended_section(ctx: Context, n: dict) -> tuple[str, str, str]:
 
 #: The report's sections, in the page's order.
 SECTIONS = (glance_section, recommended_section, repro_section, references_section, calibration_section,
-            side_section, atlas_section, time_section, stability_section, slips_section, corrected_section)
+            side_section, atlas_section, time_section, stability_section, slips_section, corrected_section,
+            colour_section)
