@@ -174,9 +174,41 @@ def test_colour_stage_on_a_tiny_study(tmp_path):
     for s in col["states"]:
         assert s["tau"] == [c["tau"] for c in s["channels"]]
         assert len(set(s["fits"]["grey"]["params"]["mfp"])) == 1
-        for k in ("per_channel", "grey"):
+        for k in stage.SET_LABELS:
             assert set(s["scores"][k]) == set(stage.TERMS)
             assert all(np.isfinite(v["median"]) and v["p90"] >= v["median"] for v in s["scores"][k].values())
+    sm = col["summary"][stage.COLOUR_SCENES[0][0]]
+    assert sm["angstrom"] == [1.3] and sm["max_abs_ratio_difference"] == max(
+        abs(c["ratio_difference"]) for c in col["states"][0]["channels"])
     json.dumps(col)  # numbers.json takes it
     anchor, title, body = stage.colour_section(ctx, ctx.numbers)
     assert anchor == "colour" and "chroma" in body and "tau_c" in body
+
+
+@pytest.mark.slow
+def test_chromatic_agreement_case_is_compared_per_channel(tmp_path):
+    """The path tracer against its discrete-ordinates twin per channel on a chromatic case
+    (a few samples: the verdict is not the point, the per-channel rows and their mfp are)."""
+    from hazestudy.engines import pathtracer
+    from hazestudy.infra.progress import Progress
+    from hazestudy.stages import colour as stage
+    from hazestudy.stages.context import Context
+    from hazestudy.study.plan import study_from_dict
+    from test_pipeline import TINY as STUDY
+
+    raw = json.loads(json.dumps(STUDY))
+    raw["agreement"]["cases"] = [{"name": "chromatic", "kind": "inside",
+                                  "set": {"angstrom": 1.3, "visibility": 39, "target_rows": 0}},
+                                 {"name": "grey", "kind": "inside", "set": {"target_rows": 0}}]
+    ctx = Context(study=study_from_dict(raw, source="tests/tiny-colour"), out=tmp_path, progress=Progress())
+    for twin in ctx.study.twins():
+        if not twin.twin_of.startswith("agreement/"):
+            continue
+        src = ctx.study.job(twin.twin_of)
+        spec = resolve(src.kind, src.overrides)
+        ctx.renders[src.id] = pathtracer.render(spec, spp=4, passes=4, seed=1, out=tmp_path / "r")
+        ctx.renders[twin.id] = disort_render.render(spec, out=tmp_path / "r")
+    rows = stage.chromatic_agreement(ctx)
+    assert [r["channel"] for r in rows] == ["r", "g", "b"] and {r["case"] for r in rows} == {"agreement/chromatic"}
+    np.testing.assert_allclose([r["mfp_m"] for r in rows], 39 / C.KOSCHMIEDER * angstrom_factors(1.3), rtol=1e-12)
+    assert all(r["pixels"] == 64 and np.isfinite(r["chi2_dof"]) for r in rows)

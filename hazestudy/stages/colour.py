@@ -24,7 +24,10 @@ solved on its own), so if the per-channel fit's ``lambda_fit_c / lambda_c`` equa
 grey state's ``lambda_fit / lambda`` at the same ``tau_c = h / lambda_c``, the channel's
 own optical thickness carries the colour and the Angstrom exponent needs no law variable
 of its own; what could break it is the fit's shared delta and a. Each channel is fitted
-as that grey state (grey data: one lambda) and the two ratios are compared.
+as that grey state (grey data: one lambda) and the two ratios are compared; and the image
+made of each channel's own grey-state set (c) (``from_grey_states``: what a law in
+``tau_c`` alone would give, channel by channel, with that state's delta) is scored beside
+(a) and (b).
 
 The study's agreement cases with a non-zero ``angstrom`` are also compared per channel
 (path tracer against its discrete-ordinates twin, z-scores as the agreement stage forms
@@ -63,6 +66,9 @@ MAX_SIDE_PX = 48
 COLOUR_MAX_PIXELS = CS.CAL_MAX_PIXELS
 #: The terms of :func:`analysis.perception.delta_e_2000_terms` that are reported.
 TERMS = ("total", "lightness", "chroma", "hue")
+#: The parameter sets scored per state, as the report names them.
+SET_LABELS = {"per_channel": "(a) per channel", "grey": "(b) one grey lambda",
+              "from_grey_states": "(c) each channel's grey state"}
 
 
 def colour(ctx: Context) -> None:
@@ -80,7 +86,8 @@ def colour(ctx: Context) -> None:
             states.append(colour_state(ctx, label, kind, {**over, "width": side, "height": side, "angstrom": a},
                                        method, study.seed, max_pixels))
     ctx.numbers["colour"] = {
-        "states": states, "agreement": chromatic_agreement(ctx), "method": method, "side_px": side,
+        "states": states, "summary": summarise(states), "agreement": chromatic_agreement(ctx), "method": method,
+        "side_px": side,
         "max_pixels": max_pixels, "wall_s": time.perf_counter() - t0,
         "how": ("discrete-ordinates references; per state the MAP of the calibration's likelihood "
                 "(no emcee) with lambda per channel and with one grey lambda (N0 per channel, delta and a "
@@ -88,6 +95,23 @@ def colour(ctx: Context) -> None:
                 "frame, split into its lightness, chroma and hue terms (Sharma et al. 2005), |term| median and "
                 "p90 over the valid pixels; each channel also fitted as the grey state of its own mean free "
                 "path")}
+
+
+def summarise(states: list[dict]) -> dict:
+    """Per scene: the range over the states of each set's median and p90 |term|, and the
+    largest |relative difference| of a channel's chromatic ratio from its grey state's."""
+    out = {}
+    for scene in dict.fromkeys(s["scene"] for s in states):
+        ss = [s for s in states if s["scene"] == scene]
+        out[scene] = {
+            "angstrom": [s["angstrom"] for s in ss],
+            "scores": {k: {t: {q: [min(s["scores"][k][t][q] for s in ss), max(s["scores"][k][t][q] for s in ss)]
+                               for q in ("median", "p90")} for t in TERMS} for k in SET_LABELS},
+            "max_abs_ratio_difference": max(abs(c["ratio_difference"]) for s in ss for c in s["channels"]),
+            "ratio_chromatic": [min(c["ratio_chromatic"] for s in ss for c in s["channels"]),
+                                max(c["ratio_chromatic"] for s in ss for c in s["channels"])],
+            "tau": [min(c["tau"] for s in ss for c in s["channels"]), max(c["tau"] for s in ss for c in s["channels"])]}
+    return out
 
 
 def sweep_angstroms(study) -> list[float]:
@@ -105,14 +129,17 @@ def _dataset(ctx: Context, key: str, kind: str, over: dict):
     return spec, Dataset(key, kind, spec.params, ref, np.zeros_like(ref), geometry=geom)
 
 
-def score(ds: Dataset, params: HazeParams, method: str) -> dict:
-    """CIEDE2000 and its terms (:data:`TERMS`) of ``method`` at ``params`` against ``ds``,
-    as the report's display model scores images: median and p90 of |term| over the valid
-    pixels."""
+def shown_image(geom, params: HazeParams, method: str) -> np.ndarray:
+    """What the display shows of ``method`` at ``params`` (the report's display model)."""
+    return model.radiance(geom, params, method) if method in model.CORRECTED_METHODS else \
+        model.display(geom, params, method)
+
+
+def score(ds: Dataset, shown: np.ndarray) -> dict:
+    """CIEDE2000 and its terms (:data:`TERMS`) of the ``shown`` image against ``ds``, as
+    the report scores images: median and p90 of |term| over the valid pixels."""
     geom, ref = ds.geometry, ds.radiance
     white = perception.scene_white(ds.params)
-    img = model.radiance(geom, params, method)
-    shown = img if method in model.CORRECTED_METHODS else model.display(geom, params, method)
     terms = perception.delta_e_2000_terms(perception.shown_lab(shown, white), perception.reference_lab(ref, white))
     mask = valid_pixels(ref, geom)
     return {k: {q: robust_summary(terms[k], mask)[q] for q in ("median", "p90")} for k in TERMS}
@@ -126,17 +153,22 @@ def colour_state(ctx: Context, label: str, kind: str, over: dict, method: str, s
     h = float(spec.params["h"])
     fits = {"per_channel": map_fit([ds], method=method, seed=seed, max_pixels=max_pixels),
             "grey": map_fit([ds], method=method, seed=seed, max_pixels=max_pixels, grey_mfp=True)}
-    scores = {k: score(ds, HazeParams.from_dict(f["params"]), method) for k, f in fits.items()}
+    scores = {k: score(ds, shown_image(ds.geometry, HazeParams.from_dict(f["params"]), method))
+              for k, f in fits.items()}
     lam_c = np.asarray(fits["per_channel"]["params"]["mfp"], float)
-    channels = []
+    channels, from_grey = [], np.empty_like(ds.radiance)
     for c, name in enumerate("rgb"):
         grey_over = {**{k: v for k, v in over.items() if k != "angstrom"}, "mfp": float(mfp[c])}
         _, gds = _dataset(ctx, f"{label}, grey at lambda_{name}", kind, grey_over)
         gfit = map_fit([gds], method=method, seed=seed, max_pixels=max_pixels)
+        # the model's channels are independent: channel c shown with the grey state's own set
+        from_grey[..., c] = shown_image(ds.geometry, HazeParams.from_dict(gfit["params"]), method)[..., c]
         channels.append({"channel": name, "mfp_m": float(mfp[c]), "tau": h / float(mfp[c]),
                          "ratio_chromatic": float(lam_c[c] / mfp[c]),
                          "ratio_grey_state": float(np.mean(gfit["params"]["mfp"]) / mfp[c]),
-                         "delta_grey_state": float(gfit["params"]["delta"])})
+                         "delta_grey_state": float(gfit["params"]["delta"]),
+                         "grey_state_params": gfit["params"]})
+    scores["from_grey_states"] = score(ds, from_grey)
     for ch in channels:
         ch["ratio_difference"] = ch["ratio_chromatic"] / ch["ratio_grey_state"] - 1.0
     return {"scene": label, "kind": kind, "angstrom": float(over["angstrom"]), "mfp_m": mfp.tolist(),
@@ -179,16 +211,31 @@ def colour_section(ctx: Context, n: dict) -> tuple[str, str, str]:
             f"method fitted per state: {R.esc(col['how'])}.</p>")
     rows = []
     for s in col["states"]:
-        for k in ("per_channel", "grey"):
+        for k in SET_LABELS:
             sc = s["scores"][k]
-            lam = s["fits"][k]["params"]["mfp"]
-            rows.append([s["scene"], s["angstrom"], "per channel" if k == "per_channel" else "grey",
-                         ", ".join(R.fmt(v) for v in lam)]
+            lam = (s["fits"][k]["params"]["mfp"] if k in s["fits"]
+                   else [np.mean(c["grey_state_params"]["mfp"]) for c in s["channels"]])
+            rows.append([s["scene"], s["angstrom"], SET_LABELS[k], ", ".join(R.fmt(v) for v in lam)]
                         + [sc[t][q] for t in TERMS for q in ("median", "p90")])
     body += R.table(["scene", "Angstrom", "lambda", "fitted lambda r, g, b [m]"]
                     + [f"{t} {q}" for t in TERMS for q in ("median", "p90")], rows, left=3)
     body += ("<p class=small>CIEDE2000 (total) and the magnitudes of its lightness dL'/S_L, chroma dC'/S_C and "
-             "hue dH'/S_H terms, median and p90 over the pixels, of the display model against the reference.</p>")
+             "hue dH'/S_H terms, median and p90 over the pixels, of the display model against the reference. (c): "
+             "each channel shown with the set fitted to the grey haze of that channel's own mean free path.</p>")
+    items = []
+    for scene, sm in (col.get("summary") or {}).items():
+        rng = lambda k, t: "–".join(R.fmt(v) for v in sm["scores"][k][t]["median"])  # noqa: E731
+        items.append(f"<li><b>{R.esc(scene)}</b> (Angstrom {', '.join(R.fmt(a) for a in sm['angstrom'])}): median "
+                     f"chroma term {rng('per_channel', 'chroma')} with lambda per channel, {rng('grey', 'chroma')} "
+                     f"with one grey lambda, {rng('from_grey_states', 'chroma')} from the grey states; hue term "
+                     f"{rng('per_channel', 'hue')}, {rng('grey', 'hue')}, {rng('from_grey_states', 'hue')}; "
+                     f"lightness term {rng('per_channel', 'lightness')}, {rng('grey', 'lightness')}, "
+                     f"{rng('from_grey_states', 'lightness')}. A channel's lambda_fit_c/lambda_c "
+                     f"({'–'.join(R.fmt(v) for v in sm['ratio_chromatic'])} over tau_c "
+                     f"{'–'.join(R.fmt(v) for v in sm['tau'])}) differs from the grey state's at its tau_c by at "
+                     f"most {R.fmt(100 * sm['max_abs_ratio_difference'])} %.</li>")
+    if items:
+        body += "<p>Over the states (ranges of the medians):</p><ul>" + "".join(items) + "</ul>"
     rows = [[s["scene"], s["angstrom"], c["channel"], c["tau"], c["ratio_chromatic"], c["ratio_grey_state"],
              c["ratio_difference"]] for s in col["states"] for c in s["channels"]]
     body += R.table(["scene", "Angstrom", "channel", "tau_c = h/lambda_c", "lambda_fit_c/lambda_c (chromatic fit)",
