@@ -125,6 +125,8 @@ def test_maps_vary_thickness_and_eye_depth_separately():
 
     assert with_eye_depth({"h": 300, "mfp": 10, "eye_depth_mfp": 2}) == {"h": 300, "mfp": 10, "eye_z": 280.0}
     assert with_eye_depth({"h": 30, "eye_depth_mfp": 5}) is None
+    # a haze given by its visibility: the depth in mean free paths at the reference wavelength
+    assert with_eye_depth({"h": 100, "visibility": 39.12, "eye_depth_mfp": 2})["eye_z"] == pytest.approx(80.0)
     assert with_eye_depth({"h": 30}) == {"h": 30}
     for preset in ("quick", "full"):
         study = load_study(preset)

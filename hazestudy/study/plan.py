@@ -496,14 +496,19 @@ EYE_DEPTH_PARAM = "eye_depth_mfp"
 
 def with_eye_depth(over: dict) -> dict | None:
     """``over`` with :data:`EYE_DEPTH_PARAM` replaced by the ``eye_z`` it means (``h`` and
-    ``mfp`` from ``over`` or the scene defaults); None where the eye would sit at or below
-    the ground. Without the parameter, ``over`` unchanged."""
+    the mean free path from ``over`` or the scene defaults: the channel mean of ``mfp``, or
+    ``visibility / KOSCHMIEDER``, the mean free path at the reference wavelength, where the
+    haze is given by its visibility); None where the eye would sit at or below the ground.
+    Without the parameter, ``over`` unchanged."""
     if EYE_DEPTH_PARAM not in over:
         return over
     over = dict(over)
     depth = float(over.pop(EYE_DEPTH_PARAM))
-    mfp = over.get("mfp", C.MEAN_FREE_PATH_M)
-    mfp = [float(v) for v in (mfp if isinstance(mfp, (list, tuple)) else str(mfp).replace(";", ",").split(","))]
+    if over.get("visibility") is not None:
+        mfp = [float(over["visibility"]) / C.KOSCHMIEDER]
+    else:
+        mfp = over.get("mfp", C.MEAN_FREE_PATH_M)
+        mfp = [float(v) for v in (mfp if isinstance(mfp, (list, tuple)) else str(mfp).replace(";", ",").split(","))]
     eye_z = float(over.get("h", C.LAYER_TOP_M)) - depth * sum(mfp) / len(mfp)
     if not eye_z > 0:
         return None
