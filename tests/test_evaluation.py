@@ -6,6 +6,7 @@ from __future__ import annotations
 import io
 
 import numpy as np
+import pytest
 
 from analysis.calibration.settings import CAL_SHIPPED_SET
 from analysis import model
