@@ -88,3 +88,63 @@ def test_sky_pixels_align_with_a_render(results):
     clean = ~g.mixed
     assert g.sky[clean].any() and (~g.sky[clean]).any()
     np.testing.assert_array_equal(is_sky_render[clean], g.sky[clean])
+
+
+# ----------------------------------------------------------------- every method of the report
+@pytest.fixture()
+def coarse_table(monkeypatch):
+    from analysis.corrected.table import TableResolution
+
+    res = TableResolution(n_x=9, n_mu=5, n_phi=7, n_xe=5, n_theta=5, n_az=3)
+    monkeypatch.setattr(M.CORRECTED_METHODS["table"], "resolution", res)
+    return res
+
+
+@pytest.mark.parametrize("method", list(M.ALL_METHODS))
+def test_every_method_images_a_scene_with_one_layout(results, method, coarse_table):
+    """Each method of the report (the paper's family and the corrected ones) from the CLI:
+    the same layers and header fields; the image is the method's own on the scene's geometry."""
+    from hazestudy.commands.model import MODEL_METHODS
+    from hazestudy.engines.geometry import compute_geometry
+
+    assert set(MODEL_METHODS) == set(M.ALL_METHODS)
+    out = results / f"{method}.exr"
+    assert cli.main(["model", "inside", *SETS, "--method", method, "--out", str(out)]) == 0
+    layers, meta = exr.read_exr(out)
+    assert sorted(layers) == ["", "display", "mixed"]
+    assert all(layers[k].shape == (6, 8, 3) for k in layers)
+    assert meta["method"] == method
+    assert set(meta["param_sources"]) == set(meta["model_params"]) - {"table_resolution"}
+    for key in ("scene_digest", "geometry_digest", "digest", "mixed_pixels", "model_time_s"):
+        assert key in meta
+    spec = resolve("inside", {"width": "8", "height": "6"})
+    g = compute_geometry(spec, cache_dir=paths.cache_dir())
+    if method in M.CORRECTED_METHODS:
+        from analysis.corrected.physics import ScenePhysics
+
+        assert set(meta["param_sources"].values()) == {"scene"}
+        physics = ScenePhysics.from_scene_params(spec.params)
+        want = M.radiance(g, physics, method)
+        np.testing.assert_allclose(layers["display"], layers[""], rtol=0)  # shown as its radiance
+        if method == "table":
+            assert meta["model_params"]["table_resolution"]["n_x"] == coarse_table.n_x
+    else:
+        assert set(meta["param_sources"].values()) == {"physical"}
+        want = M.radiance(g, M.physical_params(spec.params), method)
+    np.testing.assert_allclose(layers[""], want, rtol=1e-6)
+    assert np.all(np.isfinite(layers[""])) and np.any(layers[""] > 0)
+
+
+def test_a_bad_method_is_one_line_with_the_choices(results, capsys):
+    assert cli.main(["model", "inside", *SETS, "--method", "tabel"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "tabel" in err
+    assert all(m in err for m in M.ALL_METHODS)
+
+
+@pytest.mark.parametrize("extra", [["--param", "lambda=3"], ["--calibration-key", "joint"]])
+def test_a_corrected_method_refuses_fit_parameters(results, capsys, extra):
+    assert cli.main(["model", "inside", *SETS, "--method", "twostream", *extra]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "no free parameter" in err and extra[0] in err
+    assert not list(results.glob("**/*.exr"))
