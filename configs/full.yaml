@@ -22,6 +22,10 @@ shader_cost:              # every method as GLSL on the headless OpenGL here: px
   px: 1024
   frames: 15
   repeats: 3
+ship:                     # what to ship: the table blended between suns (nodes at centre -/+ spacing/2)
+  centres_deg: [15, 45]   # a low and a high sun; 14 tables of the shipped resolution, about 4 s each
+  spacings_deg: [5, 10, 20]
+  resolution: {}          # the shipped table
 calibration:
   method: paper           # the model whose parameters are tuned (the shader's)
   max_pixels: 1500         # per scene, deterministic stratified subsample (documented in analysis/calibration)

@@ -23,6 +23,9 @@ shader_cost:              # every method as GLSL on the headless OpenGL here: px
   px: 256
   frames: 7
   repeats: 3
+ship:                     # what to ship: the table blended between suns (nodes at centre -/+ spacing/2)
+  centres_deg: [30]       # a coarse table (17 x 9 x 13 | 9 x 7 x 4 nodes: the full study ships the default)
+  spacings_deg: [10, 20]
 calibration:
   method: paper           # the model whose parameters are tuned (the shader's)
   max_pixels: 300         # per scene, deterministic stratified subsample (documented in analysis/calibration);

@@ -37,7 +37,7 @@ TINY = {
 pytestmark = pytest.mark.filterwarnings("ignore::analysis.calibration.errors.CalibrationWarning")
 
 SECTIONS = ("glance", "recommended", "repro", "references", "calibration", "side", "atlas", "time", "stability",
-            "slips", "corrected")
+            "slips", "corrected", "ship")
 
 
 @pytest.fixture(scope="module")

@@ -137,15 +137,17 @@ def _sun_azimuth_unit(sun_dir) -> tuple:
 _CACHE: dict = {}
 
 
-def build_table(physics: ScenePhysics, resolution: TableResolution = TableResolution()) -> DisortTable:
-    """Solve the scene's slab per channel (:mod:`analysis.disort`) and tabulate it (cached).
+def build_table(physics: ScenePhysics, resolution: TableResolution = TableResolution(),
+                cache: bool = True) -> DisortTable:
+    """Solve the scene's slab per channel (:mod:`analysis.disort`) and tabulate it (cached;
+    ``cache=False`` solves afresh and keeps nothing: what a recomputation costs).
 
     Cost at the default resolution: about 2 s for the radiance and 2 s for the
     irradiance table per distinct channel (a grey scene solves once)."""
     from analysis import disort
 
     key = (physics.key(), resolution)
-    if key in _CACHE:
+    if cache and key in _CACHE:
         _CACHE[key] = _CACHE.pop(key)
         return _CACHE[key]
     r = resolution
@@ -169,6 +171,8 @@ def build_table(physics: ScenePhysics, resolution: TableResolution = TableResolu
         rad[..., c] = sol.radiance(T * x[:, None, None], mu[None, :, None], phi[None, None, :])
         irr[..., c] = sol.irradiance((T * xe)[:, None, None], normals[None]).reshape(irr.shape[:-1])
     table = DisortTable(r, rad, irr, np.array([s.tau for s in slabs]))
+    if not cache:
+        return table
     _CACHE[key] = table
     while len(_CACHE) > TABLE_CACHE:
         _CACHE.pop(next(iter(_CACHE)))

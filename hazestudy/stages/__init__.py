@@ -19,6 +19,7 @@ from . import (
     recommended,
     references,
     shader_cost,
+    ship,
     report,
     slips,
     stability,
@@ -38,7 +39,8 @@ STAGES = (
                                   profiles.light_profiles, recommended.recommended, slips.slips,
                                   ("chromatic haze: lambda per channel", colour.colour),
                                   ("stability audit", stability.stability),
-                                  ("shader cost (GLSL on the headless OpenGL here)", shader_cost.shader_cost))),
+                                  ("shader cost (GLSL on the headless OpenGL here)", shader_cost.shader_cost),
+                                  ("what shipping takes: tables under a moving sun, memory", ship.ship))),
     ("report", "report", (report.report,)),
 )
 

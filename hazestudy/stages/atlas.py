@@ -249,29 +249,41 @@ def pixel_atlas(ctx: Context, pixels: list[dict], out_fig) -> dict:
     return result
 
 
+#: The eye's regimes of :func:`atlas_overall` (the cases of :data:`CASES` whose eye is there).
+EYE_REGIMES = {"inside": tuple(c for c in CASES if c.startswith("eye in")),
+               "above": tuple(c for c in CASES if c.startswith("eye above"))}
+
+
 def atlas_overall(pixels: list[dict]) -> dict:
     """Per method, the CIEDE2000 over every atlas pixel (haze pixels of the study's scenes
     and the sun sweeps, each render once, all cases pooled): median, p90 and p95 with
     every source weighted equally and every image equally within it (``weighting``), the
-    same unweighted, and the pixel, image and source counts."""
+    same unweighted, and the pixel, image and source counts; ``regimes``: the same over the
+    pixels of each eye regime of :data:`EYE_REGIMES` (weighted alike within it)."""
     out = {}
     rows_all, _ = unique_images(pixels)
     for method in dict.fromkeys(p["method"] for p in rows_all):
         P = _pool([p for p in rows_all if p["method"] == method])
         sel = P["mask"] & np.isfinite(P["de00"])
-        e = P["de00"][sel]
-        if not e.size:
-            out[method] = {"median": None, "p90": None, "p95": None, "pixels": 0}
-            continue
-        w = metrics.stratified_weights(P["source"][sel], P["image"][sel])
-        med, p90, p95 = metrics.weighted_percentile(e, w, [50, 90, 95]).tolist()
-        out[method] = {"median": med, "p90": p90, "p95": p95, "pixels": int(e.size),
-                       "images": len(set(P["image"][sel].tolist())), "sources": len(set(P["source"][sel].tolist())),
-                       "unweighted": {"median": float(np.median(e)), "p90": float(np.percentile(e, 90)),
-                                      "p95": float(np.percentile(e, 95))},
-                       "weighting": "every source (study scene, or one sweep) equally, every image equally within "
-                                    "its source, every pixel equally within its image"}
+        out[method] = _overall(P, sel)
+        if out[method]["pixels"]:
+            out[method]["regimes"] = {r: _overall(P, sel & np.isin(P["case"], cases))
+                                      for r, cases in EYE_REGIMES.items()}
     return out
+
+
+def _overall(P: dict, sel: np.ndarray) -> dict:
+    e = P["de00"][sel]
+    if not e.size:
+        return {"median": None, "p90": None, "p95": None, "pixels": 0}
+    w = metrics.stratified_weights(P["source"][sel], P["image"][sel])
+    med, p90, p95 = metrics.weighted_percentile(e, w, [50, 90, 95]).tolist()
+    return {"median": med, "p90": p90, "p95": p95, "pixels": int(e.size),
+            "images": len(set(P["image"][sel].tolist())), "sources": len(set(P["source"][sel].tolist())),
+            "unweighted": {"median": float(np.median(e)), "p90": float(np.percentile(e, 90)),
+                           "p95": float(np.percentile(e, 95))},
+            "weighting": "every source (study scene, or one sweep) equally, every image equally within "
+                         "its source, every pixel equally within its image"}
 
 
 def axis_label(param: str) -> str:

@@ -21,6 +21,7 @@ from .report_results import (
     time_section,
 )
 from .report_sections import glance_html, recommended_html
+from .report_ship import ship_section
 from .report_util import figure_html, write_csv
 
 
@@ -68,4 +69,4 @@ def recommended_section(ctx: Context, n: dict) -> tuple[str, str, str]:
 #: The report's sections, in the page's order.
 SECTIONS = (glance_section, recommended_section, repro_section, references_section, calibration_section,
             side_section, atlas_section, time_section, stability_section, slips_section, corrected_section,
-            colour_section)
+            colour_section, ship_section)

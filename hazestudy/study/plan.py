@@ -84,6 +84,8 @@ class Study:
     map_settings: RenderSettings | None = None
     #: the report's shader timing: image side ``px``, timed ``frames``, numpy ``repeats``
     shader_cost: dict = field(default_factory=lambda: dict(SHADER_COST_DEFAULTS))
+    #: the recommendation's sun grid for ``table``: see :data:`SHIP_DEFAULTS`
+    ship: dict = field(default_factory=lambda: dict(SHIP_DEFAULTS))
     source: str = ""
     jobs: list = field(default_factory=list)
 
@@ -271,6 +273,9 @@ SETS = MapOf(SceneValue())
 CASE = Record({"name": Text(), "kind": Text(tuple(KINDS)), "set": SETS}, required=("name", "kind"))
 AXIS = Record({"param": Text(), "values": ListOf(SceneValue())}, required=("param", "values"))
 
+#: Axes of a ``table`` resolution (:class:`analysis.corrected.table.TableResolution`).
+TABLE_AXES = ("n_x", "n_mu", "n_phi", "n_xe", "n_theta", "n_az")
+
 #: The whole preset.
 PRESET = Record({
     "name": Text(),
@@ -280,6 +285,8 @@ PRESET = Record({
     "truth": Record({"width": _SIDE, "height": _SIDE}),
     "validation": Record({"spp": Int(1, 2**24), "seeds": Int(2, 10_000), "cases": ListOf(ListOf(Num(), 3, 3))}),
     "shader_cost": Record({"px": Int(16, 4096), "frames": Int(3, 10_000), "repeats": Int(1, 10_000)}),
+    "ship": Record({"centres_deg": ListOf(Num()), "spacings_deg": ListOf(Num()), "scenes": ListOf(Text()),
+                    "repeats": Int(1, 10_000), "resolution": Record({k: Int(2, 1000) for k in TABLE_AXES})}),
     "calibration": Record({"method": Text(tuple(METHODS)), "max_pixels": Int(0, 10**9),
                            "max_steps": Int(1, MAX_CAL_STEPS), "burn": Int(0, MAX_CAL_STEPS),
                            "check_every": Int(1, MAX_CAL_STEPS)}),
@@ -433,6 +440,7 @@ def study_from_dict(raw: dict, source: str = "<dict>") -> Study:
         maps=maps,
         map_settings=map_settings,
         shader_cost=_shader_cost_settings(_mapping(raw, "shader_cost", where), where),
+        ship=_ship_settings(_mapping(raw, "ship", where), where),
         source=source,
     )
     study.jobs.extend(_expand(study))
@@ -460,6 +468,30 @@ def _shader_cost_settings(entry: dict, where: str) -> dict:
         raise StudyError(f"{where}: shader_cost needs integer px in 16..{MAX_SHADER_COST_PX}, frames >= 3 and "
                          f"repeats >= 1 (and nothing else), got {entry}")
     return {k: int(v) for k, v in out.items()}
+
+
+#: The recommendation's sun grid when the preset gives none: sun elevations at which the
+#: table interpolated between suns is scored [deg], the grid spacings [deg] (nodes at
+#: centre -/+ spacing/2), the study scenes it is scored on, the repeats of the cheap
+#: per-frame updates timed, and the table's nodes per axis: a coarse table here (a tiny
+#: study's seconds); the axes not given take the shipped table's, so ``resolution: {}``
+#: is the shipped table (about 4 s a solve).
+SHIP_DEFAULTS = {"centres_deg": [30.0], "spacings_deg": [10.0, 20.0], "scenes": ["inside", "above"], "repeats": 50,
+                 "resolution": {"n_x": 17, "n_mu": 9, "n_phi": 13, "n_xe": 9, "n_theta": 7, "n_az": 4}}
+
+
+def _ship_settings(entry: dict, where: str) -> dict:
+    """The recommendation stage's settings: every ``centre -/+ spacing/2`` a sun elevation in
+    (0, 90] deg, spacings > 0 (the schema checked the types)."""
+    out = {**SHIP_DEFAULTS, **entry}
+    bad = [(c, s) for c in out["centres_deg"] for s in out["spacings_deg"]
+           if not (s > 0 and 0 < c - s / 2 and c + s / 2 <= 90)]
+    if bad:
+        c, s = bad[0]
+        raise StudyError(f"{where}: ship: centre {c:g} deg with spacing {s:g} deg puts a grid node outside (0, 90] "
+                         f"deg of sun elevation")
+    return {**out, "centres_deg": [float(c) for c in out["centres_deg"]],
+            "spacings_deg": [float(s) for s in out["spacings_deg"]], "resolution": dict(out["resolution"])}
 
 
 def _validation_settings(entry: dict, where: str) -> dict:
