@@ -135,8 +135,12 @@ def tiny_numbers(laws: bool) -> dict:
                       "centres_deg": [30.0], "table_bytes": 1000, "resolution": {"n_x": 2},
                       "rebuild_s": {"median": 4.0, "min": 3.0, "max": 5.0, "n": 3}, "note": "blend"}}}
     if laws:
-        n["laws"] = {"regimes": {"inside": {"states": [{"error_de00": {"paper_law": {"median": 0.5, "p90": 1.2}}},
-                                                       {"error_de00": {"paper_law": {"median": 0.7, "p90": 1.6}}}]},
+        nan = float("nan")
+        n["laws"] = {"regimes": {"inside": {"states": [
+            {"error_de00": {"paper_law": {"median": 0.5, "p90": 1.2},
+                            "paper_law_heldout": {"median": 0.6, "p90": 1.3}}},  # the held-out one is read
+            {"error_de00": {"paper_law": {"median": 0.7, "p90": 1.7}}},
+            {"error_de00": {"paper_law": {"median": nan, "p90": nan}}}]},  # a state without pixels: left out
                                  "above": {"states": [{"error_de00": {"paper_law": 4.0}}, {"error_de00": {}}]}}}
     return n
 
@@ -156,7 +160,9 @@ def test_the_rule_without_laws():
 def test_the_rule_with_laws_and_when_nothing_qualifies():
     n = tiny_numbers(laws=True)
     uses = report_ship.recommend(n)["uses"]
-    assert uses["eye inside the layer"]["choice"] == "paper (laws)"  # p90 median(1.2, 1.6) at the paper's cost
+    assert uses["eye inside the layer"]["choice"] == "paper (laws)"  # p90 median(1.3, 1.7) at the paper's cost
+    (law,) = [s for s in uses["eye inside the layer"]["scored"] if s["name"] == "paper (laws)"]
+    assert law["p90"] == pytest.approx(1.5) and law["regime_used"] == "inside"
     assert uses["eye above the layer"]["choice"] == "table"  # the laws' 4 above fails
     for m in n["atlas"]["overall"].values():
         m["regimes"]["above"]["p90"] = 5.0

@@ -21,8 +21,9 @@ from .context import Context
 #: The deciding percentile of the rule (the atlas's) [%] and its threshold [CIEDE2000].
 QUANTILE, THRESHOLD = metrics.DECIDE_PERCENTILE, HOLDS_DE00
 #: Keys under which the laws' stage may record a state's error of the paper's method with
-#: its parameters from the laws (the first present is read).
-LAW_ERROR_KEYS = ("paper_law", "law", "paper_laws")
+#: its parameters from the laws, the held-out law (refitted without the state) first: the
+#: error a new haze state can expect (the first present in a state is read).
+LAW_ERROR_KEYS = ("paper_law_heldout", "paper_law", "law", "paper_laws")
 #: The uses the recommendation answers: (name, eye regime of the atlas or None for all).
 USES = (("eye inside the layer", "inside"), ("eye above the layer", "above"), ("a moving sun", None))
 RULE = (f"for each use, the method cheapest per pixel as a shader (section 8) among those whose "
@@ -40,18 +41,25 @@ def _laws_error(n: dict) -> dict | None:
     laws = n.get("laws")
     if not isinstance(laws, dict) or not isinstance(laws.get("regimes"), dict):
         return None
-    med, p90 = {}, {}
+    med, p90, keys = {}, {}, set()
+
+    def finite(x):
+        return isinstance(x, (int, float)) and not isinstance(x, bool) and np.isfinite(x)
+
     for regime, entry in laws["regimes"].items():
-        for state in (entry or {}).get("states") or []:
-            err = (state or {}).get("error_de00") if isinstance(state, dict) else None
-            v = next((err[k] for k in LAW_ERROR_KEYS if isinstance(err, dict) and err.get(k) is not None), None)
+        for state in (entry or {}).get("states") or [] if isinstance(entry, dict) else []:
+            err = state.get("error_de00") if isinstance(state, dict) else None
+            key = next((k for k in LAW_ERROR_KEYS if isinstance(err, dict) and err.get(k) is not None), None)
+            v = err[key] if key else None
             if isinstance(v, dict):
-                if v.get("median") is not None:
+                if finite(v.get("median")):
                     med.setdefault(regime, []).append(float(v["median"]))
-                if v.get("p90") is not None:
+                    keys.add(key)
+                if finite(v.get("p90")):
                     p90.setdefault(regime, []).append(float(v["p90"]))
-            elif isinstance(v, (int, float)):
+            elif finite(v):
                 med.setdefault(regime, []).append(float(v))
+                keys.add(key)
     if not med:
         return None
 
@@ -59,7 +67,7 @@ def _laws_error(n: dict) -> dict | None:
         return {"median": float(np.median(meds)),
                 "p90": float(np.median(p90s)) if p90s else float(np.percentile(meds, QUANTILE)), "states": len(meds)}
 
-    out = {"regimes": {r: summary(med[r], p90.get(r, [])) for r in med}}
+    out = {"regimes": {r: summary(med[r], p90.get(r, [])) for r in med}, "keys": sorted(keys)}
     out.update(summary(sum(med.values(), []), sum(p90.values(), [])))
     return out
 
@@ -216,9 +224,10 @@ def ship_html(n: dict) -> str:
     body += (f"<p class=small>Errors: CIEDE2000 of what each method's display shows against the atlas's "
              f"references over its pixels (section 4; weighted: {R.esc(weighting)}); the "
              f"paper's method with the shipped joint set. <b>paper (laws)</b>: the same shader with its parameters "
-             + (f"from the laws, scored over the laws' {states} haze states (each state equally: the median of "
-                f"their medians and of their p{QUANTILE:g}), not over the atlas"
-                if states else "from the laws: not computed (no laws in these numbers)")
+             + (f"from the laws ({R.esc(', '.join(laws['error'].get('keys', [])))}: "
+                f"'_heldout' is the law refitted without the state's fold), scored over the laws' {states} haze "
+                f"states (each state equally: the median of their medians and of their p{QUANTILE:g}), not over "
+                f"the atlas" if states else "from the laws: not computed (no laws in these numbers)")
              + f". vs path tracer: the range over the path-traced scenes of the corrected methods' p{QUANTILE:g} "
              f"(section 8; it includes the path tracer's noise). Costs: section 8 ({R.esc((n.get('shader_cost') or {}).get('gl_renderer', 'not measured'))}, "
              f"a CPU rasterizer). Memory: the uniforms (float32 values) and tables (float32 RGBA textures) of each "
