@@ -90,7 +90,8 @@ def test_the_stage_measures_the_blend_its_cost_and_the_memory(scene, monkeypatch
         assert mem["uniforms"] == len(re.findall(r"^uniform (?:float|vec3) ", export.library, re.MULTILINE))
     assert out["memory"]["table"]["texture_bytes"] > 0 and out["memory"]["table"]["samplers"] == 2
     assert out["memory"]["paper"]["texture_bytes"] == 0 and out["memory"]["paper"]["uniform_bytes"] > 0
-    assert out["per_frame"]["twostream"]["host_s"] > 0 and out["per_frame"]["table"]["host_s"] is None
+    assert out["per_frame"]["twostream"]["host_s"] > 0
+    assert out["per_frame"]["table"]["host_s"] == grid["rebuild_s"]["median"]
     json.dumps(out, allow_nan=False)
 
 

@@ -46,6 +46,7 @@ def ship(ctx: Context) -> None:
     if scenes:
         out["sun_grid"] = sun_grid_error(ctx, scenes, s["centres_deg"], s["spacings_deg"], resolution)
         out["per_frame"] = per_frame_updates(ctx.specs[scenes[0][0].id].params, scenes[0][1], s["repeats"])
+        out["per_frame"]["table"]["host_s"] = out["sun_grid"]["rebuild_s"]["median"]  # one table solved afresh
         out["memory"] = shader_memory(ctx.specs[scenes[0][0].id].params, scenes[0][1])
         out["memory_scene"] = scenes[0][0].label
     ctx.numbers["ship"] = out
@@ -128,7 +129,7 @@ def per_frame_updates(params: dict, physics: ScenePhysics, repeats: int) -> dict
     """What each method recomputes on the host when the sun moves, with its median wall time:
     the paper's family the scene white (its N0 is the fit's N0 / W times the white under the
     new sun: :data:`hazestudy.stages.parameters.SET_RULES`), ``twostream`` its closed-form
-    coefficients, ``table`` a whole table (timed in :func:`sun_grid_error`)."""
+    coefficients, ``table`` a whole table (timed in :func:`sun_grid_error`; None here)."""
     moved = {**params, "sun_elevation": float(params["sun_elevation"]) / 2}
     white_s = _median_time(lambda: model.physical_params(moved), repeats)
     ts_s = _median_time(lambda: twostream.coefficients(sun_grid.at_sun(physics, moved["sun_elevation"])), repeats)
@@ -136,7 +137,7 @@ def per_frame_updates(params: dict, physics: ScenePhysics, repeats: int) -> dict
     return {**{m: paper for m in model.METHODS},
             "twostream": {"what": "uniforms only: the two-stream coefficients for the new sun (closed form)",
                           "host_s": ts_s},
-            "table": {"what": "the tables: solve them for the new sun, or blend two tables of a sun grid",
+            "table": {"what": "the tables: solve them for the new sun (host s), or blend two tables of a sun grid",
                       "host_s": None},
             "repeats": repeats}
 
