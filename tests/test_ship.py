@@ -205,3 +205,14 @@ def test_the_atlas_splits_its_overall_error_by_the_eye_regime():
     out = atlas_overall([row("eye in, object in", 1.0, "a"), row("eye above, object in", 3.0, "b")])["paper"]
     assert out["regimes"]["inside"]["p90"] == pytest.approx(1.0) and out["regimes"]["above"]["p90"] == pytest.approx(3.0)
     assert out["regimes"]["inside"]["pixels"] == out["regimes"]["above"]["pixels"] == 20 and out["pixels"] == 40
+
+
+def test_a_moving_sun_without_a_fine_enough_grid_recommends_nothing():
+    n = tiny_numbers(laws=False)
+    for r in n["ship"]["sun_grid"]["pooled"]["elevation"]:
+        r["p90"] = 2.5
+    moving = report_ship.recommend(n)["uses"]["a moving sun"]
+    assert moving["choice"] is None and moving["qualifying"] == []
+    (t,) = [s for s in moving["scored"] if s["name"] == "table"]
+    assert not t["qualifies"] and t["p90"] == pytest.approx(0.1 + 2.5)  # its finest blend added
+    assert "no method meets the rule" in report_ship.ship_html(n)

@@ -133,9 +133,11 @@ def recommend(n: dict) -> dict:
             grid = None
             if regime is None and r["method"] == "table":
                 grid = sun_grid_choice(n, p90)
-                if grid is None:
-                    scored.append({**r, "p90": p90, "median": median, "regime_used": used, "qualifies": False,
-                                   "why_not": "no measured sun grid keeps the sum within the threshold"})
+                if grid is None:  # scored with its finest measured blend added, if any
+                    blends = [b["p90"] for rs in (((n.get("ship") or {}).get("sun_grid") or {}).get("pooled") or {}
+                                                  ).values() for b in rs if b.get("p90") is not None]
+                    scored.append({**r, "p90": p90 + min(blends, default=0.0), "median": median,
+                                   "regime_used": used, "qualifies": False})
                     continue
                 p90, median = p90 + grid["p90"], (median or 0.0) + (grid.get("median") or 0.0)
             scored.append({**r, "p90": p90, "median": median, "regime_used": used, "grid": grid,
@@ -168,7 +170,9 @@ def _use_text(use: str, u: dict, rows: dict) -> str:
         return (f"<li><b>{R.esc(use)}</b>: no method meets the rule{pooled}; the closest is "
                 f"<b>{R.esc(c['name'])}</b> (p{QUANTILE:g} CIEDE2000 {R.fmt(c['p90'])} &gt; {THRESHOLD:g}).</li>")
     s, r = by[u["choice"]], rows[u["choice"]]
-    frame = (r["per_frame"] or {}).get("what") or "not computed"
+    pf = r["per_frame"] or {}
+    frame = (pf.get("what") or "not computed") + (f" ({R.fmt(pf['host_s'])} s on the host here)"
+                                                  if pf.get("host_s") is not None else "")
     grid = s.get("grid")
     if grid:
         frame = (f"tables at sun elevations {R.fmt(grid['spacing_deg'])} deg apart, blended linearly in "

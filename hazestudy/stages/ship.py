@@ -137,7 +137,7 @@ def per_frame_updates(params: dict, physics: ScenePhysics, repeats: int) -> dict
     return {**{m: paper for m in model.METHODS},
             "twostream": {"what": "uniforms only: the two-stream coefficients for the new sun (closed form)",
                           "host_s": ts_s},
-            "table": {"what": "the tables: solve them for the new sun (host s), or blend two tables of a sun grid",
+            "table": {"what": "the tables: solve them for the new sun, or blend two tables of a sun grid",
                       "host_s": None},
             "repeats": repeats}
 
