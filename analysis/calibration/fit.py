@@ -15,6 +15,7 @@ from .corner import corner_plot
 from .datasets import CHANNELS, joint_compatible
 from .errors import CalibrationInputError, CalibrationWarning, MixedScenesError
 from .identifiability import degeneracies, fisher_fixes, hessian, laplace, structural_fixes
+from .correlation import effective_size
 from .likelihood import Posterior, Term, subsample
 from .parameters import Space, scene_mfp
 from .sampling import find_map, run_chain
@@ -24,17 +25,20 @@ from .summary import n0_over_white, physical_ratios, summaries
 def fit(datasets, *, method: str = "paper", seed: int, max_pixels: int | None = S.CAL_MAX_PIXELS,
         joint_groups: bool = False, burn: int = S.CAL_BURN_STEPS, max_steps: int = S.CAL_MAX_STEPS,
         n_tau: float = S.CAL_N_TAU, check_every: int = S.CAL_CHECK_EVERY, model=None, progress=None,
-        name: str = "") -> dict:
+        name: str = "", misfit: str = S.CAL_MISFIT) -> dict:
     """Calibrate one set of datasets with shared lambda, delta, N0, a (one result dict).
 
     ``joint_groups``: one discrepancy scale ``s`` for all image scenes and one for the
     probes, one ``t`` for all perceptual data (the joint fit); otherwise one per dataset.
     ``model``: module with ``radiance``/``display`` (default :mod:`analysis.model`).
     Returns the per-key dict of ``calibration.json`` plus ``"samples"`` (natural units,
-    free parameters) for plots.
+    free parameters) for plots. ``misfit``: ``"neff"`` (the two-pass fit: each term's
+    log-likelihood tempered by its effective sample size measured at the first MAP,
+    :mod:`.correlation`) or ``"independent"`` (independent pixels, one pass).
     """
     if model is None:
         from .. import model
+    _check_misfit(misfit, name)
     t_start = time.perf_counter()
     datasets = list(datasets)
     if not datasets:
@@ -44,6 +48,15 @@ def fit(datasets, *, method: str = "paper", seed: int, max_pixels: int | None = 
     space, terms, n_pixels = _problem(datasets, joint_groups, max_pixels, method, model, rng)
     search: dict = {}
     post, x_map, notes, ratios = _identify(datasets, space, terms, n_pixels, name, progress, search)
+    correlated = None
+    if misfit == "neff":
+        correlated = temper(terms, post.full(x_map)[0], method, model)
+        if progress:
+            progress(f"  {name}: correlated misfit, tempering "
+                     f"{ {k: {t: round(v['weight'], 4) for t, v in e.items()} for k, e in correlated.items()} }; MAP again")
+        search = {"first_pass": search}
+        post, x_map, notes, ratios = _identify(datasets, space, terms, n_pixels, name, None, search,
+                                               start=post.full(x_map)[0])
     cov = laplace(hessian(post, x_map), np.array([space.params[i].prior_sd for i in post.free]))
     if progress:
         progress(f"  {name}: sampling {len(post.free)} free parameters")
@@ -55,6 +68,40 @@ def fit(datasets, *, method: str = "paper", seed: int, max_pixels: int | None = 
     out = _result(datasets, space, post, terms, chain, x_map, notes, ratios, conv, white, n_pixels,
                   method, seed, time.perf_counter() - t_start)
     out["map_search"] = search
+    out["misfit"] = {"model": misfit, "per_dataset": correlated, "note": MISFIT_NOTE[misfit]}
+    return out
+
+
+#: What each misfit model assumes (the result's ``misfit.note``).
+MISFIT_NOTE = {
+    "neff": "correlated misfit: each term's log-likelihood tempered by n_eff / n_used, n_eff from the 2-D "
+            "integrated autocorrelation of the standardized residual field at the first (independent-pixel) MAP "
+            "over every valid pixel (analysis/calibration/correlation.py); MAP and emcee on the tempered posterior",
+    "independent": "independent pixels (no correlation of the misfit): intervals too narrow where the residual "
+                   "is spatially smooth",
+}
+
+
+def _check_misfit(misfit: str, name: str) -> None:
+    if misfit not in MISFIT_NOTE:
+        raise CalibrationInputError(f"{name or 'fit'}: misfit model {misfit!r}: choose from "
+                                    f"{', '.join(map(repr, MISFIT_NOTE))}", key=name)
+
+
+def temper(terms, theta: np.ndarray, method: str, model) -> dict:
+    """Set every term's tempering weights from the correlation of its standardized residual
+    field at ``theta`` (K,) over all its valid pixels (:func:`.correlation.effective_size`);
+    returns ``{dataset key: {kind: effective_size record}}``."""
+    out = {}
+    for term in terms:
+        ds = term.ds
+        mask = ds.valid_mask()
+        full = Term(ds, np.flatnonzero(mask.ravel()), term.space, method, model)
+        rec = {}
+        for kind, field in full.standardized_fields(theta).items():
+            rec[kind] = effective_size(field, mask, int(term.flat.size))
+            term.weights[kind] = rec[kind]["weight"]
+        out[ds.key] = rec
     return out
 
 
@@ -91,10 +138,11 @@ def _problem(datasets, joint_groups: bool, max_pixels, method: str, model, rng, 
     return space, terms, n_pixels
 
 
-def _identify(datasets, space: Space, terms, n_pixels: dict, name: str, progress, search=None):
+def _identify(datasets, space: Space, terms, n_pixels: dict, name: str, progress, search=None, start=None):
     """The posterior with what the data cannot constrain fixed (structurally, then by the
     Fisher information at the MAP), and its MAP: ``(post, x_map, notes, fisher ratios)``;
-    ``search`` (a dict) receives :func:`~.sampling.find_map`'s record."""
+    ``search`` (a dict) receives :func:`~.sampling.find_map`'s record; ``start`` (full theta):
+    where the MAP search starts (default the reference)."""
     def reference(names):
         return {n: space.params[space.index[n]].to_theta(space.params[space.index[n]].ref) for n in names}
 
@@ -103,7 +151,7 @@ def _identify(datasets, space: Space, terms, n_pixels: dict, name: str, progress
     if progress:
         progress(f"  {name}: {len(space.names)} parameters, fixed {sorted(notes)}, pixels "
                  f"{ {k: v['used'] for k, v in n_pixels.items()} }; finding the MAP")
-    x_map = find_map(post, post.base[post.free], search)
+    x_map = find_map(post, (post.base if start is None else start)[post.free], search)
     more, ratios = fisher_fixes(post, x_map, notes)
     if more:
         full_map = post.full(x_map)[0]

@@ -102,7 +102,11 @@ class Term:
         else:
             self.batch_model = BatchModel(flat_geometry(ds.geometry, flat), method, model)
         self.space = space
+        self.flat = flat
         self.n_values = self.m.size * (int(ds.linear) + int(ds.perceptual))
+        #: tempering factor of each kind's log-likelihood (:mod:`.correlation`): n_eff / n_used,
+        #: 1 for independent pixels
+        self.weights = {"linear": 1.0, "perceptual": 1.0}
 
     def _one_channel(self, x):
         return x.mean(axis=2, keepdims=True) if self.grey else x
@@ -140,13 +144,26 @@ class Term:
         """Log-likelihood of walkers ``theta`` (n, K) -> (n,)."""
         out = np.zeros(len(theta))
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            for res, var in self.residuals(theta).values():
+            for kind, (res, var) in self.residuals(theta).items():
+                w = self.weights[kind]
                 if var.shape[1:] == (1, 1):  # one variance per walker (perceptual)
                     var = var[:, 0, 0]
-                    out += -0.5 * (np.sum(res**2, axis=(1, 2)) / var + res[0].size * np.log(2 * np.pi * var))
+                    out += -0.5 * w * (np.sum(res**2, axis=(1, 2)) / var + res[0].size * np.log(2 * np.pi * var))
                 else:
-                    out += -0.5 * np.sum(res**2 / var + np.log(2 * np.pi * var), axis=(1, 2))
+                    out += -0.5 * w * np.sum(res**2 / var + np.log(2 * np.pi * var), axis=(1, 2))
         return np.where(np.isfinite(out), out, -np.inf)
+
+    def standardized_fields(self, theta: np.ndarray) -> dict:
+        """``{kind: (H, W, channels)}``: the residual / sqrt(variance) of one parameter set
+        ``theta`` (K,) on the image grid, NaN at pixels this term does not use."""
+        h, w = self.ds.radiance.shape[:2]
+        out = {}
+        for kind, (res, var) in self.residuals(np.atleast_2d(theta)[:1]).items():
+            z = res[0] / np.sqrt(np.broadcast_to(var[0], res[0].shape))
+            grid = np.full((h * w, z.shape[1]), np.nan)
+            grid[self.flat] = z
+            out[kind] = grid.reshape(h, w, z.shape[1])
+        return out
 
 
 class Posterior:

@@ -54,3 +54,7 @@ CAL_DEGENERATE_RHO = 0.95
 #: calibrated and joint sets, ``model --calibration``, ``shader --params``): the posterior
 #: median of each parameter (the result also holds the ``map``).
 CAL_SHIPPED_SET = "median"
+#: The model of the correlated misfit (analysis/calibration/correlation.py): "neff" tempers
+#: each term by its effective sample size at the first MAP; "independent" treats the pixels
+#: as independent (the intervals are then too narrow, see the coverage check).
+CAL_MISFIT = "neff"

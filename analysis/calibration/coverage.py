@@ -1,0 +1,205 @@
+"""Coverage of the calibration's intervals under a correlated misfit with a known answer.
+
+Each replicate is a synthetic image (:mod:`.synthetic`, the analytic ``inside``
+geometry) whose reference is the paper's model at KNOWN parameters times
+``1 + amplitude * f``, ``f`` a zero-mean unit-RMS misfit field made by a different
+mechanism than the likelihood assumes (the likelihood: independent Gaussian pixels,
+or those pixels counted by their effective sample size, :mod:`.correlation`), plus
+small independent noise:
+
+* ``"study"``: the real relative residual fields of the study's references at their
+  MAP (``(m - model) / model``, one per image scene), each replicate one of them
+  randomly flipped, transposed and circularly shifted, cropped to the synthetic
+  image, re-centred and scaled to unit RMS (``amplitude``: the real fields' RMS);
+* ``"exponential"``: a Matern-1/2 Gaussian random field (correlation ``exp(-r / l)``,
+  long tails) of correlation length ``length_px``.
+
+The misfit is zero-mean around the model at the known parameters, so the parameter
+the intervals should cover is the generating one (over replicates the fitted
+parameters scatter around it). For the study's real references the covered parameter
+is a pseudo-true one: the parameter set that minimises the expected misfit as the
+pixels and their likelihood weights count it (the subsample, the variances, the
+linear and perceptual terms), not the scene's physics.
+
+Per replicate: the MAP (:func:`~.sampling.find_map`, started at the truth: coverage is
+a property of the interval, not of the search) and the Laplace covariance (Hessian at
+the MAP plus the priors' precision), once with independent pixels and once tempered by
+the effective sample size measured at that MAP; with one term the MAP is the same and
+only the curvature changes. The interval of lambda, delta and N0 is the MAP +- z sd
+in the sampled (log) coordinate; coverage is the fraction of replicates whose interval
+holds the truth, with its binomial standard error ``sqrt(p (1 - p) / n)``. A few
+replicates (``emcee_checks``) are also fitted with the full emcee pipeline
+(:func:`~.fit.fit`) to compare the widths of its intervals with the Laplace ones.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+
+import numpy as np
+
+from ..model import radiance
+from .correlation import effective_size, gaussian_field
+from .datasets import Dataset
+from .errors import CalibrationInputError, CalibrationWarning
+from .identifiability import hessian, laplace
+from .likelihood import Posterior, Term, subsample
+from .parameters import Space
+from .sampling import find_map
+from .synthetic import scene_params, synthetic_geometry, true_params
+
+#: The replicates' image [px], kind, pixels used per fit, independent noise (relative sd) [1].
+COVERAGE_SHAPE = (24, 24)
+COVERAGE_KIND = "inside"
+COVERAGE_MAX_PIXELS = 240
+COVERAGE_REL_NOISE = 0.01
+#: The exponential field's amplitude (relative RMS) and correlation length [1], [px].
+COVERAGE_GRF_AMPLITUDE = 0.2
+COVERAGE_GRF_LENGTH_PX = 3.0
+#: Two-sided normal quantiles of the checked intervals.
+COVERAGE_LEVELS = {"68": 0.9944578832097535, "95": 1.959963984540054}
+#: The parameters whose coverage is checked (sampled in log).
+COVERAGE_PARAMS = ("mfp", "delta", "n0")
+
+
+def relative_residual(ds: Dataset, model_image: np.ndarray) -> np.ndarray:
+    """``(m - model) / model`` (H, W), channel mean, NaN outside the valid pixels."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rel = np.mean((ds.radiance - model_image) / model_image, axis=2)
+    return np.where(ds.valid_mask() & np.isfinite(rel), rel, np.nan)
+
+
+def _study_field(fields: list, shape, rng: np.random.Generator) -> np.ndarray:
+    f = np.array(fields[int(rng.integers(len(fields)))], dtype=np.float64)
+    if rng.random() < 0.5:
+        f = f[::-1]
+    if rng.random() < 0.5:
+        f = f[:, ::-1]
+    if rng.random() < 0.5:
+        f = f.T
+    f = np.roll(f, (int(rng.integers(f.shape[0])), int(rng.integers(f.shape[1]))), axis=(0, 1))
+    h, w = shape
+    f = f[:h, :w]
+    f = np.where(np.isfinite(f), f, np.nanmean(f))
+    f = f - f.mean()
+    rms = float(np.sqrt(np.mean(f**2)))
+    return f / rms if rms > 0 else f
+
+
+def _replicate(truth, geo, clean, field, amplitude, rng, key="synthetic"):
+    mean = clean * (1.0 + amplitude * field[..., None])
+    var = (COVERAGE_REL_NOISE * clean) ** 2
+    mean = mean + np.sqrt(var) * rng.standard_normal(clean.shape[:2])[..., None]  # grey: one noise per pixel
+    return Dataset(key, COVERAGE_KIND, scene_params(truth), mean, var, geometry=geo, perceptual=False)
+
+
+def _point(ds, truth, rng, method, model):
+    """MAP and Laplace sd (independent, tempered) of lambda, delta, N0 in log: one replicate."""
+    space = Space([ds], False, lin_groups={ds.key: ds.key}, perc_groups={}, grey=True)
+    term = Term(ds, subsample(ds.valid_mask(), COVERAGE_MAX_PIXELS, rng), space, method, model)
+    theta0 = space.reference_theta()
+    for n, v in (("mfp", truth.mfp.mean()), ("delta", truth.delta), ("n0", truth.n0.mean())):
+        theta0[space.index[n]] = space.params[space.index[n]].to_theta(float(v))
+    post = Posterior([term], space, {"a": space.params[space.index["a"]].to_theta(truth.a)})
+    x = find_map(post, theta0[post.free])
+    prior_sd = np.array([space.params[i].prior_sd for i in post.free])
+    idx = [post.free.index(space.index[n]) for n in COVERAGE_PARAMS]
+    out = {"map": x[idx], "true": theta0[[space.index[n] for n in COVERAGE_PARAMS]]}
+    out["sd_independent"] = np.sqrt(np.diag(laplace(hessian(post, x), prior_sd)))[idx]
+    full = Term(ds, np.flatnonzero(ds.valid_mask().ravel()), space, method, model)
+    rec = effective_size(full.standardized_fields(post.full(x)[0])["linear"], ds.valid_mask(), int(term.flat.size))
+    term.weights["linear"] = rec["weight"]
+    out["sd_tempered"] = np.sqrt(np.diag(laplace(hessian(post, x), prior_sd)))[idx]
+    out["neff"] = rec
+    return out
+
+
+def coverage(n_replicates: int, seed: int, *, mechanism: str = "exponential", study_fields=None,
+             amplitude: float | None = None, length_px: float = COVERAGE_GRF_LENGTH_PX, emcee_checks: int = 0,
+             method: str = "paper", model=None, progress=None) -> dict:
+    """The coverage check (module docstring): ``{"coverage": {misfit model: {param: {level:
+    {"p", "se"}}}}, ...}``. ``study_fields``: the relative residual fields for
+    ``mechanism="study"``; ``amplitude`` defaults to their RMS (study) or
+    ``COVERAGE_GRF_AMPLITUDE``."""
+    if model is None:
+        from .. import model
+    if n_replicates < 1:
+        raise CalibrationInputError(f"coverage: {n_replicates} replicates: need at least 1", key="coverage")
+    if mechanism == "study":
+        study_fields = [np.asarray(f, float) for f in (study_fields or []) if np.isfinite(f).sum() > 16]
+        if not study_fields:
+            raise CalibrationInputError("coverage: mechanism 'study' needs residual fields", key="coverage")
+        if amplitude is None:
+            amplitude = float(np.sqrt(np.nanmean(np.concatenate([(f - np.nanmean(f)).ravel() ** 2
+                                                                  for f in study_fields]))))
+    elif mechanism == "exponential":
+        amplitude = COVERAGE_GRF_AMPLITUDE if amplitude is None else amplitude
+    else:
+        raise CalibrationInputError(f"coverage: mechanism {mechanism!r}: choose 'study' or 'exponential'",
+                                    key="coverage")
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(seed)
+    truth = true_params(mfp=(10.0,) * 3, n0=(0.3,) * 3)
+    geo = synthetic_geometry(COVERAGE_KIND, COVERAGE_SHAPE)
+    clean = radiance(geo, truth, method)
+    reps, datasets = [], []
+    for i in range(n_replicates):
+        field = (_study_field(study_fields, COVERAGE_SHAPE, rng) if mechanism == "study" else
+                 gaussian_field(COVERAGE_SHAPE, length_px, rng, "exponential"))
+        ds = _replicate(truth, geo, clean, field, amplitude, rng)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            reps.append(_point(ds, truth, rng, method, model))
+        if i < emcee_checks:
+            datasets.append(ds)
+        if progress and (i + 1) % max(1, n_replicates // 5) == 0:
+            progress(f"  coverage: {i + 1}/{n_replicates} replicates")
+    err = np.array([np.abs(r["map"] - r["true"]) for r in reps])
+    cov = {}
+    for model_name in ("independent", "tempered"):
+        sd = np.array([r[f"sd_{model_name}"] for r in reps])
+        cov[model_name] = {}
+        for j, name in enumerate(COVERAGE_PARAMS):
+            cov[model_name][name] = {}
+            for level, z in COVERAGE_LEVELS.items():
+                p = float(np.mean(err[:, j] <= z * sd[:, j]))
+                cov[model_name][name][level] = {"p": p, "se": float(np.sqrt(max(p * (1 - p), 1e-12) / len(reps)))}
+    out = {"mechanism": mechanism, "amplitude": float(amplitude), "n_replicates": int(n_replicates),
+           "length_px": float(length_px) if mechanism == "exponential" else None,
+           "shape": list(COVERAGE_SHAPE), "kind": COVERAGE_KIND, "max_pixels": COVERAGE_MAX_PIXELS,
+           "rel_noise": COVERAGE_REL_NOISE, "seed": seed, "coverage": cov,
+           "truth": {"mfp": float(truth.mfp.mean()), "delta": float(truth.delta), "n0": float(truth.n0.mean())},
+           "median_weight": float(np.median([r["neff"]["weight"] for r in reps])),
+           "median_correlation_length_px": float(np.median([r["neff"]["correlation_length_px"] for r in reps])),
+           "sd_log_ratio": {n: float(np.median([r["sd_tempered"][j] / r["sd_independent"][j] for r in reps]))
+                            for j, n in enumerate(COVERAGE_PARAMS)},
+           "rms_error_over_sd": {m: {n: float(np.sqrt(np.mean((err[:, j] / np.array([r[f"sd_{m}"][j] for r in reps]))
+                                                           ** 2)))
+                                     for j, n in enumerate(COVERAGE_PARAMS)} for m in ("independent", "tempered")},
+           "covered_parameter": "the generating (known) parameters: the misfit is zero-mean around the model at "
+                                "them; on the study's references the intervals cover a pseudo-true parameter set by "
+                                "the pixels and their likelihood weights, not the scene's physics"}
+    out["emcee_check"] = _emcee_check(datasets, reps, seed, method, model) if datasets else []
+    out["wall_time_s"] = time.perf_counter() - t0
+    return out
+
+
+def _emcee_check(datasets, reps, seed, method, model) -> list:
+    """Half-width of emcee's 68 % interval (p16..p84, log) over the tempered Laplace sd,
+    per checked replicate and parameter (1: the same width)."""
+    from .fit import fit
+    out = []
+    for i, ds in enumerate(datasets):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", CalibrationWarning)
+            res = fit([ds], method=method, seed=seed + 1000 + i, max_pixels=COVERAGE_MAX_PIXELS, model=model,
+                      misfit="neff", name=f"coverage-{i}")
+        ratios = {}
+        for j, n in enumerate(COVERAGE_PARAMS):
+            e = res["params"][n]
+            ratios[n] = (None if e["fixed"] else
+                         float(0.5 * (np.log(e["p84"]) - np.log(e["p16"])) / reps[i]["sd_tempered"][j]))
+        out.append({"width_ratio": ratios, "converged": res["convergence"]["converged"],
+                    "weight": res["misfit"]["per_dataset"][ds.key]["linear"]["weight"]})
+    return out
