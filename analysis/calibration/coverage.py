@@ -9,8 +9,10 @@ small independent noise:
 
 * ``"study"``: the real relative residual fields of the study's references at their
   MAP (``(m - model) / model``, one per image scene), each replicate one of them
-  randomly flipped, transposed and circularly shifted, cropped to the synthetic
-  image, re-centred and scaled to unit RMS (``amplitude``: the real fields' RMS);
+  decimated to the synthetic image's scale (every k-th pixel, so the field keeps its
+  size relative to the image), randomly flipped, transposed and circularly shifted,
+  cropped to the synthetic image, re-centred and scaled to unit RMS (``amplitude``:
+  the real fields' RMS);
 * ``"exponential"``: a Matern-1/2 Gaussian random field (correlation ``exp(-r / l)``,
   long tails) of correlation length ``length_px``.
 
@@ -72,6 +74,9 @@ def relative_residual(ds: Dataset, model_image: np.ndarray) -> np.ndarray:
 
 def _study_field(fields: list, shape, rng: np.random.Generator) -> np.ndarray:
     f = np.array(fields[int(rng.integers(len(fields)))], dtype=np.float64)
+    # keep the field's structure at the scale of the image: every k-th pixel of a larger field
+    k = max(1, min(f.shape[0] // shape[0], f.shape[1] // shape[1]))
+    f = f[::k, ::k]
     if rng.random() < 0.5:
         f = f[::-1]
     if rng.random() < 0.5:

@@ -48,9 +48,9 @@ def fit(datasets, *, method: str = "paper", seed: int, max_pixels: int | None = 
     space, terms, n_pixels = _problem(datasets, joint_groups, max_pixels, method, model, rng)
     search: dict = {}
     post, x_map, notes, ratios = _identify(datasets, space, terms, n_pixels, name, progress, search)
-    correlated = None
+    correlated, fields = None, {}
     if misfit == "neff":
-        correlated = temper(terms, post.full(x_map)[0], method, model)
+        correlated = temper(terms, post.full(x_map)[0], method, model, fields)
         if progress:
             progress(f"  {name}: correlated misfit, tempering "
                      f"{ {k: {t: round(v['weight'], 4) for t, v in e.items()} for k, e in correlated.items()} }; MAP again")
@@ -69,6 +69,7 @@ def fit(datasets, *, method: str = "paper", seed: int, max_pixels: int | None = 
                   method, seed, time.perf_counter() - t_start)
     out["map_search"] = search
     out["misfit"] = {"model": misfit, "per_dataset": correlated, "note": MISFIT_NOTE[misfit]}
+    out["residual_fields"] = fields  # not JSON: calibrate() takes it out (the coverage check's fields)
     return out
 
 
@@ -88,15 +89,23 @@ def _check_misfit(misfit: str, name: str) -> None:
                                     f"{', '.join(map(repr, MISFIT_NOTE))}", key=name)
 
 
-def temper(terms, theta: np.ndarray, method: str, model) -> dict:
+def temper(terms, theta: np.ndarray, method: str, model, fields: dict | None = None) -> dict:
     """Set every term's tempering weights from the correlation of its standardized residual
     field at ``theta`` (K,) over all its valid pixels (:func:`.correlation.effective_size`);
-    returns ``{dataset key: {kind: effective_size record}}``."""
+    returns ``{dataset key: {kind: effective_size record}}``. ``fields``, if given, receives
+    each image dataset's relative residual field ``(m - model) / model`` (H, W) at ``theta``."""
     out = {}
     for term in terms:
         ds = term.ds
         mask = ds.valid_mask()
         full = Term(ds, np.flatnonzero(mask.ravel()), term.space, method, model)
+        if fields is not None and ds.linear and not ds.is_probe:
+            res = full.residuals(theta[None])["linear"][0][0]  # model - m, (n, channels)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                rel = np.mean(-res / (res + full.m), axis=1)
+            grid = np.full(mask.size, np.nan)
+            grid[full.flat] = rel
+            fields[ds.key] = grid.reshape(mask.shape)
         rec = {}
         for kind, field in full.standardized_fields(theta).items():
             rec[kind] = effective_size(field, mask, int(term.flat.size))
@@ -216,14 +225,19 @@ def _result(datasets, space, post, terms, chain, x_map, notes, ratios, conv, whi
 
 
 def calibrate(datasets, *, method: str = "paper", seed: int, joint: bool = True, progress=None,
-              max_pixels: int | None = None, figures_dir=None, **kwargs) -> dict:
+              max_pixels: int | None = None, figures_dir=None, holdout: bool = False, coverage_replicates: int = 0,
+              coverage_mechanism: str = "study", coverage_emcee_checks: int = 0, **kwargs) -> dict:
     """Fit every dataset on its own and (when they share the haze) all jointly.
 
     Returns the JSON-ready ``{"method", "seed", "scenes": {key: result}, "joint": result}``
     of ``calibration.json``. ``max_pixels``: pixels per scene (None: ``CAL_MAX_PIXELS``,
     0: all). ``figures_dir``: where corner plots go (``corner_<key>.png``; None: no
     plots). Per-scene fits use seeds ``seed + i``, the joint fit ``seed + len(datasets)``.
-    Other keywords go to :func:`fit`.
+    ``holdout``: add the held-out validation and the regime fits (:mod:`.validation`,
+    ``"validation"``); ``coverage_replicates`` > 0: add the coverage check
+    (:mod:`.coverage`, ``"coverage"``) with that many replicates, misfit ``coverage_mechanism``
+    (``"study"``: the per-scene fits' own residual fields; ``"exponential"``) and
+    ``coverage_emcee_checks`` replicates also fitted by emcee. Other keywords go to :func:`fit`.
     """
     datasets = list(datasets)
     if max_pixels is None:
@@ -246,11 +260,31 @@ def calibrate(datasets, *, method: str = "paper", seed: int, joint: bool = True,
                 progress(f"calibrate jointly over {keys}")
             out["joint"] = fit(datasets, method=method, seed=seed + len(datasets), joint_groups=True,
                                progress=progress, name="joint", **kwargs)
+    fields = {}
     for key, res in list(out["scenes"].items()) + [("joint", out["joint"])]:
+        if res and "residual_fields" in res:
+            got = res.pop("residual_fields")
+            if key != "joint":
+                fields.update(got)
         if res and "samples" in res:
             samples = res.pop("samples")
             if figures_dir is not None:
                 res["corner_plot"] = str(corner_plot(samples, Path(figures_dir) / f"corner_{key}.png", title=key))
+    if holdout:
+        from .validation import validate
+        t0 = time.perf_counter()
+        out["validation"] = validate(datasets, out, method=method, seed=seed + 1000, max_pixels=kwargs["max_pixels"],
+                                     model=kwargs.get("model"), progress=progress)
+        out["validation"]["wall_time_s"] = time.perf_counter() - t0
+    if coverage_replicates > 0:
+        from .coverage import coverage
+        if progress:
+            progress(f"coverage check: {coverage_replicates} replicates, misfit {coverage_mechanism}")
+        mech = coverage_mechanism if fields or coverage_mechanism != "study" else "exponential"
+        out["coverage"] = coverage(int(coverage_replicates), seed + 2000, mechanism=mech,
+                                   study_fields=list(fields.values()), emcee_checks=int(coverage_emcee_checks),
+                                   method=method, model=kwargs.get("model"), progress=progress)
+        out["coverage"]["fields_from"] = sorted(fields) if mech == "study" else []
     return out
 
 
