@@ -16,8 +16,10 @@ pixels accordingly:
    masked FFTs (zero-padded, normalised by the number of valid pixel pairs at each
    lag), averaged over the channels;
 3. the correlation area ``A = sum_{|l| < R} rho(l)`` [pixels], the 2-D integrated
-   autocorrelation, summed over the disc inside the first zero of the radially
-   averaged ``rho`` (Sokal's window: beyond it the estimate is noise);
+   autocorrelation, summed over the disc inside the radius where the radially averaged
+   ``rho`` first falls to ``2 / sqrt(n_valid)``, the noise of one lag's estimate (a
+   window in Sokal's sense: beyond it the sum adds noise, and white noise would count
+   its chance positive rings as correlation);
 4. for ``n_used`` pixels subsampled at density ``f = n_used / n_valid`` from that field
    each pixel is correlated with ``1 + f (A - 1)`` of the others' worth, so
    ``n_eff = n_used / (1 + f (A - 1))`` (``n_valid / A`` when every pixel is used) and
@@ -79,9 +81,11 @@ def autocorrelation(field: np.ndarray, mask: np.ndarray | None = None) -> np.nda
     return np.fft.fftshift(rho)
 
 
-def correlation_area(rho: np.ndarray) -> tuple[float, float]:
+def correlation_area(rho: np.ndarray, n: int) -> tuple[float, float]:
     """``(A, R)``: the integrated autocorrelation [pixels] inside the window radius ``R``
-    [pixels], the first zero of the radially averaged ``rho`` (see the module docstring)."""
+    [pixels], where the radially averaged ``rho`` first falls to the noise of one lag's
+    estimate from ``n`` pixels, ``2 / sqrt(n)`` (see the module docstring)."""
+    noise = 2.0 / np.sqrt(max(n, 1))
     h2, w2 = rho.shape
     cy, cx = h2 // 2, w2 // 2
     yy, xx = np.mgrid[:h2, :w2]
@@ -94,7 +98,7 @@ def correlation_area(rho: np.ndarray) -> tuple[float, float]:
         radial = sums / counts
     radius = len(radial)
     for k in range(1, len(radial)):
-        if counts[k] == 0 or not radial[k] > 0:
+        if counts[k] == 0 or not radial[k] > noise:
             radius = k
             break
     inside = ok & (r < radius)
@@ -107,7 +111,7 @@ def effective_size(field: np.ndarray, mask: np.ndarray, n_used: int) -> dict:
     "window_px", "correlation_length_px", "n_eff", "weight"}`` (module docstring)."""
     mask = np.asarray(mask, bool)
     n_valid = int(mask.sum())
-    area, radius = correlation_area(autocorrelation(field, mask))
+    area, radius = correlation_area(autocorrelation(field, mask), n_valid)
     frac = n_used / max(n_valid, 1)
     n_eff = n_used / (1.0 + frac * (area - 1.0))
     weight = float(np.clip(n_eff / max(n_used, 1), NEFF_MIN_WEIGHT, 1.0))

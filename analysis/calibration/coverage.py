@@ -12,7 +12,7 @@ small independent noise:
   decimated to the synthetic image's scale (every k-th pixel, so the field keeps its
   size relative to the image), randomly flipped, transposed and circularly shifted,
   cropped to the synthetic image, re-centred and scaled to unit RMS (``amplitude``:
-  the real fields' RMS);
+  the real fields' RMS; a field smaller than the image repeats periodically);
 * ``"exponential"``: a Matern-1/2 Gaussian random field (correlation ``exp(-r / l)``,
   long tails) of correlation length ``length_px``.
 
@@ -36,6 +36,7 @@ replicates (``emcee_checks``) are also fitted with the full emcee pipeline
 
 from __future__ import annotations
 
+import math
 import time
 import warnings
 
@@ -59,8 +60,8 @@ COVERAGE_REL_NOISE = 0.01
 #: The exponential field's amplitude (relative RMS) and correlation length [1], [px].
 COVERAGE_GRF_AMPLITUDE = 0.2
 COVERAGE_GRF_LENGTH_PX = 3.0
-#: Two-sided normal quantiles of the checked intervals.
-COVERAGE_LEVELS = {"68": 0.9944578832097535, "95": 1.959963984540054}
+#: The checked intervals: their nominal probability, two-sided normal (68.27 % = +-1 sd; 95 %).
+COVERAGE_LEVELS = {"68": 1.0, "95": 1.959963984540054}
 #: The parameters whose coverage is checked (sampled in log).
 COVERAGE_PARAMS = ("mfp", "delta", "n0")
 
@@ -85,7 +86,7 @@ def _study_field(fields: list, shape, rng: np.random.Generator) -> np.ndarray:
         f = f.T
     f = np.roll(f, (int(rng.integers(f.shape[0])), int(rng.integers(f.shape[1]))), axis=(0, 1))
     h, w = shape
-    f = f[:h, :w]
+    f = np.tile(f, (-(-h // f.shape[0]), -(-w // f.shape[1])))[:h, :w]  # a smaller field repeats (periodic)
     f = np.where(np.isfinite(f), f, np.nanmean(f))
     f = f - f.mean()
     rms = float(np.sqrt(np.mean(f**2)))
@@ -174,6 +175,7 @@ def coverage(n_replicates: int, seed: int, *, mechanism: str = "exponential", st
            "length_px": float(length_px) if mechanism == "exponential" else None,
            "shape": list(COVERAGE_SHAPE), "kind": COVERAGE_KIND, "max_pixels": COVERAGE_MAX_PIXELS,
            "rel_noise": COVERAGE_REL_NOISE, "seed": seed, "coverage": cov,
+           "nominal": {level: math.erf(z / math.sqrt(2.0)) for level, z in COVERAGE_LEVELS.items()},
            "truth": {"mfp": float(truth.mfp.mean()), "delta": float(truth.delta), "n0": float(truth.n0.mean())},
            "median_weight": float(np.median([r["neff"]["weight"] for r in reps])),
            "median_correlation_length_px": float(np.median([r["neff"]["correlation_length_px"] for r in reps])),

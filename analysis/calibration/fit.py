@@ -225,7 +225,7 @@ def _result(datasets, space, post, terms, chain, x_map, notes, ratios, conv, whi
 
 
 def calibrate(datasets, *, method: str = "paper", seed: int, joint: bool = True, progress=None,
-              max_pixels: int | None = None, figures_dir=None, holdout: bool = False, coverage_replicates: int = 0,
+              max_pixels: int | None = None, figures_dir=None, holdout_blocks: int = 0, coverage_replicates: int = 0,
               coverage_mechanism: str = "study", coverage_emcee_checks: int = 0, **kwargs) -> dict:
     """Fit every dataset on its own and (when they share the haze) all jointly.
 
@@ -233,8 +233,8 @@ def calibrate(datasets, *, method: str = "paper", seed: int, joint: bool = True,
     of ``calibration.json``. ``max_pixels``: pixels per scene (None: ``CAL_MAX_PIXELS``,
     0: all). ``figures_dir``: where corner plots go (``corner_<key>.png``; None: no
     plots). Per-scene fits use seeds ``seed + i``, the joint fit ``seed + len(datasets)``.
-    ``holdout``: add the held-out validation and the regime fits (:mod:`.validation`,
-    ``"validation"``); ``coverage_replicates`` > 0: add the coverage check
+    ``holdout_blocks`` > 0: add the held-out validation (that many blocks per image side and
+    folds) and the regime fits (:mod:`.validation`, ``"validation"``); ``coverage_replicates`` > 0: add the coverage check
     (:mod:`.coverage`, ``"coverage"``) with that many replicates, misfit ``coverage_mechanism``
     (``"study"``: the per-scene fits' own residual fields; ``"exponential"``) and
     ``coverage_emcee_checks`` replicates also fitted by emcee. Other keywords go to :func:`fit`.
@@ -270,11 +270,11 @@ def calibrate(datasets, *, method: str = "paper", seed: int, joint: bool = True,
             samples = res.pop("samples")
             if figures_dir is not None:
                 res["corner_plot"] = str(corner_plot(samples, Path(figures_dir) / f"corner_{key}.png", title=key))
-    if holdout:
+    if holdout_blocks > 0:
         from .validation import validate
         t0 = time.perf_counter()
         out["validation"] = validate(datasets, out, method=method, seed=seed + 1000, max_pixels=kwargs["max_pixels"],
-                                     model=kwargs.get("model"), progress=progress)
+                                     model=kwargs.get("model"), progress=progress, blocks=int(holdout_blocks))
         out["validation"]["wall_time_s"] = time.perf_counter() - t0
     if coverage_replicates > 0:
         from .coverage import coverage

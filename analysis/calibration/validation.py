@@ -3,9 +3,9 @@
 Point fits (MAP, no emcee) on part of the data, scored on the rest:
 
 * per-scene fits: k-fold over spatial blocks. The image is cut into
-  ``CAL_HOLDOUT_BLOCKS x CAL_HOLDOUT_BLOCKS`` blocks (rows x columns; fewer where the
+  ``k x k`` blocks (``k``: the ``holdout_blocks`` setting, default ``CAL_HOLDOUT_BLOCKS``) (rows x columns; fewer where the
   image is smaller, a probe's rows are its depths), block ``(i, j)`` goes to fold
-  ``(i + j) mod k`` with ``k = CAL_HOLDOUT_BLOCKS`` (a Latin square: every fold holds one
+  ``(i + j) mod k`` (a Latin square: every fold holds one
   block in every block row and column, the folds are disjoint and cover every valid
   pixel). Each fold is fitted on the other folds' pixels (same subsample rule, the
   term weights of the scene's full fit, started at its MAP) and scored on its own;
@@ -114,12 +114,12 @@ def scores(ds, params: dict, scales: dict | None, pixels: np.ndarray, method: st
     return out
 
 
-def _scene_kfold(ds, fit_result: dict, *, method, seed, max_pixels, model) -> dict:
+def _scene_kfold(ds, fit_result: dict, *, method, seed, max_pixels, model, blocks: int) -> dict:
     weights = {ds.key: {k: r["weight"] for k, r in ((fit_result.get("misfit") or {}).get("per_dataset") or {})
                         .get(ds.key, {}).items()}}
     mask = ds.valid_mask()
     folds = []
-    for k, held in enumerate(fold_masks(mask)):
+    for k, held in enumerate(fold_masks(mask, blocks)):
         train = replace(ds, valid=mask & ~held)
         pf = point_fit([train], method=method, seed=seed + k, max_pixels=max_pixels, model=model,
                        start=fit_result["map"], weights=weights)
@@ -127,7 +127,7 @@ def _scene_kfold(ds, fit_result: dict, *, method, seed, max_pixels, model) -> di
         folds.append({"held_out": scores(ds, pf["params"], scales, np.flatnonzero(held.ravel()), method, model),
                       "in_sample": scores(ds, pf["params"], scales, pf["used"][ds.key], method, model),
                       "mfp": float(np.mean(pf["params"]["mfp"])), "delta": pf["params"]["delta"]})
-    return {"folds": len(folds), "blocks": CAL_HOLDOUT_BLOCKS, **_pool(folds),
+    return {"folds": len(folds), "blocks": blocks, **_pool(folds),
             "mfp_range": [min(f["mfp"] for f in folds), max(f["mfp"] for f in folds)],
             "delta_range": [min(f["delta"] for f in folds), max(f["delta"] for f in folds)]}
 
@@ -175,9 +175,10 @@ def regime_of(ds) -> str:
     return "eye_inside" if ds.geometry.eye_z < ds.geometry.layer_top else "eye_above"
 
 
-def validate(datasets, result: dict, *, method: str, seed: int, max_pixels, model=None, progress=None) -> dict:
+def validate(datasets, result: dict, *, method: str, seed: int, max_pixels, model=None, progress=None,
+             blocks: int = CAL_HOLDOUT_BLOCKS) -> dict:
     """The held-out validation and the regime fits of a :func:`~.fit.calibrate` result
-    (module docstring); JSON-ready."""
+    (module docstring; ``blocks`` per image side and folds); JSON-ready."""
     if model is None:
         from .. import model
     datasets = list(datasets)
@@ -188,9 +189,9 @@ def validate(datasets, result: dict, *, method: str, seed: int, max_pixels, mode
             res = result["scenes"].get(ds.key)
             if res and "map" in res:
                 if progress:
-                    progress(f"  held out: {ds.key}, {CAL_HOLDOUT_BLOCKS}-fold over spatial blocks")
+                    progress(f"  held out: {ds.key}, {blocks}-fold over spatial blocks")
                 out["per_scene"][ds.key] = _scene_kfold(ds, res, method=method, seed=seed + 100 * (i + 1),
-                                                        max_pixels=max_pixels, model=model)
+                                                        max_pixels=max_pixels, model=model, blocks=blocks)
         joint = result.get("joint")
         if not (joint and "map" in joint and len(datasets) > 1):
             return out

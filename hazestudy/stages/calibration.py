@@ -87,6 +87,8 @@ def _inputs_digest(ctx: Context, jobs: list) -> str:
 
 def _task(ctx: Context, jobs: list, tag: str, key: str, target: Path) -> Task:
     opts = {k: v for k, v in ctx.study.calibration.items() if k != "method"}
+    if tag:  # the held-out validation and the coverage check run once, on the main references
+        opts = {k: v for k, v in opts.items() if not k.startswith(("coverage_", "holdout_"))}
     figdir = paths.results_dir(ctx.out) / "calibration"
     figdir = figdir / tag if tag else figdir
     return Task(f"calibration-{key}", calibrate_and_write,

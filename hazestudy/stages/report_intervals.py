@@ -1,0 +1,179 @@
+"""Report section 2c: what the calibration's intervals mean (the correlated misfit, the
+coverage check), the held-out errors, the fits per viewing regime, and the path-traced
+per-scene fits beside the discrete-ordinates ones. Every number is the pipeline's."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from analysis import report as R
+
+from .context import Context
+
+
+def _mfp_name(params: dict) -> str | None:
+    return "mfp" if "mfp" in params else ("mfp_g" if "mfp_g" in params else None)
+
+
+def _span(v: dict | None, lo: str = "p16", hi: str = "p84") -> str:
+    return f"{R.fmt(v.get(lo))} – {R.fmt(v.get(hi))}" if v else "—"
+
+
+def _rho(fit: dict, a: str, b: str):
+    c = fit.get("correlation") or {}
+    names = c.get("names") or []
+    if a in names and b in names:
+        return c["matrix"][names.index(a)][names.index(b)]
+    return None
+
+
+def misfit_html(cal: dict) -> str:
+    """The tempering of each fit's terms (correlation length, n_eff, weight)."""
+    rows = []
+    fits = list((cal.get("scenes") or {}).items()) + ([("joint", cal["joint"])] if (cal.get("joint") or {}).get(
+        "misfit") else [])
+    for name, fit in fits:
+        per = ((fit or {}).get("misfit") or {}).get("per_dataset") or {}
+        for key, kinds in per.items():
+            for kind, r in kinds.items():
+                rows.append([name, key if name == "joint" else "", kind, r["n_used"], r["n_valid"],
+                             r["correlation_length_px"], r["n_eff"], r["weight"]])
+    if not rows:
+        return "<p>The fits treat the pixels as independent (misfit model 'independent').</p>"
+    note = next(((f or {}).get("misfit") or {}).get("note", "") for _, f in fits)
+    return ("<h3>The correlated misfit: effective sample sizes</h3>"
+            + R.table(["fit", "scene", "term", "pixels used", "valid pixels", "correlation length [px]", "n_eff",
+                       "tempering n_eff / n_used"], rows, left=3)
+            + f"<p class=small>{R.esc(note)}. A weight w widens every interval by 1/sqrt(w).</p>")
+
+
+def coverage_html(cov: dict | None) -> str:
+    """The coverage of the 68 % and 95 % intervals, old and new likelihood, with binomial errors."""
+    if not cov:
+        return "<p>No coverage check in this study (calibration setting coverage_replicates).</p>"
+    rows, classes = [], []
+    for model, label in (("independent", "independent pixels"), ("tempered", "tempered by n_eff")):
+        for name, levels in cov["coverage"][model].items():
+            rows.append([label, name, levels["68"]["p"], levels["68"]["se"], levels["95"]["p"], levels["95"]["se"],
+                         cov["rms_error_over_sd"][model][name]])
+            # within two binomial standard errors of the nominal probability
+            ok = all(abs(levels[k]["p"] - nominal) <= 2 * levels[k]["se"] for k, nominal in cov["nominal"].items())
+            classes.append("good" if ok else "bad")
+    emc = cov.get("emcee_check") or []
+    emc_txt = ""
+    if emc:
+        ratios = [v for e in emc for v in e["width_ratio"].values() if v is not None]
+        emc_txt = (f" On {len(emc)} of the replicates the full emcee fit (tempered) was run as well: the half-width "
+                   f"of its 16–84 % interval over the Laplace sd ranges {R.fmt(min(ratios))}–{R.fmt(max(ratios))} "
+                   f"over lambda, delta, N0 ({sum(bool(e['converged']) for e in emc)} of {len(emc)} chains "
+                   f"converged)." if ratios else "")
+    src = (f"the real relative residual fields of the study's references at their MAP "
+           f"({R.esc(', '.join(cov.get('fields_from') or []))}), decimated to the replicate's size, randomly "
+           f"flipped, transposed and circularly shifted" if cov["mechanism"] == "study" else
+           f"an exponential-kernel Gaussian random field of correlation length {R.fmt(cov['length_px'])} px")
+    return ("<h3>Coverage of the intervals under a correlated misfit with a known answer</h3>"
+            + f"<p>{cov['n_replicates']} synthetic {R.esc(cov['kind'])} images "
+              f"({cov['shape'][0]}x{cov['shape'][1]} px, {cov['max_pixels']} pixels used) of the paper's model at "
+              f"known parameters times (1 + {R.fmt(cov['amplitude'])} f), f {src}, plus "
+              f"{R.fmt(cov['rel_noise'])} relative independent noise; MAP and Laplace intervals (sampled log "
+              f"coordinates), independent pixels against the likelihood tempered by the effective sample size "
+              f"measured at the MAP (median weight {R.fmt(cov['median_weight'])}, median correlation length "
+              f"{R.fmt(cov['median_correlation_length_px'])} px). Coverage with its binomial standard error; "
+              f"nominal {R.fmt(cov['nominal']['68'])} (MAP ± 1 sd) and {R.fmt(cov['nominal']['95'])}. The last column is the RMS of (MAP − truth) / sd (1 for honest "
+              f"intervals). Cost {R.fmt(cov['wall_time_s'])} s.{emc_txt}</p>"
+            + R.table(["likelihood", "parameter", "68 % coverage", "± (binomial)", "95 % coverage", "± (binomial)",
+                       "RMS error / sd"], rows, classes=classes, left=2)
+            + f"<p class=small>Which parameter is covered: {R.esc(cov['covered_parameter'])}.</p>")
+
+
+def _score_row(label, scene, part_in, part_out) -> list:
+    g = lambda p, k: (p or {}).get(k)  # noqa: E731
+    return [label, scene, g(part_in, "log_like"), g(part_out, "log_like"), g(part_in, "rel_rms"),
+            g(part_out, "rel_rms"), g(part_in, "de2000"), g(part_out, "de2000")]
+
+
+def holdout_html(val: dict | None) -> str:
+    """Held-out against in-sample errors: spatial k-fold per scene, leave-one-scene-out jointly."""
+    if not val:
+        return "<p>No held-out validation in this study (calibration setting holdout_blocks).</p>"
+    rows = []
+    for key, v in (val.get("per_scene") or {}).items():
+        rows.append(_score_row(f"{key}: {v['folds']}-fold over {v['blocks']}x{v['blocks']} blocks", key,
+                               v["in_sample"], v["held_out"]))
+    for key, v in (val.get("joint") or {}).items():
+        rows.append(_score_row("joint: leave this scene out", key, v["in_sample"], v.get("held_out")))
+    worse = [r[1] for r in rows if r[7] is not None and r[6] is not None and r[7] > r[6]]
+    return ("<h3>Held-out against in-sample error</h3>"
+            + R.table(["fit", "scene", "log-lik / px (in)", "log-lik / px (held out)", "rel. RMS (in)",
+                       "rel. RMS (held out)", "CIEDE2000 (in)", "CIEDE2000 (held out)"], rows, left=2)
+            + "<p class=small>Point fits (MAP) on the other folds (per scene: the scene's tempering, started at "
+              "its MAP) or the other scenes (joint), scored per pixel on what they left out; in sample: the same "
+              "fits on their own pixels (per scene) or the all-scene joint MAP on the scene (joint). Log-likelihood "
+              "of the independent-pixel terms with the fit's own discrepancy scales (per scene only); relative RMS "
+              "of the linear radiance; mean CIEDE2000 of the display model. "
+            + (f"The held-out CIEDE2000 exceeds the in-sample one for {R.esc(', '.join(sorted(set(worse))))}."
+               if worse else "No held-out CIEDE2000 exceeds its in-sample one.") + "</p>")
+
+
+def regimes_html(val: dict | None) -> str:
+    """The eye-inside and eye-above scenes fitted on their own beside the all-scene fit."""
+    regs = (val or {}).get("regimes")
+    if not regs:
+        return ""
+    rows, words = [], []
+    for name, r in regs.items():
+        s = r["summary"]
+        rows.append([name, ", ".join(r["scenes"]), float(np.mean(r["map"]["mfp"])), r["map"]["delta"],
+                     s["own_in_sample"]["de2000"], s["all_in_sample"]["de2000"], s["own_held_out"]["de2000"],
+                     s["all_held_out"]["de2000"], s["own_in_sample"]["rel_rms"], s["all_in_sample"]["rel_rms"]])
+        own, alls = s["own_in_sample"]["de2000"], s["all_in_sample"]["de2000"]
+        if own is not None and alls is not None:
+            words.append(f"the {name.replace('_', '-')} scenes score mean CIEDE2000 {R.fmt(own)} under their own set "
+                         f"and {R.fmt(alls)} under the all-scene set ({'worse' if alls > own else 'not worse'} by "
+                         f"{R.fmt(abs(alls - own))})")
+    return ("<h3>The viewing regimes fitted separately</h3>"
+            + R.table(["regime", "scenes", "lambda (MAP) [m]", "delta (MAP) [1/m]", "CIEDE2000, own set",
+                       "CIEDE2000, all-scene set", "held out, own set", "held out, all-scene set",
+                       "rel. RMS, own set", "rel. RMS, all-scene set"], rows, left=2)
+            + "<p>" + ("; ".join(words).capitalize() + "." if words else "") + " Held out: each scene left out of "
+              "its regime's fit (own) or of the all-scene fit, scored on that scene (a regime of one scene has no "
+              "held-out fit of its own).</p>")
+
+
+def pathtraced_html(n: dict) -> str:
+    """The per-scene fits on the path-traced renders beside those on discrete ordinates,
+    non-convergence and prior bounds included."""
+    a = (n.get("calibration") or {}).get("scenes") or {}
+    b = (n.get("calibration_pathtraced") or {}).get("scenes") or {}
+    keys = [k for k in a if k in b]
+    if not keys:
+        return ""
+    rows, classes = [], []
+    for k in keys:
+        for label, fit in (("discrete ordinates", a[k]), ("path traced", b[k])):
+            p = fit.get("params") or {}
+            m = _mfp_name(p)
+            lam = p.get(m) or {}
+            conv = fit.get("convergence") or {}
+            bound = [name for name, v in p.items() if v.get("at_prior_bound")]
+            fixed = [name for name, v in p.items() if v.get("fixed") and name != "a"]
+            rows.append([k, label, lam.get("median"), _span(lam, "p2.5", "p97.5"), (p.get("delta") or {}).get("median"),
+                         _span(p.get("delta"), "p2.5", "p97.5"), _rho(fit, m, "delta") if m else None,
+                         conv.get("n_tau"), "yes" if conv.get("converged") else "NO",
+                         ", ".join(bound) or "none", ", ".join(fixed) or "none"])
+            classes.append("good" if conv.get("converged") and not bound else "bad")
+    return ("<h3>Per-scene fits: path-traced renders beside discrete ordinates</h3>"
+            + R.table(["scene", "reference", "lambda median [m]", "lambda 95 %", "delta median [1/m]", "delta 95 %",
+                       "rho(lambda, delta)", "chain length / tau", "converged", "at a prior bound", "fixed"],
+                      rows, classes=classes, left=2)
+            + "<p class=small>A chain shorter than the required number of autocorrelation times is not converged; "
+              "a median on a prior bound is the prior's, not a measurement; |rho| near 1 means only a combination "
+              "of lambda and delta is measured. lambda of a per-channel fit: the green channel.</p>")
+
+
+def intervals_section(ctx: Context, n: dict) -> tuple[str, str, str]:
+    """Section 2c: the intervals, held-out errors, regimes, and the path-traced fits."""
+    cal = n.get("calibration") or {}
+    body = (misfit_html(cal) + coverage_html(cal.get("coverage")) + holdout_html(cal.get("validation"))
+            + regimes_html(cal.get("validation")) + pathtraced_html(n))
+    return ("intervals", "2c. What the intervals mean: correlated misfit, coverage, held-out error", body)

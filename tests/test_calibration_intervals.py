@@ -1,0 +1,177 @@
+"""What the calibration's intervals mean: the correlated-misfit model (effective sample
+size, analysis/calibration/correlation.py), the coverage check (coverage.py), the held-out
+splits and regime fits (validation.py), and the report section that shows them."""
+
+from __future__ import annotations
+
+import json
+import warnings
+
+import numpy as np
+import pytest
+
+from analysis.calibration import correlation, coverage, validation
+from analysis.calibration.datasets import Dataset
+from analysis.calibration.errors import CalibrationInputError
+from analysis.calibration.fit import calibrate
+from analysis.calibration.synthetic import scene_params, synthetic_geometry, synthetic_probe, true_params
+from analysis.model import radiance
+
+pytestmark = pytest.mark.filterwarnings("ignore::analysis.calibration.errors.CalibrationWarning")
+
+
+@pytest.mark.parametrize("kernel", ["gaussian", "exponential"])
+@pytest.mark.parametrize("length", [1.5, 4.0])
+def test_correlation_length_of_a_field_of_known_correlation(kernel, length):
+    """Both kernels have correlation area 2 pi l^2: the reported length is l (mean of 6
+    fields; the window truncates the tails, so within 20 %)."""
+    rng = np.random.default_rng(3)
+    mask = np.ones((96, 96), bool)
+    est = [correlation.effective_size(correlation.gaussian_field((96, 96), length, rng, kernel), mask, mask.sum())
+           ["correlation_length_px"] for _ in range(6)]
+    assert np.mean(est) == pytest.approx(length, rel=0.2)
+
+
+def test_white_noise_is_independent_and_subsampling_counts_the_density():
+    rng = np.random.default_rng(0)
+    mask = np.ones((64, 64), bool)
+    white = correlation.effective_size(rng.standard_normal((64, 64)), mask, 4096)
+    assert white["weight"] > 0.9
+    field = correlation.gaussian_field((64, 64), 4.0, rng)
+    full = correlation.effective_size(field, mask, 4096)
+    sub = correlation.effective_size(field, mask, 400)
+    assert full["n_eff"] == pytest.approx(4096 / full["area_px"])
+    # a sparse subsample of a correlated field: fewer pixels, but each carries more of its own
+    assert sub["weight"] > full["weight"] and sub["n_eff"] < full["n_eff"]
+
+
+def test_masked_autocorrelation_ignores_pixels_outside_the_mask():
+    rng = np.random.default_rng(1)
+    field = correlation.gaussian_field((80, 80), 3.0, rng)
+    mask = np.ones((80, 80), bool)
+    mask[:, 40:] = False
+    spoiled = field.copy()
+    spoiled[~mask] = 1e6  # outside the mask: must not matter
+    a = correlation.effective_size(field, mask, int(mask.sum()))
+    b = correlation.effective_size(spoiled, mask, int(mask.sum()))
+    assert a == b
+    assert a["correlation_length_px"] == pytest.approx(3.0, rel=0.35)
+
+
+def test_coverage_improves_over_independent_pixels():
+    """On a tiny problem with an exponential-kernel misfit the independent-pixel intervals
+    under-cover badly; the tempered ones are wider and their errors over sd near 1."""
+    res = coverage.coverage(20, seed=5, mechanism="exponential")
+    ind, tem = res["coverage"]["independent"], res["coverage"]["tempered"]
+    for name in coverage.COVERAGE_PARAMS:
+        assert tem[name]["95"]["p"] >= ind[name]["95"]["p"]
+        assert res["sd_log_ratio"][name] > 1.5
+    dev = {m: np.mean([abs(res["rms_error_over_sd"][m][n] - 1) for n in coverage.COVERAGE_PARAMS])
+           for m in ("independent", "tempered")}
+    assert dev["tempered"] < 0.5 < dev["independent"]
+    assert res["nominal"]["68"] == pytest.approx(0.6827, abs=1e-4)
+    json.dumps(res)
+
+
+def test_coverage_with_study_fields_and_bad_input():
+    rng = np.random.default_rng(2)
+    fields = [correlation.gaussian_field((60, 60), 6.0, rng) * 0.3]
+    fields[0][:5] = np.nan  # invalid pixels of a real field
+    res = coverage.coverage(4, seed=1, mechanism="study", study_fields=fields)
+    assert res["amplitude"] == pytest.approx(np.sqrt(np.nanmean((fields[0] - np.nanmean(fields[0])) ** 2)))
+    with pytest.raises(CalibrationInputError, match="needs residual fields"):
+        coverage.coverage(4, seed=1, mechanism="study", study_fields=[])
+    with pytest.raises(CalibrationInputError, match="choose"):
+        coverage.coverage(4, seed=1, mechanism="sinc")
+
+
+@pytest.mark.parametrize("shape", [(16, 16), (13, 7), (6, 1)])
+def test_holdout_folds_are_disjoint_and_complete(shape):
+    mask = np.random.default_rng(0).random(shape) > 0.2
+    folds = validation.fold_masks(mask, 4)
+    assert len(folds) >= 2
+    total = np.zeros(shape, int)
+    for f in folds:
+        assert not np.any(f & ~mask)
+        total += f
+    assert np.array_equal(total, mask.astype(int))
+
+
+def _problem(size=12, amp=0.15):
+    rng = np.random.default_rng(4)
+    truth = true_params()
+    sets = []
+    for kind in ("inside", "above_down"):
+        geo = synthetic_geometry(kind, (size, size))
+        clean = radiance(geo, truth, "paper")
+        f = correlation.gaussian_field((size, size), 2.0, rng)[..., None]
+        sets.append(Dataset(kind, kind, scene_params(truth), clean * (1 + amp * f), (0.01 * clean) ** 2,
+                            geometry=geo))
+    sets.append(synthetic_probe(truth, rng))
+    return sets
+
+
+def test_point_fit_tempering_widens_the_laplace_intervals():
+    ds = _problem()[:1]
+    kw = dict(method="paper", seed=0, max_pixels=None, model=None)
+    from analysis import model
+    kw["model"] = model
+    ind = validation.point_fit(ds, misfit="independent", **kw)
+    tem = validation.point_fit(ds, misfit="neff", **kw)
+    w = tem["weights"]["inside"]
+    assert 0 < w["linear"] < 1 and 0 < w["perceptual"] < 1
+    for name in ("mfp_g", "delta"):
+        assert tem["sd_log"][name] > ind["sd_log"][name]
+
+
+@pytest.mark.slow
+def test_calibrate_records_the_misfit_holdout_regimes_and_coverage():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = calibrate(_problem(), seed=3, max_pixels=60, burn=20, max_steps=60, check_every=30,
+                        holdout_blocks=2, coverage_replicates=3, coverage_mechanism="study")
+    json.dumps(res)  # JSON-ready: the residual fields were taken out
+    inside = res["scenes"]["inside"]
+    assert inside["misfit"]["model"] == "neff"
+    rec = inside["misfit"]["per_dataset"]["inside"]["linear"]
+    assert rec["n_used"] == 60 and rec["n_valid"] == 144 and 0 < rec["weight"] <= 1
+    assert set(res["joint"]["misfit"]["per_dataset"]) == {"inside", "above_down", "probe"}
+    val = res["validation"]
+    assert set(val["per_scene"]) == {"inside", "above_down", "probe"}
+    assert val["per_scene"]["inside"]["folds"] == 2
+    for part in ("held_out", "in_sample"):
+        assert np.isfinite(val["per_scene"]["inside"][part]["de2000"])
+    assert set(val["joint"]) == {"inside", "above_down", "probe"}
+    assert set(val["regimes"]) == {"eye_inside", "eye_above"}
+    assert val["regimes"]["eye_above"]["scenes"] == ["above_down"]
+    assert res["coverage"]["fields_from"] == ["above_down", "inside"]
+
+
+def test_the_study_refuses_a_bad_calibration_setting():
+    from hazestudy.study.plan import StudyError, check_preset
+    base = {"name": "x", "render": {"spp": 1, "passes": 2, "width": 8, "height": 8},
+            "scenes": {"inside": {"kind": "inside"}}}
+    check_preset(base | {"calibration": {"coverage_replicates": 10, "misfit": "independent", "holdout_blocks": 4}},
+                 "t")
+    with pytest.raises(StudyError, match="coverage_mechanism"):
+        check_preset(base | {"calibration": {"coverage_mechanism": "sinc"}}, "t")
+
+
+def test_report_section_shows_pathtraced_fits_and_flags_them():
+    from hazestudy.stages.report_intervals import intervals_section
+
+    def fit(median, n_tau, converged, bound):
+        p = {"mfp": {"median": median, "p2.5": median / 2, "p16": median / 1.5, "p84": median * 1.5,
+                     "p97.5": median * 2, "fixed": False, "at_prior_bound": bound},
+             "delta": {"median": 0.02, "p2.5": 0.01, "p16": 0.015, "p84": 0.03, "p97.5": 0.04, "fixed": False}}
+        return {"params": p, "convergence": {"n_tau": n_tau, "converged": converged},
+                "correlation": {"names": ["mfp", "delta"], "matrix": [[1, -0.9998], [-0.9998, 1]]}}
+
+    n = {"calibration": {"scenes": {"above_down": fit(39.0, 60.0, True, False)}},
+         "calibration_pathtraced": {"scenes": {"above_down": fit(1.59, 38.0, False, True)}}}
+    anchor, title, body = intervals_section(None, n)
+    assert anchor == "intervals"
+    assert "path-traced renders beside discrete ordinates" in body
+    assert "<td>NO</td>" in body or "NO</td>" in body
+    assert "−0.9998" in body or "-1" in body or "-0.9998" in body.replace("−", "-")
+    assert "No coverage check" in body
