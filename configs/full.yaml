@@ -29,6 +29,10 @@ ship:                     # what to ship: the table blended between suns (nodes 
 calibration:
   method: paper           # the model whose parameters are tuned (the shader's)
   max_pixels: 1500         # per scene, deterministic stratified subsample (documented in analysis/calibration)
+  misfit: neff             # correlated misfit: each term tempered by its effective sample size (analysis/calibration/correlation.py)
+  holdout_blocks: 4        # held-out validation: k-fold over k x k spatial blocks per scene, leave-one-scene-out jointly, regime fits
+  coverage_replicates: 240 # coverage check of the intervals under the study's own residual fields (binomial error ~3 % at 68 %)
+  coverage_emcee_checks: 2 # of them also fitted by emcee, to compare its interval widths with the Laplace ones
 
 # The scenes that are calibrated and shown side by side.
 scenes:

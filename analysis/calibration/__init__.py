@@ -3,7 +3,9 @@
 The package follows the fit's flow: :mod:`.datasets` (the data) -> :mod:`.parameters`
 (the space and priors, settings in :mod:`.settings`) -> :mod:`.likelihood` ->
 :mod:`.identifiability` (what the data cannot tell) -> :mod:`.sampling` (MAP, emcee)
--> :mod:`.summary` -> :mod:`.fit` (the entry points); :mod:`.corner` draws posteriors.
+-> :mod:`.summary` -> :mod:`.fit` (the entry points); :mod:`.corner` draws posteriors;
+:mod:`.correlation` (the correlated misfit), :mod:`.coverage` (the intervals checked on
+a known answer) and :mod:`.validation` (held-out errors, the fits per viewing regime).
 
 Data and likelihood
 -------------------
@@ -51,6 +53,28 @@ channel and no cross-channel covariance. The channels of one path sampler share
 their paths, so their errors are correlated; where that correlation is strong a
 coloured posterior is too narrow (up to sqrt(3), as in the grey case). This is
 not corrected here.
+
+Correlated misfit (:mod:`.correlation`, the stated choice). The model misses the
+references by a spatially smooth field (the residual at the MAP shares its sign over
+tens of pixels), so the independent-pixel terms above make the intervals far too
+narrow. The fit is two-pass (``misfit="neff"``, the default ``CAL_MISFIT``): at the MAP
+of the independent-pixel posterior each dataset's standardized residual field over all
+its valid pixels gives, per term, its 2-D integrated autocorrelation ``A`` [pixels]
+(masked FFTs), the effective sample size of the subsample
+``n_eff = n_used / (1 + (n_used / n_valid)(A - 1))``, and the term's log-likelihood is
+tempered by ``w = n_eff / n_used`` (variance inflated by ``1 / w``); the MAP (and the
+Fisher fixes) are found again and emcee samples the tempered posterior. The result
+records, per fit, ``misfit.per_dataset[key][term]``: ``n_used``, ``n_valid``,
+``area_px``, ``correlation_length_px`` (``sqrt(A / 2 pi)``), ``n_eff`` and ``weight``.
+Why not a Gaussian-process discrepancy: it needs a kernel and hyper-parameters per scene
+that the same pixels would have to fit, its cost grows as the cube of the pixels, and
+a stationary kernel is the same assumption the effective sample size makes. What it
+does not do: model the field's shape (the MAP is the independent-pixel one where one
+term dominates), or the correlation between the linear and perceptual terms (both use
+the same pixels, see above). :mod:`.coverage` checks the intervals on a known answer
+under misfit fields made otherwise (the study's own residual fields, shifted and
+flipped, or an exponential-kernel field); the parameter they cover on real data is a
+pseudo-true one, set by the pixels and their weights.
 
 Reference N0. One definition: the scene white ``W`` above, per channel; it is the
 start value of N0 and its value when the fit fixes it. N0 itself stays a free

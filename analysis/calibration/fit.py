@@ -25,7 +25,7 @@ from .summary import n0_over_white, physical_ratios, summaries
 def fit(datasets, *, method: str = "paper", seed: int, max_pixels: int | None = S.CAL_MAX_PIXELS,
         joint_groups: bool = False, burn: int = S.CAL_BURN_STEPS, max_steps: int = S.CAL_MAX_STEPS,
         n_tau: float = S.CAL_N_TAU, check_every: int = S.CAL_CHECK_EVERY, model=None, progress=None,
-        name: str = "", misfit: str = S.CAL_MISFIT) -> dict:
+        name: str = "", misfit: str = S.CAL_MISFIT, residual_fields: dict | None = None) -> dict:
     """Calibrate one set of datasets with shared lambda, delta, N0, a (one result dict).
 
     ``joint_groups``: one discrepancy scale ``s`` for all image scenes and one for the
@@ -48,9 +48,9 @@ def fit(datasets, *, method: str = "paper", seed: int, max_pixels: int | None = 
     space, terms, n_pixels = _problem(datasets, joint_groups, max_pixels, method, model, rng)
     search: dict = {}
     post, x_map, notes, ratios = _identify(datasets, space, terms, n_pixels, name, progress, search)
-    correlated, fields = None, {}
+    correlated = None
     if misfit == "neff":
-        correlated = temper(terms, post.full(x_map)[0], method, model, fields)
+        correlated = temper(terms, post.full(x_map)[0], method, model, residual_fields)
         if progress:
             progress(f"  {name}: correlated misfit, tempering "
                      f"{ {k: {t: round(v['weight'], 4) for t, v in e.items()} for k, e in correlated.items()} }; MAP again")
@@ -69,7 +69,6 @@ def fit(datasets, *, method: str = "paper", seed: int, max_pixels: int | None = 
                   method, seed, time.perf_counter() - t_start)
     out["map_search"] = search
     out["misfit"] = {"model": misfit, "per_dataset": correlated, "note": MISFIT_NOTE[misfit]}
-    out["residual_fields"] = fields  # not JSON: calibrate() takes it out (the coverage check's fields)
     return out
 
 
@@ -247,10 +246,12 @@ def calibrate(datasets, *, method: str = "paper", seed: int, joint: bool = True,
     if len(set(keys)) != len(keys):
         raise MixedScenesError(f"duplicate dataset keys {keys}", keys=keys)
     out = {"method": method, "seed": seed, "scenes": {}, "joint": None}
+    fields = {}  # the per-scene fits' relative residual fields (the coverage check's misfit)
     for i, d in enumerate(datasets):
         if progress:
             progress(f"calibrate {d.key} ({d.kind}, {i + 1}/{len(datasets)})")
-        out["scenes"][d.key] = fit([d], method=method, seed=seed + i, progress=progress, name=d.key, **kwargs)
+        out["scenes"][d.key] = fit([d], method=method, seed=seed + i, progress=progress, name=d.key,
+                                   residual_fields=fields, **kwargs)
     if joint and len(datasets) > 1:
         diff = joint_compatible(datasets)
         if diff:
@@ -260,12 +261,7 @@ def calibrate(datasets, *, method: str = "paper", seed: int, joint: bool = True,
                 progress(f"calibrate jointly over {keys}")
             out["joint"] = fit(datasets, method=method, seed=seed + len(datasets), joint_groups=True,
                                progress=progress, name="joint", **kwargs)
-    fields = {}
     for key, res in list(out["scenes"].items()) + [("joint", out["joint"])]:
-        if res and "residual_fields" in res:
-            got = res.pop("residual_fields")
-            if key != "joint":
-                fields.update(got)
         if res and "samples" in res:
             samples = res.pop("samples")
             if figures_dir is not None:
