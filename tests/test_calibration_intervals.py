@@ -13,7 +13,7 @@ import pytest
 from analysis.calibration import correlation, coverage, validation
 from analysis.calibration.datasets import Dataset
 from analysis.calibration.errors import CalibrationInputError
-from analysis.calibration.fit import calibrate
+from analysis.calibration import calibrate
 from analysis.calibration.synthetic import scene_params, synthetic_geometry, synthetic_probe, true_params
 from analysis.model import radiance
 

@@ -3,7 +3,7 @@
 The package follows the fit's flow: :mod:`.datasets` (the data) -> :mod:`.parameters`
 (the space and priors, settings in :mod:`.settings`) -> :mod:`.likelihood` ->
 :mod:`.identifiability` (what the data cannot tell) -> :mod:`.sampling` (MAP, emcee)
--> :mod:`.summary` -> :mod:`.fit` (the entry points); :mod:`.corner` draws posteriors;
+-> :mod:`.summary` -> :mod:`.fit` (one fit) -> :mod:`.run` (every scene and the joint fit); :mod:`.corner` draws posteriors;
 :mod:`.correlation` (the correlated misfit), :mod:`.coverage` (the intervals checked on
 a known answer) and :mod:`.validation` (held-out errors, the fits per viewing regime).
 
@@ -126,7 +126,8 @@ from .errors import (
     MixedScenesError,
     ShapeMismatchError,
 )
-from .fit import calibrate, fit, write_calibration
+from .fit import fit
+from .run import calibrate, write_calibration
 from .likelihood import BatchModel, Posterior
 from .parameters import Param, Space
 from .summary import QUANTILES

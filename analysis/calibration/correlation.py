@@ -35,7 +35,9 @@ The correlation length reported is ``sqrt(A / (2 pi))`` [pixels], the standard
 deviation of a Gaussian kernel with the same correlation area (``tests`` check it on
 fields of known correlation). Assumption stated: the misfit is stationary over the
 image (one ``A`` per image and term); the centred estimate ignores the residual's
-mean over the image, which the parameters absorb at the MAP.
+mean over the image, which the parameters absorb at the MAP. A field of a few values (a
+probe's six depths) cannot show a correlation above the noise of its estimate: its
+weight stays 1 (the independent-value count), an upper bound on its information.
 """
 
 from __future__ import annotations

@@ -46,6 +46,7 @@ from ..model import radiance
 from .correlation import effective_size, gaussian_field
 from .datasets import Dataset
 from .errors import CalibrationInputError, CalibrationWarning
+from .fit import fit
 from .identifiability import hessian, laplace
 from .likelihood import Posterior, Term, subsample
 from .parameters import Space
@@ -194,8 +195,9 @@ def coverage(n_replicates: int, seed: int, *, mechanism: str = "exponential", st
 
 def _emcee_check(datasets, reps, seed, method, model) -> list:
     """Half-width of emcee's 68 % interval (p16..p84, log) over the tempered Laplace sd,
-    per checked replicate and parameter (1: the same width)."""
-    from .fit import fit
+    per checked replicate and parameter (1: the same width). :func:`~.fit.fit` fixes what the
+    tempered Fisher information leaves near the prior (``fixed``): with a parameter fixed the
+    others' widths are conditional ones and not comparable with the Laplace sd of the full set."""
     out = []
     for i, ds in enumerate(datasets):
         with warnings.catch_warnings():
@@ -208,5 +210,6 @@ def _emcee_check(datasets, reps, seed, method, model) -> list:
             ratios[n] = (None if e["fixed"] else
                          float(0.5 * (np.log(e["p84"]) - np.log(e["p16"])) / reps[i]["sd_tempered"][j]))
         out.append({"width_ratio": ratios, "converged": res["convergence"]["converged"],
+                    "fixed": [n for n in res["fixed"] if n != "a"],
                     "weight": res["misfit"]["per_dataset"][ds.key]["linear"]["weight"]})
     return out

@@ -1,18 +1,16 @@
-"""The calibration's entry points: one fit, every scene and the joint fit, the result file."""
+"""One fit (emcee, two-pass under the correlated misfit) and the point fit; every scene and
+the joint fit, with their checks, are :mod:`.run`."""
 
 from __future__ import annotations
 
 import time
 import warnings
-from pathlib import Path
 
 import numpy as np
 
 from .. import perception
-from ..jsonio import write_json
 from . import settings as S
-from .corner import corner_plot
-from .datasets import CHANNELS, joint_compatible
+from .datasets import CHANNELS
 from .errors import CalibrationInputError, CalibrationWarning, MixedScenesError
 from .identifiability import degeneracies, fisher_fixes, hessian, laplace, structural_fixes
 from .correlation import effective_size
@@ -221,72 +219,6 @@ def _result(datasets, space, post, terms, chain, x_map, notes, ratios, conv, whi
         "wall_time_s": wall,
         "samples": {"names": free_names, "values": space.natural(post.full(chain))[:, post.free]},
     }
-
-
-def calibrate(datasets, *, method: str = "paper", seed: int, joint: bool = True, progress=None,
-              max_pixels: int | None = None, figures_dir=None, holdout_blocks: int = 0, coverage_replicates: int = 0,
-              coverage_mechanism: str = "study", coverage_emcee_checks: int = 0, **kwargs) -> dict:
-    """Fit every dataset on its own and (when they share the haze) all jointly.
-
-    Returns the JSON-ready ``{"method", "seed", "scenes": {key: result}, "joint": result}``
-    of ``calibration.json``. ``max_pixels``: pixels per scene (None: ``CAL_MAX_PIXELS``,
-    0: all). ``figures_dir``: where corner plots go (``corner_<key>.png``; None: no
-    plots). Per-scene fits use seeds ``seed + i``, the joint fit ``seed + len(datasets)``.
-    ``holdout_blocks`` > 0: add the held-out validation (that many blocks per image side and
-    folds) and the regime fits (:mod:`.validation`, ``"validation"``); ``coverage_replicates`` > 0: add the coverage check
-    (:mod:`.coverage`, ``"coverage"``) with that many replicates, misfit ``coverage_mechanism``
-    (``"study"``: the per-scene fits' own residual fields; ``"exponential"``) and
-    ``coverage_emcee_checks`` replicates also fitted by emcee. Other keywords go to :func:`fit`.
-    """
-    datasets = list(datasets)
-    if max_pixels is None:
-        max_pixels = S.CAL_MAX_PIXELS
-    kwargs["max_pixels"] = max_pixels if max_pixels > 0 else None
-    keys = [d.key for d in datasets]
-    if len(set(keys)) != len(keys):
-        raise MixedScenesError(f"duplicate dataset keys {keys}", keys=keys)
-    out = {"method": method, "seed": seed, "scenes": {}, "joint": None}
-    fields = {}  # the per-scene fits' relative residual fields (the coverage check's misfit)
-    for i, d in enumerate(datasets):
-        if progress:
-            progress(f"calibrate {d.key} ({d.kind}, {i + 1}/{len(datasets)})")
-        out["scenes"][d.key] = fit([d], method=method, seed=seed + i, progress=progress, name=d.key,
-                                   residual_fields=fields, **kwargs)
-    if joint and len(datasets) > 1:
-        diff = joint_compatible(datasets)
-        if diff:
-            out["joint"] = {"skipped": f"scenes differ in {diff}: no shared lambda, delta, N0"}
-        else:
-            if progress:
-                progress(f"calibrate jointly over {keys}")
-            out["joint"] = fit(datasets, method=method, seed=seed + len(datasets), joint_groups=True,
-                               progress=progress, name="joint", **kwargs)
-    for key, res in list(out["scenes"].items()) + [("joint", out["joint"])]:
-        if res and "samples" in res:
-            samples = res.pop("samples")
-            if figures_dir is not None:
-                res["corner_plot"] = str(corner_plot(samples, Path(figures_dir) / f"corner_{key}.png", title=key))
-    if holdout_blocks > 0:
-        from .validation import validate
-        t0 = time.perf_counter()
-        out["validation"] = validate(datasets, out, method=method, seed=seed + 1000, max_pixels=kwargs["max_pixels"],
-                                     model=kwargs.get("model"), progress=progress, blocks=int(holdout_blocks))
-        out["validation"]["wall_time_s"] = time.perf_counter() - t0
-    if coverage_replicates > 0:
-        from .coverage import coverage
-        if progress:
-            progress(f"coverage check: {coverage_replicates} replicates, misfit {coverage_mechanism}")
-        mech = coverage_mechanism if fields or coverage_mechanism != "study" else "exponential"
-        out["coverage"] = coverage(int(coverage_replicates), seed + 2000, mechanism=mech,
-                                   study_fields=list(fields.values()), emcee_checks=int(coverage_emcee_checks),
-                                   method=method, model=kwargs.get("model"), progress=progress)
-        out["coverage"]["fields_from"] = sorted(fields) if mech == "study" else []
-    return out
-
-
-def write_calibration(result: dict, path) -> Path:
-    """Write a calibration result (``calibration.json``) atomically to ``path``."""
-    return write_json(Path(path), result)
 
 
 def map_fit(datasets, *, method: str, seed: int, max_pixels: int | None = S.CAL_MAX_PIXELS, model=None,

@@ -33,7 +33,7 @@ import numpy as np
 from .. import perception
 from . import settings as S
 from .fit import _problem, _theta_of, temper
-from .identifiability import hessian, laplace, structural_fixes
+from .identifiability import at_prior_bound, hessian, laplace, structural_fixes
 from .likelihood import Posterior, Term
 from .parameters import Space
 from .sampling import find_map
@@ -77,7 +77,9 @@ def point_fit(datasets, *, method: str, seed: int, max_pixels, model, joint_grou
                        "n0": nat[space.n0_idx].tolist(), "a": float(nat[space.index["a"]])},
             "scales": {n: float(nat[space.index[n]]) for n in space.names if n.startswith(("s[", "t["))},
             "sd_log": {space.names[i]: float(np.sqrt(cov[j, j])) for j, i in enumerate(post.free)},
-            "fixed": sorted(notes), "weights": record, "used": {t.ds.key: t.flat for t in terms}}
+            "fixed": sorted(notes), "weights": record, "used": {t.ds.key: t.flat for t in terms},
+            "at_prior_bound": [space.names[i] for i in post.free if space.names[i] in space.physical
+                               and at_prior_bound(space.params[i], float(nat[i]))]}
 
 
 def scores(ds, params: dict, scales: dict | None, pixels: np.ndarray, method: str, model) -> dict:
@@ -218,9 +220,12 @@ def validate(datasets, result: dict, *, method: str, seed: int, max_pixels, mode
                 "scenes": [d.key for d in members], "map": pf["params"], "sd_log": pf["sd_log"],
                 "fixed": pf["fixed"], "weights": pf["weights"], "own": loso,
                 "all_scene": {d.key: out["joint"][d.key] for d in members},
-                "summary": {which: _regime_mean(src, part) for which, src, part in (
-                    ("own_in_sample", loso, "in_sample"), ("own_held_out", loso, "held_out"),
-                    ("all_in_sample", out["joint"], "in_sample"), ("all_held_out", out["joint"], "held_out"))}}
+                "at_prior_bound": pf["at_prior_bound"],
+                "summary": {which: _regime_mean({d.key: src[d.key] for d in members}, part)
+                            for which, src, part in (
+                                ("own_in_sample", loso, "in_sample"), ("own_held_out", loso, "held_out"),
+                                ("all_in_sample", out["joint"], "in_sample"),
+                                ("all_held_out", out["joint"], "held_out"))}}
     return out
 
 

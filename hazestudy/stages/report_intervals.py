@@ -62,11 +62,16 @@ def coverage_html(cov: dict | None) -> str:
     emc = cov.get("emcee_check") or []
     emc_txt = ""
     if emc:
-        ratios = [v for e in emc for v in e["width_ratio"].values() if v is not None]
-        emc_txt = (f" On {len(emc)} of the replicates the full emcee fit (tempered) was run as well: the half-width "
-                   f"of its 16–84 % interval over the Laplace sd ranges {R.fmt(min(ratios))}–{R.fmt(max(ratios))} "
-                   f"over lambda, delta, N0 ({sum(bool(e['converged']) for e in emc)} of {len(emc)} chains "
-                   f"converged)." if ratios else "")
+        same = [e for e in emc if not e.get("fixed")]
+        ratios = [v for e in same for v in e["width_ratio"].values() if v is not None]
+        emc_txt = (f" On {len(emc)} of the replicates the full emcee fit (tempered) was run as well"
+                   + (f"; where it fitted all three parameters ({len(same)} of them) the half-width of its 16–84 % "
+                      f"interval over the Laplace sd ranges {R.fmt(min(ratios))}–{R.fmt(max(ratios))} over lambda, "
+                      f"delta, N0" if ratios else "")
+                   + (f"; on {len(emc) - len(same)} the tempered Fisher information fixed "
+                      f"{R.esc(', '.join(sorted({n for e in emc for n in e.get('fixed') or []})))} (no comparable "
+                      f"width)" if len(same) < len(emc) else "")
+                   + f" ({sum(bool(e['converged']) for e in emc)} of {len(emc)} chains converged).")
     src = (f"the real relative residual fields of the study's references at their MAP "
            f"({R.esc(', '.join(cov.get('fields_from') or []))}), decimated to the replicate's size, randomly "
            f"flipped, transposed and circularly shifted" if cov["mechanism"] == "study" else
@@ -124,18 +129,23 @@ def regimes_html(val: dict | None) -> str:
     for name, r in regs.items():
         s = r["summary"]
         rows.append([name, ", ".join(r["scenes"]), float(np.mean(r["map"]["mfp"])), r["map"]["delta"],
+                     ", ".join(r.get("at_prior_bound") or []) or "none",
                      s["own_in_sample"]["de2000"], s["all_in_sample"]["de2000"], s["own_held_out"]["de2000"],
                      s["all_held_out"]["de2000"], s["own_in_sample"]["rel_rms"], s["all_in_sample"]["rel_rms"]])
+        held = (s["own_held_out"]["de2000"], s["all_held_out"]["de2000"])
         own, alls = s["own_in_sample"]["de2000"], s["all_in_sample"]["de2000"]
         if own is not None and alls is not None:
             words.append(f"the {name.replace('_', '-')} scenes score mean CIEDE2000 {R.fmt(own)} under their own set "
                          f"and {R.fmt(alls)} under the all-scene set ({'worse' if alls > own else 'not worse'} by "
-                         f"{R.fmt(abs(alls - own))})")
+                         f"{R.fmt(abs(alls - own))})"
+                         + (f", held out {R.fmt(held[0])} under their own regime's fit and {R.fmt(held[1])} under "
+                            f"the all-scene fit" if None not in held else ""))
     return ("<h3>The viewing regimes fitted separately</h3>"
-            + R.table(["regime", "scenes", "lambda (MAP) [m]", "delta (MAP) [1/m]", "CIEDE2000, own set",
+            + R.table(["regime", "scenes", "lambda (MAP) [m]", "delta (MAP) [1/m]", "MAP on a prior bound",
+                       "CIEDE2000, own set",
                        "CIEDE2000, all-scene set", "held out, own set", "held out, all-scene set",
                        "rel. RMS, own set", "rel. RMS, all-scene set"], rows, left=2)
-            + "<p>" + ("; ".join(words).capitalize() + "." if words else "") + " Held out: each scene left out of "
+            + "<p>" + ("; ".join(words)[:1].upper() + "; ".join(words)[1:] + "." if words else "") + " Held out: each scene left out of "
               "its regime's fit (own) or of the all-scene fit, scored on that scene (a regime of one scene has no "
               "held-out fit of its own).</p>")
 
