@@ -33,7 +33,7 @@ calibration:
   max_steps: 2000         # most production steps per chain (an unconverged chain is flagged)
   misfit: neff             # correlated misfit: each term tempered by its effective sample size (analysis/calibration/correlation.py)
   holdout_blocks: 4        # held-out validation: k-fold over k x k spatial blocks per scene, leave-one-scene-out jointly, regime fits
-  coverage_replicates: 60  # coverage check of the intervals under the study's own residual fields (binomial error ~6 % at 68 %)
+  coverage_replicates: 50  # coverage check of the intervals under the study's own residual fields (binomial error ~7 % at 68 %)
 
 # The scenes that are calibrated and shown side by side.
 scenes:

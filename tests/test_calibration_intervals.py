@@ -143,7 +143,11 @@ def test_calibrate_records_the_misfit_holdout_regimes_and_coverage():
         assert np.isfinite(val["per_scene"]["inside"][part]["de2000"])
     assert set(val["joint"]) == {"inside", "above_down", "probe"}
     assert set(val["regimes"]) == {"eye_inside", "eye_above"}
-    assert val["regimes"]["eye_above"]["scenes"] == ["above_down"]
+    above = val["regimes"]["eye_above"]
+    assert above["scenes"] == ["above_down"]
+    # a regime's scores are over its own scenes, under its own set and under the all-scene set
+    assert above["summary"]["all_in_sample"]["de2000"] == val["joint"]["above_down"]["in_sample"]["de2000"]
+    assert above["summary"]["own_in_sample"]["de2000"] == above["own"]["above_down"]["in_sample"]["de2000"]
     assert res["coverage"]["fields_from"] == ["above_down", "inside"]
 
 
