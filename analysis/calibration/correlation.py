@@ -44,6 +44,9 @@ from __future__ import annotations
 
 import numpy as np
 
+#: The correlation window ends where the radial correlation first falls to this many
+#: standard errors of one lag's estimate, ``1 / sqrt(n_valid)`` [1].
+NEFF_WINDOW_NOISE = 2.0
 #: The tempering factor is at most 1 and at least this (a field correlated over the whole
 #: image still counts as a few independent values) [1].
 NEFF_MIN_WEIGHT = 1.0e-4
@@ -87,7 +90,7 @@ def correlation_area(rho: np.ndarray, n: int) -> tuple[float, float]:
     """``(A, R)``: the integrated autocorrelation [pixels] inside the window radius ``R``
     [pixels], where the radially averaged ``rho`` first falls to the noise of one lag's
     estimate from ``n`` pixels, ``2 / sqrt(n)`` (see the module docstring)."""
-    noise = 2.0 / np.sqrt(max(n, 1))
+    noise = NEFF_WINDOW_NOISE / np.sqrt(max(n, 1))
     h2, w2 = rho.shape
     cy, cx = h2 // 2, w2 // 2
     yy, xx = np.mgrid[:h2, :w2]

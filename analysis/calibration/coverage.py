@@ -32,6 +32,17 @@ in the sampled (log) coordinate; coverage is the fraction of replicates whose in
 holds the truth, with its binomial standard error ``sqrt(p (1 - p) / n)``. A few
 replicates (``emcee_checks``) are also fitted with the full emcee pipeline
 (:func:`~.fit.fit`) to compare the widths of its intervals with the Laplace ones.
+
+What it found (the report quotes the numbers): under the exponential field the tempered
+intervals cover near their nominal level where the independent ones cover about half
+as often; under the study's own fields the tempered ones still under-cover (delta and
+N0 most). The effective sample size is measured on the residual at the MAP, and the
+parameters absorb the part of the misfit that lies along the model's own gradients (a
+large-scale ramp the real fields carry): that part biases the parameters but is missing
+from the residual, so its correlation is underestimated. The window of the correlation
+sum (``NEFF_WINDOW_NOISE``) does not change this, nor does the image size, and a block
+sandwich (Godambe) estimate with 16 blocks covered worse (one-off measurements outside
+the pipeline: windows of 0, 1 and 2 standard errors, 48x48 against 24x24 images).
 """
 
 from __future__ import annotations

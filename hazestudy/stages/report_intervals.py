@@ -115,7 +115,8 @@ def holdout_html(val: dict | None) -> str:
               "its MAP) or the other scenes (joint), scored per pixel on what they left out; in sample: the same "
               "fits on their own pixels (per scene) or the all-scene joint MAP on the scene (joint). Log-likelihood "
               "of the independent-pixel terms with the fit's own discrepancy scales (per scene only); relative RMS "
-              "of the linear radiance; mean CIEDE2000 of the display model. "
+              "of the linear radiance; mean CIEDE2000 of the display model"
+            + (f"; cost {R.fmt(val['wall_time_s'])} s (with the regime fits below). " if val.get("wall_time_s") else ". ")
             + (f"The held-out CIEDE2000 exceeds the in-sample one for {R.esc(', '.join(sorted(set(worse))))}."
                if worse else "No held-out CIEDE2000 exceeds its in-sample one.") + "</p>")
 
