@@ -105,6 +105,18 @@ maps:
       x: {param: sun_azimuth, values: [0, 45, 90, 135, 180]}
       y: {param: sun_elevation, values: [5, 10, 20, 45, 60, 80]}
 
+# Laws across haze states (issue 20): a scrambled Sobol design of haze states per regime (eye inside,
+# eye above; the box and the views: hazestudy/study/plan.py LAWS_DESIGN, LAWS_VIEWS), each a panel-free
+# discrete-ordinates image (exact, noise free), a MAP fit of the paper's model with its Fisher information,
+# and the laws fitted across the states (analysis/laws/fit.py): results/laws.json.
+laws:
+  states: 16              # per regime
+  seed: 2011              # of the design (regime inside: seed, above: seed + 1) and of the folds
+  size: {width: 48, height: 48}
+  max_pixels: 300         # per state (the calibration's stratified subsample)
+  folds: 4                # k-fold over states: the held-out errors
+  corrected: [table, twostream]   # the corrected methods scored per state (table: about 4 s a state)
+
 # The path tracer against the discrete-ordinates solution, per pixel, over the regimes
 # (besides every study scene, which is checked too): one parameter at a time from the default.
 agreement:

@@ -103,6 +103,16 @@ maps:
       x: {param: sun_azimuth, values: [0, 90, 180]}
       y: {param: sun_elevation, values: [10, 45, 80]}
 
+# Laws across haze states (issue 20): see configs/full.yaml; here few, small states (the table method,
+# about 4 s a state to build, is scored in the full study only).
+laws:
+  states: 4               # per regime
+  seed: 2011
+  size: {width: 16, height: 16}
+  max_pixels: 100
+  folds: 2
+  corrected: [twostream]
+
 # The path tracer against the discrete-ordinates solution, per pixel, over the regimes
 # (besides every study scene, which is checked too): one parameter at a time from the default.
 agreement:

@@ -12,6 +12,7 @@ from hazestudy.infra import paths
 from .colour import colour_section
 from .context import Context
 from .report_inputs import calibration_section, references_section, repro_section
+from .report_laws import laws_section
 from .report_results import (
     atlas_section,
     corrected_section,
@@ -69,4 +70,4 @@ def recommended_section(ctx: Context, n: dict) -> tuple[str, str, str]:
 #: The report's sections, in the page's order.
 SECTIONS = (glance_section, recommended_section, repro_section, references_section, calibration_section,
             side_section, atlas_section, time_section, stability_section, slips_section, corrected_section,
-            colour_section, ship_section)
+            laws_section, colour_section, ship_section)

@@ -8,6 +8,7 @@ parameter overrides and render settings, identified by a stable, readable id.
 from __future__ import annotations
 
 import difflib
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -82,6 +83,9 @@ class Study:
     agreement_settings: RenderSettings | None = None
     maps: dict = field(default_factory=dict)  #: name -> {"base", "x": {param, values}, "y": {param, values}}
     map_settings: RenderSettings | None = None
+    #: laws across haze states (issue 20): {"states", "seed", "max_pixels", "folds", "corrected"} or {} (none)
+    laws: dict = field(default_factory=dict)
+    laws_settings: RenderSettings | None = None
     #: the report's shader timing: image side ``px``, timed ``frames``, numpy ``repeats``
     shader_cost: dict = field(default_factory=lambda: dict(SHADER_COST_DEFAULTS))
     #: the recommendation's sun grid for ``table``: see :data:`SHIP_DEFAULTS`
@@ -298,6 +302,9 @@ PRESET = Record({
                                          required=("base", "x", "y")))}),
     "agreement": Record({"render_settings": Record(RENDER_FIELDS, required=_RENDER_KEYS), "cases": ListOf(CASE, 0)}),
     "stability": Record({"render": ListOf(CASE, 0), "render_settings": Record(RENDER_FIELDS, required=_RENDER_KEYS)}),
+    "laws": Record({"states": Int(0, 4096), "seed": Int(0, MAX_SEED), "size": Record({"width": _SIDE, "height": _SIDE}),
+                    "max_pixels": Int(0, 10**9), "folds": Int(2, 100),
+                    "corrected": ListOf(Text(("table", "twostream")), 0, 2)}),
 }, required=("name", "render", "scenes"))
 
 
@@ -439,6 +446,9 @@ def study_from_dict(raw: dict, source: str = "<dict>") -> Study:
         agreement_settings=agr_settings,
         maps=maps,
         map_settings=map_settings,
+        laws=_laws_settings(_mapping(raw, "laws", where)),
+        laws_settings=RenderSettings.from_dict({**raw["render"], **((raw.get("laws") or {}).get("size") or {})},
+                                               f"{where}: laws"),
         shader_cost=_shader_cost_settings(_mapping(raw, "shader_cost", where), where),
         ship=_ship_settings(_mapping(raw, "ship", where), where),
         source=source,
@@ -506,6 +516,77 @@ def _validation_settings(entry: dict, where: str) -> dict:
         raise StudyError(f"{where}: validation needs integer spp >= 1, seeds >= 2 and cases of three numbers "
                          f"(albedo, optical thickness, g), got {entry}")
     return out
+
+
+#: The laws' design when the preset's ``laws:`` block does not say: states per regime,
+#: design seed, pixels per fit, folds of the held-out check, the corrected methods scored.
+LAWS_DEFAULTS = {"states": 0, "seed": 0, "max_pixels": 300, "folds": 4, "corrected": ["table", "twostream"]}
+
+#: The laws' design box per regime: variable -> (low, high, scale); "log" spaces the
+#: scrambled Sobol coordinate logarithmically. The inside eye depth's top is also capped
+#: at LAWS_EYE_DEPTH_CAP of the layer's optical thickness (the eye stays above the ground).
+LAWS_DESIGN = {
+    "inside": {"tau_h": (3.0, 100.0, "log"), "co_albedo": (1.0e-3, 0.2, "log"), "g": (0.0, 0.85, "lin"),
+               "sun_elevation": (5.0, 80.0, "lin"), "eye_depth_mfp": (0.3, 16.0, "log")},
+    "above": {"tau_h": (0.5, 50.0, "log"), "co_albedo": (1.0e-3, 0.2, "log"), "g": (0.0, 0.85, "lin"),
+              "sun_elevation": (5.0, 80.0, "lin"), "eye_height_h": (0.05, 2.0, "log")},
+}
+LAWS_EYE_DEPTH_CAP = 0.9
+#: The views of the laws' states (panel-free, so the discrete-ordinates image is exact):
+#: inside, the ``inside`` kind's horizontal view (half sky through the layer, half ground);
+#: above, ``above_down`` tilted to 30 deg below the horizon (view elevations about -60 to
+#: 0 deg: the layer seen from steep to grazing). The layer top is the default h.
+LAWS_VIEWS = {"inside": ("inside", {"target_rows": 0, "view_elevation": 0.0}),
+              "above": ("above_down", {"target_rows": 0, "view_elevation": -30.0})}
+
+
+def _laws_settings(entry: dict) -> dict:
+    return {**LAWS_DEFAULTS, **{k: v for k, v in entry.items() if k != "size"}} if entry else {}
+
+
+def laws_design(n: int, seed: int) -> dict:
+    """regime -> list of n haze states (scene parameters) of a scrambled Sobol design with
+    ``seed`` over :data:`LAWS_DESIGN` (one design per regime, seeds ``seed`` and ``seed + 1``)."""
+    import warnings
+
+    from scipy.stats import qmc
+
+    out = {}
+    for r, (regime, box) in enumerate(LAWS_DESIGN.items()):
+        with warnings.catch_warnings():  # n need not be a power of 2 for a design that is stated
+            warnings.simplefilter("ignore", UserWarning)
+            u = qmc.Sobol(len(box), scramble=True, seed=seed + r).random(n) if n else []
+        states = []
+        for row in u:
+            x = {}
+            for (name, (lo, hi, scale)), ui in zip(box.items(), row):
+                if name == "eye_depth_mfp":
+                    hi = min(hi, LAWS_EYE_DEPTH_CAP * x["tau_h"])
+                x[name] = float(math.exp(math.log(lo) + ui * (math.log(hi) - math.log(lo))) if scale == "log"
+                                else lo + ui * (hi - lo))
+            h = C.LAYER_TOP_M
+            mfp = h / x["tau_h"]
+            st = {"h": h, "mfp": round(mfp, 6), "albedo": round(1.0 - x["co_albedo"], 6), "g": round(x["g"], 6),
+                  "sun_elevation": round(x["sun_elevation"], 4)}
+            st["eye_z"] = round(h - x["eye_depth_mfp"] * st["mfp"], 6) if regime == "inside" \
+                else round(h * (1.0 + x["eye_height_h"]), 6)
+            states.append(st)
+        out[regime] = states
+    return out
+
+
+def laws_jobs(study: Study) -> list[RenderJob]:
+    """The laws' states as discrete-ordinates jobs (group ``laws``, value (regime, index))."""
+    if not study.laws or not study.laws.get("states"):
+        return []
+    s = study.laws_settings or study.settings
+    jobs = []
+    for regime, states in laws_design(int(study.laws["states"]), int(study.laws["seed"])).items():
+        kind, view = LAWS_VIEWS[regime]
+        for i, st in enumerate(states):
+            jobs.append(RenderJob(f"laws/{regime}/{i:03d}", "laws", kind, {**_size(s), **view, **st}, s,
+                                  label=f"laws {regime} state {i}", value=(regime, i), engine="disort"))
+    return jobs
 
 
 def _size(settings: RenderSettings) -> dict:
@@ -593,6 +674,7 @@ def _expand(study: Study) -> list[RenderJob]:
                 jobs.append(RenderJob(f"map/{name}/{xv}/{yv}", "map", base["kind"], {**_size(s), **over}, s,
                                       label=f"{name}: {mp['x']['param']} = {xv}, {mp['y']['param']} = {yv}",
                                       value=(name, xv, yv), engine="disort" if pp else "mitsuba"))
+    jobs += laws_jobs(study)
     for case in study.agreement:
         jobs.append(RenderJob(f"agreement/{case['name']}", "agreement", case["kind"],
                               {**_size(study.agreement_settings), **(case.get("set") or {})},
