@@ -24,7 +24,7 @@ def _states(n, rng, noise=0.02, truth=TRUE, degenerate_every=0):
         st = {"h": 100.0, "mfp": float(100.0 / math.exp(rng.uniform(math.log(3), math.log(100)))),
               "albedo": float(1 - math.exp(rng.uniform(math.log(1e-3), math.log(0.2)))),
               "g": float(rng.uniform(0, 0.85)), "sun_elevation": float(rng.uniform(5, 80))}
-        st["eye_z"] = 100.0 - 0.5 * st["mfp"]
+        st["eye_z"] = 100.0 * (1.0 + float(rng.uniform(0.05, 2.0)))  # the regime above: laws fit as given
         v = F.variables(st)
         y = np.array([sum(c * F.FEATURES[f].numpy(v)[0] for f, c in truth[t].items()) if isinstance(truth[t], dict)
                       else truth[t](v) for t in LF.TARGETS]) + rng.normal(0, noise, 3)
@@ -43,7 +43,7 @@ def _states(n, rng, noise=0.02, truth=TRUE, degenerate_every=0):
 
 def test_joint_fit_recovers_a_known_law():
     states = _states(40, np.random.default_rng(1))
-    res = LF.fit_regime(states, "inside", 4, 3)
+    res = LF.fit_regime(states, "above", 4, 3)
     for t, truth in TRUE.items():
         law = res["laws"][t]
         assert law["form"] == "loglinear"
@@ -59,7 +59,7 @@ def test_degenerate_states_contribute_their_combination():
     """States that measure only y_lambda + y_delta... are moved far along the unmeasured
     direction: the law must not follow them there, and still recovers the truth."""
     states = _states(40, np.random.default_rng(2), degenerate_every=3)
-    res = LF.fit_regime(states, "inside", 4, 5)
+    res = LF.fit_regime(states, "above", 4, 5)
     for t in ("log_mfp_ratio", "log_delta_lambda"):
         coef = dict(zip(res["laws"][t]["features"], res["laws"][t]["coef"]))
         assert coef["one"] == pytest.approx(TRUE[t]["one"], abs=0.1), t
@@ -69,7 +69,7 @@ def test_degenerate_states_contribute_their_combination():
     for s in naive:
         s["fit"]["covariance"] = np.diag([1e-6] * 3).tolist()
         s["fit"]["identified"] = {t: True for t in LF.TARGETS}
-    bad = LF.fit_regime(naive, "inside", 4, 5)["laws"]["log_mfp_ratio"]
+    bad = LF.fit_regime(naive, "above", 4, 5)["laws"]["log_mfp_ratio"]
     good = res["laws"]["log_mfp_ratio"]
     v = F.variables(states[1]["state"])
     want = sum(c * F.FEATURES[f].numpy(v)[0] for f, c in TRUE["log_mfp_ratio"].items())
@@ -81,7 +81,7 @@ def test_table_fallback_where_no_loglinear_law_holds():
     truth = dict(TRUE)
     truth["log_n0_over_white"] = lambda v: float(np.where(np.log(v["tau_h"])[0] > math.log(20), 1.0, -1.0))
     states = _states(60, np.random.default_rng(3), truth=truth)
-    law = LF.fit_regime(states, "inside", 4, 7)["laws"]["log_n0_over_white"]
+    law = LF.fit_regime(states, "above", 4, 7)["laws"]["log_n0_over_white"]
     assert law["form"] == "table"
     assert [a["feature"] for a in law["axes"]][0] == "log_tau_h"
     assert law["heldout_rms"] < law["alternative"]["heldout_rms"]
@@ -89,6 +89,27 @@ def test_table_fallback_where_no_loglinear_law_holds():
     for tau, want in ((5.0, -1.0), (80.0, 1.0)):
         st = {"h": 100.0, "mfp": 100 / tau, "albedo": 0.99, "g": 0.5, "sun_elevation": 30.0, "eye_z": 99.0}
         assert LF.law_value(law, F.variables(st))[0] == pytest.approx(want, abs=0.35)
+
+
+def test_inside_fits_the_light_at_the_eye():
+    """Inside, the law is fitted for log(N(z_eye)/W) = log(N0/W) - delta lambda D; log(N0/W)
+    is derived from it and the delta law, and reproduces the states' N0."""
+    rng = np.random.default_rng(4)
+    states = _states(40, rng)
+    for s in states:  # put the eyes inside and make log(N(z_eye)/W) the simple law
+        st = s["state"]
+        st["eye_z"] = st["h"] - float(rng.uniform(0.3, 3.0)) * st["mfp"]
+        v = F.variables(st)
+        y = s["fit"]["targets"]
+        y["log_n0_over_white"] = [0.1 - 0.3 * float(F.FEATURES["log_mu_sun"].numpy(v)[0])
+                                  + float(v["eye_depth_mfp"][0]) * math.exp(y["log_delta_lambda"][0])]
+    res = LF.fit_regime(states, "inside", 4, 3)
+    assert res["laws"]["log_n0_over_white"]["form"] == "derived"
+    eye = res["laws"][LF.EYE_TARGET]
+    assert dict(zip(eye["features"], eye["coef"]))["log_mu_sun"] == pytest.approx(-0.3, abs=0.05)
+    for s in states[:5]:
+        got = LF.targets_at(res["laws"], F.variables(s["state"]))["log_n0_over_white"][0]
+        assert got == pytest.approx(s["fit"]["targets"]["log_n0_over_white"][0], abs=0.15)
 
 
 def test_law_params_per_channel():
@@ -142,5 +163,11 @@ def test_stage_on_a_tiny_preset(tmp_path):
             assert set(s["error_de00"]) >= {"paper_fit", "paper_law", "paper_law_heldout", "twostream"}
             assert set(s["variables"]) == set(F.VARIABLES)
         for t in LF.TARGETS:
-            assert r["targets"][t]["form"] in ("loglinear", "table", "none")
+            assert r["targets"][t]["form"] in ("loglinear", "table", "none", "derived")
+        assert (r["targets"]["log_n0_over_white"]["form"] == "derived") == (regime == "inside")
     assert doc["cost"]["n_states"] == 8
+    from hazestudy.stages.report_laws import laws_section
+
+    anchor, title, html = laws_section(ctx, ctx.numbers)
+    assert anchor == "laws" and "8 haze states (4 per regime)" in html
+    assert f"{doc['regimes']['inside']['error_summary']['paper_fit']['median_of_medians']:.3g}" in html

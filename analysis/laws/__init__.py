@@ -30,6 +30,20 @@ The laws document (``results/laws.json``, ``numbers["laws"]``) is::
         | {"form": "none", "note": why}
           # too few states identify the target: it takes its physical value (0: lambda_fit =
           # lambda_c, delta = 1/lambda_c, N0 = W) and a user is warned
+        | {"form": "derived", "expression": "log_n_eye_over_white + exp(log_delta_lambda) * eye_depth_mfp"}
+          # (added by analysis.laws.fit) the only derived form: regime inside fits the light at the
+          # eye, target ``log_n_eye_over_white`` = log(N(z_eye) / W) with N(z_eye) = N0 exp(-delta
+          # (h - z_eye)) (what an image from inside pins), as a loglinear or table LAW; its
+          # ``log_n0_over_white`` is then this expression of the other two laws and the variable
+          # eye_depth_mfp. :func:`analysis.laws.fit.targets_at` and
+          # :func:`analysis.laws.evaluate.evaluate_targets` evaluate all three targets.
+
+A regime also holds (additive, written by :mod:`hazestudy.stages.laws`): ``states``, a list of
+``{"state": {scene params}, "variables": {VARIABLE: [r, g, b]}, "fit": {...}, "error_de00":
+{METHOD: {"median", "p90", "n"}}, ...}`` with METHOD among ``paper_fit`` (its own MAP),
+``paper_law`` / ``paper_law_heldout`` (parameters from the laws, in sample / fitted without
+the state's fold), ``paper_physical``, ``paper_joint``, ``table``, ``twostream``; and
+``error_summary`` (per METHOD over the states).
 
 Features are named entries of :data:`analysis.laws.features.FEATURES`, each with its
 NumPy and its GLSL expression in one place, so the law a shader evaluates is the law

@@ -336,6 +336,9 @@ def fit_regime(states: list[dict], regime: str, n_folds: int, seed: int) -> dict
     laws with their selected features, the per-target table where no simple law holds and
     a table does better held out, the k-fold held-out values per state."""
     fold = folds(len(states), n_folds, seed)
+    eye = regime == "inside" and EYE_BASIS
+    if eye:
+        states = [_eye_basis(s) for s in states]
     prep = _prepared(states)
     sel = select_joint(states, regime, fold, prep)
     feats = sel["features"]
@@ -385,10 +388,68 @@ def fit_regime(states: list[dict], regime: str, n_folds: int, seed: int) -> dict
         laws[t] = law
         for i, vals in heldvals.items():
             held[i][t] = _per_channel(states[i], vals)
+    if eye:
+        laws[EYE_TARGET] = laws.pop("log_n0_over_white")
+        laws["log_n0_over_white"] = dict(EYE_DERIVED)
+        for i, h in enumerate(held):
+            if "log_n0_over_white" in h:
+                h[EYE_TARGET] = h.pop("log_n0_over_white")
+            if EYE_TARGET in h and "log_delta_lambda" in h:
+                d = F.variables(states[i]["state"])["eye_depth_mfp"]
+                h["log_n0_over_white"] = (np.asarray(h[EYE_TARGET]) + d * np.exp(h["log_delta_lambda"])).tolist()
+        for p_ in sel["selection"]:
+            p_["features"][EYE_TARGET] = p_["features"].pop("log_n0_over_white")
     return {"laws": laws, "folds": fold.tolist(), "heldout": held, "selection": sel["selection"],
             "scatter_sd": math.sqrt(jf["tau2"]) if jf else None,
             "direction_rms": jf["residual_rms"] if jf else None, "heldout_direction_rms": _rms(dres),
             "n_directions": int(sum(len(d) for d in prep["dirs"]))}
+
+
+#: Inside the haze the image pins the light profile at the eye, N(z_eye) = N0 exp(-delta (h -
+#: z_eye)), far better than N0 at the layer top (deep in the layer N0 and delta trade along a
+#: curve that is not straight in log N0, log delta): the inside laws are fitted for
+#: :data:`EYE_TARGET` = log(N(z_eye) / W) = log(N0 / W) - (delta lambda) * eye_depth_mfp in
+#: place of log(N0 / W), which is then :data:`EYE_DERIVED` (analysis/laws/__init__.py).
+EYE_BASIS = True
+EYE_TARGET = "log_n_eye_over_white"
+EYE_DERIVED = {"form": "derived", "expression": "log_n_eye_over_white + exp(log_delta_lambda) * eye_depth_mfp",
+               "note": "N0 / W from the law of the light at the eye and the delta law: N(z_eye) = N0 exp(-delta "
+                       "(h - z_eye)) inverted"}
+
+
+def _eye_basis(s: dict) -> dict:
+    """State ``s`` with its third target log(N0/W) replaced by log(N(z_eye)/W) (slot kept,
+    so the fitting code is unchanged), its covariance mapped by the Jacobian, and the
+    target's identification recomputed."""
+    fit = dict(s["fit"])
+    d = F.variables(s["state"])["eye_depth_mfp"]
+    nt = len(TARGETS)
+    y = {t: list(v) for t, v in fit["targets"].items()}
+    c = np.asarray(fit["covariance"], float)
+    J = np.eye(c.shape[0])
+    for j, ch in enumerate(fit["channels"]):
+        e = float(d[ch]) * math.exp(y["log_delta_lambda"][j])
+        y["log_n0_over_white"][j] = y["log_n0_over_white"][j] - e
+        J[j * nt + 2, j * nt + 1] = -e
+    c = J @ c @ J.T
+    sd = np.sqrt(np.diag(c)).reshape(len(fit["channels"]), nt)
+    fit.update({"targets": y, "covariance": c.tolist(),
+                "identified": {**fit["identified"], "log_n0_over_white": bool(np.all(sd[:, 2] < LAW_ID_SD))}})
+    return {**s, "fit": fit}
+
+
+def targets_at(laws: dict, v: dict) -> dict:
+    """The three schema targets (:data:`TARGETS`) per channel that ``laws`` (one regime's
+    ``targets``) give for the variables ``v``; a derived target from its expression; None
+    for a target without a law."""
+    out = {}
+    for t in (*TARGETS, EYE_TARGET):
+        law = laws.get(t) or {}
+        out[t] = law_value(law, v) if law.get("form") in ("loglinear", "table") else None
+    if (laws.get("log_n0_over_white") or {}).get("form") == "derived":
+        e, d = out.get(EYE_TARGET), out.get("log_delta_lambda")
+        out["log_n0_over_white"] = None if e is None or d is None else e + v["eye_depth_mfp"] * np.exp(d)
+    return {t: out[t] for t in TARGETS}
 
 
 def _per_channel(state: dict, vals) -> list:
@@ -410,12 +471,13 @@ def law_params(laws: dict, state: dict, fallback: dict | None = None, values: di
     lam = np.broadcast_to(np.asarray(state["mfp"], float), (3,))
     white = perception.scene_white(state)
 
+    at = targets_at(laws, v)
+
     def get(t):
         if values is not None and t in values:
             x = np.asarray(values[t], float)
             return np.broadcast_to(x, (3,)) if x.size in (1, 3) else None
-        law = laws.get(t) or {}
-        return law_value(law, v) if law.get("form") in ("loglinear", "table") else None
+        return at[t]
 
     out = dict(fallback or {})
     m, d, n = get("log_mfp_ratio"), get("log_delta_lambda"), get("log_n0_over_white")

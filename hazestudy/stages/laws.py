@@ -22,6 +22,7 @@ import numpy as np
 
 from analysis import constants as C, figures, model
 from analysis import calibration as cal
+from analysis.calibration.settings import CAL_SHIPPED_SET
 from analysis.jsonio import write_json
 from analysis.laws import features as F
 from analysis.laws import fit as LF
@@ -33,6 +34,7 @@ from hazestudy.study.cluster import Task
 from .cache import digest
 from .context import Context
 from .laws_states import image_errors, state_task
+from .parameters import fitted_set
 
 #: The scene parameters that make a laws state (the rest are the scene's defaults).
 STATE_KEYS = ("h", "mfp", "albedo", "g", "sun_elevation", "eye_z", "angstrom")
@@ -97,6 +99,12 @@ def laws(ctx: Context) -> None:
             s["error_de00"]["paper_law_heldout"] = image_errors(layers[""], geom, model.HazeParams.from_dict(p_out),
                                                            phys.n0, "paper")
             s["heldout_fold"] = int(res["folds"][i])
+            # baselines: the paper's own guess, and today's one shipped set applied by its rule
+            s["error_de00"]["paper_physical"] = image_errors(layers[""], geom, phys, phys.n0, "paper")
+            joint = (ctx.numbers.get("calibration") or {}).get("joint") or {}
+            if joint.get(CAL_SHIPPED_SET):
+                s["error_de00"]["paper_joint"] = image_errors(layers[""], geom, fitted_set(joint, phys.n0), phys.n0,
+                                                              "paper")
         regimes[regime] = _regime_record(regime, states, res)
     doc = {"schema": 1, "regimes": regimes, "a": C.SIMULATOR_A,
            "a_note": "a is not a law: a display preference (the calibration holds it at the simulator's 0.1)",
@@ -136,7 +144,7 @@ def _regime_record(regime, states, res) -> dict:
     targets = {}
     for t, law in res["laws"].items():
         rec = LF.public(law)
-        if law.get("_rows"):
+        if law.get("_rows") and law["_rows"]["state"]:
             rows = law["_rows"]
             rec["points"] = {"state": rows["state"], "channel": rows["channel"], "value": rows["y"],
                              "law": [float(LF.law_value(law, F.variables(states[i]["state"]))[c])
@@ -144,7 +152,8 @@ def _regime_record(regime, states, res) -> dict:
                              "heldout": [res["heldout"][i][t][c] if t in res["heldout"][i] else None
                                          for i, c in zip(rows["state"], rows["channel"])]}
         targets[t] = rec
-    methods = [m for m in ("paper_fit", "paper_law", "paper_law_heldout", "table", "twostream")
+    methods = [m for m in ("paper_fit", "paper_law", "paper_law_heldout", "paper_physical", "paper_joint", "table",
+                           "twostream")
                if any(m in s["error_de00"] for s in states)]
     ident = {t: sum(bool(s["fit"]["identified"][t]) for s in states) for t in LF.TARGETS}
     return {"domain": dom, "targets": targets, "states": states,
@@ -211,15 +220,16 @@ def law_figure(path: Path, doc: dict) -> Path | None:
     regs = [r for r in REGIMES if r in doc["regimes"]]
     if not regs:
         return None
-    fig, axes = plt.subplots(len(regs), len(LF.TARGETS), figsize=(4.0 * len(LF.TARGETS), 3.6 * len(regs)),
-                             squeeze=False)
+    cols = {r: [t for t, law in doc["regimes"][r]["targets"].items() if law.get("form") != "derived"] for r in regs}
+    ncol = max(len(c) for c in cols.values())
+    fig, axes = plt.subplots(len(regs), ncol, figsize=(4.0 * ncol, 3.6 * len(regs)), squeeze=False)
     for a, r in enumerate(regs):
-        for b, t in enumerate(LF.TARGETS):
+        for b, t in enumerate(cols[r]):
             ax = axes[a, b]
             law = doc["regimes"][r]["targets"][t]
             pts = law.get("points")
-            if not pts:
-                ax.text(0.5, 0.5, law.get("note", "no law"), ha="center", va="center", transform=ax.transAxes,
+            if not pts or not pts["value"]:
+                ax.text(0.5, 0.5, law.get("note", "no state identifies it alone: nothing to plot"), ha="center", va="center", transform=ax.transAxes,
                         fontsize=8, wrap=True)
                 ax.set_title(f"{r}: {t}", fontsize=9)
                 continue

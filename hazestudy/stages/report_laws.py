@@ -11,9 +11,11 @@ from .report_util import figure_html
 #: The methods of the per-state error table, in its order, with their names in the report.
 METHOD_NAMES = {"paper_fit": "paper, its own per-state fit", "paper_law": "paper, parameters from the laws (in sample)",
                 "paper_law_heldout": "paper, parameters from the laws fitted without the state (held out)",
+                "paper_physical": "paper, its own guess (λ = 1/σ_t, δ = 1/λ, N0 = W)",
+                "paper_joint": "paper, the joint calibration's set (λ, δ as fitted; N0 by the white)",
                 "table": "table (corrected, no parameters)", "twostream": "twostream (corrected, no parameters)"}
 TARGET_NAMES = {"log_mfp_ratio": "log(λ_fit / λ)", "log_delta_lambda": "log(δ λ)",
-                "log_n0_over_white": "log(N0 / W)"}
+                "log_n0_over_white": "log(N0 / W)", "log_n_eye_over_white": "log(N(z_eye) / W)"}
 
 
 def _law_text(law: dict) -> str:
@@ -21,6 +23,8 @@ def _law_text(law: dict) -> str:
         return " ".join(f"{c:+.3g}" + ("" if f == "one" else f"·{f}") for f, c in zip(law["features"], law["coef"]))
     if law.get("form") == "table":
         return "table over " + " × ".join(f"{a['feature']} ({len(a['values'])} nodes)" for a in law["axes"])
+    if law.get("form") == "derived":
+        return law["expression"]
     return law.get("note", "no law")
 
 
@@ -65,7 +69,7 @@ def laws_section(ctx: Context, n: dict) -> tuple[str, str, str]:
         rows = []
         for t, law in r["targets"].items():
             alt = law.get("alternative") or {}
-            rows.append([TARGET_NAMES[t], law.get("form"), R.esc(_law_text(law)), law.get("residual_rms"),
+            rows.append([TARGET_NAMES.get(t, t), law.get("form"), R.esc(_law_text(law)), law.get("residual_rms"),
                          law.get("heldout_rms"), law.get("holds"), law.get("n_states"),
                          R.esc(f"{alt.get('form')}: {R.fmt(alt.get('heldout_rms'))}") if alt else "—"])
         body += R.table(["target", "form", "law", "rms in sample", "rms held out", "holds", "states identifying it",
