@@ -32,6 +32,7 @@ import numpy as np
 from scipy import optimize
 
 from .. import perception
+from ..calibration import settings as CS
 from . import features as F
 from .state import LAW_ID_SD, TARGETS, distinct_channels, state_fit  # noqa: F401 (re-exported)
 
@@ -464,7 +465,9 @@ def law_params(laws: dict, state: dict, fallback: dict | None = None, values: di
     """The paper's parameters (natural units, per channel) a state gets from its laws
     (or from ``values``: ``{TARGET: per channel}``); a target without a law takes
     ``fallback``'s value. delta is the channel mean of the per-channel ``exp(law) / lambda_c``
-    (the model has one delta; a grey state's channels agree); a is the simulator's."""
+    (the model has one delta; a grey state's channels agree); a is the simulator's. A value
+    past the calibration's prior box (a law extrapolated, held out) is clipped into it and
+    named in ``clipped_to_prior``."""
     from .. import constants as C
 
     v = F.variables(state)
@@ -480,14 +483,26 @@ def law_params(laws: dict, state: dict, fallback: dict | None = None, values: di
         return at[t]
 
     out = dict(fallback or {})
+    clipped = []
+
+    def box(name, x, bounds):
+        with np.errstate(over="ignore"):
+            y = np.clip(np.nan_to_num(np.asarray(x, float), nan=bounds[1], posinf=bounds[1]), *bounds)
+        if not np.allclose(y, x, rtol=1e-12, atol=0.0):
+            clipped.append(name)
+        return y
+
     m, d, n = get("log_mfp_ratio"), get("log_delta_lambda"), get("log_n0_over_white")
-    if m is not None:
-        out["mfp"] = (lam * np.exp(m)).tolist()
-    if d is not None:
-        out["delta"] = float(np.mean(np.exp(d) / lam))
-    if n is not None:
-        out["n0"] = (white * np.exp(n)).tolist()
+    with np.errstate(over="ignore"):
+        if m is not None:
+            out["mfp"] = box("mfp", lam * np.exp(m), CS.CAL_MFP_PRIOR_M).tolist()
+        if d is not None:
+            out["delta"] = float(box("delta", np.mean(np.exp(d) / lam), CS.CAL_DELTA_PRIOR_PER_M))
+        if n is not None:
+            out["n0"] = box("n0", white * np.exp(n), CS.CAL_N0_PRIOR).tolist()
     out["a"] = C.SIMULATOR_A
+    if clipped:
+        out["clipped_to_prior"] = clipped  # a law extrapolated past the calibration's prior box
     return out
 
 

@@ -94,6 +94,7 @@ def laws(ctx: Context) -> None:
             p_in = LF.law_params(res["laws"], s["state"], fallback=guess)
             p_out = LF.law_params(res["laws"], s["state"], fallback=guess, values=res["heldout"][i])
             s["law_params"], s["law_params_heldout"] = p_in, p_out
+            p_in, p_out = ({k: v for k, v in p.items() if k != "clipped_to_prior"} for p in (p_in, p_out))
             s["error_de00"]["paper_law"] = image_errors(layers[""], geom, model.HazeParams.from_dict(p_in), phys.n0,
                                                    "paper")
             s["error_de00"]["paper_law_heldout"] = image_errors(layers[""], geom, model.HazeParams.from_dict(p_out),
