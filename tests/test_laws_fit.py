@@ -166,8 +166,64 @@ def test_stage_on_a_tiny_preset(tmp_path):
             assert r["targets"][t]["form"] in ("loglinear", "table", "none", "derived")
         assert (r["targets"]["log_n0_over_white"]["form"] == "derived") == (regime == "inside")
     assert doc["cost"]["n_states"] == 8
+    # the document is what `hazestudy params` reads, and it gives the parameters the stage scored
+    from analysis.laws.evaluate import evaluate
+
+    for regime in ("inside", "above"):
+        for s in doc["regimes"][regime]["states"]:
+            if s["law_params"].get("clipped_to_prior"):
+                continue
+            lp = evaluate(doc, s["state"])
+            np.testing.assert_allclose(lp.mfp_m, s["law_params"]["mfp"], rtol=1e-9)
+            np.testing.assert_allclose(lp.n0, s["law_params"]["n0"], rtol=1e-9)
     from hazestudy.stages.report_laws import laws_section
 
     anchor, title, html = laws_section(ctx, ctx.numbers)
     assert anchor == "laws" and "8 haze states (4 per regime)" in html
     assert f"{doc['regimes']['inside']['error_summary']['paper_fit']['median_of_medians']:.3g}" in html
+
+
+def _derived_document():
+    from laws_fixture import laws_document
+
+    doc = laws_document()
+    t = doc["regimes"]["inside"]["targets"]
+    t[LF.EYE_TARGET] = t.pop("log_n0_over_white")
+    t["log_n0_over_white"] = dict(LF.EYE_DERIVED)
+    return doc
+
+
+def test_the_derived_form_is_evaluated_as_the_fit_evaluates_it():
+    from analysis.laws.evaluate import LawsError, evaluate
+
+    doc = _derived_document()
+    st = {"h": 100.0, "mfp": [20.0, 25.0, 30.0], "albedo": [0.9] * 3, "g": 0.7, "sun_elevation": 45.0, "eye_z": 40.0}
+    lp = evaluate(doc, st)
+    want = LF.targets_at(doc["regimes"]["inside"]["targets"], F.variables(st))["log_n0_over_white"]
+    np.testing.assert_allclose(lp.targets["log_n0_over_white"], want, rtol=1e-12)
+    p = LF.law_params(doc["regimes"]["inside"]["targets"], st)
+    np.testing.assert_allclose(p["n0"], lp.n0, rtol=1e-12)
+    np.testing.assert_allclose(p["mfp"], lp.mfp_m, rtol=1e-12)
+    assert p["delta"] == pytest.approx(lp.delta_per_m, rel=1e-12)
+    doc["regimes"]["inside"]["targets"]["log_n0_over_white"]["expression"] = "something else"
+    with pytest.raises(LawsError, match="expression"):
+        evaluate(doc, st)
+    doc = _derived_document()
+    del doc["regimes"]["inside"]["targets"][LF.EYE_TARGET]
+    with pytest.raises(LawsError, match="log_n_eye_over_white"):
+        evaluate(doc, st)
+
+
+def test_the_derived_form_in_glsl_matches_numpy():
+    from analysis.glsl.runner import context
+    from test_glsl_laws import _compare
+
+    try:
+        ctx = context()
+    except RuntimeError as exc:
+        pytest.fail(str(exc))
+    doc = _derived_document()
+    # the random states reach 250 lambda deep: a modest delta law keeps exp(delta lambda depth) in float32
+    doc["regimes"]["inside"]["targets"]["log_delta_lambda"] = {"form": "loglinear", "features": ["one", "g"],
+                                                               "coef": [-2.5, 0.5]}
+    _compare(ctx, doc)

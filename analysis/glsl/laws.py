@@ -20,7 +20,7 @@ import numpy as np
 
 from analysis import constants as C
 from analysis.atomic import atomic_folder
-from analysis.laws.evaluate import DELTA_RULE, DOMAIN_SLACK, TARGETS, check_document
+from analysis.laws.evaluate import DELTA_RULE, DOMAIN_SLACK, OPTIONAL_TARGETS, TARGETS, check_document
 from analysis.laws.features import FEATURES, REGIMES, VARIABLES
 
 from .export import GLSL_VERSION, MANIFEST, check_export_folder
@@ -96,8 +96,16 @@ def _none(fn: str, law: dict) -> str:
     return f"// no law ({note or 'none fitted'}): the physical value\nfloat {fn}({_ARGS}) {{\n    return 0.0;\n}}\n"
 
 
+def _derived(fn: str, law: dict) -> str:
+    """``log_n0_over_white`` from the regime's laws of the light at the eye and of delta
+    (:data:`analysis.laws.evaluate.DERIVED_EXPRESSION`; both are written before it)."""
+    prefix = fn[: -len("log_n0_over_white")]
+    return (f"// {law['expression']}\nfloat {fn}({_ARGS}) {{\n    return {prefix}{OPTIONAL_TARGETS[0]}({_CALL})"
+            f"\n        + eye_depth_mfp * exp({prefix}log_delta_lambda({_CALL}));\n}}\n")
+
+
 #: The GLSL writer of each form of :data:`analysis.laws.evaluate.FORMS`.
-LAW_WRITERS = {"loglinear": _loglinear, "table": _table, "none": _none}
+LAW_WRITERS = {"loglinear": _loglinear, "table": _table, "none": _none, "derived": _derived}
 
 
 def _domain(regime: str, domain: dict) -> str:
@@ -147,7 +155,7 @@ def laws_glsl(doc: dict, source: str = "") -> str:
         body = doc["regimes"].get(r)
         if body is None:
             continue
-        for t in TARGETS:
+        for t in tuple(o for o in OPTIONAL_TARGETS if o in body["targets"]) + TARGETS:
             law = body["targets"][t]
             parts.append(f"// {r} {t}: {law['form']}")
             parts.append(LAW_WRITERS[law["form"]](_name(r, t), law))

@@ -45,8 +45,15 @@ from .features import FEATURES, REGIMES, VARIABLES, regime as regime_of, variabl
 SCHEMA = 1
 #: The targets every regime must give (``log`` of the dimensionless parameters).
 TARGETS = ("log_mfp_ratio", "log_delta_lambda", "log_n0_over_white")
-#: The forms of a law (``none``: the study found none; the target takes its physical value 0).
-FORMS = ("loglinear", "table", "none")
+#: The forms of a law (``none``: the study found none; the target takes its physical value 0;
+#: ``derived``: see :data:`DERIVED_EXPRESSION`).
+FORMS = ("loglinear", "table", "none", "derived")
+#: Targets a regime may carry besides :data:`TARGETS` (analysis/laws/__init__.py): the light at
+#: the eye, log(N(z_eye) / W) with N(z_eye) = N0 exp(-delta (h - z_eye)), which an image from
+#: inside the haze pins (the laws' stage fits it there in place of N0 / W).
+OPTIONAL_TARGETS = ("log_n_eye_over_white",)
+#: The one ``derived`` law: ``log_n0_over_white`` from the light at the eye and the delta law.
+DERIVED_EXPRESSION = "log_n_eye_over_white + exp(log_delta_lambda) * eye_depth_mfp"
 #: How the model's one delta comes from the channels' laws.
 DELTA_RULE = "mean over the channels of exp(log_delta_lambda_c) / lambda_c"
 #: Designed states whose errors are interpolated (the nearest ones) [1].
@@ -109,6 +116,10 @@ def check_law(law, where: str) -> dict:
         return law
     if form == "none":
         return law
+    if form == "derived":
+        if law.get("expression") != DERIVED_EXPRESSION:
+            raise LawsError(f"{where}.expression", f"must be {DERIVED_EXPRESSION!r}, got {law.get('expression')!r:.80}")
+        return law
     axes = law.get("axes")
     if not isinstance(axes, list) or not axes:
         raise LawsError(f"{where}.axes", "must be a non-empty list of {'feature', 'values'}")
@@ -160,11 +171,15 @@ def check_document(doc) -> dict:
         targets = body.get("targets")
         if not isinstance(targets, dict):
             raise LawsError(f"regimes.{r}.targets", f"must be an object with {', '.join(TARGETS)}")
-        for t in TARGETS:
+        for t in TARGETS + tuple(o for o in OPTIONAL_TARGETS if o in targets):
             if t not in targets:
                 raise LawsError(f"regimes.{r}.targets", f"lacks {t!r}")
             check_law(targets[t], f"regimes.{r}.targets.{t}")
-        unknown = sorted(set(targets) - set(TARGETS))
+            if targets[t]["form"] == "derived" and (t != "log_n0_over_white" or OPTIONAL_TARGETS[0] not in targets
+                                                    or targets[OPTIONAL_TARGETS[0]]["form"] == "derived"):
+                raise LawsError(f"regimes.{r}.targets.{t}", "only log_n0_over_white may be derived, and only with a "
+                                                            "log_n_eye_over_white law beside it")
+        unknown = sorted(set(targets) - set(TARGETS) - set(OPTIONAL_TARGETS))
         if unknown:
             raise LawsError(f"regimes.{r}.targets.{unknown[0]}", f"unknown target (known: {', '.join(TARGETS)})")
         states = body.get("states", [])
@@ -234,6 +249,17 @@ def evaluate_law(law: dict, v: dict) -> np.ndarray:
     return _table(law, v)
 
 
+def evaluate_targets(laws: dict, v: dict) -> dict:
+    """The :data:`TARGETS` (each (3,)) of one regime's checked ``targets`` at the variables
+    ``v``; a ``derived`` law from :data:`DERIVED_EXPRESSION`."""
+    out = {t: evaluate_law(laws[t], v) for t in TARGETS if laws[t]["form"] != "derived"}
+    if laws["log_n0_over_white"]["form"] == "derived":
+        eye = evaluate_law(laws[OPTIONAL_TARGETS[0]], v)
+        depth = np.broadcast_to(np.asarray(v["eye_depth_mfp"], dtype=np.float64), (3,))
+        out["log_n0_over_white"] = eye + depth * np.exp(out["log_delta_lambda"])
+    return {t: out[t] for t in TARGETS}
+
+
 @dataclass(frozen=True)
 class LawParams:
     """What the laws give at one haze state (arrays are per channel, (3,))."""
@@ -286,7 +312,7 @@ def evaluate(doc: dict, state: dict) -> LawParams:
                                    f"the layer top); it has {', '.join(doc['regimes'])}")
     body = doc["regimes"][r]
     v = variables_of(state)
-    targets = {t: evaluate_law(body["targets"][t], v) for t in TARGETS}
+    targets = evaluate_targets(body["targets"], v)
     lam = np.broadcast_to(np.asarray(state["mfp"], dtype=np.float64), (3,)).copy()
     delta_c = np.exp(targets["log_delta_lambda"]) / lam
     white = scene_white(state)

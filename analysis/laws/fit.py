@@ -466,8 +466,9 @@ def law_params(laws: dict, state: dict, fallback: dict | None = None, values: di
     (or from ``values``: ``{TARGET: per channel}``); a target without a law takes
     ``fallback``'s value. delta is the channel mean of the per-channel ``exp(law) / lambda_c``
     (the model has one delta; a grey state's channels agree); a is the simulator's. A value
-    past the calibration's prior box (a law extrapolated, held out) is clipped into it and
-    named in ``clipped_to_prior``."""
+    that overflows (a law extrapolated, held out; inside, N0 = N(z_eye) exp(delta (h - z_eye))
+    is huge deep in the haze, and finite: the product is what the image shows) takes the
+    calibration's upper prior bound and is named in ``clipped_to_prior``."""
     from .. import constants as C
 
     v = F.variables(state)
@@ -486,11 +487,11 @@ def law_params(laws: dict, state: dict, fallback: dict | None = None, values: di
     clipped = []
 
     def box(name, x, bounds):
-        with np.errstate(over="ignore"):
-            y = np.clip(np.nan_to_num(np.asarray(x, float), nan=bounds[1], posinf=bounds[1]), *bounds)
-        if not np.allclose(y, x, rtol=1e-12, atol=0.0):
+        x = np.asarray(x, float)
+        bad = ~np.isfinite(x) | (x <= 0)
+        if np.any(bad):
             clipped.append(name)
-        return y
+        return np.where(bad, bounds[1], x) if name != "delta" else (float(bounds[1]) if np.any(bad) else x)
 
     m, d, n = get("log_mfp_ratio"), get("log_delta_lambda"), get("log_n0_over_white")
     with np.errstate(over="ignore"):
