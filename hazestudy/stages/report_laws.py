@@ -58,7 +58,7 @@ def laws_section(ctx: Context, n: dict) -> tuple[str, str, str]:
             f"(inside; above: eye height instead of depth), up to {st['max_features']} a target, by the "
             f"{st['folds']}-fold held-out rms over states. A law <i>holds</i> when its held-out rms is at most "
             f"{st['holds_rms']:g} (log units); where not, a table over its first one or two features is tried and "
-            f"kept if it does better held out. a is no law: {R.esc(doc['a_note'])}.</p>")
+            f"kept if it does better held out. {R.esc(doc['a_note'][0].upper() + doc['a_note'][1:])}.</p>")
     for regime, r in doc["regimes"].items():
         body += f"<h3>Eye {R.esc(regime)} ({r['n_states']} states)</h3>"
         body += ("<p>Identified alone: " + ", ".join(f"{TARGET_NAMES[t]} at {k}" for t, k in r["identified"].items())
