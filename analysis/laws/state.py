@@ -1,5 +1,6 @@
-"""What one haze state identifies (issue 20): the MAP of the paper's model on the state's
-noise-free reference (:func:`analysis.calibration.fit.map_fit`: the calibration's
+"""What one haze state identifies (issue 20), from its MAP fit and the Fisher information there.
+
+The MAP of the paper's model on the state's noise-free reference (:func:`analysis.calibration.fit.map_fit`: the calibration's
 likelihood and display model, its pixel subsample), then the Fisher information at that
 MAP (:func:`analysis.calibration.identifiability.hessian`) and its Laplace covariance with
 the priors' precision (:func:`~analysis.calibration.identifiability.laplace`). The laws'
