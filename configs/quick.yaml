@@ -109,7 +109,7 @@ laws:
   states: 4               # per regime
   seed: 2011
   size: {width: 16, height: 16}
-  max_pixels: 100
+  max_pixels: 60          # per state (the MAP fits are most of the stage)
   folds: 2
   corrected: [twostream]
 
