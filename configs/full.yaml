@@ -34,6 +34,10 @@ calibration:
   coverage_replicates: 240 # coverage check of the intervals under the study's own residual fields (binomial error ~3 % at 68 %)
   coverage_emcee_checks: 2 # of them also fitted by emcee, to compare its interval widths with the Laplace ones
 
+coverage_kernels:         # the calibration's coverage check again with exponential-kernel misfits of these
+  lengths_px: [3, 6]         # correlation lengths (a mechanism unlike the likelihood's and the study's fields)
+  replicates: 100          # per length (about 0.3 s each)
+
 # The scenes that are calibrated and shown side by side.
 scenes:
   inside:      {kind: inside}

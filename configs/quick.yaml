@@ -35,6 +35,10 @@ calibration:
   holdout_blocks: 4        # held-out validation: k-fold over k x k spatial blocks per scene, leave-one-scene-out jointly, regime fits
   coverage_replicates: 50  # coverage check of the intervals under the study's own residual fields (binomial error ~7 % at 68 %)
 
+coverage_kernels:         # the calibration's coverage check again with exponential-kernel misfits of these
+  lengths_px: [3]         # correlation lengths (a mechanism unlike the likelihood's and the study's fields)
+  replicates: 20          # per length (about 0.3 s each)
+
 # The scenes that are calibrated and shown side by side.
 scenes:
   inside:      {kind: inside}

@@ -179,3 +179,17 @@ def test_report_section_shows_pathtraced_fits_and_flags_them():
     assert "<td>NO</td>" in body or "NO</td>" in body
     assert "−0.9998" in body or "-1" in body or "-0.9998" in body.replace("−", "-")
     assert "No coverage check" in body
+
+
+def test_kernel_coverage_section_reads_each_check():
+    """The report's kernel-misfit coverage tables come from the checks' own numbers: one
+    table per correlation length, and the parameters within two binomial errors named."""
+    from analysis.calibration.coverage import coverage
+    from hazestudy.stages.report_intervals import kernel_coverage_html
+
+    checks = [coverage(3, 11, mechanism="exponential", length_px=length) for length in (2.0, 4.0)]
+    html = kernel_coverage_html(checks)
+    assert html.count("<table") == 2
+    for cov in checks:
+        assert f"length {cov['length_px']:g} px" in html
+    assert kernel_coverage_html(None) == "" and kernel_coverage_html([]) == ""

@@ -91,6 +91,26 @@ def coverage_html(cov: dict | None) -> str:
             + f"<p class=small>Which parameter is covered: {R.esc(cov['covered_parameter'])}.</p>")
 
 
+def kernel_coverage_html(checks: list | None) -> str:
+    """The same coverage check under exponential-kernel misfits (``numbers["coverage_kernels"]``),
+    one table per correlation length, and which of the tempered intervals keep their nominal
+    coverage within two binomial standard errors."""
+    if not checks:
+        return ""
+    held = []
+    for cov in checks:
+        t = cov["coverage"]["tempered"]
+        ok = [name for name, levels in t.items()
+              if all(abs(levels[k]["p"] - nominal) <= 2 * levels[k]["se"] for k, nominal in cov["nominal"].items())]
+        held.append(f"length {R.fmt(cov['length_px'])} px: {R.esc(', '.join(ok)) if ok else 'none'} of "
+                    f"{R.esc(', '.join(t))} within two binomial standard errors of nominal at 68 % and 95 %")
+    return ("<h3>The same check under exponential-kernel misfits</h3>"
+            + "<p>The misfit f of the check above replaced by an exponential-kernel Gaussian random field of each "
+              "stated correlation length (a mechanism unlike the likelihood's tempering and unlike the study's own "
+              "fields); everything else the same. Tempered intervals: " + "; ".join(held) + ".</p>"
+            + "".join(coverage_html(cov).split("</h3>", 1)[1] for cov in checks))
+
+
 def _score_row(label, scene, part_in, part_out) -> list:
     g = lambda p, k: (p or {}).get(k)  # noqa: E731
     return [label, scene, g(part_in, "log_like"), g(part_out, "log_like"), g(part_in, "rel_rms"),
@@ -185,6 +205,7 @@ def pathtraced_html(n: dict) -> str:
 def intervals_section(ctx: Context, n: dict) -> tuple[str, str, str]:
     """Section 2c: the intervals, held-out errors, regimes, and the path-traced fits."""
     cal = n.get("calibration") or {}
-    body = (misfit_html(cal) + coverage_html(cal.get("coverage")) + holdout_html(cal.get("validation"))
+    body = (misfit_html(cal) + coverage_html(cal.get("coverage")) + kernel_coverage_html(n.get("coverage_kernels"))
+            + holdout_html(cal.get("validation"))
             + regimes_html(cal.get("validation")) + pathtraced_html(n))
     return ("intervals", "2c. What the intervals mean: correlated misfit, coverage, held-out error", body)

@@ -90,6 +90,9 @@ class Study:
     shader_cost: dict = field(default_factory=lambda: dict(SHADER_COST_DEFAULTS))
     #: the recommendation's sun grid for ``table``: see :data:`SHIP_DEFAULTS`
     ship: dict = field(default_factory=lambda: dict(SHIP_DEFAULTS))
+    #: the coverage check beside the calibration's, under exponential-kernel misfits:
+    #: {"lengths_px": [...], "replicates": n} or {} (none)
+    coverage_kernels: dict = field(default_factory=dict)
     source: str = ""
     jobs: list = field(default_factory=list)
 
@@ -305,6 +308,7 @@ PRESET = Record({
                                          required=("base", "x", "y")))}),
     "agreement": Record({"render_settings": Record(RENDER_FIELDS, required=_RENDER_KEYS), "cases": ListOf(CASE, 0)}),
     "stability": Record({"render": ListOf(CASE, 0), "render_settings": Record(RENDER_FIELDS, required=_RENDER_KEYS)}),
+    "coverage_kernels": Record({"lengths_px": ListOf(Num()), "replicates": Int(0, 100_000)}),
     "laws": Record({"states": Int(0, 4096), "seed": Int(0, MAX_SEED), "size": Record({"width": _SIDE, "height": _SIDE}),
                     "max_pixels": Int(0, 10**9), "folds": Int(2, 100),
                     "corrected": ListOf(Text(("table", "twostream")), 0, 2)}),
@@ -454,6 +458,7 @@ def study_from_dict(raw: dict, source: str = "<dict>") -> Study:
                                                f"{where}: laws"),
         shader_cost=_shader_cost_settings(_mapping(raw, "shader_cost", where), where),
         ship=_ship_settings(_mapping(raw, "ship", where), where),
+        coverage_kernels=dict(_mapping(raw, "coverage_kernels", where)),
         source=source,
     )
     study.jobs.extend(_expand(study))
