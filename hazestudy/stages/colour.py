@@ -204,7 +204,7 @@ def colour_section(ctx: Context, n: dict) -> tuple[str, str, str]:
     """The report's section on chromatic haze, from ``numbers["colour"]`` only."""
     col = n.get("colour") or {}
     if not col.get("states"):
-        return ("colour", "Chromatic haze: lambda per channel",
+        return ("colour", "8c. Chromatic haze: lambda per channel",
                 "<p>Not run in this study (it sweeps no non-zero Angstrom exponent).</p>")
     body = (f"<p>Haze whose extinction follows an Angstrom exponent (mfp per channel at the channels' effective "
             f"wavelengths), discrete-ordinates references at {col['side_px']}² px, the {R.esc(col['method'])} "
@@ -248,4 +248,4 @@ def colour_section(ctx: Context, n: dict) -> tuple[str, str, str]:
                         [[r["case"], r["channel"], r["mfp_m"], r.get("pixels"), r.get("chi2_dof"),
                           r.get("frac_z_gt_3"), r.get("mean_rel_diff"), r.get("mean_rel_diff_se"), r.get("verdict")]
                          for r in agr], left=2)
-    return ("colour", "Chromatic haze: lambda per channel", body)
+    return ("colour", "8c. Chromatic haze: lambda per channel", body)

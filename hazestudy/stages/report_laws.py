@@ -32,7 +32,7 @@ def laws_section(ctx: Context, n: dict) -> tuple[str, str, str]:
     """Section: the laws, their residuals, and the model's error from them against per-state fits."""
     doc = n.get("laws")
     if not doc:
-        return ("laws", "Laws across haze states", "<p>This study has no <code>laws:</code> block: no laws were "
+        return ("laws", "8b. Laws across haze states", "<p>This study has no <code>laws:</code> block: no laws were "
                                                    "fitted.</p>")
     d, cost, st = doc["design"], doc["cost"], doc["settings"]
     box = "; ".join(f"<b>{R.esc(r)}</b>: " + ", ".join(f"{R.esc(k)} {v[0]:g}–{v[1]:g} ({R.esc(v[2])})"
@@ -95,4 +95,4 @@ def laws_section(ctx: Context, n: dict) -> tuple[str, str, str]:
                    "transfers across haze states.</p>")
     body += figure_html(ctx, "laws_residuals")
     body += "<p class=small>All of it, per state (scene parameters, variables, fit, errors): results/laws.json.</p>"
-    return ("laws", "Laws across haze states", body)
+    return ("laws", "8b. Laws across haze states", body)

@@ -161,7 +161,8 @@ def low_sun_html(ctx: Context, n: dict) -> str:
                      "the artefact did not raise it there. ")
         verdict = de(lo, "joint") > HOLDS_DE00
         text += ((f"What is left at {R.fmt(lo['sweep_value'])} deg ({R.fmt(de(lo, 'joint'))}, above the atlas's "
-                  f"threshold {HOLDS_DE00:g}) is the paper's model itself, not the light it was given. ") if verdict
+                  f"threshold {HOLDS_DE00:g}) is the paper's model with the shipped set, its N0 already in the scene's light: "
+                  f"not the light it was given. ") if verdict
                  else (f"At {R.fmt(lo['sweep_value'])} deg the shipped set stays within the atlas's threshold "
                        f"{HOLDS_DE00:g}: the low-sun failure was the artefact. "))
         text += (f"The physics set's N0 (the discrete-ordinates mean radiance "
