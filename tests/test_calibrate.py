@@ -11,6 +11,8 @@ import warnings
 
 import colour
 import numpy as np
+
+from analysis.calibration.settings import CAL_SHIPPED_SET
 import pytest
 from scipy import optimize, stats
 
@@ -180,7 +182,8 @@ def test_fit_records_the_scene_white(known_answer):
     np.testing.assert_allclose(result["white"], truth.n0, rtol=DETERMINISTIC)  # the scene is lit so that W = N0_true
     names = ["n0_r", "n0_g", "n0_b"]
     np.testing.assert_allclose(result["n0_over_white"],
-                               [result["params"][n]["median"] / w for n, w in zip(names, result["white"])], rtol=DETERMINISTIC)
+                               [result["params"][n][CAL_SHIPPED_SET] / w for n, w in zip(names, result["white"])],
+                               rtol=DETERMINISTIC)
     # the truth N0 / W = 1 inside the posterior's 99.9 % interval (the interval says how
     # well N0 is measured: N0 and delta trade off in this view, |rho| ~ 0.999)
     lo, hi = (np.asarray(result["n0_over_white_interval"][q]) for q in ("p16", "p84"))
@@ -359,11 +362,11 @@ def test_fixed_parameters_are_not_reported_as_measured():
         res = cal.fit([probe], seed=2, name="probe", **SHORT)
     phys = res["physical"]
     assert not phys["fixed"]["delta"] and phys["fixed"]["mfp"]
-    assert phys["ratio_delta_to_sigma_tr"] == pytest.approx(res["params"]["delta"]["median"] / phys["sigma_tr"])
+    assert phys["ratio_delta_to_sigma_tr"] == pytest.approx(res["params"]["delta"][CAL_SHIPPED_SET] / phys["sigma_tr"])
     assert phys["ratio_mfp"] is None and phys["ratio_delta_to_inv_mfp"] is None
     assert "ratio_delta_to_sigma_tr" not in phys["not_measured"]
     # against the physical lambda 1/sigma_t, measured even where the fit fixes its own lambda
-    assert phys["ratio_delta_to_sigma_t"] == pytest.approx(res["params"]["delta"]["median"]
+    assert phys["ratio_delta_to_sigma_t"] == pytest.approx(res["params"]["delta"][CAL_SHIPPED_SET]
                                                            * np.mean(phys["inv_sigma_t"]))
 
 

@@ -10,6 +10,7 @@ import subprocess
 import numpy as np
 import pytest
 
+from analysis.calibration.settings import CAL_SHIPPED_SET
 from hazestudy.infra import paths
 from hazestudy.stages.pipeline import run_study
 from hazestudy.study.plan import study_from_dict
@@ -75,7 +76,7 @@ def test_report_numbers_match_calibration_json(tiny_run):
     numbers = json.loads((paths.report_dir(out) / "numbers.json").read_text())
     assert numbers["calibration"] == cal
     ev = numbers["evaluation"]["scene/inside"]
-    assert ev["calibrated"] == {k: cal["scenes"]["inside"]["median"][k] for k in ("mfp", "delta", "n0", "a")}
+    assert ev["calibrated"] == {k: cal["scenes"]["inside"][CAL_SHIPPED_SET][k] for k in ("mfp", "delta", "n0", "a")}
 
 
 def _leaves(x):

@@ -67,3 +67,22 @@ def test_sign_test_p_values():
     assert sign_test(4, 4)["p_worse"] == pytest.approx(1 / 16)
     assert sign_test(3, 4)["p_worse"] == pytest.approx(5 / 16)
     assert sign_test(0, 4)["p_better"] == pytest.approx(1 / 16)
+
+
+def test_slip_differences_are_tempered_by_the_scenes_effective_sample_size():
+    """A scene's log-likelihood difference counts its pixels by their effective number, as the
+    calibration does (section 2c): a difference of -64 at weight 0.01 is indistinguishable."""
+    from hazestudy.stages.slips import misfit_weights, slip_verdicts
+
+    rows = [{"scene": "s", "form": form, "variant": form, "refit": {"log_like": ll, "params": {}, "pixels": {"s": 600}},
+             "rel_median_haze": 0.1}
+            for form, ll in (("paper", 0.0), ("paper, printed sign", -64.0), ("exact", 0.0),
+                             ("exact, no 1/lambda weight", 0.0))]
+    fits = {"s": {"misfit": {"per_dataset": {"s": {"linear": {"area_px": 1000.0, "n_valid": 6000}}}}}}
+    w = misfit_weights(rows, fits)
+    assert w["s"] == 1.0 / (1.0 + 0.1 * 999.0)
+    assert misfit_weights(rows, {}) == {"s": 1.0}  # no record: independent pixels
+    raw = slip_verdicts(rows, {})[0]
+    tempered = slip_verdicts(rows, {}, w)[0]
+    assert raw["delta_log_like"]["s"] == -64.0 and "worse in 1" in raw["evidence"]
+    assert abs(tempered["delta_log_like"]["s"]) < 1.0 and "worse in 0" in tempered["evidence"]

@@ -62,7 +62,7 @@ def _check_map(path, where: str, table) -> dict:
 
 def _shipped(fit: dict) -> str | None:
     """Which parameter set of a fit a user gets: the shipped one (``CAL_SHIPPED_SET``, the
-    posterior medians) where the file has it, else its ``map`` (a hand-written file)."""
+    MAP) where the file has it, else its ``map`` (a hand-written file)."""
     for name in (CAL_SHIPPED_SET, "map"):
         if fit.get(name) is not None:
             return name

@@ -189,7 +189,7 @@ def _result(datasets, space, post, terms, chain, x_map, notes, ratios, conv, whi
         "params": summ,
         "map": {"mfp": nat_map[space.mfp_idx].tolist(), "delta": float(nat_map[space.index["delta"]]),
                 "n0": nat_map[space.n0_idx].tolist(), "a": float(nat_map[space.index["a"]])},
-        # the posterior medians as one parameter set (what the report and recommended.json ship)
+        # the posterior medians as one parameter set (the report and recommended.json ship CAL_SHIPPED_SET)
         "median": {"mfp": [summ[space.names[i]]["median"] for i in space.mfp_idx],
                    "delta": float(summ["delta"]["median"]), "n0": [summ[space.names[i]]["median"] for i in space.n0_idx],
                    "a": float(summ["a"]["median"])},
@@ -199,7 +199,7 @@ def _result(datasets, space, post, terms, chain, x_map, notes, ratios, conv, whi
         "degenerate": degenerate,
         "convergence": conv,
         "white": white.tolist(),
-        "n0_over_white": n0_w["median"],
+        "n0_over_white": n0_w[S.CAL_SHIPPED_SET],
         "n0_over_white_interval": {q: n0_w[q] for q in ("p16", "p84", "map")},
         "physical": physical_ratios(space, summ, datasets[0].params, white),
         "pixels": n_pixels,

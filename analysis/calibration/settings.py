@@ -51,9 +51,11 @@ CAL_GREY_RTOL = 1.0e-6
 #: reported as a degenerate pair (``degenerate`` in the result) [1].
 CAL_DEGENERATE_RHO = 0.95
 #: The parameter set a fit ships (results/recommended.json, the report's evaluation of the
-#: calibrated and joint sets, ``model --calibration``, ``shader --params``): the posterior
-#: median of each parameter (the result also holds the ``map``).
-CAL_SHIPPED_SET = "median"
+#: calibrated and joint sets, ``model --calibration``, ``shader --params``): the MAP, the
+#: posterior's mode (the result also holds the ``median``). Not the median: under the
+#: tempered likelihood (correlated misfit) a marginal can run flat to a prior bound, and
+#: its median then moves with that arbitrary bound while the mode stays where the data put it.
+CAL_SHIPPED_SET = "map"
 #: The model of the correlated misfit (analysis/calibration/correlation.py): "neff" tempers
 #: each term by its effective sample size at the first MAP; "independent" treats the pixels
 #: as independent (the intervals are then too narrow, see the coverage check).

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import constants as C
+from . import settings as S
 from .identifiability import at_prior_bound, bound_note
 from .likelihood import Posterior
 from .parameters import Space, as_channels, scene_mfp, sigma_tr
@@ -32,6 +33,12 @@ def summaries(space: Space, post: Posterior, chain: np.ndarray, x_map: np.ndarra
         if not entry["fixed"] and at_prior_bound(p, entry["median"]):
             entry["at_prior_bound"] = True
             entry["note"] = (entry["note"] + "; " if entry["note"] else "") + bound_note(p, space)
+        elif not entry["fixed"] and (at_prior_bound(p, entry["p2.5"]) or at_prior_bound(p, entry["p97.5"])):
+            # the mode is measured, the tail is the prior's: the 95 % interval ends at a bound
+            entry["interval_at_prior_bound"] = True
+            entry["note"] = ((entry["note"] + "; " if entry["note"] else "")
+                             + f"95 % interval reaches the prior bound [{p.lo:g}, {p.hi:g}]: its end (and the median) "
+                               "are the prior's, not a measurement")
         out[p.name] = entry
     return out
 
@@ -44,7 +51,7 @@ def n0_over_white(space: Space, summ: dict, white: np.ndarray) -> dict:
 
 
 def physical_ratios(space: Space, summ: dict, params: dict, white: np.ndarray) -> dict:
-    """The fitted physical parameters against the scene's physics (posterior medians).
+    """The fitted physical parameters against the scene's physics (the shipped set, ``CAL_SHIPPED_SET``).
 
     A ratio whose fitted parameter was fixed by the fit (``fixed: true``) would only
     restate the reference it was fixed at: it is None and ``not_measured`` says why.
@@ -55,8 +62,8 @@ def physical_ratios(space: Space, summ: dict, params: dict, white: np.ndarray) -
     mfp_fixed = any(summ[n]["fixed"] for n in mfp_names)
     delta_fixed = bool(summ["delta"]["fixed"])
     n0_fixed = any(summ[space.names[i]]["fixed"] for i in space.n0_idx)
-    mfp_fit = np.array([summ[n]["median"] for n in mfp_names])
-    delta = summ["delta"]["median"]
+    mfp_fit = np.array([summ[n][S.CAL_SHIPPED_SET] for n in mfp_names])
+    delta = summ["delta"][S.CAL_SHIPPED_SET]
     st_mean = float(np.mean(st))
     not_measured = {}
     if mfp_fixed:
@@ -87,7 +94,7 @@ def physical_ratios(space: Space, summ: dict, params: dict, white: np.ndarray) -
         "not_measured": not_measured,
         "white_per_channel": [float(w) for w in white],
         "note": "sigma_tr = sqrt(3 sigma_a (sigma_a + sigma_s (1 - g))) of the scene, channel mean; "
-                "ratios use posterior medians; ratio_delta_to_inv_mfp = delta * mean fitted lambda (the paper's delta = 1/lambda "
+                f"ratios use the shipped set ({S.CAL_SHIPPED_SET}); ratio_delta_to_inv_mfp = delta * mean fitted lambda (the paper's delta = 1/lambda "
                 "in its own, fitted lambda), ratio_delta_to_sigma_t = delta * the physical lambda 1/sigma_t (the "
                 "one the light-profile probes and the report's glance quote); a ratio "
                 "of a parameter the fit fixed is None (not_measured); white = (E_sun sin(elev) + pi L_sky)/pi",

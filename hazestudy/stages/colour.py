@@ -200,6 +200,29 @@ def chromatic_agreement(ctx: Context) -> list[dict]:
 
 
 # ------------------------------------------------------------------ the report section
+#: A scene's fits leave lambda unidentified when their images agree to this fraction of the
+#: total CIEDE2000 while their lambdas differ by more than LAMBDA_SPREAD [1].
+SAME_IMAGE_FRACTION, LAMBDA_SPREAD = 0.02, 0.2
+
+
+def _identified_note(scene: str, states: list) -> str:
+    """A warning where the scene's images do not pin lambda: the three fits of a state score the
+    same (within SAME_IMAGE_FRACTION) while their lambdas spread by more than LAMBDA_SPREAD."""
+    spreads = []
+    for s in (st for st in states if st["scene"] == scene):
+        totals = [s["scores"][k]["total"]["median"] for k in SET_LABELS]
+        lams = [float(np.mean(s["fits"][k]["params"]["mfp"])) if k in s["fits"] else
+                float(np.mean([np.mean(c["grey_state_params"]["mfp"]) for c in s["channels"]])) for k in SET_LABELS]
+        lams += [float(np.mean(c["grey_state_params"]["mfp"])) for c in s["channels"]]
+        if max(totals) - min(totals) <= SAME_IMAGE_FRACTION * max(np.mean(totals), 1e-12):
+            spreads.append(max(lams) / min(lams) - 1.0)
+    if not spreads or max(spreads) <= LAMBDA_SPREAD:
+        return ""
+    return (f" <b>Here lambda is not identified</b>: at {len(spreads)} state(s) the fits' images score the same "
+            f"(within {SAME_IMAGE_FRACTION:.0%}) while their lambdas differ by up to {R.fmt(100 * max(spreads))} %, "
+            f"so the ratios of this view in the table below are not measurements (lambda trades off against delta).")
+
+
 def colour_section(ctx: Context, n: dict) -> tuple[str, str, str]:
     """The report's section on chromatic haze, from ``numbers["colour"]`` only."""
     col = n.get("colour") or {}
@@ -233,7 +256,8 @@ def colour_section(ctx: Context, n: dict) -> tuple[str, str, str]:
                      f"{rng('from_grey_states', 'lightness')}. A channel's lambda_fit_c/lambda_c "
                      f"({'–'.join(R.fmt(v) for v in sm['ratio_chromatic'])} over tau_c "
                      f"{'–'.join(R.fmt(v) for v in sm['tau'])}) differs from the grey state's at its tau_c by at "
-                     f"most {R.fmt(100 * sm['max_abs_ratio_difference'])} %.</li>")
+                     f"most {R.fmt(100 * sm['max_abs_ratio_difference'])} %."
+                     + _identified_note(scene, col["states"]) + "</li>")
     if items:
         body += "<p>Over the states (ranges of the medians):</p><ul>" + "".join(items) + "</ul>"
     rows = [[s["scene"], s["angstrom"], c["channel"], c["tau"], c["ratio_chromatic"], c["ratio_grey_state"],

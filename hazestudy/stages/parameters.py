@@ -13,6 +13,9 @@ from analysis.corrected.physics import ScenePhysics
 from hazestudy.engines import disort as disort_render
 from .context import Context
 
+#: The shipped set of a fit in words (``CAL_SHIPPED_SET``).
+SHIPPED_SET_NAME = {"map": "posterior mode (MAP)", "median": "posterior median"}[CAL_SHIPPED_SET]
+
 #: Parameter sets the model is evaluated with: the physics, the scene's own fit, the
 #: joint fit (one set for the whole layer: what a shader would ship). Figures show the
 #: first of SHOWN_ORDER that exists.
@@ -32,15 +35,15 @@ SET_RULES = {
     "physical": "N0 = 1 x W, the scene white, per channel; lambda = 1/sigma_t and delta = 1/lambda of the scene",
     "physics": "N0 = the scene's own discrete-ordinates mean radiance at the layer top (its sun and sky), per "
                "channel; lambda = 1/sigma_t and delta = sigma_tr of the scene",
-    "calibrated": "N0 = (fitted N0 / W of the fitted scene) x W of this scene, per channel (posterior medians); lambda, delta, "
+    "calibrated": "N0 = (fitted N0 / W of the fitted scene) x W of this scene, per channel (the fit's MAP); lambda, delta, "
                   "a as fitted",
-    "joint": "N0 = (fitted N0 / W of the joint fit's scenes) x W of this scene, per channel (posterior medians); lambda, "
+    "joint": "N0 = (fitted N0 / W of the joint fit's scenes) x W of this scene, per channel (the fit's MAP); lambda, "
              "delta, a as fitted (what results/recommended.json ships)",
 }
 
 
 def fitted_set(entry: dict, white) -> HazeParams:
-    """A calibration result's shipped set (its posterior medians, ``CAL_SHIPPED_SET``)
+    """A calibration result's shipped set (``CAL_SHIPPED_SET``: its MAP)
     instantiated for a scene of white ``white`` (3,): N0 as the fit's ratio to the white it was
     fitted under, times this scene's white (SET_RULES)."""
     m = entry[CAL_SHIPPED_SET]

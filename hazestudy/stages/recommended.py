@@ -9,10 +9,12 @@ import numpy as np
 from analysis import metrics
 from analysis.jsonio import write_json
 
+from analysis.calibration.settings import CAL_SHIPPED_SET
+
 from hazestudy.infra import paths
 from .atlas import ATLAS_AXES, HOLDS_DE00
 from .context import Context
-from .parameters import SET_RULES
+from .parameters import SET_RULES, SHIPPED_SET_NAME
 
 
 def recommended(ctx: Context) -> None:
@@ -31,7 +33,7 @@ def recommended_set(ctx: Context) -> dict:
     if not joint.get("map"):
         return {}
     white = np.asarray(joint["white"], float)  # the white the joint fit's scenes share
-    # the posterior median (with its 16-84 % interval), as the glance and section 2 quote it
+    # the shipped set (CAL_SHIPPED_SET, with the 16-84 % interval), as the glance and section 2 quote it
     jp = joint.get("params") or {}
 
     def channels(name, q):
@@ -39,8 +41,8 @@ def recommended_set(ctx: Context) -> dict:
         v = [float(jp[k][q]) for k in keys]
         return v * 3 if len(v) == 1 else v
 
-    m = {"mfp": channels("mfp", "median"), "delta": float(jp["delta"]["median"]), "a": float(jp["a"]["median"]),
-         "n0": channels("n0", "median")}
+    m = {"mfp": channels("mfp", CAL_SHIPPED_SET), "delta": float(jp["delta"][CAL_SHIPPED_SET]),
+         "a": float(jp["a"][CAL_SHIPPED_SET]), "n0": channels("n0", CAL_SHIPPED_SET)}
     interval = {q: {"mfp_m": channels("mfp", q), "delta_per_m": float(jp["delta"][q]), "a": float(jp["a"][q]),
                     "n0_over_white": (np.asarray(channels("n0", q), float) / white).tolist()} for q in ("p16", "p84")}
     validity = {}
@@ -70,7 +72,7 @@ def recommended_set(ctx: Context) -> dict:
     out = {"method": ctx.study.calibration.get("method", "paper"),
            "params": {"mfp_m": m["mfp"], "delta_per_m": m["delta"], "a": m["a"],
                       "n0_over_white": (np.asarray(m["n0"], float) / white).tolist()},
-           "params_statistic": "posterior median of the joint calibration",
+           "params_statistic": f"{SHIPPED_SET_NAME} of the joint calibration",
            "params_interval": interval,
            "white": white.tolist(),
            "apply": {"scales_with_light": {"n0": "N0 = n0_over_white x W of the scene it is used in, per channel"},

@@ -123,7 +123,9 @@ def holdout_html(val: dict | None) -> str:
         return "<p>No held-out validation in this study (calibration setting holdout_blocks).</p>"
     rows = []
     for key, v in (val.get("per_scene") or {}).items():
-        rows.append(_score_row(f"{key}: {v['folds']}-fold over {v['blocks']}x{v['blocks']} blocks", key,
+        how = (f"{v['folds']}-fold over its depths" if key == "probe" or v.get("probe") else
+               f"{v['folds']}-fold over {v['blocks']}x{v['blocks']} blocks")
+        rows.append(_score_row(f"{key}: {how}", key,
                                v["in_sample"], v["held_out"]))
     for key, v in (val.get("joint") or {}).items():
         rows.append(_score_row("joint: leave this scene out", key, v["in_sample"], v.get("held_out")))
@@ -138,7 +140,10 @@ def holdout_html(val: dict | None) -> str:
               "of the linear radiance; mean CIEDE2000 of the display model"
             + (f"; cost {R.fmt(val['wall_time_s'])} s (with the regime fits below). " if val.get("wall_time_s") else ". ")
             + (f"The held-out CIEDE2000 exceeds the in-sample one for {R.esc(', '.join(sorted(set(worse))))}."
-               if worse else "No held-out CIEDE2000 exceeds its in-sample one.") + "</p>")
+               if worse else "No held-out CIEDE2000 exceeds its in-sample one.")
+            + " A held-out block of one image is surrounded by fitted blocks closer than the misfit's correlation "
+              "length (the table above): the per-scene check tests interpolation within an image, not transfer; "
+              "leaving a whole scene out (joint rows) is the test of transfer.</p>")
 
 
 def regimes_html(val: dict | None) -> str:
@@ -155,12 +160,17 @@ def regimes_html(val: dict | None) -> str:
                      s["all_held_out"]["de2000"], s["own_in_sample"]["rel_rms"], s["all_in_sample"]["rel_rms"]])
         held = (s["own_held_out"]["de2000"], s["all_held_out"]["de2000"])
         own, alls = s["own_in_sample"]["de2000"], s["all_in_sample"]["de2000"]
+        rms_own, rms_all = s["own_in_sample"]["rel_rms"], s["all_in_sample"]["rel_rms"]
         if own is not None and alls is not None:
             words.append(f"the {name.replace('_', '-')} scenes score mean CIEDE2000 {R.fmt(own)} under their own set "
                          f"and {R.fmt(alls)} under the all-scene set ({'worse' if alls > own else 'not worse'} by "
                          f"{R.fmt(abs(alls - own))})"
                          + (f", held out {R.fmt(held[0])} under their own regime's fit and {R.fmt(held[1])} under "
-                            f"the all-scene fit" if None not in held else ""))
+                            f"the all-scene fit" if None not in held else "")
+                         + (f"; on the relative RMS of the radiance the own set is {'worse' if rms_own > rms_all else 'better'}"
+                            f" ({R.fmt(rms_own)} against {R.fmt(rms_all)})" if None not in (rms_own, rms_all) else "")
+                         + (f"; its MAP has {', '.join(r['at_prior_bound'])} on a prior bound"
+                            if r.get("at_prior_bound") else ""))
     return ("<h3>The viewing regimes fitted separately</h3>"
             + R.table(["regime", "scenes", "lambda (MAP) [m]", "delta (MAP) [1/m]", "MAP on a prior bound",
                        "CIEDE2000, own set",
@@ -168,7 +178,25 @@ def regimes_html(val: dict | None) -> str:
                        "rel. RMS, own set", "rel. RMS, all-scene set"], rows, left=2)
             + "<p>" + ("; ".join(words)[:1].upper() + "; ".join(words)[1:] + "." if words else "") + " Held out: each scene left out of "
               "its regime's fit (own) or of the all-scene fit, scored on that scene (a regime of one scene has no "
-              "held-out fit of its own).</p>")
+              "held-out fit of its own).</p>"
+            + _regime_verdict(regs))
+
+
+def _regime_verdict(regs: dict) -> str:
+    """Whether one set serves both regimes, from the held-out display errors, and what the
+    study ships."""
+    worse = [name.replace("_", "-") for name, r in regs.items()
+             if None not in (r["summary"]["own_held_out"]["de2000"], r["summary"]["all_held_out"]["de2000"])
+             and r["summary"]["all_held_out"]["de2000"] > r["summary"]["own_held_out"]["de2000"]]
+    if not worse:
+        return "<p>On the held-out display error one all-scene set serves every regime here.</p>"
+    bounded = [name.replace("_", "-") for name, r in regs.items() if r.get("at_prior_bound")]
+    return (f"<p><b>One set does not serve both regimes on the held-out display error</b>: the "
+            f"{' and '.join(worse)} scenes do worse under the all-scene set than under their own regime's. The study "
+            f"still ships the one joint set (sections 2 and 9), because the regime sets are MAP point fits without "
+            f"a posterior here" + (f" and the {' and '.join(bounded)} set has a parameter on a prior bound" if bounded
+                                   else "") + "; a shader that knows where its eye is can take the regime's set "
+            f"(results/calibration.json, validation.regimes).</p>")
 
 
 def pathtraced_html(n: dict) -> str:
@@ -186,7 +214,8 @@ def pathtraced_html(n: dict) -> str:
             m = _mfp_name(p)
             lam = p.get(m) or {}
             conv = fit.get("convergence") or {}
-            bound = [name for name, v in p.items() if v.get("at_prior_bound")]
+            bound = ([name for name, v in p.items() if v.get("at_prior_bound")]
+                     + [f"{name} (95 % interval)" for name, v in p.items() if v.get("interval_at_prior_bound")])
             fixed = [name for name, v in p.items() if v.get("fixed") and name != "a"]
             rows.append([k, label, lam.get("median"), _span(lam, "p2.5", "p97.5"), (p.get("delta") or {}).get("median"),
                          _span(p.get("delta"), "p2.5", "p97.5"), _rho(fit, m, "delta") if m else None,

@@ -18,6 +18,26 @@ TARGET_NAMES = {"log_mfp_ratio": "log(λ_fit / λ)", "log_delta_lambda": "log(δ
                 "log_n0_over_white": "log(N0 / W)", "log_n_eye_over_white": "log(N(z_eye) / W)"}
 
 
+def _compare_html(regime: str, summary: dict) -> str:
+    """One sentence: the laws' held-out error on this regime's states against the one joint
+    set and the paper's own guess on the same states (medians of the per-state medians)."""
+    med = {k: (summary.get(k) or {}).get("median_of_medians") for k in ("paper_law_heldout", "paper_joint",
+                                                                          "paper_physical", "twostream")}
+    if med["paper_law_heldout"] is None or med["paper_joint"] is None:
+        return ""
+    law, joint, guess = med["paper_law_heldout"], med["paper_joint"], med["paper_physical"]
+    worse = [name for name, v in (("the one joint set", joint), ("the paper's own guess", guess))
+             if v is not None and law > v]
+    text = (f"<p>On these states the laws' parameters, held out, give the paper's method a median CIEDE2000 of "
+            f"{R.fmt(law)}, against {R.fmt(joint)} with the one joint set"
+            + (f" and {R.fmt(guess)} with the paper's own guess" if guess is not None else "") + ": ")
+    text += (f"<b>the laws do worse than {' and than '.join(worse)}</b> for the eye {R.esc(regime)}; they are no "
+             f"basis for a shipped rule here" if worse else "the laws do better than both")
+    if med["twostream"] is not None:
+        text += f" (twostream, which needs no parameters: {R.fmt(med['twostream'])})"
+    return text + ".</p>"
+
+
 def _law_text(law: dict) -> str:
     if law.get("form") == "loglinear":
         return " ".join(f"{c:+.3g}" + ("" if f == "one" else f"·{f}") for f, c in zip(law["features"], law["coef"]))
@@ -80,6 +100,7 @@ def laws_section(ctx: Context, n: dict) -> tuple[str, str, str]:
                  "display model), per state; over the states:</p>"
                  + R.table(["method", "median of the per-state medians", "median of the per-state p90",
                             "worst p90", "states"], er))
+        body += _compare_html(regime, r["error_summary"])
         q = r.get("delta_over_sigma_tr")
         if q:
             body += (f"<p>δ / σ_tr at the {q['n']} states that identify δ alone: {R.fmt(q['min'])} to "
@@ -90,7 +111,9 @@ def laws_section(ctx: Context, n: dict) -> tuple[str, str, str]:
     if cal.get("ratio_delta_to_sigma_tr") is not None or probes:
         body += ("<p>Beside the per-case figures of this study: the joint calibration's δ / σ_tr "
                  f"{R.fmt(cal.get('ratio_delta_to_sigma_tr'))}"
-                 + (f"; per probe {R.fmt(min(probes))} to {R.fmt(max(probes))}" if probes else "")
+                 + (f"; per probe {R.fmt(min(probes))} to {R.fmt(max(probes))} (fit (i) of section 7: the "
+                    f"probe's radiance with the direct sun, all depths; the recommended section's per-probe "
+                    f"figures are fit (iii), the diffuse field in the asymptotic regime)" if probes else "")
                  + ". Those are single cases; the laws above and their held-out errors say how far one δ / σ_tr "
                    "transfers across haze states.</p>")
     body += figure_html(ctx, "laws_residuals")

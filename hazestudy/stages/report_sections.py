@@ -6,10 +6,11 @@ from __future__ import annotations
 import numpy as np
 
 from analysis import constants as C, model, report as R
+from analysis.calibration.settings import CAL_SHIPPED_SET
 
 from .context import Context
 from .contrast import KOSCHMIEDER
-from .parameters import PARAMETER_SETS, REFERENCE_NAMES
+from .parameters import PARAMETER_SETS, REFERENCE_NAMES, SHIPPED_SET_NAME
 
 
 def edge_text(edges) -> str:
@@ -59,13 +60,16 @@ def recommended_html(n: dict) -> str:
         return (f"{R.fmt(float(np.mean(lo)))} – {R.fmt(float(np.mean(hi)))}" if lo is not None and hi is not None
                 else "—")
 
-    body = R.table(["parameter", "meaning", "unit", "value (posterior median)", "16–84 %"], [
+    body = R.table(["parameter", "meaning", "unit", f"value ({SHIPPED_SET_NAME})", "16–84 %"], [
         ["lambda", "mean free path of the transmission (2)", "m", float(np.mean(p["mfp_m"])), span("mfp_m")],
         ["delta", "decay of the light profile (6)", "1/m", p["delta_per_m"], span("delta_per_m")],
         ["a", "Weber-Fechner parameter (9): a display preference, held, not fitted", "", p["a"], span("a")],
         ["N0 / white", "light at the layer top as a ratio to the white (a white Lambertian surface under sun and "
                        "sky)", "", float(np.mean(p["n0_over_white"])), span("n0_over_white")],
     ], left=3)
+    caveat = coverage_caveat(((n.get("calibration") or {}).get("coverage")))
+    body += (f"<p class=small>16–84 %: the joint posterior's interval under the tempered likelihood (section 2c)"
+             f"{R.esc(caveat)}.</p>")
     body += R.table(["atlas axis", "case", f"ranges where the paper's method holds ({rec['threshold_de00']:g} "
                                            f"CIEDE2000, decided bins only)", "undecided bins", "failing bins"],
                     [[v["axis"], case, ", ".join(edge_text(r) for r in c["holds_ranges"]) or "nowhere",
@@ -143,6 +147,20 @@ def cross_text(c: dict) -> str:
     return c["status"]
 
 
+def coverage_caveat(cov: dict | None) -> str:
+    """``; ...`` naming the parameters whose tempered 95 % intervals miss their nominal
+    coverage by more than two binomial errors in the calibration's check (section 2c), or ''."""
+    if not cov:
+        return ""
+    t, nominal = cov["coverage"]["tempered"], cov["nominal"]["95"]
+    low = {k: v["95"]["p"] for k, v in t.items() if v["95"]["p"] < nominal - 2 * v["95"]["se"]}
+    if not low:
+        return ""
+    return (f"; these intervals are too narrow for {', '.join(sorted(low))}: in the coverage check under the "
+            f"study's own residual fields (section 2c) the 95 % intervals cover "
+            f"{R.fmt(min(low.values()))}–{R.fmt(max(low.values()))} of the time")
+
+
 def glance_html(n: dict) -> str:
     """The headline findings, each sentence built from the pipeline's numbers."""
     items = []
@@ -156,7 +174,7 @@ def glance_html(n: dict) -> str:
     if jp:
         def iv(name):
             v = jp.get(name, {})
-            return f"{R.fmt(v.get('median'))} [{R.fmt(v.get('p16'))}, {R.fmt(v.get('p84'))}]"
+            return f"{R.fmt(v.get(CAL_SHIPPED_SET))} [{R.fmt(v.get('p16'))}, {R.fmt(v.get('p84'))}]"
         mfp_key = "mfp" if "mfp" in jp else next((k for k in jp if k.startswith("mfp")), None)
         conv = (joint.get("convergence") or {}).get("converged")
         items.append(
@@ -165,8 +183,9 @@ def glance_html(n: dict) -> str:
             f"{R.fmt(phys.get('ratio_delta_to_sigma_tr'))} x the diffusion sigma_tr "
             f"({R.fmt(phys.get('sigma_tr'))} /m) and "
             f"{R.fmt(phys.get('ratio_delta_to_sigma_t'))} x sigma_t, the physical 1/lambda (the paper suggests delta = 1/lambda); a held at "
-            f"{C.SIMULATOR_A:g}, the simulator's (a display preference no image can pin: section 3). Posterior medians "
-            f"with their 16-84 % intervals, as in the recommended set.")
+            f"{C.SIMULATOR_A:g}, the simulator's (a display preference no image can pin: section 3). The "
+            f"{SHIPPED_SET_NAME} with the 16-84 % posterior interval, as in the recommended set"
+            + coverage_caveat((n.get("calibration") or {}).get("coverage")) + ".")
     ev = [e for e in (n.get("evaluation") or {}).values() if e["group"] == "scene"]
     if ev:
         rows = []

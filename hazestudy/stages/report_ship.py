@@ -84,15 +84,44 @@ def candidates(n: dict) -> list[dict]:
                                  ("simulator", "simulator", "atlas"), ("exact", "exact", "atlas")):
         err = _laws_error(n) if source == "laws" else overall.get(method)
         cost = sc.get(method) or {}
-        pt = [r["de00"]["p90"] for r in n.get("corrected_vs_pathtraced") or []
-              if r.get("method") == method and "skipped" not in r and (r.get("de00") or {}).get("p90") is not None]
+        pt_rows = [r for r in n.get("corrected_vs_pathtraced") or []
+                   if r.get("method") == method and "skipped" not in r and (r.get("de00") or {}).get("p90") is not None]
+        pt = [r["de00"]["p90"] for r in pt_rows]
+        pt_regime = {}
+        for r in pt_rows:
+            reg = _render_regime(n, r.get("case"))
+            if reg:
+                pt_regime.setdefault(reg, []).append(r["de00"]["p90"])
         rows.append({"name": name, "method": method, "source": source, "error": err or None,
                      "cost_vs_paper": cost.get("shader_cost_vs_paper"),
                      "ns_per_px": 1e9 / cost["shader_px_per_s"] if cost.get("shader_px_per_s") else None,
                      "memory": mem.get(method),
                      "per_frame": LAWS_FRAME if source == "laws" and frame.get(method) else frame.get(method),
-                     "pathtraced_p90": [min(pt), max(pt), len(pt)] if pt else None})
+                     "pathtraced_p90": [min(pt), max(pt), len(pt)] if pt else None,
+                     "pathtraced_p90_by_regime": {k: [min(v), max(v), len(v)] for k, v in pt_regime.items()}})
     return rows
+
+
+def _laws_vs_joint(n: dict) -> str:
+    """``; on the same states ...``: the regimes where the laws' held-out parameters do worse
+    than the one joint set (medians of the states' medians, section 8b), or ''."""
+    worse = []
+    for regime, r in (((n.get("laws") or {}).get("regimes")) or {}).items():
+        e = r.get("error_summary") or {}
+        law, joint = ((e.get("paper_law_heldout") or {}).get("median_of_medians"),
+                      (e.get("paper_joint") or {}).get("median_of_medians"))
+        if law is not None and joint is not None and law > joint:
+            worse.append(f"eye {regime}: {R.fmt(law)} against {R.fmt(joint)}")
+    return (f"; on the same states the laws, held out, do worse than the one joint set ({'; '.join(worse)}; "
+            f"section 8b)" if worse else "")
+
+
+def _render_regime(n: dict, case: str | None) -> str | None:
+    """``inside`` or ``above`` for a render of the numbers (its eye below or above the layer top)."""
+    p = ((n.get("renders") or {}).get(case) or {}).get("params") or {}
+    if "eye_z" not in p or "h" not in p:
+        return None
+    return "inside" if float(p["eye_z"]) < float(p["h"]) else "above"
 
 
 #: What the paper's shader with the laws recomputes when the sun (or the haze) moves.
@@ -180,10 +209,13 @@ def _use_text(use: str, u: dict, rows: dict) -> str:
                  f"{grid['tables_for_sun_range']} tables for the sun from the horizon to the zenith)")
     others = [q for q in u["qualifying"] if q != u["choice"]]
     bound = " (atlas plus blend: a bound)" if grid else ""
-    pt = r.get("pathtraced_p90")
+    pt = (r.get("pathtraced_p90_by_regime") or {}).get(u["regime"]) or r.get("pathtraced_p90")
+    over = f"its {pt[2]} path-traced scenes of this use" if u["regime"] and (r.get("pathtraced_p90_by_regime") or {}).get(
+        u["regime"]) else f"{pt[2]} path-traced scenes" if pt else ""
     circular = (f" Its atlas references are discrete-ordinates solutions, which this method interpolates: against "
                 f"the path tracer (its noise and the panels' disturbance of the light included, section 8) its "
-                f"p{QUANTILE:g} runs from {R.fmt(pt[0])} to {R.fmt(pt[1])} over {pt[2]} scenes."
+                f"p{QUANTILE:g} runs from {R.fmt(pt[0])} to {R.fmt(pt[1])} over {over}"
+                + (f", above the threshold {THRESHOLD:g}" if pt[1] > THRESHOLD else "") + "."
                 if r["method"] == "table" and pt else "")
     return (f"<li><b>{R.esc(use)}</b>: ship <b>{R.esc(u['choice'])}</b>{pooled}: p{QUANTILE:g} CIEDE2000 "
             f"{R.fmt(s['p90'])} (median {R.fmt(s['median'])}){bound}, {R.fmt(s['cost_vs_paper'])} times the paper's "
@@ -230,8 +262,10 @@ def ship_html(n: dict) -> str:
              f"paper's method with the shipped joint set. <b>paper (laws)</b>: the same shader with its parameters "
              + (f"from the laws ({R.esc(', '.join(laws['error'].get('keys', [])))}: "
                 f"'_heldout' is the law refitted without the state's fold), scored over the laws' {states} haze "
-                f"states (each state equally: the median of their medians and of their p{QUANTILE:g}), not over "
-                f"the atlas" if states else "from the laws: not computed (no laws in these numbers)")
+                f"states (each state equally: the median of their medians and of their p{QUANTILE:g}; in its eye inside and "
+                f"eye above columns the median of its regime's states' p{QUANTILE:g}, where every other row has the "
+                f"pooled atlas p{QUANTILE:g} of that regime's pixels), not over the atlas"
+                + _laws_vs_joint(n) if states else "from the laws: not computed (no laws in these numbers)")
              + f". vs path tracer: the range over the path-traced scenes of the corrected methods' p{QUANTILE:g} "
              f"(section 8; it includes the path tracer's noise). Costs: section 8 ({R.esc((n.get('shader_cost') or {}).get('gl_renderer', 'not measured'))}, "
              f"a CPU rasterizer). Memory: the uniforms (float32 values) and tables (float32 RGBA textures) of each "

@@ -61,14 +61,38 @@ def slips(ctx: Context) -> None:
         shared = HazeParams.from_dict(e[e["shown"]])
         rows += scene_rows(job.label, ctx.renders[job.id], ref, ctx.geometry[job.id], shared, ctx.study.seed,
                            max_pixels)
+    weights = misfit_weights(rows, (ctx.numbers.get("calibration") or {}).get("scenes") or {})
     ctx.numbers["slips"] = {
-        "variants": rows, "verdicts": slip_verdicts(rows, ctx.numbers.get("light_profile") or {}),
+        "variants": rows, "verdicts": slip_verdicts(rows, ctx.numbers.get("light_profile") or {}, weights),
+        "misfit_weights": weights,
         "method": ("each form fitted to each scene's linear radiance on its own (MAP of the calibration's "
                    f"likelihood, no emcee; at most {max_pixels} pixels, the same for every form; only the "
                    "structurally fixed parameters fixed, so every form has the same free parameters); "
                    "a form is worse on a scene when its maximum log-likelihood is lower by at least "
-                   f"{EQUAL_FIT_DLNL:g}, indistinguishable within it; across scenes an exact one-sided sign test "
-                   f"at {SIGN_TEST_ALPHA:g}")}
+                   f"{EQUAL_FIT_DLNL:g}, indistinguishable within it, after each scene's difference is tempered "
+                   "by the effective sample size of its pixels (the calibration's correlated-misfit weight n_eff / "
+                   "n_used of its linear term, for the refits' pixel count: section 2c); across scenes an exact "
+                   f"one-sided sign test at {SIGN_TEST_ALPHA:g}")}
+
+
+def misfit_weights(rows: list[dict], fits: dict) -> dict:
+    """Per scene, the tempering weight ``n_eff / n_used`` of its linear term for the refits'
+    pixel count: ``1 / (1 + f (A - 1))`` with the correlation area ``A`` the scene's own
+    calibration measured (:func:`analysis.calibration.correlation.effective_size`) and
+    ``f = n_used / n_valid``; 1 (independent pixels) where the calibration has no such record."""
+    out = {}
+    for r in rows:
+        scene = r["scene"]
+        if scene in out:
+            continue
+        rec = ((((fits.get(scene) or {}).get("misfit") or {}).get("per_dataset") or {}).get(scene) or {}).get("linear")
+        used = (r["refit"].get("pixels") or {}).get(scene)
+        if not rec or not used:
+            out[scene] = 1.0
+            continue
+        frac = used / max(rec["n_valid"], 1)
+        out[scene] = float(min(1.0, 1.0 / (1.0 + frac * (rec["area_px"] - 1.0))))
+    return out
 
 
 def scene_rows(label: str, path, ref: np.ndarray, geom, shared: HazeParams, seed: int, max_pixels) -> list[dict]:
@@ -133,14 +157,17 @@ def _on_prior_bound(refit: dict) -> str:
     return ", ".join(out)
 
 
-def slip_verdicts(rows: list[dict], profiles: dict) -> list[dict]:
+def slip_verdicts(rows: list[dict], profiles: dict, weights: dict | None = None) -> list[dict]:
     """A verdict per slip from the refits: per scene the printed form is worse, better or
     indistinguishable (maximum log-likelihoods, :data:`EQUAL_FIT_DLNL`); across the scenes
     that tell them apart, 'confirmed' where the one-sided sign test gives p <=
     :data:`SIGN_TEST_ALPHA` for "worse", 'refuted' for "better", 'absorbed by the refit'
     where no scene tells them apart, else 'not significant' (with n scenes the smallest
     attainable p is 2^-n). The profile shape of (5)/(6) from the probes' diffuse field in
-    the asymptotic regime (albedo 1 should give a linear profile)."""
+    the asymptotic regime (albedo 1 should give a linear profile). ``weights``: per scene the
+    factor on its log-likelihood difference (the correlated misfit's tempering,
+    :func:`misfit_weights`; absent: 1, independent pixels)."""
+    weights = weights or {}
     out = []
     for name, fixed, printed in SLIPS:
         by_scene = {}
@@ -154,7 +181,8 @@ def slip_verdicts(rows: list[dict], profiles: dict) -> list[dict]:
                 if on_bound:  # a fit stuck on a prior bound is no maximum of the likelihood to compare
                     bounded[scene] = on_bound
                     continue
-                d_lnl[scene] = forms[printed]["refit"]["log_like"] - forms[fixed]["refit"]["log_like"]
+                d_lnl[scene] = weights.get(scene, 1.0) * (forms[printed]["refit"]["log_like"]
+                                                          - forms[fixed]["refit"]["log_like"])
                 rel[scene] = (forms[fixed]["rel_median_haze"], forms[printed]["rel_median_haze"])
         worse = sum(d <= -EQUAL_FIT_DLNL for d in d_lnl.values())
         better = sum(d >= EQUAL_FIT_DLNL for d in d_lnl.values())
@@ -174,7 +202,7 @@ def slip_verdicts(rows: list[dict], profiles: dict) -> list[dict]:
         span = ", ".join(f"{k} {v:+.3g}" for k, v in d_lnl.items()) or "—"
         evidence = (f"refitted, the printed form is worse in {worse}, better in {better} and indistinguishable "
                     f"(|Δ ln L| < {EQUAL_FIT_DLNL:g}) in {len(d_lnl) - worse - better} of {len(d_lnl)} scenes "
-                    f"(Δ ln L, printed − corrected: {span}); ")
+                    f"(Δ ln L, printed − corrected, tempered by each scene's effective sample size: {span}); ")
         tied = [k for k, v in d_lnl.items() if abs(v) < EQUAL_FIT_DLNL]
         if tied and "1/lambda" in name:
             evidence += (f"where the forms are indistinguishable ({', '.join(tied)}) the refit's N0 absorbs the "

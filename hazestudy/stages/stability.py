@@ -96,8 +96,8 @@ MODEL_CRITERION = {
 }
 #: Pass criterion of the fits.
 FIT_CRITERION = ("a finite MAP (and posterior median) off the prior bounds that the optimiser reached: the log-posterior rose above "
-                 "the start's, and the optimiser that found it converged (or the L-BFGS-B polish improved on a "
-                 "converged Powell point)")
+                 "the physical start's (the first, independent-pixel pass), and the optimisers of both passes converged "
+                 "(or the L-BFGS-B polish improved on a converged Powell point)")
 
 
 def _criterion(text: str) -> str:
@@ -256,11 +256,23 @@ def fit_verdict(fit: dict) -> tuple[bool, str]:
                    "scattered, so the physical N0 is 0): the criterion cannot tell that answer from a fit that "
                    "found none, and fails it")
     search = fit.get("map_search") or {}
-    moved = bool(search) and search["map_logp"] > search["start_logp"]
-    converged = bool(search.get("converged"))
-    result += (f"; log-posterior {search.get('start_logp', float('nan')):.6g} at the start, "
-               f"{search.get('map_logp', float('nan')):.6g} at the MAP ({search.get('chosen', '?')}, "
-               f"{'converged' if converged else 'NOT converged'})")
+    # the two-pass fit (correlated misfit): the first pass searches from the physical start on
+    # the independent-pixel posterior; the second starts at its MAP on the tempered posterior,
+    # with what the tempered Fisher information leaves unconstrained fixed (another parameter
+    # set: its log-posterior is not comparable with the first pass's)
+    first = search.get("first_pass") or search
+    moved = bool(first) and first["map_logp"] > first["start_logp"]
+    converged = bool(first.get("converged")) and bool(search.get("converged"))
+    result += (f"; log-posterior {first.get('start_logp', float('nan')):.6g} at the physical start, "
+               f"{first.get('map_logp', float('nan')):.6g} at the MAP ({first.get('chosen', '?')}, "
+               f"{'converged' if first.get('converged') else 'NOT converged'})")
+    if first is not search:
+        result += (f"; tempered second pass from that MAP: {search.get('start_logp', float('nan')):.6g} -> "
+                   f"{search.get('map_logp', float('nan')):.6g} ({search.get('chosen', '?')}, "
+                   f"{'converged' if search.get('converged') else 'NOT converged'})")
+    fixed = [k for k in fit.get("fixed") or [] if k != "a"]
+    if fixed:
+        result += f"; fixed as not constrained by the data: {', '.join(fixed)}"
     if not moved:  # a MAP equal to its start has not been searched for
         ok = False
         result += "; the MAP is its start: not a pass"
