@@ -603,7 +603,10 @@ def test_ctrl_c_during_a_render_then_resume(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(paths.ROOT), "HAZESTUDY_RESULTS": str(tmp_path / "results")}
     argv = [sys.executable, "-m", "hazestudy.cli", "render", "inside", "--set", "width=16", "--set", "height=16",
             "--spp", "16", "--passes", "40", "--out", "x.exr"]
-    p = subprocess.Popen(argv, cwd=tmp_path, env=env, stderr=subprocess.PIPE, text=True)
+    # a suite run from a background job inherits SIGINT ignored (the shell's rule for background
+    # jobs), and Python then installs no handler: give the child the default disposition
+    p = subprocess.Popen(argv, cwd=tmp_path, env=env, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     for line in p.stderr:
         if "pass 2/40" in line:
             p.send_signal(signal.SIGINT)
