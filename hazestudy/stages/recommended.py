@@ -74,6 +74,8 @@ def recommended_set(ctx: Context) -> dict:
                       "n0_over_white": (np.asarray(m["n0"], float) / white).tolist()},
            "params_statistic": f"{SHIPPED_SET_NAME} of the joint calibration",
            "params_interval": interval,
+           # the parameters whose 95 % interval reaches a prior bound (its end is the prior's)
+           "interval_at_prior_bound": sorted(k for k, v in jp.items() if v.get("interval_at_prior_bound")),
            "white": white.tolist(),
            "apply": {"scales_with_light": {"n0": "N0 = n0_over_white x W of the scene it is used in, per channel"},
                      "as_given": ["mfp_m", "delta_per_m", "a"], "rule": SET_RULES["joint"]},

@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from analysis import report as R
+from analysis.calibration import settings as CS
 
 from .context import Context
 
@@ -117,6 +118,29 @@ def _score_row(label, scene, part_in, part_out) -> list:
             g(part_out, "rel_rms"), g(part_in, "de2000"), g(part_out, "de2000")]
 
 
+def _on_bound(name: str, value) -> bool:
+    """Whether a fitted lambda or delta sits within the calibration's bound fraction of its prior bound."""
+    lo, hi = {"mfp": CS.CAL_MFP_PRIOR_M, "delta": CS.CAL_DELTA_PRIOR_PER_M}[name]
+    t, lo, hi = np.log(np.asarray(value, float)), np.log(lo), np.log(hi)
+    return bool(np.any(np.minimum(t - lo, hi - t) < CS.CAL_PRIOR_BOUND_FRACTION * (hi - lo)))
+
+
+def _bounded_folds(val: dict) -> str:
+    """A sentence naming the held-out fits whose lambda or delta sits on a prior bound (their
+    held-out error scores the prior's value, not a measured one), or ''."""
+    hits = []
+    for key, v in (val.get("per_scene") or {}).items():
+        on = [n for n in ("mfp", "delta") if v.get(f"{n}_range") and _on_bound(n, v[f"{n}_range"])]
+        if on:
+            hits.append(f"{key}'s folds ({', '.join('lambda' if n == 'mfp' else n for n in on)})")
+    for key, v in (val.get("joint") or {}).items():
+        on = [n for n in ("mfp", "delta") if v.get(n) is not None and _on_bound(n, v[n])]
+        if on:
+            hits.append(f"the joint fit without {key} ({', '.join('lambda' if n == 'mfp' else n for n in on)})")
+    return (f" <b>On a prior bound</b> (the held-out error then scores the prior's value): {R.esc('; '.join(hits))}."
+            if hits else "")
+
+
 def holdout_html(val: dict | None) -> str:
     """Held-out against in-sample errors: spatial k-fold per scene, leave-one-scene-out jointly."""
     if not val:
@@ -141,6 +165,7 @@ def holdout_html(val: dict | None) -> str:
             + (f"; cost {R.fmt(val['wall_time_s'])} s (with the regime fits below). " if val.get("wall_time_s") else ". ")
             + (f"The held-out CIEDE2000 exceeds the in-sample one for {R.esc(', '.join(sorted(set(worse))))}."
                if worse else "No held-out CIEDE2000 exceeds its in-sample one.")
+            + _bounded_folds(val)
             + " A held-out block of one image is surrounded by fitted blocks closer than the misfit's correlation "
               "length (the table above): the per-scene check tests interpolation within an image, not transfer; "
               "leaving a whole scene out (joint rows) is the test of transfer.</p>")

@@ -68,8 +68,11 @@ def recommended_html(n: dict) -> str:
                        "sky)", "", float(np.mean(p["n0_over_white"])), span("n0_over_white")],
     ], left=3)
     caveat = coverage_caveat(((n.get("calibration") or {}).get("coverage")))
+    bounded = rec.get("interval_at_prior_bound") or []
     body += (f"<p class=small>16–84 %: the joint posterior's interval under the tempered likelihood (section 2c)"
-             f"{R.esc(caveat)}.</p>")
+             f"{R.esc(caveat)}."
+             + (f" <b>The 95 % interval of {R.esc(', '.join(bounded))} reaches its prior bound</b>: its lower tail is "
+                f"the prior's, not a measurement (section 2)." if bounded else "") + "</p>")
     body += R.table(["atlas axis", "case", f"ranges where the paper's method holds ({rec['threshold_de00']:g} "
                                            f"CIEDE2000, decided bins only)", "undecided bins", "failing bins"],
                     [[v["axis"], case, ", ".join(edge_text(r) for r in c["holds_ranges"]) or "nowhere",
@@ -92,13 +95,16 @@ def recommended_html(n: dict) -> str:
             f"haze's mean free path (it gives a Koschmieder visibility of {KOSCHMIEDER:g} lambda = {R.fmt(KOSCHMIEDER * lam)} m, "
             f"where the medium's 1/sigma_t gives {R.fmt(KOSCHMIEDER * lam / law['lambda_over_inv_sigma_t'])} m: targets "
             f"fade far too fast, see the contrast figure); the one joint set is a compromise over scenes whose own fits "
-            f"differ widely (section 2), and it does worse than the paper's guess in some of them (section 3); a is "
+            f"differ widely (section 2)" + _joint_vs_guess(n) + "; a is "
             f"not fitted: under the one display model it cancels wherever the radiances agree, so it is a display "
             f"preference, held at the simulator's {C.SIMULATOR_A:g} (section 3). N0 ships as a fraction of the "
             f"scene white: multiply N0 / white by the white of the scene it is used in.</p>") + body
     body += (f"<p>Measured relations, from this study's medium only (one optical thickness, albedo and g for lambda; "
              f"the probes for delta), not laws: the fitted lambda is {R.fmt(law['lambda_over_inv_sigma_t'])} x the "
-             f"physical mean free path 1/sigma_t; the light-profile decay of each probe against diffusion theory's "
+             f"physical mean free path 1/sigma_t"
+             + (" (its interval reaching the prior bound: a mode, not a tight measurement)"
+                if any(k.startswith("mfp") for k in rec.get("interval_at_prior_bound") or []) else "")
+             + f"; the light-profile decay of each probe against diffusion theory's "
              f"sigma_tr, delta from the exponential fit of the discrete-ordinates diffuse N in the asymptotic regime "
              f"(section 7, fit (iii); it fits there only to the residuals shown in section 7):</p>"
              + R.table(["probe", "albedo", "g", "delta [1/m]", "delta / sigma_tr"],
@@ -121,8 +127,11 @@ def calibrations_compared(n: dict) -> str:
         if not vb or va.get("fixed") or vb.get("fixed") or name.startswith(("s[", "t[")):
             continue
         overlap = va["p2.5"] <= vb["p97.5"] and vb["p2.5"] <= va["p97.5"]
-        rows.append([name, va["median"], f"{R.fmt(va['p2.5'])} – {R.fmt(va['p97.5'])}", vb["median"],
-                     f"{R.fmt(vb['p2.5'])} – {R.fmt(vb['p97.5'])}", "yes" if overlap else "NO"])
+        bounded = va.get("interval_at_prior_bound") or vb.get("interval_at_prior_bound")
+        rows.append([name, va[CAL_SHIPPED_SET], f"{R.fmt(va['p2.5'])} – {R.fmt(va['p97.5'])}", vb[CAL_SHIPPED_SET],
+                     f"{R.fmt(vb['p2.5'])} – {R.fmt(vb['p97.5'])}",
+                     ("yes (an interval reaches the prior bound: the overlap is the prior's)" if bounded else "yes")
+                     if overlap else "NO"])
     apart = [r[0] for r in rows if r[-1] == "NO"]
     panels = [r["case"] for r in (n.get("agreement") or {}).get("rows", []) if "panels" in (r.get("cause") or "")]
     why = ""
@@ -134,8 +143,9 @@ def calibrations_compared(n: dict) -> str:
                   if panels else "No cause is established.")
                + "</p>")
     return ("<h3>The joint fit on discrete-ordinates references against the joint fit on path-traced renders</h3>"
-            + R.table(["parameter", "median (discrete ordinates)", "95 %", "median (path traced)", "95 %",
-                       "95 % intervals overlap"], rows, classes=["good" if r[-1] == "yes" else "bad" for r in rows],
+            + R.table(["parameter", f"{SHIPPED_SET_NAME} (discrete ordinates)", "95 %",
+                       f"{SHIPPED_SET_NAME} (path traced)", "95 %", "95 % intervals overlap"], rows,
+                      classes=["good" if r[-1] == "yes" else "bad" for r in rows],
                       left=1) + why)
 
 
@@ -147,18 +157,36 @@ def cross_text(c: dict) -> str:
     return c["status"]
 
 
+def _joint_vs_guess(n: dict) -> str:
+    """``, and it does worse than ... in ...`` where the paper's method with the joint set
+    has a higher median CIEDE2000 than with the paper's guess in a study scene (section 3),
+    else ``, and it does better than the paper's guess in every scene of section 3``."""
+    worse = []
+    for e in (n.get("evaluation") or {}).values():
+        if e.get("group") != "scene":
+            continue
+        m = (e.get("methods") or {}).get("paper") or {}
+        if "joint" in m and "physical" in m and m["joint"]["haze"]["de00"]["median"] > m["physical"]["haze"]["de00"]["median"]:
+            worse.append(e.get("label") or e.get("scene") or "?")
+    return (f", and it does worse than the paper's guess in {', '.join(worse)} (section 3)" if worse else
+            ", and it does better than the paper's guess in every scene of section 3")
+
+
 def coverage_caveat(cov: dict | None) -> str:
     """``; ...`` naming the parameters whose tempered 95 % intervals miss their nominal
     coverage by more than two binomial errors in the calibration's check (section 2c), or ''."""
     if not cov:
         return ""
-    t, nominal = cov["coverage"]["tempered"], cov["nominal"]["95"]
-    low = {k: v["95"]["p"] for k, v in t.items() if v["95"]["p"] < nominal - 2 * v["95"]["se"]}
-    if not low:
+    t, nom = cov["coverage"]["tempered"], cov["nominal"]
+    names = {"mfp": "lambda", "delta": "delta", "n0": "N0"}
+    low = {lvl: {names.get(k, k): v[lvl]["p"] for k, v in t.items() if v[lvl]["p"] < nom[lvl] - 2 * v[lvl]["se"]}
+           for lvl in ("68", "95")}
+    if not low["68"] and not low["95"]:
         return ""
-    return (f"; these intervals are too narrow for {', '.join(sorted(low))}: in the coverage check under the "
-            f"study's own residual fields (section 2c) the 95 % intervals cover "
-            f"{R.fmt(min(low.values()))}–{R.fmt(max(low.values()))} of the time")
+    part = "; ".join(f"{lvl} % intervals cover " + ", ".join(f"{k} {R.fmt(p)}" for k, p in sorted(v.items()))
+                     + f" of the time (nominal {R.fmt(nom[lvl])})" for lvl, v in low.items() if v)
+    return (f"; in the coverage check under the study's own residual fields (section 2c: MAP ± Laplace intervals on "
+            f"synthetic images, not these emcee intervals themselves) the tempered {part}")
 
 
 def glance_html(n: dict) -> str:
@@ -174,7 +202,9 @@ def glance_html(n: dict) -> str:
     if jp:
         def iv(name):
             v = jp.get(name, {})
-            return f"{R.fmt(v.get(CAL_SHIPPED_SET))} [{R.fmt(v.get('p16'))}, {R.fmt(v.get('p84'))}]"
+            return (f"{R.fmt(v.get(CAL_SHIPPED_SET))} [{R.fmt(v.get('p16'))}, {R.fmt(v.get('p84'))}]"
+                    + (" (its 95 % interval reaches the prior bound: the lower end is the prior's)"
+                       if v.get("interval_at_prior_bound") else ""))
         mfp_key = "mfp" if "mfp" in jp else next((k for k in jp if k.startswith("mfp")), None)
         conv = (joint.get("convergence") or {}).get("converged")
         items.append(

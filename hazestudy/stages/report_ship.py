@@ -97,8 +97,9 @@ def candidates(n: dict) -> list[dict]:
                      "ns_per_px": 1e9 / cost["shader_px_per_s"] if cost.get("shader_px_per_s") else None,
                      "memory": mem.get(method),
                      "per_frame": LAWS_FRAME if source == "laws" and frame.get(method) else frame.get(method),
-                     "pathtraced_p90": [min(pt), max(pt), len(pt)] if pt else None,
-                     "pathtraced_p90_by_regime": {k: [min(v), max(v), len(v)] for k, v in pt_regime.items()}})
+                     "pathtraced_p90": [min(pt), max(pt), len(pt), sum(v > THRESHOLD for v in pt)] if pt else None,
+                     "pathtraced_p90_by_regime": {k: [min(v), max(v), len(v), sum(x > THRESHOLD for x in v)]
+                                                  for k, v in pt_regime.items()}})
     return rows
 
 
@@ -208,14 +209,16 @@ def _use_text(use: str, u: dict, rows: dict) -> str:
                  f"{R.esc(grid['variable'])} (p{QUANTILE:g} CIEDE2000 of the blend {R.fmt(grid['p90'])}; "
                  f"{grid['tables_for_sun_range']} tables for the sun from the horizon to the zenith)")
     others = [q for q in u["qualifying"] if q != u["choice"]]
-    bound = " (atlas plus blend: a bound)" if grid else ""
+    bound = (" (the atlas's and the blend's percentiles added, over different pixels: an estimate, not a strict "
+             "bound)") if grid else ""
     pt = (r.get("pathtraced_p90_by_regime") or {}).get(u["regime"]) or r.get("pathtraced_p90")
     over = f"its {pt[2]} path-traced scenes of this use" if u["regime"] and (r.get("pathtraced_p90_by_regime") or {}).get(
         u["regime"]) else f"{pt[2]} path-traced scenes" if pt else ""
     circular = (f" Its atlas references are discrete-ordinates solutions, which this method interpolates: against "
                 f"the path tracer (its noise and the panels' disturbance of the light included, section 8) its "
                 f"p{QUANTILE:g} runs from {R.fmt(pt[0])} to {R.fmt(pt[1])} over {over}"
-                + (f", above the threshold {THRESHOLD:g}" if pt[1] > THRESHOLD else "") + "."
+                + (f"; {pt[3]} of the {pt[2]} above the threshold {THRESHOLD:g}" if len(pt) > 3 and pt[3] else "")
+                + "."
                 if r["method"] == "table" and pt else "")
     return (f"<li><b>{R.esc(use)}</b>: ship <b>{R.esc(u['choice'])}</b>{pooled}: p{QUANTILE:g} CIEDE2000 "
             f"{R.fmt(s['p90'])} (median {R.fmt(s['median'])}){bound}, {R.fmt(s['cost_vs_paper'])} times the paper's "

@@ -190,7 +190,8 @@ def slip_verdicts(rows: list[dict], profiles: dict, weights: dict | None = None)
         if not d_lnl:
             verdict = "no evidence"
         elif worse + better == 0:
-            verdict = "absorbed by the refit"
+            verdict = ("indistinguishable: no scene tells the forms apart at its effective sample size"
+                       if any(w < 1.0 for w in weights.values()) else "absorbed by the refit")
         elif test["p_worse"] <= SIGN_TEST_ALPHA:
             verdict = "confirmed"
         elif test["p_better"] <= SIGN_TEST_ALPHA:

@@ -267,9 +267,10 @@ def fit_verdict(fit: dict) -> tuple[bool, str]:
                f"{first.get('map_logp', float('nan')):.6g} at the MAP ({first.get('chosen', '?')}, "
                f"{'converged' if first.get('converged') else 'NOT converged'})")
     if first is not search:
-        result += (f"; tempered second pass from that MAP: {search.get('start_logp', float('nan')):.6g} -> "
-                   f"{search.get('map_logp', float('nan')):.6g} ({search.get('chosen', '?')}, "
-                   f"{'converged' if search.get('converged') else 'NOT converged'})")
+        result += (f"; tempered second pass from that MAP: log-posterior {search.get('map_logp', float('nan')):.6g} "
+                   f"at its MAP ({search.get('chosen', '?')}, "
+                   f"{'converged' if search.get('converged') else 'NOT converged'}; on the tempered posterior with "
+                   f"what it leaves unconstrained fixed, so not comparable with the first pass's)")
     fixed = [k for k in fit.get("fixed") or [] if k != "a"]
     if fixed:
         result += f"; fixed as not constrained by the data: {', '.join(fixed)}"
