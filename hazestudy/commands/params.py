@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 
 from analysis.damaged import DamagedFileError
-from analysis.glsl.export import ExportConflict, check_export_folder
+from analysis.glsl.export import ExportConflict
 from analysis.glsl.laws import SIGNATURE, export_laws
 from analysis.jsonio import json_default, read_json
 from analysis.laws.evaluate import DELTA_RULE, ERROR_RULE, LawsError, check_document, evaluate, expected_error
@@ -25,7 +25,7 @@ from analysis.laws.evaluate import DELTA_RULE, ERROR_RULE, LawsError, check_docu
 from hazestudy.infra import paths
 from hazestudy.infra.argtypes import parse_sets
 from hazestudy.infra.errors import UsageError
-from hazestudy.infra.outpaths import check_output_folder
+from hazestudy.infra.exportpaths import check_export_out
 from hazestudy.scenes import KINDS, PARAMS, SceneError, resolve
 
 #: The laws document's file name in the results folder.
@@ -212,14 +212,7 @@ def text(out: dict) -> str:
 
 
 def _export(doc: dict, path: Path, out_dir: str) -> int:
-    if not str(out_dir).strip():
-        raise UsageError("--glsl '': empty path; give a folder for the export (a new or empty one)")
-    out = Path(out_dir)
-    try:
-        check_export_folder(out)
-    except ExportConflict as exc:
-        raise UsageError(f"--glsl {exc}") from None
-    check_output_folder(out, "--glsl")
+    out = check_export_out(out_dir, "--glsl")
     try:
         files = export_laws(doc, str(path)).write(out)
     except ExportConflict as exc:

@@ -11,18 +11,17 @@ kind unless ``--key``) or, without it, from the scene's physics
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
 from analysis import model as M
 from analysis.glsl import export_shader
-from analysis.glsl.export import ExportConflict, check_export_folder
+from analysis.glsl.export import ExportConflict
 from analysis.calibration.calfile import resolve_params
 from analysis.corrected.physics import ScenePhysics
 
 from hazestudy.infra.errors import UsageError
 from hazestudy.infra.calibration_arg import named_calibration
 from hazestudy.infra.argtypes import parse_sets
-from hazestudy.infra.outpaths import check_output_folder
+from hazestudy.infra.exportpaths import check_export_out
 from hazestudy.scenes import KINDS, SceneError, resolve
 
 
@@ -51,7 +50,7 @@ def main(args) -> int:
     elif args.params is not None or args.key is not None:  # said, not silently dropped
         print(f"hazestudy shader: note: method {args.method!r} takes no calibration (computed from the scene "
               f"alone); --params/--key not used", file=sys.stderr)
-    out = _check_out(args.out)  # before the tables are computed
+    out = check_export_out(args.out)  # before the tables are computed
     try:
         files = export_shader(args.method, physics, params).write(out)
     except ExportConflict as exc:
@@ -63,15 +62,3 @@ def main(args) -> int:
     return 0
 
 
-def _check_out(out: str) -> Path:
-    """``--out``: a new folder, an empty one or one an earlier export wrote; never the
-    current folder by way of an empty name, a file, or a folder of the user's own files."""
-    if not out.strip():
-        raise UsageError("--out '': empty path; give a folder for the export (a new or empty one)")
-    path = Path(out)
-    try:
-        check_export_folder(path)
-    except ExportConflict as exc:
-        raise UsageError(f"--out {exc}") from None
-    check_output_folder(path, "--out")
-    return path
