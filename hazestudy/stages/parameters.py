@@ -6,12 +6,29 @@ from __future__ import annotations
 import numpy as np
 
 from analysis import model
+from analysis.calibration import settings as CS
 from analysis.calibration.settings import CAL_SHIPPED_SET
 from analysis.model import HazeParams
 from analysis.corrected.physics import ScenePhysics
 
 from hazestudy.engines import disort as disort_render
 from .context import Context
+
+#: The calibration's priors of the physical parameters: (natural bounds, log-uniform).
+PHYSICAL_PRIORS = {"mfp": (CS.CAL_MFP_PRIOR_M, True), "delta": (CS.CAL_DELTA_PRIOR_PER_M, True),
+                   "n0": (CS.CAL_N0_PRIOR, True), "a": (CS.CAL_A_PRIOR, False)}
+
+
+def near_prior_bound(name: str, values) -> bool:
+    """Whether any of ``values`` of the physical parameter ``name`` lies within the
+    calibration's ``CAL_PRIOR_BOUND_FRACTION`` of a prior bound (in the sampled coordinate:
+    log for the log-uniform ones), the rule of :func:`analysis.calibration.identifiability.at_prior_bound`."""
+    (lo, hi), log = PHYSICAL_PRIORS[name]
+    t = np.asarray(values, float)
+    if log:
+        lo, hi, t = np.log(lo), np.log(hi), np.log(t)
+    return bool(np.any(np.minimum(t - lo, hi - t) < CS.CAL_PRIOR_BOUND_FRACTION * (hi - lo)))
+
 
 #: The shipped set of a fit in words (``CAL_SHIPPED_SET``).
 SHIPPED_SET_NAME = {"map": "posterior mode (MAP)", "median": "posterior median"}[CAL_SHIPPED_SET]

@@ -7,9 +7,9 @@ from __future__ import annotations
 import numpy as np
 
 from analysis import report as R
-from analysis.calibration import settings as CS
 
 from .context import Context
+from .parameters import near_prior_bound
 
 
 def _mfp_name(params: dict) -> str | None:
@@ -118,23 +118,16 @@ def _score_row(label, scene, part_in, part_out) -> list:
             g(part_out, "rel_rms"), g(part_in, "de2000"), g(part_out, "de2000")]
 
 
-def _on_bound(name: str, value) -> bool:
-    """Whether a fitted lambda or delta sits within the calibration's bound fraction of its prior bound."""
-    lo, hi = {"mfp": CS.CAL_MFP_PRIOR_M, "delta": CS.CAL_DELTA_PRIOR_PER_M}[name]
-    t, lo, hi = np.log(np.asarray(value, float)), np.log(lo), np.log(hi)
-    return bool(np.any(np.minimum(t - lo, hi - t) < CS.CAL_PRIOR_BOUND_FRACTION * (hi - lo)))
-
-
 def _bounded_folds(val: dict) -> str:
     """A sentence naming the held-out fits whose lambda or delta sits on a prior bound (their
     held-out error scores the prior's value, not a measured one), or ''."""
     hits = []
     for key, v in (val.get("per_scene") or {}).items():
-        on = [n for n in ("mfp", "delta") if v.get(f"{n}_range") and _on_bound(n, v[f"{n}_range"])]
+        on = [n for n in ("mfp", "delta") if v.get(f"{n}_range") and near_prior_bound(n, v[f"{n}_range"])]
         if on:
             hits.append(f"{key}'s folds ({', '.join('lambda' if n == 'mfp' else n for n in on)})")
     for key, v in (val.get("joint") or {}).items():
-        on = [n for n in ("mfp", "delta") if v.get(n) is not None and _on_bound(n, v[n])]
+        on = [n for n in ("mfp", "delta") if v.get(n) is not None and near_prior_bound(n, v[n])]
         if on:
             hits.append(f"the joint fit without {key} ({', '.join('lambda' if n == 'mfp' else n for n in on)})")
     return (f" <b>On a prior bound</b> (the held-out error then scores the prior's value): {R.esc('; '.join(hits))}."
@@ -221,7 +214,7 @@ def _regime_verdict(regs: dict) -> str:
             f"still ships the one joint set (sections 2 and 9), because the regime sets are MAP point fits without "
             f"a posterior here" + (f" and the {' and '.join(bounded)} set has a parameter on a prior bound" if bounded
                                    else "") + "; a shader that knows where its eye is can take the regime's set "
-            f"(results/calibration.json, validation.regimes).</p>")
+            "(results/calibration.json, validation.regimes).</p>")
 
 
 def pathtraced_html(n: dict) -> str:

@@ -21,6 +21,7 @@ from analysis.model import Geometry
 from analysis.corrected.physics import ScenePhysics
 
 from .context import Context
+from .parameters import PHYSICAL_PRIORS, near_prior_bound
 
 
 def _fan_geometry(h: float, eye_z: float, n: int = 181, distance: float = np.inf):
@@ -286,16 +287,11 @@ def fit_verdict(fit: dict) -> tuple[bool, str]:
 def _map_at_prior_bound(fit: dict) -> list[str]:
     """The free physical parameters whose MAP lies within the calibration's
     ``CAL_PRIOR_BOUND_FRACTION`` of a prior bound (log-space for the log parameters)."""
-    priors = {"mfp": (CS.CAL_MFP_PRIOR_M, True), "delta": (CS.CAL_DELTA_PRIOR_PER_M, True),
-              "n0": (CS.CAL_N0_PRIOR, True), "a": (CS.CAL_A_PRIOR, False)}
     out = []
-    for key, ((lo, hi), log) in priors.items():
+    for key in PHYSICAL_PRIORS:
         entries = [v for k, v in fit["params"].items() if k == key or k.startswith(key + "_")]
         if key not in fit["map"] or not entries or all(v.get("fixed") for v in entries):
             continue
-        lo, hi = (np.log(lo), np.log(hi)) if log else (lo, hi)
-        t = np.asarray(fit["map"][key], float)
-        t = np.log(t) if log else t
-        if np.any(np.minimum(t - lo, hi - t) < CS.CAL_PRIOR_BOUND_FRACTION * (hi - lo)):
+        if near_prior_bound(key, fit["map"][key]):
             out.append(key)
     return out
