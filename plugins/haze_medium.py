@@ -3,12 +3,17 @@
 Extinction at a point ``p = (x, y, z)`` inside the box ``|x|, |y| <= extent``,
 ``zmin <= z <= zmax`` (see :func:`slab_box`)::
 
-    sigma_t(p) = sigma_t0 * f(z) * (1 + A * n(p))
+    sigma_t(p) = sigma_t0 * f(z) * (1 + A * n(p))      or      sigma_t0 * f(z) * d(p)
 
 ``sigma_t0`` [1/m] (RGB) is the extinction at the profile maximum (z = bottom),
 ``f`` a profile shape with ``f(bottom) = 1`` (:data:`PROFILES`), ``A`` in ``[0, 1)``
 the noise amplitude and ``n`` a deterministic, seeded sum of plane waves bounded by
-``|n| <= 1`` (:class:`Noise`). Scattering ``sigma_s = albedo * sigma_t``; the phase
+``|n| <= 1`` (:class:`Noise`); or ``d`` a 3-D density field from a ``.npy`` file
+(``density_file``, spanning the box or tiled with ``density_period``, looked up
+``density_filter`` = ``linear`` or ``nearest`` as Mitsuba's ``gridvolume``:
+:mod:`plugins.density_field`). The field and the noise are not combined (refused: the
+noise's bound ``(1 + A)`` and the field's coarse bounds would have to be multiplied, and no
+study case needs both). Scattering ``sigma_s = albedo * sigma_t``; the phase
 function is the nested ``<phase>`` (isotropic by default). Outside the box the
 density is zero. Everything but the Mitsuba class is pure numpy in float64, so the
 model, the report and the grid-medium comparison share ONE definition
@@ -24,7 +29,10 @@ segment majorant in ``intersect_aabb`` -- the profile is non-increasing in z, so
 maximum over the part of the segment inside the box is ``f`` at the segment's lower
 end -- keeps it, and hands the same value to ``get_majorant`` and to the null
 coefficient ``sigma_n = majorant - sigma_t``. ``majorant="global"`` selects the
-constant bound ``sigma_t0 (1 + A)`` instead (for benchmarks and cross-checks).
+constant bound ``sigma_t0 (1 + A)`` instead (for benchmarks and cross-checks). With a
+field both bounds are multiplied by the field's maximum (volpath sees one majorant per
+segment; the ``haze`` integrator tracks a field against its coarse bounds instead,
+:mod:`plugins.field_tracking`).
 """
 
 from __future__ import annotations
@@ -35,6 +43,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from analysis import constants as C
+
+from .density_field import FILTERS, field_for_box, check_filter, load_density, parse_period
 
 #: Profile names accepted by the ``profile`` property.
 PROFILE_NAMES = ("uniform", "exponential", "soft_top")
@@ -196,14 +206,17 @@ class Noise:
 
 def extinction_field(x, y, z, sigma_t=1.0, bottom=0.0, top=C.LAYER_TOP_M, extent=C.LATERAL_EXTENT_M,
                      profile=C.PROFILE, scale_height=C.SCALE_HEIGHT_M, edge_width=C.EDGE_WIDTH_M,
-                     noise_amplitude=C.NOISE_AMPLITUDE, noise_scale=C.NOISE_SCALE_M, noise_seed=0):
-    """Full 3-D extinction [1/m] with noise, float64, 0 outside the box (the plugin's field)."""
+                     noise_amplitude=C.NOISE_AMPLITUDE, noise_scale=C.NOISE_SCALE_M, noise_seed=0, density=None):
+    """Full 3-D extinction [1/m] with noise or with the field ``density`` (a
+    :class:`plugins.density_field.DensityField`), float64, 0 outside the box (the plugin's)."""
     x, y, z = (np.asarray(a, dtype=np.float64) for a in np.broadcast_arrays(x, y, z))
     smooth = extinction_profile(z, 1.0, bottom, top, profile, scale_height, edge_width)
     inside = (np.abs(x) <= extent) & (np.abs(y) <= extent)
     f = np.where(inside, smooth, 0.0)
     if noise_amplitude:
         f = f * (1.0 + noise_amplitude * Noise(noise_scale, noise_seed)(np, x, y, z))
+    if density is not None:
+        f = f * density.lookup(np, x, y, z)
     sig = np.asarray(sigma_t, dtype=np.float64)
     return f[..., None] * sig if sig.ndim else f * sig
 
@@ -227,6 +240,27 @@ def _color(props, name, default):
 
 def _float(props, name, default):
     return float(props[name]) if name in props else float(default)
+
+
+def _string(props, name, default=""):
+    return str(props[name]).strip() if name in props else default
+
+
+def density_from_props(props, extent, zmin, zmax, noise_amplitude):
+    """The :class:`~plugins.density_field.DensityField` that the properties
+    ``density_file`` (empty: none), ``density_period`` (``"PX, PY"`` [m], empty: the field
+    spans the box) and ``density_filter`` ask for, or None; ValueError in one line."""
+    path = _string(props, "density_file")
+    period = parse_period(_string(props, "density_period"))
+    filt = check_filter(_string(props, "density_filter", FILTERS[0]))
+    if not path:
+        if period is not None:
+            raise ValueError(f"hazeslab: density_period={period} needs a density_file")
+        return None
+    if noise_amplitude:
+        raise ValueError(f"hazeslab: density_file with noise_amplitude={noise_amplitude:g}: give the field or "
+                         "the noise, not both")
+    return field_for_box(load_density(path), extent, zmin, zmax, period, filt)
 
 
 def _make_class(mi):
@@ -275,7 +309,11 @@ def _make_class(mi):
             self.bbox = mi.BoundingBox3f(mi.ScalarPoint3f(-e, -e, self.zmin), mi.ScalarPoint3f(e, e, self.zmax))
             self._shape = PROFILES[self.slab.profile]
             # (1 + A) bounds the noise factor; MAJORANT_SAFETY absorbs float32 rounding.
+            self.field = density_from_props(props, e, self.zmin, self.zmax, self.noise_amplitude)
             self.bound = (1.0 + self.noise_amplitude) * (1.0 + MAJORANT_SAFETY)
+            if self.field is not None:  # the voxels as Dr.Jit gathers them; the bound times max d
+                self.field_flat = mi.Float(self.field.flat.astype(np.float32))
+                self.bound *= self.field.max
             self.m_is_homogeneous = False
             self.m_has_spectral_extinction = len(set(self.sigma_t0)) > 1
             self._segment_shape = None  # set by intersect_aabb, read by the next two calls
@@ -303,19 +341,32 @@ def _make_class(mi):
             return mi.UnpolarizedSpectrum(self.sigma_t0) * self._majorant_shape()
 
         # --- local coefficients --------------------------------------------------
-        def density(self, p):
-            """Relative density ``f(z) (1 + A n(p))`` at points ``p`` (Dr.Jit)."""
+        def density(self, p, active=True):
+            """Relative density ``f(z) (1 + A n(p))`` or ``f(z) d(p)`` at points ``p`` (Dr.Jit)."""
             f = self._shape(dr, p.z, self.slab)
             if self.noise_amplitude:
                 f = f * (1.0 + self.noise_amplitude * self.noise(dr, p.x, p.y, p.z))
+            if self.field is not None:
+                f = f * self.field_value(p, active)
             return f
+
+        def field_value(self, p, active=True):
+            """The field ``d(p)`` at points ``p`` (Dr.Jit; the module's one lookup)."""
+            return self.field.lookup(dr, p.x, p.y, p.z, self.field_flat, active)
 
         def get_scattering_coefficients(self, mei, active=True):
             sigma_t0 = mi.UnpolarizedSpectrum(self.sigma_t0)
-            sigma_t = sigma_t0 * self.density(mei.p)
+            sigma_t = sigma_t0 * self.density(mei.p, active)
             sigma_s = sigma_t * mi.UnpolarizedSpectrum(self.albedo)
             sigma_n = sigma_t0 * self._majorant_shape() - sigma_t
             return sigma_s, sigma_n, sigma_t
+
+        def _field_text(self):
+            f = self.field
+            if f is None:
+                return "none"
+            lay = f"period {f.size[0]:g} x {f.size[1]:g} m" if f.periodic else "spanning the box"
+            return f"{f.shape_xyz} voxels (x, y, z), {lay}, {f.filter}, max {f.max:g}"
 
         def traverse(self, callback):
             pass
@@ -334,6 +385,7 @@ def _make_class(mi):
                 f"  profile = {s.profile!r}, scale_height = {s.scale_height} m, edge_width = {s.edge_width} m,\n"
                 f"  noise_amplitude = {self.noise_amplitude}, noise_scale = {self.noise_scale} m, "
                 f"noise_seed = {self.noise_seed},\n"
+                f"  density field = {self._field_text()},\n"
                 f"  majorant = {self.majorant_mode!r},\n"
                 f"  phase = {self.phase_function()}\n"
                 "]"

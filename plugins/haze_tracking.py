@@ -17,6 +17,9 @@ optical depth ``R`` and its inverse (:mod:`plugins.slab_optics`), so:
   2014) with the smooth profile as the control: ``T = exp(-sigma_t0 R) prod(1 - n/kappa)``
   over the points of a Poisson process of rate ``kappa A sigma_t0 f``
   (:data:`RESIDUAL_RATE`). Patchy haze needs grey extinction.
+* **A density field from a file** (``sigma_t0 f(z) d(p)``): delta tracking and residual
+  ratio tracking on a coarse grid of the field's bounds, the profile in closed form in
+  each cell (:mod:`plugins.field_tracking`). Grey extinction only, as patchy haze.
 
 Distances are along the unit ray direction, in metres; ``t0 <= t1`` bound the part of
 the ray inside the medium box.
@@ -24,9 +27,10 @@ the ray inside the medium box.
 
 from __future__ import annotations
 
-import math
 
 from . import slab_optics as so
+from .density_field import MAJORANT_BLOCK
+from .field_tracking import FieldTracker
 
 #: kappa: rate of residual ratio tracking in units of ``A sigma_t0 f`` [1]. Weights
 #: ``1 - n/kappa`` lie in ``[1 - 1/kappa, 1 + 1/kappa]``; the second moment grows as
@@ -44,10 +48,11 @@ def _exp_sample(dr, xi, rate):
 class SlabTracker:
     """Free-flight sampling and transmittance for one ``hazeslab`` medium ``medium``.
 
-    ``mi`` is the Mitsuba module (variant set), ``medium`` the Python ``HazeSlab``.
+    ``mi`` is the Mitsuba module (variant set), ``medium`` the Python ``HazeSlab``;
+    ``block``: voxels per cell of a density field's bound grid (:mod:`plugins.field_tracking`).
     """
 
-    def __init__(self, mi, medium):
+    def __init__(self, mi, medium, block: int = MAJORANT_BLOCK):
         import drjit as dr  # noqa: PLC0415 - loaded once mi's variant is set
 
         self.mi, self.dr, self.medium = mi, dr, medium
@@ -61,7 +66,12 @@ class SlabTracker:
         if self.amplitude > 0 and not self.grey:
             raise ValueError(f"haze integrator: patchy haze (noise_amplitude={self.amplitude}) needs a grey "
                              f"sigma_t, got {self.sigma_t0}")
+        if medium.field is not None and not self.grey:
+            raise ValueError(f"haze integrator: a density field (density_file) needs a grey sigma_t, got "
+                             f"{self.sigma_t0}")
         self.bbox = medium.bbox
+        #: the field's tracking, or None (smooth or patchy haze)
+        self.field = FieldTracker(self, block, RESIDUAL_RATE) if medium.field is not None else None
 
     # --- geometry ------------------------------------------------------------------
     def segment(self, ray, t_end):
@@ -89,6 +99,8 @@ class SlabTracker:
         """Transmittance (Spectrum) of ``ray`` over ``[t0, t1]``: exact if smooth, else
         ``exp(-sigma_t0 R)`` times a residual ratio-tracking estimate (unbiased)."""
         mi, dr = self.mi, self.dr
+        if self.field is not None:
+            return mi.Spectrum(self.field.transmittance(sampler, ray, t0, t1, active)[0])
         depth = dr.select(active, self.unit_depth(ray, t0, t1), 0.0)
         tr = dr.exp(-mi.Spectrum(self.sigma_t0) * depth)
         if self.amplitude == 0.0:
@@ -126,6 +138,10 @@ class SlabTracker:
         if self.absorber:
             tr = self.transmittance(sampler, ray, t0, t1, active)
             return self.mi.Bool(False), self.dr.select(active, t1, t0), tr, self.mi.Spectrum(1.0)
+        if self.field is not None:
+            collided = self.field.free_flight(sampler, ray, t0, t1, active)[:2]
+            albedo = self.dr.select(collided[0], self.mi.Spectrum(self.albedo), self.mi.Spectrum(1.0))
+            return (*collided, albedo, self.mi.Spectrum(1.0))
         if self.amplitude == 0.0:
             return self._smooth_flight(sampler, ray, t0, t1, channel, active)
         collided, t, weight = self._patchy_flight(sampler, ray, t0, t1, active)

@@ -22,6 +22,9 @@
     <default name="noise_amplitude" value="0"/>
     <default name="noise_scale" value="20"/>
     <default name="noise_seed" value="0"/>
+    <default name="density_file" value=""/>
+    <default name="density_period" value=""/>
+    <default name="density_filter" value="linear"/>
     <default name="box_center" value="0, 0, 49.5"/>
     <default name="box_half" value="2000, 2000, 50.5"/>
     <default name="sun_direction" value="-0.70710678, 0, -0.70710678"/>
@@ -55,6 +58,9 @@
         <float name="noise_amplitude" value="$noise_amplitude"/>
         <float name="noise_scale" value="$noise_scale"/>
         <integer name="noise_seed" value="$noise_seed"/>
+        <string name="density_file" value="$density_file"/>
+        <string name="density_period" value="$density_period"/>
+        <string name="density_filter" value="$density_filter"/>
         <phase type="hg">
             <float name="g" value="$g"/>
         </phase>

@@ -65,6 +65,9 @@ def plane_parallel_reason(params: dict) -> str | None:
     if float(params.get("noise_amplitude", 0.0)) > 0:
         return (f"noise_amplitude={params['noise_amplitude']:g}: patchy haze is not plane-parallel; "
                 "render it with --engine mitsuba")
+    if params.get("density_file"):
+        return (f"density_file={params['density_file']}: a 3-D density field is not plane-parallel; "
+                "render it with --engine mitsuba")
     return None
 
 

@@ -11,7 +11,7 @@ from hazestudy.infra import paths
 from .params import PARAMS
 
 _HAZE = ("h", "mfp", "angstrom", "visibility", "albedo", "g", "profile", "scale_height", "edge_width", "noise_amplitude",
-         "noise_scale", "noise_seed", "extent", "sun_elevation", "sun_azimuth", "sun_irradiance",
+         "noise_scale", "noise_seed", "density_file", "density_period", "density_filter", "extent", "sun_elevation", "sun_azimuth", "sun_irradiance",
          "sky_radiance", "ground_albedo")
 
 

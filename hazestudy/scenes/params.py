@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from analysis import constants as C
+from plugins.density_field import FILTERS, FieldError, load_density, parse_period
 
 
 class SceneError(ValueError):
@@ -21,7 +23,9 @@ class SceneError(ValueError):
 
 @dataclass(frozen=True)
 class ParamSpec:
-    """One user-facing parameter: ``type`` is float, int, rgb, choice or list."""
+    """One user-facing parameter: ``type`` is float, int, rgb, choice, list, file (a
+    density field's ``.npy``, checked whole: :func:`plugins.density_field.load_density`)
+    or period (two lengths > 0)."""
     name: str
     default: object
     unit: str
@@ -41,6 +45,11 @@ class ParamSpec:
                 if value not in self.choices:
                     raise ValueError(f"must be one of {', '.join(self.choices)}")
                 return value
+            if self.type == "file":  # the path made absolute: the medium reads it from anywhere
+                load_density(str(raw).strip())
+                return str(Path(str(raw).strip()).resolve())
+            if self.type == "period":
+                return list(parse_period(raw))
             if self.type == "int":
                 f = float(raw)
                 if not f.is_integer():
@@ -66,6 +75,8 @@ class ParamSpec:
                 return values
             if self.type == "list":
                 return values
+        except FieldError as exc:  # names the parameter and the value itself
+            raise SceneError(str(exc), self.name, raw) from None
         except (TypeError, ValueError) as exc:
             raise SceneError(f"parameter {self.name}={raw!r}: {exc}", self.name, raw) from exc
         raise AssertionError(self.type)
@@ -110,6 +121,13 @@ PARAMS: dict[str, ParamSpec] = {p.name: p for p in (
               doc="relative amplitude of the 3-D density noise"),
     ParamSpec("noise_scale", C.NOISE_SCALE_M, "m", "float", 0, _INF, lo_open=True, doc="noise feature size"),
     ParamSpec("noise_seed", 0, "", "int", 0, 2**31 - 1, doc="seed of the noise field"),
+    ParamSpec("density_file", None, "", "file",
+              doc="3-D density field d[iz, iy, ix] (.npy, float32/64, >= 0) multiplying the profile's extinction; "
+                  "spans the box, or tiles it with density_period"),
+    ParamSpec("density_period", None, "m", "period",
+              doc="PX,PY: the field's x-y extent is one period, repeating from the box corner (-extent, -extent)"),
+    ParamSpec("density_filter", FILTERS[0], "", "choice", doc="field lookup (gridvolume's trilinear, or nearest)",
+              choices=FILTERS),
     ParamSpec("extent", C.LATERAL_EXTENT_M, "m", "float", 0, _INF, lo_open=True,
               doc="lateral half-width of the layer and the ground"),
     ParamSpec("sun_elevation", C.SUN_ELEVATION_DEG, "deg", "float", 0, 90, lo_open=True,

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from analysis import constants as C
+from plugins.density_field import content_digest
 from plugins.haze_medium import slab_box
 
 from hazestudy.infra.digests import digest, file_digest
@@ -19,7 +20,7 @@ from hazestudy.infra.mitsuba_env import mitsuba
 from .camera import place_camera, sun_vector
 from .integrators import DEFAULT_INTEGRATOR, check_integrator
 from .kinds import KINDS, SceneKind
-from .params import PARAMS, SceneError, chromatic_mfp, floats_text
+from .params import PARAMS, SceneError, chromatic_mfp, fail, floats_text
 from .probe import place_probe
 from .targets import place_targets
 
@@ -70,11 +71,13 @@ class SceneSpec:
         """Stable hash of the scene (its file, parameters, targets) and of ``render``, what
         the caller adds: an engine's settings and the digest of its code
         (:func:`hazestudy.infra.digests.product_code`), which covers the plugins."""
+        field = self.params.get("density_file")
+        field = {"sha256": content_digest(field)} if field else field  # its contents, not its path
         return digest({
             "kind": self.kind,
             "scene_file": file_digest(self.file),
-            "params": self.params,
-            "xml": {k: v for k, v in self.xml.items() if k != "targets_file"},
+            "params": {**self.params, "density_file": field},
+            "xml": {k: v for k, v in self.xml.items() if k not in ("targets_file", "density_file")},
             "mesh": digest(self.mesh),
             "render": render or {},
         })
@@ -152,6 +155,19 @@ def scene_file_kind(path) -> str:
     return m.group(1)
 
 
+def _density_xml(p: dict) -> dict:
+    """The medium's field properties (empty strings: none), after the checks that need more
+    than one parameter: a period needs a field; a field excludes the noise."""
+    path, period = p.get("density_file"), p.get("density_period")
+    if period is not None and not path:
+        fail("density_period", period, "needs a density_file (the field it tiles)")
+    if path and p["noise_amplitude"] > 0:
+        fail("density_file", path, f"with noise_amplitude={p['noise_amplitude']:g}: give the field or the "
+             "noise, not both")
+    return {"density_file": path or "", "density_period": floats_text(period) if period else "",
+            "density_filter": p["density_filter"]}
+
+
 def _build(k: SceneKind, p: dict) -> SceneSpec:
     h = p["h"]
     sigma_t = [1.0 / m for m in p["mfp"]]
@@ -165,6 +181,7 @@ def _build(k: SceneKind, p: dict) -> SceneSpec:
         "bottom": 0.0, "top": h, "extent": p["extent"], "profile": p["profile"],
         "scale_height": p["scale_height"], "edge_width": p["edge_width"],
         "noise_amplitude": p["noise_amplitude"], "noise_scale": p["noise_scale"], "noise_seed": p["noise_seed"],
+        **_density_xml(p),
         "box_center": floats_text([0.0, 0.0, 0.5 * (zmax - C.GROUND_SKIRT_M)]),
         "box_half": floats_text([p["extent"], p["extent"], 0.5 * (zmax + C.GROUND_SKIRT_M)]),
         "sun_direction": floats_text(-sun_vector(p["sun_elevation"], p["sun_azimuth"])),

@@ -602,7 +602,10 @@ def _size(settings: RenderSettings) -> dict:
 
 
 def plane_parallel(overrides: dict) -> bool:
-    """A scene without density noise is plane-parallel: the discrete-ordinates engine solves it."""
+    """A scene without density noise or a density field is plane-parallel: the
+    discrete-ordinates engine solves it."""
+    if overrides.get("density_file"):
+        return False
     try:
         return float(overrides.get("noise_amplitude", 0.0) or 0.0) == 0.0
     except (TypeError, ValueError):
