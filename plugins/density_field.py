@@ -43,9 +43,14 @@ flat array (:attr:`DensityField.flat`, or its ``mi.Float`` copy) gathered by ind
 Bounds for tracking. :meth:`DensityField.bounds` gives, on a coarse grid of cells of
 ``block`` voxels per axis (uniform in space, the cells tiling the box or one period), the
 minimum and maximum of ``d`` over each cell: over every voxel that the lookup at any
-point of the cell reads (the cell's voxels, one more on each side for ``linear``, plus
-:data:`BOUND_SLACK` voxel of float32 slack, wrapped as the lookup wraps), so they bound
-the interpolated field, not only its samples.
+point of the cell reads, wrapped as the lookup wraps, so they bound the interpolated field,
+not only its samples. ``linear``: the cell's voxels and one more on each side, plus
+:data:`BOUND_SLACK` of float32 slack (it rarely adds a voxel). ``nearest``: the cell's own
+voxels only, so one-voxel cells are the voxels themselves and a cell in a gap stays zero
+beside a patch; a point that float32 rounding of the coordinate puts across a cell face
+that is also a voxel face (within ~1e-6 voxel of it) reads its neighbour, which may
+exceed the cell's maximum: a tentative collision lands there with probability ~1e-6 per
+face, a bias far below what any render resolves (the tracker tests: none measured).
 """
 
 from __future__ import annotations
@@ -246,8 +251,11 @@ class DensityField:
             slack = BOUND_SLACK + BOUND_SLACK_ULPS * 2.0**-24 * n * self.span[k] / self.size[k]
             mins, maxs = [], []
             for j in range(c):
-                first = math.floor(j * width - pad - slack)
-                last = math.floor((j + 1) * width - pad + slack) + (1 if pad else 0)
+                if pad:  # linear: the voxel below and above, with float32 slack
+                    first = math.floor(j * width - pad - slack)
+                    last = math.floor((j + 1) * width - pad + slack) + 1
+                else:  # nearest: the cell's own voxels (tight; module docstring)
+                    first, last = math.floor(j * width), math.ceil((j + 1) * width) - 1
                 idx = np.arange(first, last + 1)
                 idx = np.mod(idx, n) if per else np.clip(idx, 0, n - 1)
                 mins.append(np.take(lo, idx, axis=axis).min(axis=axis))

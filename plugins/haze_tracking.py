@@ -27,7 +27,6 @@ the ray inside the medium box.
 
 from __future__ import annotations
 
-
 from . import slab_optics as so
 from .density_field import MAJORANT_BLOCK
 from .field_tracking import FieldTracker
