@@ -22,7 +22,7 @@ from hazestudy.scenes import resolve
 from plugins import field_tracking
 from plugins.density_field import FILTERS, field_for_box, load_density
 from plugins.haze_medium import extinction_field
-from test_bad_inputs import RENDER, assert_refused, no_work, results  # noqa: F401 - pytest fixtures
+import test_bad_inputs as bad
 from tolerances import DETERMINISTIC, FLOAT32, Z_MAX, ks_bound
 
 #: The test field's box: half-width, bottom, top [m]; its voxels (nz, ny, nx); period [m].
@@ -36,6 +36,10 @@ FILM, SPP, PASSES, SEED = 16, 32, 8, 5
 SCENE = {"width": FILM, "height": FILM, "h": ZMAX, "eye_z": 10.0, "extent": EXTENT, "albedo": 0.8, "target_rows": 0}
 #: Free flights of the tracker tests [1].
 FLIGHTS = 20000
+
+
+#: The one-line refusal checks and their fixtures, as tests/test_bad_inputs.py has them.
+RENDER, assert_refused, results, no_work = bad.RENDER, bad.assert_refused, bad.results, bad.no_work
 
 
 def _field(rng=None) -> np.ndarray:
@@ -76,7 +80,7 @@ def _bad(tmp_path, name):
     ("negative", "negative"), ("nan", "not finite"), ("inf", "not finite"), ("empty", ">= 1 voxel"),
     ("text", "not a NumPy .npy file"), ("npz", ".npz archive"),
 ])
-def test_bad_file_is_one_line_before_any_work(capsys, results, no_work, name, says):  # noqa: F811
+def test_bad_file_is_one_line_before_any_work(capsys, results, no_work, name, says):
     path = _bad(results, name)
     assert_refused(capsys, results, RENDER + ["--set", f"density_file={path}"], "density_file", says)
 
@@ -87,12 +91,12 @@ def test_bad_file_is_one_line_before_any_work(capsys, results, no_work, name, sa
     (["density_period=a,b"], "two finite periods"), (["density_period=1,2,3"], "two finite periods"),
     (["density_filter=cubic"], "linear, nearest"), (["noise_amplitude=0.3"], "not both"),
 ])
-def test_bad_period_filter_or_noise_is_one_line(capsys, results, no_work, field_file, sets, says):  # noqa: F811
+def test_bad_period_filter_or_noise_is_one_line(capsys, results, no_work, field_file, sets, says):
     argv = RENDER + ["--set", f"density_file={field_file}"] + [a for s in sets for a in ("--set", s)]
     assert_refused(capsys, results, argv, "density_", says)
 
 
-def test_period_without_a_file_is_refused(capsys, results, no_work):  # noqa: F811
+def test_period_without_a_file_is_refused(capsys, results, no_work):
     assert_refused(capsys, results, RENDER + ["--set", "density_period=10,10"], "density_period", "density_file")
 
 
