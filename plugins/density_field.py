@@ -69,9 +69,11 @@ from .slab_optics import where
 FILTERS = ("linear", "nearest")
 #: Voxel dtypes accepted in the file (``gridvolume`` stores float32).
 DTYPES = ("float32", "float64")
-#: Voxels per coarse bound cell along each axis (the majorant grid's resolution): chosen
-#: by ``hazestudy bench field`` (docs/DESIGN.md, section 9) [voxels].
-MAJORANT_BLOCK = 4
+#: Voxels per coarse bound cell along each axis (the majorant grid's resolution), chosen
+#: by ``hazestudy bench field`` among 1, 2, 4, 8, 16 and one global cell: at 1 the shadow
+#: rays are 3.6 x as efficient as at 2 and 46 x one global bound, free flights within 6 %
+#: of the fastest (2); the tracker then holds four float32 grids of the field's size [voxels].
+MAJORANT_BLOCK = 1
 #: Slack of the bound cells' voxel ranges against float32 rounding of the lookup's
 #: coordinate (a point the DDA places in a cell may read a voxel this far outside): this
 #: many voxels, plus :data:`BOUND_SLACK_ULPS` float32 ulps of the largest voxel coordinate

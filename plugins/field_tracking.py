@@ -20,15 +20,18 @@ collisions and the grid only has to follow the field:
   ``sigma_t0 f(z) c_k``, a constant per cell, and a residual bound ``r_k >= |d - c_k|``:
   ``T = exp(-sigma_t0 sum_k c_k R_k) prod_i (1 - (d(x_i) - c_k) / (kappa r_k))`` over a
   Poisson process of rate ``kappa sigma_t0 f(z) r_k`` (``kappa`` =
-  :data:`plugins.haze_tracking.RESIDUAL_RATE`). The control is the cell's *minimum*,
-  ``c_k = lo_k``, ``r_k = hi_k - lo_k`` (:data:`CONTROLS` ``"min"``): every weight then
-  lies in ``[0, 1]``, so the estimator's second moment is at most its mean and its variance
-  at most ``T (1 - T)``, whatever the optical depth. The cell's middle (``"mid"``, ``c_k =
-  (lo_k + hi_k) / 2``, half the rate) has weights in ``[0, 2]`` and a relative variance up
-  to ``exp(sigma_t0 int f r / kappa) - 1``: measured far worse on patchy fields (``hazestudy
-  bench field``). A global constant (the field's mean or minimum over the box) would leave
-  the clear gaps with a residual as large as the control; per cell, a cell where the field
-  is constant (zero in a gap) is crossed exactly, without a point.
+  :data:`plugins.haze_tracking.RESIDUAL_RATE`); weights lie in ``[1 - 1/kappa, 1 +
+  1/kappa]`` and the estimate's relative variance is ``exp(sigma_t0 int f (d - c)^2 /
+  (kappa r)) - 1``. The control (:data:`CONTROLS`) is the cell's *middle* ``c_k = (lo_k +
+  hi_k) / 2``, ``r_k = (hi_k - lo_k) / 2`` (``"mid"``, the default), or its *minimum*
+  ``c_k = lo_k``, ``r_k = hi_k - lo_k`` (``"min"``: weights in ``[0, 1]``, twice the
+  rate). For ``d`` spread over the cell's range the middle halves the exponent; the
+  minimum wins only where a cell's range is set by rare peaks (a lognormal field under one
+  global cell). Measured (``hazestudy bench field``, lognormal field, CV 1, 32 % clear):
+  at 2 voxels a cell the middle's relative variance is 7 against 46 for the minimum; under
+  one global bound 322 against 18. A global constant (the field's mean or minimum) would
+  leave the clear gaps with a residual as large as the control; per cell, a cell where the
+  field is constant (zero in a gap) is crossed exactly, without a point.
 
 Both are one ``dr.while_loop`` whose step either samples in the current cell or crosses
 into the next (the face nearest along the ray). Cell indices along x and y are global
@@ -49,7 +52,7 @@ from .density_field import MAJORANT_BLOCK
 #: Relative head-room on the cells' maxima against float32 rounding of the interpolation [1].
 BOUND_SAFETY = 1e-6
 #: Controls of the shadow rays' residual ratio tracking (module docstring); first: default.
-CONTROLS = ("min", "mid")
+CONTROLS = ("mid", "min")
 #: Label of the field's tracking loops in Dr.Jit's kernel listings.
 FIELD_LABEL = "hazeslab field tracking"
 
@@ -78,7 +81,7 @@ class FieldTracker:
         self.hi = mi.Float((hi.ravel() * (1.0 + BOUND_SAFETY)).astype(np.float32))
         if control not in CONTROLS:
             raise ValueError(f"field tracking: control={control!r} is not one of {CONTROLS}")
-        c, r = (lo, hi - lo) if control == "min" else (0.5 * (lo + hi), 0.5 * (hi - lo))
+        c, r = (0.5 * (lo + hi), 0.5 * (hi - lo)) if control == "mid" else (lo, hi - lo)
         self.control = mi.Float(c.ravel().astype(np.float32))
         self.residual = mi.Float((r.ravel() * (1.0 + BOUND_SAFETY)).astype(np.float32))
         f = self.field

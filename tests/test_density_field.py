@@ -255,8 +255,10 @@ def test_field_free_flight_and_transmittance(mi, field_file, filt, period):
     cdf = np.array([1.0 - math.exp(-depth(x)) for x in grid])
     assert np.max(np.abs(np.searchsorted(t, grid) / FLIGHTS - cdf)) < ks_bound(FLIGHTS)
     tr = np.array(tracker.transmittance(sampler, ray, t0, t1, mi.Bool(True)), dtype=np.float64)[0]
-    assert 0.0 <= tr.min() and tr.max() <= 1.0 + FLOAT32  # the minimum control: weights in [0, 1]
-    assert abs(tr.mean() - math.exp(-depth(length))) < Z_MAX * tr.std() / math.sqrt(FLIGHTS)
+    assert tr.min() >= 0.0  # weights 1 - (d - c) / r >= 0 with r >= |d - c|
+    # nearest on one-voxel cells: every cell constant, the estimate exact up to float32
+    exact = math.exp(-depth(length))
+    assert abs(tr.mean() - exact) < Z_MAX * tr.std() / math.sqrt(FLIGHTS) + FLOAT32 * exact
 
 
 def _kinks(f, o, d, length):

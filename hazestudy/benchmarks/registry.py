@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from hazestudy.benchmarks.calibration import bench_entry
 from hazestudy.benchmarks.disort import bench_disort
+from hazestudy.benchmarks.field import bench_field
 from hazestudy.benchmarks.integrator import bench_integrator
 from hazestudy.benchmarks.medium import bench_medium
 from hazestudy.benchmarks.model import BENCH_GEOMETRY_PX, bench_model
@@ -42,5 +43,6 @@ BENCHMARKS = {
     "calibrate": (_bench_calibrate, "calibration: log-prob evals/s and wall time of the default problem"),
     "disort": (_bench_disort, "discrete-ordinates image seconds (128, 512 px) vs path tracing to 1 % median s.e."),
     "shader": (_bench_shader, "exported GLSL shaders: px/s on the headless GL (llvmpipe) at 1024^2 vs paper, vs numpy"),
+    "field": (bench_field, "haze integrator on a patchy density field: coarse bound grid vs one global bound"),
     "integrator": (_bench_integrator, "haze integrator vs volpath + hazeslab / homogeneous: efficiency 1/(var x time)"),
 }
