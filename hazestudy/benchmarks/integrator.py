@@ -13,7 +13,6 @@ repetitions -- printed, not tested.
 
 from __future__ import annotations
 
-import re
 import tempfile
 from pathlib import Path
 
@@ -35,17 +34,11 @@ HOMOGENEOUS_MEDIUM = """<medium type="homogeneous" id="haze">
             <float name="g" value="$g"/>
         </phase>
     </medium>"""
-_HAZESLAB_BLOCK = re.compile(r'<medium type="hazeslab" id="haze">.*?</medium>', re.DOTALL)
 
 
 def homogeneous_file(spec, folder: Path) -> Path:
     """``spec``'s scene file with the ``hazeslab`` block replaced by :data:`HOMOGENEOUS_MEDIUM`."""
-    text, n = _HAZESLAB_BLOCK.subn(HOMOGENEOUS_MEDIUM, spec.file.read_text())
-    if n != 1:
-        raise ValueError(f"{spec.file}: expected one hazeslab medium block, found {n}")
-    path = folder / spec.file.name
-    path.write_text(text)
-    return path
+    return ic.swap_medium(spec, HOMOGENEOUS_MEDIUM, folder)
 
 
 def _ratio(a: ic.Passes, b: ic.Passes) -> float:

@@ -10,8 +10,10 @@ with an acceptance rule derived from the number of pixels and passes).
 
 from __future__ import annotations
 
+import re
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -25,6 +27,21 @@ CASES = {"uniform": {}, "exponential": {"profile": "exponential"}, "soft_top": {
 #: Russian roulette from the first bounce (``rr_depth``), which ``haze``'s uncapped
 #: roulette allows: benchmarked for speed, checked for agreement with ``volpath`` [bounces].
 EARLY_RR_DEPTH = 1
+
+
+#: The scene files' one ``hazeslab`` block (``<medium type="hazeslab" id="haze">``).
+HAZESLAB_BLOCK = re.compile(r'<medium type="hazeslab" id="haze">.*?</medium>', re.DOTALL)
+
+
+def swap_medium(spec, block: str, folder: Path) -> Path:
+    """``spec``'s scene file with its ``hazeslab`` block replaced by ``block`` (another
+    medium with id ``haze``), written to ``folder``: the same scene on another medium."""
+    text, n = HAZESLAB_BLOCK.subn(lambda _: block, spec.file.read_text())
+    if n != 1:
+        raise ValueError(f"{spec.file}: expected one hazeslab medium block, found {n}")
+    path = Path(folder) / spec.file.name
+    path.write_text(text)
+    return path
 
 
 @dataclass
