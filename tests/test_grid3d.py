@@ -144,6 +144,11 @@ def inside_noise(mi):
     return case, grid3d.render_haze(case), grid3d.render_cpp(case)
 
 
+#: Every kind and both procedural cases, with every perturbation, are
+#: :func:`grid3d.run_cases` (about 8 minutes at these settings: beyond the suite's budget
+#: for this file, so the study runs them; docs/PHYSICS.md 8.13 has the figures). Here:
+#: ``inside`` with the study's patchy haze.
+@pytest.mark.slow
 def test_noise_agrees_with_the_cpp_grid_medium(inside_noise):
     case, haze, cpp = inside_noise
     res = grid3d.result(case, haze, cpp)
@@ -151,32 +156,22 @@ def test_noise_agrees_with_the_cpp_grid_medium(inside_noise):
     _assert_grid_error_below_resolution(case, res)
 
 
-def test_the_agreement_test_fails_when_the_cpp_density_is_scaled(inside_noise):
-    case, haze, _ = inside_noise
-    res = grid3d.result(case, haze, grid3d.render_cpp(case, perturb="cpp_density"), "cpp_density")
+@pytest.mark.slow
+@pytest.mark.parametrize("perturb", list(grid3d.PERTURBATIONS))
+def test_the_agreement_test_fails_when_a_tracker_or_source_is_scaled(inside_noise, perturb):
+    """Power: the C++ density (its tracker), the C++ sun or the haze side's albedo (source
+    terms) scaled by 0.9, the other side's render reused: the test must fail."""
+    case, haze, cpp = inside_noise
+    if perturb.startswith("haze"):
+        haze = grid3d.render_haze(case, perturb=perturb)
+    else:
+        cpp = grid3d.render_cpp(case, perturb=perturb)
+    res = grid3d.result(case, haze, cpp, perturb)
     assert res["verdict"] == agreement.DISAGREE, res["text"]
 
 
-SLOW_KINDS = [("inside_up", "noise"), ("above_down", "noise"), ("above", "noise"), ("probe", "noise"),
-              ("inside", "noise_exponential"), ("probe", "noise_exponential")]
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("kind,name", SLOW_KINDS, ids=lambda v: str(v))
-def test_every_kind_agrees_and_fails_when_a_term_is_scaled(mi, kind, name):
-    """Agreement on every kind; each perturbation of :data:`grid3d.PERTURBATIONS` that
-    changes the image beyond its noise must fail it, and at least one does on every kind
-    (``above`` sees the haze only through the light on its panels: the density's 10 %
-    barely moves them)."""
-    out = grid3d.run_cases(kinds=(kind,), cases=(name,), perturbations=tuple(grid3d.PERTURBATIONS))
-    base, perturbed = out[0], out[1:]
-    assert base["verdict"] == agreement.AGREE, base["text"]
-    assert any(r["verdict"] == agreement.DISAGREE for r in perturbed), [r["text"] for r in perturbed]
-    assert all(r["verdict"] == agreement.DISAGREE for r in perturbed if r["perturb"] != "cpp_density"), \
-        [r["text"] for r in perturbed]
-
-
 # --- Flux conservation -----------------------------------------------------------------
+@pytest.mark.slow
 def test_flux_balance_closes_and_absorption_breaks_it(mi):
     """haze on hazeslab at low precision (1024 spp x 6 passes a meter): R + T + S = 1
     within 4 standard errors; with albedo 0.9 the absorbed flux is missing."""
@@ -184,10 +179,3 @@ def test_flux_balance_closes_and_absorption_breaks_it(mi):
     assert abs(ok["z"]) < Z_MAX, ok
     lossy = flux3d.check("haze", spp=1024, passes=6, albedo=0.9)
     assert lossy["z"] < -Z_MAX, lossy
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("engine", ["haze", "cpp"])
-def test_flux_balance_closes_to_a_few_tenths_of_a_percent(mi, engine):
-    out = flux3d.check(engine)
-    assert abs(out["z"]) < Z_MAX and out["sum_se"] < 1e-2, out

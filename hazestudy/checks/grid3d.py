@@ -16,10 +16,10 @@ centres, trilinear (or nearest) lookup, clamp (or repeat) wrapping
 
 * **Procedural noise** (:func:`procedural_grid`): ``sigma_t0 f(z) (1 + A n(p))``
   (:func:`plugins.haze_medium.extinction_field`, profile included) sampled at the cell
-  centres of the ``hazeslab`` box. The study's box is 4 km wide; here the box is
-  :data:`NOISE_EXTENT_SCALES` noise scales each side of the eye (the same field, laterally
-  cut: the same cut in both scenes), so a grid fine enough to resolve the noise's shortest
-  wavelength (``noise_scale / 2``) stays small. :func:`sampling_error` measures what
+  centres of the ``hazeslab`` box. The study's box is 4 km wide; here it is a few noise
+  scales each side of the eye (:data:`EXTENT_M`; the same field, laterally cut: the same
+  cut in both scenes), so a grid fine enough to resolve the noise's shortest wavelength
+  (``noise_scale / 2``) stays small. :func:`sampling_error` measures what
   the grid changes.
 * **File fields** (:func:`file_grid`): a density array ``d[iz, iy, ix]`` handed to
   ``hazeslab`` as ``density_file`` (:func:`file_field_overrides`), ``sigma_t = sigma_t0 f(z)
@@ -55,15 +55,20 @@ from plugins.haze_medium import extinction_field, slab_box
 
 from . import integrator_check as ic
 
-#: Lateral half-width of the procedural cases' box, in noise scales [1].
-NOISE_EXTENT_SCALES = 3.0
+#: Lateral half-width of every case's box [m]: three default noise scales (20 m), and
+#: for ``above_down`` five, which its ground targets need (they must lie on the layer).
+EXTENT_M = {"above_down": 100.0}
+DEFAULT_EXTENT_M = 60.0
 #: Cell spacing of the procedural grid, in noise scales [1]: 1/20 (1 m at the default
 #: 20 m scale, 10 cells over the shortest wavelength). Its error (:func:`sampling_error`,
-#: docs/PHYSICS.md "3-D fields against Mitsuba's grid medium"): optical depth of chords
+#: docs/PHYSICS.md 8.13): optical depth of chords
 #: one mean free path long 0.14 % rms, 0.015 % on average, falling as the spacing squared.
 NOISE_SPACING_SCALES = 1.0 / 20.0
 #: Film [px] (the probe: rows per depth), samples per pass, passes, base seed.
 FILM, PROBE_ROWS, SPP, PASSES, SEED = 16, 2, 64, 8, 2101
+#: Film per kind where FILM is too small: ``above`` sees the haze only through the light
+#: on its panels, 64 of 16 x 16 pixels, too few for the chi^2 test to resolve an excess.
+FILM_BY_KIND = {"above": 32}
 #: The factor of :data:`PERTURBATIONS` [1].
 PERTURBATION = 0.9
 #: Why the file-field cases are skipped while ``hazeslab`` has no ``density_file``.
@@ -287,11 +292,11 @@ FILE_CASES = {
     "smooth_random": (lambda shape, spacing, p: fields.smooth_random(shape, spacing, 15.0, 0.6, 7), None, "linear"),
     "periodic": (lambda shape, spacing, p: fields.smooth_random(shape, spacing, 10.0, 0.6, 8), 0.5, "linear"),
 }
-#: Scale-down of every case's box: the lateral half-width of the file cases [m].
-FILE_EXTENT_M = 60.0
 
 
-def _film(kind: str, film: int) -> dict:
+def _film(kind: str, film: int | None) -> dict:
+    """Film overrides: ``film`` px, or the kind's own (:data:`FILM_BY_KIND`, else :data:`FILM`)."""
+    film = film or FILM_BY_KIND.get(kind, FILM)
     return {"width": film, "height": PROBE_ROWS if kind == "probe" else film}
 
 
@@ -305,18 +310,16 @@ class Case:
     grid: Grid
 
 
-def noise_case(kind: str, name: str, film: int = FILM, spacing_scales: float = NOISE_SPACING_SCALES) -> Case:
-    over = {**_film(kind, film), **NOISE_CASES[name]}
-    scale = PARAMS["noise_scale"].default
-    over["extent"] = NOISE_EXTENT_SCALES * scale
+def noise_case(kind: str, name: str, film: int | None = None, spacing_scales: float = NOISE_SPACING_SCALES) -> Case:
+    over = {**_film(kind, film), **NOISE_CASES[name], "extent": EXTENT_M.get(kind, DEFAULT_EXTENT_M)}
     params = resolve(kind, over).params
     return Case(kind, name, over, procedural_grid(params, spacing_scales * params["noise_scale"]))
 
 
-def file_case(kind: str, name: str, folder: Path, film: int = FILM) -> Case:
+def file_case(kind: str, name: str, folder: Path, film: int | None = None) -> Case:
     """A file-field case; its ``.npy`` written to ``folder``."""
     make, period_frac, filt = FILE_CASES[name]
-    over = {**_film(kind, film), "extent": FILE_EXTENT_M}
+    over = {**_film(kind, film), "extent": EXTENT_M.get(kind, DEFAULT_EXTENT_M)}
     params = resolve(kind, over).params
     lo, size = _box(params)
     span = (size[0], size[1]) if period_frac is None else (period_frac * size[0], period_frac * size[1])
@@ -380,7 +383,7 @@ def result(case: Case, haze: ic.Passes, cpp: ic.Passes, perturb=None) -> dict:
             "text": str(a)}
 
 
-def run_cases(kinds=tuple(KINDS), cases=tuple(NOISE_CASES) + tuple(FILE_CASES), film: int = FILM, spp: int = SPP,
+def run_cases(kinds=tuple(KINDS), cases=tuple(NOISE_CASES) + tuple(FILE_CASES), film: int | None = None, spp: int = SPP,
               passes: int = PASSES, seed: int = SEED, file_fields: bool | None = None,
               perturbations=()) -> list[dict]:
     """Every ``kind`` x ``case``: ``haze`` on ``hazeslab`` against ``volpath`` on the C++

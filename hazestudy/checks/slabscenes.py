@@ -2,7 +2,8 @@
 
 Used by the renderer's physical validation (``tests/test_validation.py``) and by
 ``hazestudy bench medium``. Pure builders: every function returns a scene dict; the
-only Mitsuba objects made here are transforms and the grid volume. The study's own
+only Mitsuba objects made here are transforms and the grid volume (the C++ grid medium
+is :mod:`hazestudy.checks.grid3d`'s). The study's own
 scenes live in ``scenes/*.xml``; these are deliberately minimal so that
 each has an independent analytic or adding-doubling reference.
 """
@@ -18,6 +19,8 @@ from analysis.passes import mean_and_variance
 from hazestudy.infra.floatmode import worker_float_mode
 from hazestudy.infra.mitsuba_env import drjit, mitsuba
 from plugins.haze_medium import extinction_field, slab_box
+
+from .grid3d import Grid, heterogeneous_dict
 
 
 def integrator(rr_depth: int = C.RR_DEPTH, max_depth: int = C.MAX_DEPTH) -> dict:
@@ -121,23 +124,18 @@ def grid_medium(sigma_t, albedo, g, bottom, top, extent, profile, nz, nxy=2, **f
 
     Returns ``(medium dict, box kwargs)``; the grid spans the same box as the plugin,
     with ``nz`` cell centres in z (trilinear interpolation between them). ``sigma_t`` is
-    a scalar (the grid is one channel, scaled by ``scale``).
+    a scalar (the grid is one channel; :func:`hazestudy.checks.grid3d.heterogeneous_dict`).
     """
-    mi = mitsuba()
     edge_width = field.get("edge_width", C.EDGE_WIDTH_M)
     zmin, zmax = slab_box(bottom, top, extent, profile, edge_width)
     # gridvolume samples at cell centres of a unit cube mapped onto the box.
     zc = zmin + (np.arange(nz) + 0.5) / nz * (zmax - zmin)
     xc = -extent + (np.arange(nxy) + 0.5) / nxy * 2 * extent
     zz, yy, xx = np.meshgrid(zc, xc, xc, indexing="ij")
-    dens = extinction_field(xx, yy, zz, 1.0, bottom, top, extent, profile, **field)
-    grid = mi.VolumeGrid(dens[..., None].astype(np.float32))
-    to_world = mi.ScalarTransform4f().translate([-extent, -extent, zmin]).scale([2 * extent, 2 * extent, zmax - zmin])
-    med = {"type": "heterogeneous",
-           "sigma_t": {"type": "gridvolume", "grid": grid, "to_world": to_world, "filter_type": "trilinear"},
-           "scale": float(sigma_t), "albedo": float(albedo),
-           "phase": {"type": "hg", "g": float(g)} if g else {"type": "isotropic"}}
-    return med, {"bottom": bottom, "top": top, "extent": extent, "profile": profile, "edge_width": edge_width}
+    dens = extinction_field(xx, yy, zz, float(sigma_t), bottom, top, extent, profile, **field)
+    grid = Grid(dens.astype(np.float32), (-extent, -extent, zmin), (2 * extent, 2 * extent, zmax - zmin))
+    return heterogeneous_dict(grid, albedo, g), {"bottom": bottom, "top": top, "extent": extent, "profile": profile,
+                                                 "edge_width": edge_width}
 
 
 def sensor_index(scene, sensor_id: str) -> int:
