@@ -288,7 +288,8 @@ NOISE_CASES = {"noise": dict(ic.CASES["patchy"]),
 #: filter). The fields span the box (or one period) with CELL_M cells.
 FILE_CELL_M = 2.0
 FILE_CASES = {
-    "step": (lambda shape, spacing, p: fields.step(shape, spacing, 0.5 * p["extent"], 0.4, 1.6), None, "nearest"),
+    # the step at world x = +10 m (x0 is measured from the box face at -extent): in the inside views
+    "step": (lambda shape, spacing, p: fields.step(shape, spacing, p["extent"] + 10.0, 0.4, 1.6), None, "nearest"),
     "smooth_random": (lambda shape, spacing, p: fields.smooth_random(shape, spacing, 15.0, 0.6, 7), None, "linear"),
     "periodic": (lambda shape, spacing, p: fields.smooth_random(shape, spacing, 10.0, 0.6, 8), 0.5, "linear"),
 }
