@@ -79,6 +79,16 @@ def test_coverage_with_study_fields_and_bad_input():
     fields[0][:5] = np.nan  # invalid pixels of a real field
     res = coverage.coverage(4, seed=1, mechanism="study", study_fields=fields)
     assert res["amplitude"] == pytest.approx(np.sqrt(np.nanmean((fields[0] - np.nanmean(fields[0])) ** 2)))
+    assert res["per_source"] is None  # a list names no sources
+    # named fields: the coverage split by the field each replicate came from, which adds up
+    named = {"smooth": fields[0], "rough": correlation.gaussian_field((60, 60), 1.0, rng) * 0.3}
+    res = coverage.coverage(6, seed=1, mechanism="study", study_fields=named)
+    per = res["per_source"]
+    assert set(per) == {"smooth", "rough"} and sum(e["replicates"] for e in per.values()) == 6
+    for level in ("68", "95"):
+        pooled = res["coverage"]["tempered"]["mfp"][level]["p"] * 6
+        assert sum(e["coverage"]["tempered"]["mfp"][level]["p"] * e["replicates"] for e in per.values()
+                   if e["replicates"]) == pytest.approx(pooled)
     with pytest.raises(CalibrationInputError, match="needs residual fields"):
         coverage.coverage(4, seed=1, mechanism="study", study_fields=[])
     with pytest.raises(CalibrationInputError, match="choose"):

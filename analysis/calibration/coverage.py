@@ -85,8 +85,11 @@ def relative_residual(ds: Dataset, model_image: np.ndarray) -> np.ndarray:
     return np.where(ds.valid_mask() & np.isfinite(rel), rel, np.nan)
 
 
-def _study_field(fields: list, shape, rng: np.random.Generator) -> np.ndarray:
-    f = np.array(fields[int(rng.integers(len(fields)))], dtype=np.float64)
+def _study_field(fields: list, shape, rng: np.random.Generator) -> tuple[np.ndarray, int]:
+    """One replicate's misfit from the study's fields (module docstring) and the index of the
+    field it came from."""
+    source = int(rng.integers(len(fields)))
+    f = np.array(fields[source], dtype=np.float64)
     # keep the field's structure at the scale of the image: every k-th pixel of a larger field
     k = max(1, min(f.shape[0] // shape[0], f.shape[1] // shape[1]))
     f = f[::k, ::k]
@@ -102,7 +105,7 @@ def _study_field(fields: list, shape, rng: np.random.Generator) -> np.ndarray:
     f = np.where(np.isfinite(f), f, np.nanmean(f))
     f = f - f.mean()
     rms = float(np.sqrt(np.mean(f**2)))
-    return f / rms if rms > 0 else f
+    return (f / rms if rms > 0 else f), source
 
 
 def _replicate(truth, geo, clean, field, amplitude, rng, key="synthetic"):
@@ -138,14 +141,19 @@ def coverage(n_replicates: int, seed: int, *, mechanism: str = "exponential", st
              method: str = "paper", model=None, progress=None) -> dict:
     """The coverage check (module docstring): ``{"coverage": {misfit model: {param: {level:
     {"p", "se"}}}}, ...}``. ``study_fields``: the relative residual fields for
-    ``mechanism="study"``; ``amplitude`` defaults to their RMS (study) or
-    ``COVERAGE_GRF_AMPLITUDE``."""
+    ``mechanism="study"`` (a list, or a dict name -> field: the result then also splits the
+    coverage by the field each replicate came from, ``"per_source"``); ``amplitude`` defaults
+    to their RMS (study) or ``COVERAGE_GRF_AMPLITUDE``."""
     if model is None:
         from .. import model
     if n_replicates < 1:
         raise CalibrationInputError(f"coverage: {n_replicates} replicates: need at least 1", key="coverage")
+    names = None
     if mechanism == "study":
-        study_fields = [np.asarray(f, float) for f in (study_fields or []) if np.isfinite(f).sum() > 16]
+        named = study_fields if isinstance(study_fields, dict) else dict(enumerate(study_fields or []))
+        named = {k: np.asarray(f, float) for k, f in named.items() if np.isfinite(f).sum() > 16}
+        names = list(named) if isinstance(study_fields, dict) else None
+        study_fields = list(named.values())
         if not study_fields:
             raise CalibrationInputError("coverage: mechanism 'study' needs residual fields", key="coverage")
         if amplitude is None:
@@ -161,10 +169,11 @@ def coverage(n_replicates: int, seed: int, *, mechanism: str = "exponential", st
     truth = true_params(mfp=(10.0,) * 3, n0=(0.3,) * 3)
     geo = synthetic_geometry(COVERAGE_KIND, COVERAGE_SHAPE)
     clean = radiance(geo, truth, method)
-    reps, datasets = [], []
+    reps, datasets, sources = [], [], []
     for i in range(n_replicates):
-        field = (_study_field(study_fields, COVERAGE_SHAPE, rng) if mechanism == "study" else
-                 gaussian_field(COVERAGE_SHAPE, length_px, rng, "exponential"))
+        field, source = (_study_field(study_fields, COVERAGE_SHAPE, rng) if mechanism == "study" else
+                         (gaussian_field(COVERAGE_SHAPE, length_px, rng, "exponential"), None))
+        sources.append(source)
         ds = _replicate(truth, geo, clean, field, amplitude, rng)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -174,15 +183,7 @@ def coverage(n_replicates: int, seed: int, *, mechanism: str = "exponential", st
         if progress and (i + 1) % max(1, n_replicates // 5) == 0:
             progress(f"  coverage: {i + 1}/{n_replicates} replicates")
     err = np.array([np.abs(r["map"] - r["true"]) for r in reps])
-    cov = {}
-    for model_name in ("independent", "tempered"):
-        sd = np.array([r[f"sd_{model_name}"] for r in reps])
-        cov[model_name] = {}
-        for j, name in enumerate(COVERAGE_PARAMS):
-            cov[model_name][name] = {}
-            for level, z in COVERAGE_LEVELS.items():
-                p = float(np.mean(err[:, j] <= z * sd[:, j]))
-                cov[model_name][name][level] = {"p": p, "se": float(np.sqrt(max(p * (1 - p), 1e-12) / len(reps)))}
+    cov = _coverage_table(reps, err, np.ones(len(reps), bool))
     out = {"mechanism": mechanism, "amplitude": float(amplitude), "n_replicates": int(n_replicates),
            "length_px": float(length_px) if mechanism == "exponential" else None,
            "shape": list(COVERAGE_SHAPE), "kind": COVERAGE_KIND, "max_pixels": COVERAGE_MAX_PIXELS,
@@ -196,12 +197,30 @@ def coverage(n_replicates: int, seed: int, *, mechanism: str = "exponential", st
            "rms_error_over_sd": {m: {n: float(np.sqrt(np.mean((err[:, j] / np.array([r[f"sd_{m}"][j] for r in reps]))
                                                            ** 2)))
                                      for j, n in enumerate(COVERAGE_PARAMS)} for m in ("independent", "tempered")},
+           "per_source": ({name: {"replicates": int(sum(np.array(sources) == k)),
+                                  "coverage": _coverage_table(reps, err, np.array(sources) == k)}
+                           for k, name in enumerate(names)} if names else None),
            "covered_parameter": "the generating (known) parameters: the misfit is zero-mean around the model at "
                                 "them; on the study's references the intervals cover a pseudo-true parameter set by "
                                 "the pixels and their likelihood weights, not the scene's physics"}
     out["emcee_check"] = _emcee_check(datasets, reps, seed, method, model) if datasets else []
     out["wall_time_s"] = time.perf_counter() - t0
     return out
+
+
+def _coverage_table(reps: list, err: np.ndarray, keep: np.ndarray) -> dict:
+    """``{misfit model: {param: {level: {"p", "se"}}}}`` over the replicates ``keep`` (bool)."""
+    n = int(keep.sum())
+    cov = {}
+    for model_name in ("independent", "tempered"):
+        sd = np.array([r[f"sd_{model_name}"] for r in reps])
+        cov[model_name] = {}
+        for j, name in enumerate(COVERAGE_PARAMS):
+            cov[model_name][name] = {}
+            for level, z in COVERAGE_LEVELS.items():
+                p = float(np.mean(err[keep, j] <= z * sd[keep, j])) if n else float("nan")
+                cov[model_name][name][level] = {"p": p, "se": float(np.sqrt(max(p * (1 - p), 1e-12) / max(n, 1)))}
+    return cov
 
 
 def _emcee_check(datasets, reps, seed, method, model) -> list:

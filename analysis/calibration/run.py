@@ -70,7 +70,7 @@ def calibrate(datasets, *, method: str = "paper", seed: int, joint: bool = True,
             progress(f"coverage check: {coverage_replicates} replicates, misfit {coverage_mechanism}")
         mech = coverage_mechanism if fields or coverage_mechanism != "study" else "exponential"
         out["coverage"] = coverage(int(coverage_replicates), seed + 2000, mechanism=mech,
-                                   study_fields=list(fields.values()), emcee_checks=int(coverage_emcee_checks),
+                                   study_fields=dict(fields), emcee_checks=int(coverage_emcee_checks),
                                    method=method, model=kwargs.get("model"), progress=progress)
         out["coverage"]["fields_from"] = sorted(fields) if mech == "study" else []
     return out

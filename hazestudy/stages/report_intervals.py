@@ -89,7 +89,34 @@ def coverage_html(cov: dict | None) -> str:
               f"intervals). Cost {R.fmt(cov['wall_time_s'])} s.{emc_txt}</p>"
             + R.table(["likelihood", "parameter", "68 % coverage", "± (binomial)", "95 % coverage", "± (binomial)",
                        "RMS error / sd"], rows, classes=classes, left=2)
+            + _per_source_html(cov)
             + f"<p class=small>Which parameter is covered: {R.esc(cov['covered_parameter'])}.</p>")
+
+
+def _per_source_html(cov: dict) -> str:
+    """The tempered coverage split by the study field each replicate's misfit came from, and
+    the fields whose 95 % coverage falls more than two binomial standard errors below nominal."""
+    per = cov.get("per_source") or {}
+    if not per:
+        return ""
+    rows, classes, low = [], [], []
+    nominal = cov["nominal"]
+    for source, entry in per.items():
+        t = entry["coverage"]["tempered"]
+        rows.append([source, entry["replicates"]] + [t[n][lv]["p"] for lv in ("68", "95") for n in t])
+        under = [n for n in t if t[n]["95"]["p"] < nominal["95"] - 2 * t[n]["95"]["se"]]
+        classes.append("bad" if under else "good")
+        if under:
+            low.append(f"{source} ({', '.join(under)})")
+    names = list(next(iter(per.values()))["coverage"]["tempered"])
+    verdict = (f"Tempered 95 % intervals fall more than two binomial standard errors below nominal under the "
+               f"fields of {R.esc('; '.join(low))}; under the others they do not." if low else
+               "Under no single field do the tempered 95 % intervals fall more than two binomial standard errors "
+               "below nominal.")
+    return ("<p>Split by the study field each replicate's misfit came from (tempered intervals; the binomial "
+            f"error of a field's row is larger, its replicates fewer). {verdict}</p>"
+            + R.table(["misfit from", "replicates"] + [f"{n} {lv} %" for lv in ("68", "95") for n in names],
+                      rows, classes=classes, left=1))
 
 
 def kernel_coverage_html(checks: list | None) -> str:
