@@ -300,3 +300,13 @@ def test_a_setting_the_states_do_not_record_is_compared_with_the_default(capsys,
     rc, out, _ = run(capsys, *STATE_SETS, "--set", "ground_albedo=0.5", "--laws", str(laws_file))
     assert rc == 0
     assert "warning: ground_albedo=0.5,0.5,0.5: the laws were calibrated at ground_albedo=" in out
+
+
+def test_a_density_field_is_named_outside_what_the_laws_cover(capsys, laws_file, tmp_path):
+    field = tmp_path / "field.npy"
+    np.save(field, np.ones((2, 3, 4), np.float32))
+    rc, out, _ = run(capsys, *STATE_SETS, "--set", f"density_file={field}", "--laws", str(laws_file))
+    assert rc == 0
+    assert "calibrated on horizontally uniform haze" in out
+    rc, out, _ = run(capsys, *STATE_SETS, "--laws", str(laws_file))
+    assert "horizontally uniform" not in out

@@ -44,7 +44,8 @@ JSON_KEYS = ("laws", "state", "regime", "variables", "targets", "params", "in_do
 #: shape with ``profile``, the noise's with ``noise_amplitude``): not compared with the
 #: settings the laws were calibrated at.
 _NOT_SETTINGS = ("h", "mfp", "albedo", "g", "sun_elevation", "eye_z", "angstrom", "visibility", "sun_azimuth",
-                 "extent", "noise_seed", "noise_scale", "scale_height", "edge_width")
+                 "extent", "noise_seed", "noise_scale", "scale_height", "edge_width", "density_file", "density_period",
+                 "density_filter")
 #: How the text names the methods of the designed states' ``error_de00`` (others by their key).
 METHOD_NAMES = {"paper_law_heldout": "paper, laws (held out)", "paper_law": "paper, laws (in sample)",
                 "paper_fit": "paper, own fit", "table": "table", "twostream": "twostream"}
@@ -125,6 +126,9 @@ def _settings_warnings(doc: dict, regime: str, state: dict) -> list:
     states = [s["state"] for s in doc["regimes"][regime].get("states", []) if isinstance(s.get("state"), dict)]
     key_of = lambda v: json.dumps(v, sort_keys=True, default=json_default)  # noqa: E731
     lines = []
+    if state.get("density_file"):  # a 3-D field: no designed state has one
+        lines.append(f"density_file={state['density_file']}: the laws were calibrated on horizontally uniform "
+                     "haze (no density field); the field's mean is not an input of the laws")
     for key in sorted(set(state) - set(_NOT_SETTINGS)):
         recorded = [s[key] for s in states if key in s]
         if states and len(recorded) == len(states):
