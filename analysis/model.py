@@ -213,6 +213,7 @@ class Simulator(Paper):
 METHODS: dict[str, Method] = {m.name: m for m in (Exact(), Paper(), Simulator())}
 # the corrected methods need the classes above only by name (no import cycle)
 from analysis.corrected.methods import CORRECTED_METHODS  # noqa: E402
+from analysis.corrected.patchy import PATCHY_METHODS  # noqa: E402
 
 #: Every method :func:`radiance` accepts: the paper's and the corrected ones.
 ALL_METHODS: dict = {**METHODS, **CORRECTED_METHODS}
@@ -222,8 +223,8 @@ def _method(name: str) -> Method:
     try:
         return METHODS[name]
     except KeyError:
-        if name in CORRECTED_METHODS:
-            raise ValueError(f"method {name!r} has only radiance(), with ScenePhysics params") from None
+        if name in CORRECTED_METHODS or name in PATCHY_METHODS:
+            raise ValueError(f"method {name!r} has only radiance(), with ScenePhysics or PatchyPhysics params") from None
         raise ValueError(f"unknown method {name!r}; choose from {sorted(ALL_METHODS)}") from None
 
 
@@ -298,10 +299,12 @@ def radiance(geometry: Geometry, params, method: str = "exact") -> np.ndarray:
     ``exact``: ``T * direct + I`` with ``I`` from (7) (:func:`inscattered`); ``paper``:
     (8); ``simulator``: see :class:`Simulator`. Pixels that never enter the haze are
     ``direct`` and cost no haze terms. The corrected methods of :data:`CORRECTED_METHODS`
-    (``table``, ``twostream``) take an :class:`analysis.corrected.physics.ScenePhysics` as ``params`` instead.
+    (``table``, ``twostream``) take an :class:`analysis.corrected.physics.ScenePhysics` as ``params`` instead,
+    those of :data:`PATCHY_METHODS` (``effective``, ``column``) an
+    :class:`analysis.corrected.patchy.PatchyPhysics`.
     """
-    if method in CORRECTED_METHODS:
-        m = CORRECTED_METHODS[method]
+    if method in CORRECTED_METHODS or method in PATCHY_METHODS:
+        m = CORRECTED_METHODS.get(method) or PATCHY_METHODS[method]
         if not isinstance(params, m.params_type):
             raise ValueError(f"method {method!r} takes {m.params_type.__name__} params, not {type(params).__name__}")
         return m.radiance(geometry, params)

@@ -122,37 +122,43 @@ def hg_phase(cos_theta, g: float):
     return (one - g * g) / (one + g * g - 2 * g * cos_theta) ** 1.5
 
 
-def path_radiance(physics: ScenePhysics, ts: TwoStream, tau_a, mu, cos_sun, length):
-    """``int_0^length J(tau_a - mu t) exp(-t) dt`` (n, 3): the light scattered toward the
+def path_radiance(physics: ScenePhysics, ts: TwoStream, tau_a, mu, cos_sun, length, rate=1.0):
+    """``int_0^length J(tau_a - mu t) exp(-rate t) dt`` (n, 3): the light scattered toward the
     eye along the in-medium segment that starts at optical depth ``tau_a`` (n, 3) and runs
-    ``length`` (n, 3) slant optical depths with view cosine ``mu`` (n,)."""
+    ``length`` (n, 3) slant optical depths with view cosine ``mu`` (n,). ``rate`` (scalar or
+    (n, 3)) is the view ray's attenuation per slant optical depth of the source: 1 for the
+    plane-parallel slab (this method); the ``effective`` method
+    (:mod:`analysis.corrected.patchy`) integrates its piecewise-exponential transmittance with it."""
     dt = np.asarray(tau_a).dtype.type
     w, g = physics.albedo.astype(dt), physics.g
     mu = mu[:, None]
     p, q = w / dt(2 * math.pi) * (1 - dt(1.5 * g) * mu), w / dt(2 * math.pi) * (1 + dt(1.5 * g) * mu)
     s, k, g1, g2 = (np.asarray(v, dt) for v in (ts.scale, ts.k, ts.gamma1, ts.gamma2))
-    single, peak = sun_terms(physics, ts, tau_a, mu, cos_sun, length)
+    single, peak = sun_terms(physics, ts, tau_a, mu, cos_sun, length, rate)
     a_sun = p * dt(1) * ts.c_up.astype(dt) + q * ts.c_dn.astype(dt)
     a_top = ts.amp_top.astype(dt) * (p * g2 + q * (g1 + k))
     a_bot = ts.amp_bottom.astype(dt) * (p * (g1 + k) + q * g2)
     mu0 = dt(ts.mu0)
-    return (single + peak + a_sun * _path(s * tau_a / mu0, 1 - s * mu / mu0, length)
-            + a_top * _path(k * s * tau_a, 1 - k * s * mu, length)
-            + a_bot * _path(k * (np.asarray(ts.tau_scaled, dt) - s * tau_a), 1 + k * s * mu, length))
+    r = np.asarray(rate, dt)
+    return (single + peak + a_sun * _path(s * tau_a / mu0, r - s * mu / mu0, length)
+            + a_top * _path(k * s * tau_a, r - k * s * mu, length)
+            + a_bot * _path(k * (np.asarray(ts.tau_scaled, dt) - s * tau_a), r + k * s * mu, length))
 
 
-def sun_terms(physics: ScenePhysics, ts: TwoStream, tau_a, mu, cos_sun, length) -> tuple:
+def sun_terms(physics: ScenePhysics, ts: TwoStream, tau_a, mu, cos_sun, length, rate=1.0) -> tuple:
     """The sun's two terms of :func:`path_radiance` (n, 3) each (arguments as there,
     ``mu`` (n, 1)): ``single``, the exact single scattering of the unscaled beam,
     ``int w E0/4pi P_HG exp(-tau/mu0) e^-t dt`` with ``tau = tau_a - mu t``; and ``peak``,
     the forward-peak light ``E0 (exp(-tau'/mu0) - exp(-tau/mu0))`` (the scaled beam's excess
     over the unscaled one: light the delta-Eddington field carries in the beam) scattered
-    once more with the full phase function as if collimated (docs/PHYSICS.md, 13.1)."""
+    once more with the full phase function as if collimated (docs/PHYSICS.md, 13.1);
+    ``rate`` as in :func:`path_radiance`."""
     dt = np.asarray(tau_a).dtype.type
     w, g, s, mu0 = physics.albedo.astype(dt), physics.g, np.asarray(ts.scale, dt), dt(ts.mu0)
+    r = np.asarray(rate, dt)
     a_ss = w * dt(physics.sun_irradiance / (4 * math.pi)) * hg_phase(cos_sun, g)[:, None]
-    exact = _path(tau_a / mu0, 1 - mu / mu0, length)
-    return a_ss * exact, a_ss * (_path(s * tau_a / mu0, 1 - s * mu / mu0, length) - exact)
+    exact = _path(tau_a / mu0, r - mu / mu0, length)
+    return a_ss * exact, a_ss * (_path(s * tau_a / mu0, r - s * mu / mu0, length) - exact)
 
 
 def surface_irradiance(physics: ScenePhysics, ts: TwoStream, tau, n, sun):
@@ -164,11 +170,12 @@ def surface_irradiance(physics: ScenePhysics, ts: TwoStream, tau, n, sun):
     return direct * np.maximum(n @ sun.astype(dt), 0)[:, None] + up * (1 - nz) / 2 + dn * (1 + nz) / 2
 
 
-def twostream_radiance(geometry, physics: ScenePhysics) -> np.ndarray:
-    """``twostream`` method's image S + (3,) (module docstring)."""
-    q = pixel_inputs(geometry, physics)
+def view_terms(q: dict, physics: ScenePhysics, ts: TwoStream) -> dict:
+    """What a pixel's view ray needs beside the path integral, from :func:`~analysis.corrected.segments.pixel_inputs`
+    ``q``: ``bg`` (n, 3) the background's radiance (surface, sky above, ground at infinity
+    below), ``length`` (n, 3) the in-medium segment's slant optical depth, ``tau_eye`` (n, 3)
+    the vertical optical depth where the segment starts, ``mu`` (n,) and ``cos_sun`` (n,)."""
     d, dt = q["d"], q["d"].dtype
-    ts = coefficients(physics)
     T = physics.tau_total(dt)
     mu = np.clip(d[:, 2], -1, 1)
     sky, surf = q["sky"], ~q["sky"]
@@ -192,9 +199,16 @@ def twostream_radiance(geometry, physics: ScenePhysics) -> np.ndarray:
     with np.errstate(divide="ignore", invalid="ignore"):
         length = np.where(flat[:, None], local * np.where(local > 0, dist[:, None], 0),
                           tau_v / np.where(flat, 1, np.abs(mu))[:, None]).astype(dt)
-    cos_sun = d @ q["sun"].astype(dt)
-    path = path_radiance(physics, ts, x_eye[:, None] * T, mu, cos_sun, length)
-    out = np.exp(-length) * bg + path
+    return {"bg": bg, "length": length, "tau_eye": x_eye[:, None] * T, "mu": mu, "cos_sun": d @ q["sun"].astype(dt)}
+
+
+def twostream_radiance(geometry, physics: ScenePhysics) -> np.ndarray:
+    """``twostream`` method's image S + (3,) (module docstring)."""
+    q = pixel_inputs(geometry, physics)
+    ts = coefficients(physics)
+    v = view_terms(q, physics, ts)
+    path = path_radiance(physics, ts, v["tau_eye"], v["mu"], v["cos_sun"], v["length"])
+    out = np.exp(-v["length"]) * v["bg"] + path
     return out.reshape(q["shape"] + (3,))
 
 

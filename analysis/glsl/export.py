@@ -9,7 +9,7 @@ import numpy as np
 
 from analysis.atomic import atomic_folder
 
-from .methods import EXPORTERS
+from .methods import EXPORTERS, PATCHY_EXPORTERS
 
 GLSL_VERSION = "#version 330 core"
 #: The per-pixel entry point every exported shader defines.
@@ -25,13 +25,20 @@ def glsl_source(name: str) -> str:
 @dataclass(frozen=True)
 class ShaderExport:
     """One method's shader: ``library`` defines :data:`SIGNATURE` (no ``main``);
-    ``textures`` maps sampler uniform names to float32 (depth, height, width, 4) RGBA tables
-    (uploaded LINEAR, CLAMP_TO_EDGE)."""
+    ``textures`` maps sampler uniform names to float32 (depth, height, width, channels)
+    tables (RGBA, or one channel), uploaded as :meth:`sampler` says (LINEAR, CLAMP_TO_EDGE
+    unless ``samplers`` names the texture)."""
 
     method: str
     library: str
     textures: dict = field(default_factory=dict)
     notes: tuple = ()
+    #: sampler uniform name -> :class:`Sampler` (textures not named: ``Sampler()``).
+    samplers: dict = field(default_factory=dict)
+
+    def sampler(self, name: str) -> "Sampler":
+        """How texture ``name`` is filtered and wrapped."""
+        return self.samplers.get(name, Sampler())
 
     def fragment(self) -> str:
         """A complete fragment shader: the library plus :file:`harness.glsl` (geometry textures in)."""
@@ -63,6 +70,19 @@ class ShaderExport:
         for stale in earlier - set(names):
             (out / stale).unlink(missing_ok=True)
         return [out / n for n in names]
+
+
+@dataclass(frozen=True)
+class Sampler:
+    """A texture's filter (``linear`` or ``nearest``, on all axes) and wrap per axis (x, y, z:
+    True REPEAT, False CLAMP_TO_EDGE)."""
+
+    filter: str = "linear"
+    repeat: tuple = (False, False, False)
+
+    def describe(self) -> str:
+        wrap = ", ".join(f"{a} {'REPEAT' if r else 'CLAMP_TO_EDGE'}" for a, r in zip("xyz", self.repeat))
+        return f"{self.filter.upper()} filtering, wrapping {wrap}"
 
 
 #: The list of files an export wrote, beside them (how a later export knows them as its own).
@@ -98,25 +118,28 @@ def export_shader(method: str, physics, params=None) -> ShaderExport:
     """The shader of ``method`` (any of ``analysis.model.ALL_METHODS``) for one scene.
 
     ``physics``: :class:`analysis.corrected.physics.ScenePhysics` (layer, sky; the tables of the
-    corrected methods); ``params``: :class:`analysis.model.HazeParams` for the paper's
+    corrected methods), or :class:`analysis.corrected.patchy.PatchyPhysics` for the patchy-haze
+    methods (``effective``, ``column``); ``params``: :class:`analysis.model.HazeParams` for the paper's
     methods (calibrated or physical), ignored by the corrected ones. ``ValueError`` for
     an unknown method or missing parameters."""
-    if method not in EXPORTERS:
-        raise ValueError(f"no shader for method {method!r}; choose from {sorted(EXPORTERS)}")
-    part = EXPORTERS[method](method, physics, params)
+    exporters = {**EXPORTERS, **PATCHY_EXPORTERS}
+    if method not in exporters:
+        raise ValueError(f"no shader for method {method!r}; choose from {sorted(exporters)}")
+    part = exporters[method](method, physics, params)
     lines = [GLSL_VERSION, f"// Haze model {method!r}, exported by analysis.glsl (hazestudy).",
              f"// Entry point: {SIGNATURE}", "// Parameters (values as exported; units in brackets):"]
     lines += [c.declaration() for c in part["constants"]] + [u.declaration() for u in part["uniforms"]]
     lines += [f"// {n}" for n in part["notes"]]
     body = "\n".join(glsl_source(s) for s in part["sources"])
-    return ShaderExport(method, "\n".join(lines) + "\n\n" + body, part["textures"], tuple(part["notes"]))
+    return ShaderExport(method, "\n".join(lines) + "\n\n" + body, part["textures"], tuple(part["notes"]),
+                        part.get("samplers", {}))
 
 
 def readme(export: ShaderExport) -> str:
     """How to call the exported shader (README.md beside it)."""
-    tex = "".join(f"* `{n}.npy`: float32 array of shape {tuple(a.shape)} = (depth, height, width, RGBA); upload as "
-                  f"an RGBA32F 3-D texture (`texture3d((w, h, d), 4, arr.tobytes(), dtype='f4')` in moderngl) "
-                  f"with LINEAR filtering and CLAMP_TO_EDGE wrapping on all three axes, and bind it to the "
+    tex = "".join(f"* `{n}.npy`: float32 array of shape {tuple(a.shape)} = (depth, height, width, channels); upload "
+                  f"as a {'RGBA32F' if a.shape[-1] == 4 else 'R32F'} 3-D texture (`texture3d((w, h, d), {a.shape[-1]}, "
+                  f"arr.tobytes(), dtype='f4')` in moderngl) with {export.sampler(n).describe()}, and bind it to the "
                   f"sampler uniform `{n}`. The shader interpolates by the sampler: where the hardware filters "
                   f"with low-precision weights (8-bit fractions on many GPUs) the result differs from the "
                   f"float32 interpolation by up to 1/512 of a neighbour difference.\n"

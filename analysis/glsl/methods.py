@@ -122,9 +122,77 @@ def twostream_family(method: str, physics: ScenePhysics, params) -> dict:
         Uniform("vec3", "haze_ground_albedo", physics.ground_albedo, "Lambertian ground at infinity [1]"),
     ]
     notes = [f"Two-stream solution for {solved_for(physics)}."]
-    return {"sources": ["common.glsl", "profile.glsl", "twostream.glsl"], "constants": consts, "uniforms": uniforms,
+    return {"sources": ["common.glsl", "profile.glsl", "twostream.glsl", "twostream_pixel.glsl"], "constants": consts, "uniforms": uniforms,
             "textures": {}, "notes": notes}
+
+
+def _patchy_physics(method: str, physics):
+    from analysis.corrected.patchy import PatchyPhysics
+
+    if not isinstance(physics, PatchyPhysics):
+        raise ValueError(f"method {method!r} needs PatchyPhysics (the scene's physics with its density field), "
+                         f"got {type(physics).__name__}")
+    return physics
+
+
+def effective_family(method: str, physics, params) -> dict:
+    """The ``effective`` method: twostream's uniforms for the mean slab, the field's CV and
+    correlation length, and the piecewise-exponential transmittance's node rule."""
+    from analysis.corrected import patchy as P
+
+    pp = _patchy_physics(method, physics)
+    part = twostream_family(method, pp.mean_physics, params)
+    part["constants"] += [
+        Constant("HAZE_EFF_SEGMENTS", P.EFFECTIVE_SEGMENTS, "pieces of the piecewise-exponential transmittance",
+                 define=True),
+        Constant("HAZE_EFF_RATIO", P.EFFECTIVE_RATIO, "ratio of successive nodes' distances [1]"),
+        Constant("HAZE_EFF_FIRST", P.EFFECTIVE_FIRST, "first node at this fraction of min(ell, mfp) [1]"),
+        Constant("HAZE_G_SERIES", P.G_SERIES, "g(x) by its series below this [1]"),
+        Constant("HAZE_LOG1P_SERIES", P.LOG1P_SERIES, "log1p(y)/y by its series below this [1]")]
+    part["uniforms"] += [
+        Uniform("float", "haze_eff_cv", pp.cv, "coefficient of variation of the density [1]"),
+        Uniform("float", "haze_eff_ell", pp.correlation_length, "correlation length of the density [m]")]
+    part["sources"] = ["common.glsl", "profile.glsl", "twostream.glsl", "patchy.glsl", "effective.glsl"]
+    part["notes"] = part["notes"] + [f"Mean density {pp.mean_density:g} (mfp above is the mean field's)."]
+    return part
+
+
+def column_family(method: str, physics, params) -> dict:
+    """The ``column`` method: twostream's uniforms for the mean slab, the field and its
+    column table as one-channel 3-D textures, their placement and the march's step rule."""
+    from analysis.corrected import patchy as P
+    from analysis.glsl.export import Sampler
+
+    pp = _patchy_physics(method, physics)
+    if pp.field is None:
+        raise ValueError(f"method {method!r} needs a density field (the scene's density_file) for its texture")
+    f = pp.field
+    table = P.column_table(pp)
+    part = twostream_family(method, pp.mean_physics, params)
+    nx, ny, nz = f.shape_xyz
+    voxel = min(f.size[0] / nx, f.size[1] / ny, f.size[2] / nz)
+    part["constants"] += [Constant("HAZE_COLUMN_MAX_STEPS", P.COLUMN_MAX_STEPS, "most march steps per ray", define=True)]
+    part["uniforms"] += [
+        Uniform("vec3", "haze_field_origin", f.origin, "lower corner of the field (one period in x, y) [m]"),
+        Uniform("vec3", "haze_field_size", f.size, "extent of the field's texture [m]"),
+        Uniform("vec3", "haze_column_z", (table.origin[2], table.size[2], 0.0),
+                "column table's z origin and extent (texel centres on the nodes) [m]"),
+        Uniform("float", "haze_mean_density", pp.mean_density, "<d>, the field's mean [1]"),
+        Uniform("float", "haze_column_step", voxel / P.COLUMN_STEPS_PER_VOXEL, "march step target [m]"),
+        Uniform("float", "haze_column_reach", P.COLUMN_TAU_MAX * float(min(pp.physics.mfp)) / pp.mean_density,
+                "longest marched part of a segment (the rest in the mean field) [m]")]
+    wrap = (f.periodic, f.periodic, False)
+    part["textures"] = {"haze_density": f.data[..., None].astype(np.float32),
+                        "haze_column_ratio": table.data[..., None].astype(np.float32)}
+    part["samplers"] = {"haze_density": Sampler(f.filter, wrap), "haze_column_ratio": Sampler("linear", wrap)}
+    part["sources"] = ["common.glsl", "profile.glsl", "twostream.glsl", "patchy.glsl", "column.glsl"]
+    part["notes"] = part["notes"] + [f"Density field {nx}x{ny}x{nz} voxels ({f.filter}, "
+                                     f"{'periodic' if f.periodic else 'spanning the box'}), column table "
+                                     f"{table.data.shape[0]} heights; mean density {pp.mean_density:g}."]
+    return part
 
 
 #: method name -> exporter(method, physics, params) -> dict.
 EXPORTERS = {**{m: paper_family for m in PAPER_FAMILY}, "table": table_family, "twostream": twostream_family}
+#: The patchy-haze methods' exporters (their ``physics`` a PatchyPhysics; not in model.ALL_METHODS).
+PATCHY_EXPORTERS = {"effective": effective_family, "column": column_family}

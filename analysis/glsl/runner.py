@@ -38,8 +38,10 @@ class ShaderRunner:
         for name, arr in export.textures.items():
             d, h, w, c = arr.shape
             tex = ctx.texture3d((w, h, d), c, np.ascontiguousarray(arr, "f4").tobytes(), dtype="f4")
-            tex.filter = (ctx.LINEAR, ctx.LINEAR)  # the shaders interpolate by the sampler
-            tex.repeat_x = tex.repeat_y = tex.repeat_z = False  # CLAMP_TO_EDGE
+            mode = export.sampler(name)  # the shaders interpolate by the sampler
+            filt = ctx.LINEAR if mode.filter == "linear" else ctx.NEAREST
+            tex.filter = (filt, filt)
+            tex.repeat_x, tex.repeat_y, tex.repeat_z = mode.repeat  # False: CLAMP_TO_EDGE
             self._set(name, unit)
             self.textures.append((tex, unit))
             unit += 1

@@ -31,8 +31,9 @@ vec3 haze_surface_irradiance(vec3 tau, vec3 n, vec3 sun_dir) {
 }
 
 // The light scattered toward the eye along the segment from optical depth tau_a, L slant
-// optical depths long, view cosine mu (numpy's analysis.corrected.twostream.path_radiance).
-vec3 haze_path_radiance(vec3 tau_a, float mu, float cos_sun, vec3 L) {
+// optical depths long, view cosine mu, the view ray attenuated by exp(-rate t) (1 in this
+// method; numpy's analysis.corrected.twostream.path_radiance).
+vec3 haze_path_radiance(vec3 tau_a, float mu, float cos_sun, vec3 L, vec3 rate) {
     float g = haze_g;
     vec3 p = haze_albedo / (2.0 * HAZE_PI) * (1.0 - 1.5 * g * mu);
     vec3 q = haze_albedo / (2.0 * HAZE_PI) * (1.0 + 1.5 * g * mu);
@@ -41,24 +42,27 @@ vec3 haze_path_radiance(vec3 tau_a, float mu, float cos_sun, vec3 L) {
     // the sun (numpy's sun_terms): exact single scattering of the unscaled beam, and the
     // forward-peak light (scaled beam minus unscaled) scattered once more as if collimated
     vec3 a_ss = haze_albedo * (haze_sun_irradiance / (4.0 * HAZE_PI)) * phase;
-    vec3 exact = haze_path(tau_a / haze_ts_mu0, vec3(1.0 - mu / haze_ts_mu0), L);
-    vec3 scaled = haze_path(s * tau_a / haze_ts_mu0, 1.0 - s * mu / haze_ts_mu0, L);
+    vec3 exact = haze_path(tau_a / haze_ts_mu0, rate - mu / haze_ts_mu0, L);
+    vec3 scaled = haze_path(s * tau_a / haze_ts_mu0, rate - s * mu / haze_ts_mu0, L);
     vec3 single = a_ss * exact, peak = a_ss * (scaled - exact);
     vec3 a_sun = p * haze_ts_c_up + q * haze_ts_c_dn;
     vec3 a_top = haze_ts_amp_top * (p * g2 + q * (g1 + k));
     vec3 a_bot = haze_ts_amp_bottom * (p * (g1 + k) + q * g2);
     return single + peak + a_sun * scaled
-         + a_top * haze_path(k * s * tau_a, 1.0 - k * s * mu, L)
-         + a_bot * haze_path(k * (haze_ts_tau_scaled - s * tau_a), 1.0 + k * s * mu, L);
+         + a_top * haze_path(k * s * tau_a, rate - k * s * mu, L)
+         + a_bot * haze_path(k * (haze_ts_tau_scaled - s * tau_a), rate + k * s * mu, L);
 }
 
-vec3 haze_pixel(float eye_z, vec3 view_dir, float dist, vec3 albedo, vec3 normal, vec3 sun_dir) {
+// The view ray's background bg (surface, sky above, ground below), the in-medium
+// segment's slant optical depth L and the vertical optical depth tau_eye where it starts
+// (numpy's analysis.corrected.twostream.view_terms).
+void haze_view_terms(float eye_z, vec3 view_dir, float dist, vec3 albedo, vec3 normal, vec3 sun_dir,
+                     out vec3 bg, out vec3 L, out vec3 tau_eye) {
     float mu = clamp(view_dir.z, -1.0, 1.0);
     float x_eye = haze_rel_depth(eye_z);
     bool sky = haze_is_sky(dist);
     bool inside = eye_z >= 0.0 && eye_z <= haze_box_top;
     float x_end, step;  // step: |relative depth| of the in-medium segment
-    vec3 bg;
     if (sky) {
         x_end = mu > 0.0 ? 0.0 : (mu < 0.0 ? 1.0 : x_eye);
         step = abs(x_end - x_eye);
@@ -71,7 +75,6 @@ vec3 haze_pixel(float eye_z, vec3 view_dir, float dist, vec3 albedo, vec3 normal
         vec3 n = dot(normal, view_dir) > 0.0 ? -normal : normal;  // the side facing the eye
         bg = albedo * (1.0 / HAZE_PI) * haze_surface_irradiance(x_end * haze_tau_total, n, sun_dir);
     }
-    vec3 L;
     if (abs(mu) < HAZE_FLAT_MU) {
         vec3 local = vec3(haze_f(eye_z)) / haze_mfp;
         float d = sky ? (inside ? haze_inf() : 0.0) : dist;
@@ -79,5 +82,5 @@ vec3 haze_pixel(float eye_z, vec3 view_dir, float dist, vec3 albedo, vec3 normal
     } else {
         L = step * haze_tau_total / abs(mu);
     }
-    return exp(-L) * bg + haze_path_radiance(x_eye * haze_tau_total, mu, dot(view_dir, sun_dir), L);
+    tau_eye = x_eye * haze_tau_total;
 }
