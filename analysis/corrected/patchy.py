@@ -92,6 +92,18 @@ class PatchyPhysics:
             raise ValueError(f"PatchyPhysics.mean_density={self.mean_density!r} must be > 0 (an empty field has no haze)")
 
     @property
+    def sun_dir(self) -> np.ndarray:
+        return self.physics.sun_dir
+
+    @property
+    def layer_top(self) -> float:
+        return self.physics.layer_top
+
+    @property
+    def sky_radiance(self) -> np.ndarray:
+        return self.physics.sky_radiance
+
+    @property
     def mean_physics(self) -> ScenePhysics:
         """The plane-parallel slab of the mean extinction ``sigma_t0 f(z) <d>``."""
         return dataclasses.replace(self.physics, mfp=self.physics.mfp / self.mean_density)
@@ -127,8 +139,8 @@ def path_variance_factor(x):
     Taylor series below :data:`G_SERIES`. In the type of ``x``."""
     x = np.asarray(x)
     one = x.dtype.type(1)
-    small = one + x * (-one / 3 + x * (one / 12 + x * (-one / 60 + x * (one / 360 + x * (-one / 2520
-                                                                                     + x * (one / 20160))))))
+    small = one + x * (-one / 3 + x * (one / 12 + x * (-one / 60 + x * (one / 360 + x * (-one / 2520 + x * (
+        one / 20160 + x * (-one / 181440 + x * (one / 1814400))))))))
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         xs = np.where(x < G_SERIES, one, x)
         big = np.where(np.isinf(xs), 0, 2 * (xs - 1 + np.exp(-xs)) / (xs * xs))

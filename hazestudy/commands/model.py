@@ -10,7 +10,11 @@ render (:mod:`hazestudy.engines.geometry`, cached per scene digest); the methods
   :func:`analysis.model.physical_params`;
 * the corrected methods (``table``, ``twostream``): no free parameter; the scene's own
   physics (:class:`analysis.corrected.physics.ScenePhysics` of its ``--set`` values), so
-  ``--param`` and a named calibration are refused for them.
+  ``--param`` and a named calibration are refused for them;
+* the patchy-haze methods (``effective``, ``column``, :mod:`analysis.corrected.patchy`): the
+  scene's physics with its ``density_file`` (:func:`hazestudy.scenes.patchy.patchy_physics`);
+  ``--param cv=`` and ``--param ell=`` [m] replace the statistics measured on the field's
+  voxels (``effective``'s inputs), a calibration is refused.
 
 The header records the method, every parameter value and where it came from. Layers:
 ``""`` linear radiance, ``"display"`` what the display shows (the paper's family: the
@@ -40,6 +44,7 @@ from hazestudy.infra.errors import UsageError
 from hazestudy.infra.outpaths import check_output_file, check_replaceable
 from hazestudy.infra.argtypes import parse_sets
 from hazestudy.scenes import KINDS, SceneError, resolve
+from hazestudy.scenes.patchy import patchy_physics
 
 #: ``--param`` names -> HazeParams fields (``lambda`` is the paper's name for mfp).
 PARAM_NAMES = {"lambda": "mfp", "mfp": "mfp", "delta": "delta", "a": "a", "n0": "n0"}
@@ -66,6 +71,12 @@ class PaperFamily:
         return M.radiance(geometry, params, self.name), M.display(geometry, params, self.name)
 
 
+def physics_record(physics) -> dict:
+    """The fields of a :class:`ScenePhysics` as JSON values."""
+    values = {f.name: getattr(physics, f.name) for f in fields(physics)}
+    return {k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in values.items()}
+
+
 @dataclass(frozen=True)
 class Corrected:
     """A corrected method: no free parameter, the scene's physics; it shows its radiance."""
@@ -78,8 +89,7 @@ class Corrected:
         return physics, {f.name: "scene" for f in fields(physics)}
 
     def record(self, physics) -> dict:
-        values = {f.name: getattr(physics, f.name) for f in fields(physics)}
-        out = {k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in values.items()}
+        out = physics_record(physics)
         resolution = getattr(M.CORRECTED_METHODS[self.name], "resolution", None)  # the table's nodes
         return out | ({"table_resolution": asdict(resolution)} if resolution is not None else {})
 
@@ -88,8 +98,39 @@ class Corrected:
         return radiance, radiance
 
 
-#: Every method ``hazestudy model`` images, by name: the paper's family and the corrected ones.
-MODEL_METHODS = {**{m: PaperFamily(m) for m in M.METHODS}, **{m: Corrected(m) for m in M.CORRECTED_METHODS}}
+#: ``--param`` names of the patchy-haze methods -> :class:`~analysis.corrected.patchy.PatchyPhysics` fields.
+PATCHY_PARAMS = {"cv": "cv", "ell": "correlation_length"}
+
+
+@dataclass(frozen=True)
+class Patchy:
+    """A patchy-haze method: the scene's physics and density field, its statistics measured
+    or from ``--param cv=/ell=``; it shows its radiance."""
+
+    name: str
+    fitted = False
+
+    def params(self, spec, overrides: dict, calibration, key: str):
+        pp = patchy_physics(spec.params, overrides.get("cv"), overrides.get("correlation_length"))
+        measured = "measured on the field" if pp.field is not None else "no field: 0"
+        sources = {f.name: "scene" for f in fields(pp.physics)}
+        sources |= {"density_file": "scene" if pp.field is not None else "none (density 1)",
+                    **{f: "--param" if f in overrides else measured for f in PATCHY_PARAMS.values()}}
+        return pp, sources
+
+    def record(self, pp) -> dict:
+        return physics_record(pp.physics) | {
+            "cv": pp.cv, "correlation_length": pp.correlation_length, "mean_density": pp.mean_density}
+
+    def images(self, geometry, pp) -> tuple:
+        radiance = M.radiance(geometry, pp, self.name)
+        return radiance, radiance
+
+
+#: Every method ``hazestudy model`` images, by name: the paper's family, the corrected ones and
+#: the patchy-haze ones.
+MODEL_METHODS = {**{m: PaperFamily(m) for m in M.METHODS}, **{m: Corrected(m) for m in M.CORRECTED_METHODS},
+                 **{m: Patchy(m) for m in M.PATCHY_METHODS}}
 #: The methods that take ``--param`` and a calibration.
 FITTED = tuple(m for m, v in MODEL_METHODS.items() if v.fitted)
 
@@ -102,7 +143,7 @@ def add_arguments(parser) -> None:
                         help=f"model variant: {', '.join(MODEL_METHODS)} (default exact)")
     parser.add_argument("--param", dest="params", action="append", default=[], metavar="NAME=VALUE",
                         help=f"model parameter lambda|delta|a|n0 (rgb ones take r,g,b or one value; "
-                             f"{', '.join(FITTED)} only)")
+                             f"{', '.join(FITTED)} only), or cv|ell [m] ({', '.join(M.PATCHY_METHODS)})")
     parser.add_argument("--calibration", default=None,
                         help="calibration JSON (default results/calibration.json)")
     parser.add_argument("--calibration-key", default=None, help="scene key in the calibration (default: the kind)")
@@ -119,13 +160,14 @@ def main(args) -> int:
     except SceneError as exc:
         raise UsageError(str(exc)) from exc
     method = MODEL_METHODS[args.method]
+    patchy = isinstance(method, Patchy)
     if not method.fitted:
-        named = [flag for flag, given in (("--param", args.params), ("--calibration", args.calibration),
+        named = [flag for flag, given in (("--param", args.params and not patchy), ("--calibration", args.calibration),
                                           ("--calibration-key", args.calibration_key)) if given]
         if named:
             raise UsageError(f"{named[0]}: method {args.method!r} has no free parameter (the scene's physics); "
                              f"{named[0]} applies to {', '.join(FITTED)}")
-    overrides = parse_params(args.params)
+    overrides = parse_patchy_params(args.params) if patchy else parse_params(args.params)
     calibration = (named_calibration("--calibration", args.calibration, args.calibration_key, "--calibration-key")
                    if method.fitted else None)
     check_output_file(args.out, paths.model_dir())
@@ -164,6 +206,22 @@ def parse_params(items: list[str]) -> dict:
                 span = f"in [{lo:g}, {hi:g}]" if inclusive else f"> {lo:g}" + (f" and <= {hi:g}" if hi < math.inf else "")
                 raise UsageError(f"--param {name}={text!r}: must be finite and {span}")
         out[field] = values
+    return out
+
+
+def parse_patchy_params(items: list[str]) -> dict:
+    """``["cv=1", "ell=30"]`` -> ``{"cv": 1.0, "correlation_length": 30.0}`` (each finite, >= 0)."""
+    out = {}
+    for name, text in parse_sets(items, "--param").items():
+        if name not in PATCHY_PARAMS:
+            raise UsageError(f"--param {name}: unknown for the patchy-haze methods (choose from {', '.join(PATCHY_PARAMS)})")
+        try:
+            value = float(text)
+        except ValueError:
+            raise UsageError(f"--param {name}={text!r}: expected a number") from None
+        if not (math.isfinite(value) and value >= 0):
+            raise UsageError(f"--param {name}={text!r}: must be finite and >= 0")
+        out[PATCHY_PARAMS[name]] = value
     return out
 
 
