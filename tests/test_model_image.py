@@ -107,7 +107,7 @@ def test_every_method_images_a_scene_with_one_layout(results, method, coarse_tab
     from hazestudy.commands.model import MODEL_METHODS
     from hazestudy.engines.geometry import compute_geometry
 
-    assert set(MODEL_METHODS) == set(M.ALL_METHODS)
+    assert set(MODEL_METHODS) == set(M.ALL_METHODS) | set(M.PATCHY_METHODS)  # the patchy ones: tests/test_patchy.py
     out = results / f"{method}.exr"
     assert cli.main(["model", "inside", *SETS, "--method", method, "--out", str(out)]) == 0
     layers, meta = exr.read_exr(out)

@@ -5,8 +5,6 @@ agree, the column table against quadrature, their shaders on llvmpipe against nu
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 
@@ -14,13 +12,23 @@ from analysis import fields, model as M, patchy_score
 from analysis.corrected import patchy as P
 from analysis.corrected.physics import ScenePhysics
 from plugins.density_field import field_for_box
-from test_shader import _compare, _geometry_from_rays, _stiff_rays, ctx  # noqa: F401 (ctx: the fixture)
+from test_shader import _compare, _geometry_from_rays, _stiff_rays
 from tolerances import EXACT
 
 PHYS = ScenePhysics(mfp=10.0, albedo=0.99, g=0.7, layer_top=100.0, sun_elevation_deg=45.0, sun_irradiance=1.0,
                     sky_radiance=0.05, ground_albedo=0.3)
 #: The test field: lognormal, CV 1, correlation length 15 m, on a 100 m box of 16 x 24 x 24 voxels.
 FIELD_SHAPE, FIELD_CV, FIELD_ELL = (16, 24, 24), 1.0, 15.0
+
+
+@pytest.fixture(scope="module")
+def ctx():
+    from analysis.glsl.runner import context
+
+    try:
+        return context()
+    except RuntimeError as exc:
+        pytest.fail(str(exc))
 
 
 def _field(period=None, filter="linear", extent=50.0):
@@ -140,7 +148,7 @@ def test_column_table_against_quadrature():
 # ----------------------------------------------------------------- shaders against numpy
 @pytest.mark.parametrize("method", ["effective", "column"])
 @pytest.mark.parametrize("case", ["spanning", "periodic_nearest", "eye_above"])
-def test_patchy_shader_matches_numpy(ctx, method, case):  # noqa: F811 (the fixture)
+def test_patchy_shader_matches_numpy(ctx, method, case):
     """float32 shader against float64 numpy on the stiff rays of tests/test_shader.py, to
     FLOAT32 where float32 numpy is conditioned. Measured max relative difference 5e-7
     (effective) and 3e-6 (column)."""
@@ -149,7 +157,7 @@ def test_patchy_shader_matches_numpy(ctx, method, case):  # noqa: F811 (the fixt
     _compare(ctx, method, _patchy(f), None, rays)
 
 
-def test_patchy_shaders_on_a_traced_scene(ctx):  # noqa: F811 (the fixture)
+def test_patchy_shaders_on_a_traced_scene(ctx):
     from hazestudy import scenes
     from hazestudy.engines.geometry import compute_geometry
 

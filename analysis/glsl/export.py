@@ -10,6 +10,7 @@ import numpy as np
 from analysis.atomic import atomic_folder
 
 from .methods import EXPORTERS, PATCHY_EXPORTERS
+from .uniforms import Sampler
 
 GLSL_VERSION = "#version 330 core"
 #: The per-pixel entry point every exported shader defines.
@@ -70,19 +71,6 @@ class ShaderExport:
         for stale in earlier - set(names):
             (out / stale).unlink(missing_ok=True)
         return [out / n for n in names]
-
-
-@dataclass(frozen=True)
-class Sampler:
-    """A texture's filter (``linear`` or ``nearest``, on all axes) and wrap per axis (x, y, z:
-    True REPEAT, False CLAMP_TO_EDGE)."""
-
-    filter: str = "linear"
-    repeat: tuple = (False, False, False)
-
-    def describe(self) -> str:
-        wrap = ", ".join(f"{a} {'REPEAT' if r else 'CLAMP_TO_EDGE'}" for a, r in zip("xyz", self.repeat))
-        return f"{self.filter.upper()} filtering, wrapping {wrap}"
 
 
 #: The list of files an export wrote, beside them (how a later export knows them as its own).

@@ -10,7 +10,7 @@ import numpy as np
 from analysis.model import METHODS
 from analysis.corrected.physics import PROFILES, ScenePhysics
 
-from .uniforms import Constant, Uniform
+from .uniforms import Constant, Sampler, Uniform
 
 #: ``HAZE_METHOD`` of paper.glsl per method of the paper's family.
 PAPER_FAMILY = {"exact": 0, "paper": 1, "simulator": 2}
@@ -161,7 +161,6 @@ def column_family(method: str, physics, params) -> dict:
     """The ``column`` method: twostream's uniforms for the mean slab, the field and its
     column table as one-channel 3-D textures, their placement and the march's step rule."""
     from analysis.corrected import patchy as P
-    from analysis.glsl.export import Sampler
 
     pp = _patchy_physics(method, physics)
     if pp.field is None:

@@ -1,6 +1,6 @@
 """GLSL declarations of the exported parameters: uniforms with initialisers (the shader
 runs as exported; a host may set them again) and compile-time constants, each with its
-value's meaning and units in a comment."""
+value's meaning and units in a comment; and how a table texture is sampled."""
 
 from __future__ import annotations
 
@@ -47,3 +47,16 @@ class Constant:
         if self.define:
             return f"#define {self.name} {int(self.value)}  // {self.comment}"
         return f"const float {self.name} = {glsl_float(self.value)};  // {self.comment}"
+
+
+@dataclass(frozen=True)
+class Sampler:
+    """A texture's filter (``linear`` or ``nearest``, on all axes) and wrap per axis (x, y, z:
+    True REPEAT, False CLAMP_TO_EDGE)."""
+
+    filter: str = "linear"
+    repeat: tuple = (False, False, False)
+
+    def describe(self) -> str:
+        wrap = ", ".join(f"{a} {'REPEAT' if r else 'CLAMP_TO_EDGE'}" for a, r in zip("xyz", self.repeat))
+        return f"{self.filter.upper()} filtering, wrapping {wrap}"

@@ -114,7 +114,7 @@ class Patchy:
         pp = patchy_physics(spec.params, overrides.get("cv"), overrides.get("correlation_length"))
         measured = "measured on the field" if pp.field is not None else "no field: 0"
         sources = {f.name: "scene" for f in fields(pp.physics)}
-        sources |= {"density_file": "scene" if pp.field is not None else "none (density 1)",
+        sources |= {"mean_density": "the field's voxels" if pp.field is not None else "no field: 1",
                     **{f: "--param" if f in overrides else measured for f in PATCHY_PARAMS.values()}}
         return pp, sources
 
