@@ -19,6 +19,13 @@ truth:                    # noise-free discrete-ordinates images of the plane-pa
 validation:               # slab R, T against adding-doubling (8 cases)
   spp: 2048              # 16 seeds: the standard error of heavy-tailed estimates needs many
   seeds: 16
+grid3d:                   # 3-D haze against Mitsuba's C++ grid medium, per pixel: one case of the full study's 25
+  spp: 64                 # (configs/full.yaml), one perturbation that must disagree, the flux balance and its
+  passes: 8               # absorbing control; measured 23 CPU-s
+  kinds: [inside]
+  cases: [noise]
+  perturbations: [haze_albedo]
+  flux: {spp: 4096, passes: 8, control_albedo: 0.9}
 shader_cost:              # every method as GLSL on the headless OpenGL here: px/s, cost vs the paper's
   px: 256
   frames: 7

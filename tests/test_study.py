@@ -47,3 +47,34 @@ def test_bad_study_is_refused(bad, match):
 def test_unknown_preset_names_the_known_ones():
     with pytest.raises(StudyError, match="quick"):
         load_study("no-such-preset")
+
+
+#: A 3-D check block as the full preset has it, small.
+GRID3D = {"spp": 4, "passes": 6, "kinds": ["inside"], "cases": ["noise", "step"]}
+
+
+def test_grid3d_block_is_optional_and_takes_defaults():
+    assert study_from_dict(_minimal()).grid3d == {}
+    g = study_from_dict(_minimal(grid3d={**GRID3D, "perturbations": ["cpp_sun"]})).grid3d
+    assert g["perturb_kinds"] == ["inside"] and g["perturb_cases"] == ["noise", "step"] and g["flux"] == {}
+    assert load_study("full").grid3d["cases"] and load_study("full").grid3d["flux"]
+
+
+@pytest.mark.parametrize(
+    "change, match",
+    [
+        ({"cases": ["nosie"]}, r"grid3d.cases\[0\]: 'nosie' is not one of .* \(did you mean 'noise'\?\)"),
+        ({"kinds": ["inside", "inside"]}, r"grid3d.kinds: duplicate entries \['inside'\]"),
+        ({"passes": 4}, r"grid3d.passes: 4 is out of range: expected an integer >= 6"),
+        ({"perturbations": ["cpp_albedo"]}, r"grid3d.perturbations\[0\]: 'cpp_albedo' is not one of"),
+        ({"perturb_kinds": ["above"]}, r"grid3d.perturb_kinds: 'above' is not one of grid3d.kinds \(inside\)"),
+        ({"flux": {"spp": 16}}, r"grid3d.flux: needs 'passes'"),
+        ({"flux": {"spp": 16, "passes": 2, "control_albedo": 1.0}}, r"grid3d.flux.control_albedo: 1.0 must be in"),
+        ({"spp": None}, r"grid3d.spp: expected an integer >= 1 and <= \d+, got null"),
+        ({"kind": ["inside"]}, r"grid3d.kind: unknown key \(did you mean 'kinds'\?\)"),
+    ],
+)
+def test_bad_grid3d_block_is_one_clear_line(change, match):
+    with pytest.raises(StudyError, match=match) as err:
+        study_from_dict(_minimal(grid3d={**GRID3D, **change}), source="t.yaml")
+    assert "\n" not in str(err.value) and str(err.value).startswith("t.yaml: ")

@@ -66,6 +66,8 @@ DEFAULT_EXTENT_M = 60.0
 NOISE_SPACING_SCALES = 1.0 / 20.0
 #: Film [px] (the probe: rows per depth), samples per pass, passes, base seed.
 FILM, PROBE_ROWS, SPP, PASSES, SEED = 16, 2, 64, 8, 2101
+#: The C++ side's seeds start this far above the haze side's [1].
+CPP_SEED_OFFSET = 1000
 #: Film per kind where FILM is too small: ``above`` sees the haze only through the light
 #: on its panels, 64 of 16 x 16 pixels, too few for the chi^2 test to resolve an excess.
 FILM_BY_KIND = {"above": 32}
@@ -362,7 +364,8 @@ def render_haze(case: Case, spp: int = SPP, passes: int = PASSES, seed: int = SE
     return ic.render_spec(resolve(case.kind, _perturbed(case, perturb)[0]), "haze", passes, spp, seed)
 
 
-def render_cpp(case: Case, spp: int = SPP, passes: int = PASSES, seed: int = SEED + 1000, perturb=None) -> ic.Passes:
+def render_cpp(case: Case, spp: int = SPP, passes: int = PASSES, seed: int = SEED + CPP_SEED_OFFSET,
+               perturb=None) -> ic.Passes:
     """The C++ side of ``case``: ``volpath`` on the ``heterogeneous`` grid medium."""
     _, over, grid = _perturbed(case, perturb)
     spec = resolve(case.kind, {k: v for k, v in over.items() if not k.startswith("density_")})
@@ -386,13 +389,15 @@ def result(case: Case, haze: ic.Passes, cpp: ic.Passes, perturb=None) -> dict:
 
 def run_cases(kinds=tuple(KINDS), cases=tuple(NOISE_CASES) + tuple(FILE_CASES), film: int | None = None, spp: int = SPP,
               passes: int = PASSES, seed: int = SEED, file_fields: bool | None = None,
-              perturbations=()) -> list[dict]:
+              perturbations=(), sampling: bool = False) -> list[dict]:
     """Every ``kind`` x ``case``: ``haze`` on ``hazeslab`` against ``volpath`` on the C++
-    grid medium, and under each of ``perturbations`` (:data:`PERTURBATIONS`; the
-    unperturbed side's render reused). ``file_fields`` None runs the file cases when
-    ``hazeslab`` takes them (:func:`file_fields_supported`), False skips them, True
-    requires them. Returns one dict per comparison (:func:`result`; a skipped case has
-    ``verdict`` "skipped" and a ``reason``); ``seconds`` are process CPU seconds."""
+    grid medium (haze seeds ``seed + k``, C++ ``seed + CPP_SEED_OFFSET + k``), and under
+    each of ``perturbations`` (:data:`PERTURBATIONS`; the unperturbed side's render
+    reused). ``file_fields`` None runs the file cases when ``hazeslab`` takes them
+    (:func:`file_fields_supported`), False skips them, True requires them. Returns one
+    dict per comparison (:func:`result`; a skipped case has ``verdict`` "skipped" and a
+    ``reason``); ``seconds`` are process CPU seconds. With ``sampling`` a procedural
+    case's unperturbed result also holds its grid's :func:`sampling_error`."""
     supported = file_fields_supported()
     if file_fields and not supported:
         raise ValueError(f"grid3d: file_fields=True but {FILE_FIELDS_REASON}")
@@ -406,12 +411,15 @@ def run_cases(kinds=tuple(KINDS), cases=tuple(NOISE_CASES) + tuple(FILE_CASES), 
                                 "reason": FILE_FIELDS_REASON if not supported else "file_fields=False"})
                     continue
                 case = noise_case(kind, name, film) if name in NOISE_CASES else file_case(kind, name, Path(tmp), film)
-                base = {"haze": render_haze(case, spp, passes, seed), "cpp": render_cpp(case, spp, passes, seed + 1000)}
+                base = {"haze": render_haze(case, spp, passes, seed),
+                        "cpp": render_cpp(case, spp, passes, seed + CPP_SEED_OFFSET)}
                 out.append(result(case, base["haze"], base["cpp"]))
+                if sampling and name in NOISE_CASES:
+                    out[-1]["sampling_error"] = sampling_error(resolve(kind, case.overrides).params, case.grid)
                 for perturb in perturbations:
                     side = "haze" if perturb.startswith("haze") else "cpp"
                     other = {"haze": render_haze, "cpp": render_cpp}[side](
-                        case, spp, passes, seed + (0 if side == "haze" else 1000), perturb=perturb)
+                        case, spp, passes, seed + (0 if side == "haze" else CPP_SEED_OFFSET), perturb=perturb)
                     pair = {**base, side: other}
                     out.append(result(case, pair["haze"], pair["cpp"], perturb))
     return out

@@ -24,7 +24,8 @@ MAX_LOCAL_WORKERS = 256
 def add_arguments(parser) -> None:
     parser.add_argument("--preset", default="quick", help="study preset (configs/<name>.yaml) or a .yaml path")
     parser.add_argument("--out", default=None, help="results folder (default: results/)")
-    parser.add_argument("--skip-validation", action="store_true", help="skip the adding-doubling stage")
+    parser.add_argument("--skip-validation", action="store_true",
+                        help="skip the validation stage (adding-doubling and the 3-D check)")
     where = parser.add_mutually_exclusive_group()
     where.add_argument("--scheduler", metavar="ADDRESS", default=None,
                        help="run every render, geometry pass and calibration as a task on the Dask scheduler at "

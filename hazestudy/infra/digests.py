@@ -54,6 +54,7 @@ PRODUCTS = {
     "disort": "hazestudy.engines.disort",
     "geometry": "hazestudy.engines.geometry",
     "validation": "hazestudy.checks.adding_doubling",
+    "grid3d": "hazestudy.checks.suite3d",
     "calibration": "analysis.calibration",
     "model_image": "hazestudy.commands.model",
 }

@@ -32,7 +32,8 @@ from .context import Context
 #: to announce it first. The pipeline may skip a stage by name (``--skip-validation``).
 STAGES = (
     ("references", "references", (references.references,)),
-    ("validation", "validation against adding-doubling", (references.validation,)),
+    ("validation", "validation against adding-doubling and the C++ grid medium",
+     (references.validation, ("3-D haze against the C++ grid medium; flux balance", references.grid3d_validation))),
     ("geometry", "geometry", (references.geometry,)),
     ("calibration", "calibration", (calibration.calibration,
                                     ("coverage under exponential-kernel misfits", coverage.coverage_kernels))),

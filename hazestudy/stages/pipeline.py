@@ -3,9 +3,10 @@
 Stages (each shows progress; each product is written atomically and reused on a
 restart, so a run killed at any point loses nothing already done):
 
-1. references   reference renders of every scene, sweep value and stability case;
-2. validation   renderer vs adding-doubling (slab R and T);
-   (path tracing, and the noise-free discrete-ordinates images of plane-parallel scenes);
+1. references   reference renders of every scene, sweep value and stability case
+                (path tracing, and the noise-free discrete-ordinates images of plane-parallel scenes);
+2. validation   renderer vs adding-doubling (slab R and T); 3-D haze vs Mitsuba's C++
+                grid medium per pixel and the flux balance (the preset's ``grid3d``);
 3. geometry     per-pixel geometry of every scene (Mitsuba ray casts, cached);
 4. calibration  emcee fit of the paper's model to the references;
 5. evaluation   the path tracer against discrete ordinates per pixel; model images

@@ -1,5 +1,5 @@
-"""Stages 1-3: the reference renders, the renderer against adding-doubling, and the
-per-pixel geometry of every image."""
+"""Stages 1-3: the reference renders, the renderer against adding-doubling and 3-D haze
+against Mitsuba's C++ grid medium, and the per-pixel geometry of every image."""
 
 from __future__ import annotations
 
@@ -10,6 +10,8 @@ from analysis.jsonio import write_json
 
 from hazestudy.infra import paths
 from hazestudy.checks import adding_doubling as V
+from hazestudy.checks import suite3d
+from hazestudy.scenes import resolve
 from hazestudy.study.plan import job_spec
 from hazestudy.engines.geometry import with_box_cut
 from .cache import digest, product_code, reusable
@@ -18,6 +20,9 @@ from .context import Context, geometry_task_of, render_task_of
 #: The adding-doubling renders' seeds start this far above the study's seed, so they
 #: never repeat a reference render's passes (seeds seed, seed + 1, ...) [1].
 VALIDATION_SEED_OFFSET = 1000
+#: The 3-D check's seeds start this far above the study's seed (haze passes from here, C++
+#: and flux meters above: :mod:`hazestudy.checks.suite3d`), clear of the adding-doubling's [1].
+GRID3D_SEED_OFFSET = 5000
 
 
 def references(ctx: Context) -> None:
@@ -64,6 +69,27 @@ def validation(ctx: Context) -> None:
     result["digest"] = key
     write_json(target, result)
     ctx.numbers["validation"] = result
+
+
+def grid3d_validation(ctx: Context) -> None:
+    """3-D haze against the C++ grid medium per pixel, the test's power and the flux balance
+    (the preset's ``grid3d`` block; none: skipped); cached by its settings, the kinds' scenes,
+    the seed and the code in the results folder."""
+    settings = ctx.study.grid3d
+    if not settings:
+        ctx.progress.info("no grid3d block in the preset: skipped")
+        return
+    key = digest({"settings": settings, "scenes": {k: resolve(k).digest() for k in settings["kinds"]},
+                  "seed": ctx.study.seed, "code": product_code("grid3d")})
+    target = paths.cache_dir(ctx.out) / "grid3d.json"
+    old = reusable(target, "digest", key, ctx.progress, "the 3-D check against the C++ grid medium")
+    if old is not None:
+        ctx.numbers["grid3d"] = old
+        return
+    result = suite3d.validate(settings, ctx.study.seed + GRID3D_SEED_OFFSET, progress=ctx.progress.info)
+    result["digest"] = key
+    write_json(target, result)
+    ctx.numbers["grid3d"] = result
 
 
 def geometry(ctx: Context) -> None:

@@ -11,6 +11,7 @@ from analysis import report as R
 from hazestudy.infra import paths
 from .context import Context
 from .parameters import REFERENCE_NAMES
+from .report_grid3d import grid3d_html
 from .report_sections import calibrations_compared
 from .report_util import figure_html
 
@@ -46,6 +47,7 @@ def repro_section(ctx: Context, n: dict) -> tuple[str, str, str]:
                      + "; ".join(f"{q}: {R.fmt(p['z_pooled'])} over {p['n']} cases, {p['negative']} of them below "
                                  f"adding-doubling ({'no bias shown' if p['pass'] else 'BIASED'})"
                                  for q, p in pool.items()) + ".</p>")
+    body += grid3d_html(n.get("grid3d") or {})
     if n.get("render_failures"):
         body += "<p>Renders that failed or were refused: " + R.esc(n["render_failures"]) + "</p>"
     return ("repro", "1. Reproducibility and validation of the references", body)

@@ -11,6 +11,7 @@ from analysis.calibration.settings import CAL_SHIPPED_SET
 from .context import Context
 from .contrast import KOSCHMIEDER
 from .parameters import PARAMETER_SETS, REFERENCE_NAMES, SHIPPED_SET_NAME
+from .report_grid3d import grid3d_sentence
 
 
 def edge_text(edges) -> str:
@@ -197,6 +198,8 @@ def glance_html(n: dict) -> str:
         ok = sum(r["pass"] for r in val["rows"])
         items.append(f"Renderer against adding-doubling: {ok} of {len(val['rows'])} slab R/T values agree "
                      f"({R.esc(val.get('criterion', ''))}).")
+    if (n.get("grid3d") or {}).get("rows"):
+        items.append(grid3d_sentence(n["grid3d"]))
     joint = (n.get("calibration") or {}).get("joint") or {}
     jp, phys = joint.get("params") or {}, joint.get("physical") or {}
     if jp:

@@ -15,8 +15,10 @@ from pathlib import Path
 import yaml
 
 from analysis import constants as C
+from analysis.agreement import MIN_PASSES
 from analysis.model import METHODS
 
+from hazestudy.checks import grid3d, suite3d
 from hazestudy.infra import paths
 from hazestudy.scenes import INTEGRATORS, KINDS, STUDY_INTEGRATOR, resolve
 
@@ -93,6 +95,8 @@ class Study:
     #: the coverage check beside the calibration's, under exponential-kernel misfits:
     #: {"lengths_px": [...], "replicates": n} or {} (none)
     coverage_kernels: dict = field(default_factory=dict)
+    #: 3-D haze against the C++ grid medium and the flux balance (:func:`_grid3d_settings`) or {} (none)
+    grid3d: dict = field(default_factory=dict)
     source: str = ""
     jobs: list = field(default_factory=list)
 
@@ -283,6 +287,18 @@ AXIS = Record({"param": Text(), "values": ListOf(SceneValue())}, required=("para
 #: Axes of a ``table`` resolution (:class:`analysis.corrected.table.TableResolution`).
 TABLE_AXES = ("n_x", "n_mu", "n_phi", "n_xe", "n_theta", "n_az")
 
+#: The 3-D check (``grid3d:``, :mod:`hazestudy.checks.suite3d`): samples per pass and passes
+#: of each side (the agreement test needs MIN_PASSES), the film [px] (default: grid3d's per
+#: kind), the kinds and cases, the perturbations and where they run (default: every kind and
+#: case asked), the flux balance's samples and passes a meter and its absorbing control's albedo.
+_GRID3D_KIND, _GRID3D_CASE = Text(tuple(KINDS)), Text(suite3d.CASES)
+GRID3D_FIELDS = {"spp": Int(1, 2**20), "passes": Int(MIN_PASSES, 10_000), "film": Int(2, 1024),
+                 "kinds": ListOf(_GRID3D_KIND), "cases": ListOf(_GRID3D_CASE),
+                 "perturbations": ListOf(Text(tuple(grid3d.PERTURBATIONS)), 0),
+                 "perturb_kinds": ListOf(_GRID3D_KIND), "perturb_cases": ListOf(_GRID3D_CASE),
+                 "flux": Record({"spp": Int(1, 2**24), "passes": Int(2, 10_000), "control_albedo": Num()},
+                                required=("spp", "passes"))}
+
 #: The whole preset.
 PRESET = Record({
     "name": Text(),
@@ -309,6 +325,7 @@ PRESET = Record({
     "agreement": Record({"render_settings": Record(RENDER_FIELDS, required=_RENDER_KEYS), "cases": ListOf(CASE, 0)}),
     "stability": Record({"render": ListOf(CASE, 0), "render_settings": Record(RENDER_FIELDS, required=_RENDER_KEYS)}),
     "coverage_kernels": Record({"lengths_px": ListOf(Num()), "replicates": Int(0, 100_000)}),
+    "grid3d": Record(GRID3D_FIELDS, required=("spp", "passes", "kinds", "cases")),
     "laws": Record({"states": Int(0, 4096), "seed": Int(0, MAX_SEED), "size": Record({"width": _SIDE, "height": _SIDE}),
                     "max_pixels": Int(0, 10**9), "folds": Int(2, 100),
                     "corrected": ListOf(Text(("table", "twostream")), 0, 2)}),
@@ -459,6 +476,7 @@ def study_from_dict(raw: dict, source: str = "<dict>") -> Study:
         shader_cost=_shader_cost_settings(_mapping(raw, "shader_cost", where), where),
         ship=_ship_settings(_mapping(raw, "ship", where), where),
         coverage_kernels=dict(_mapping(raw, "coverage_kernels", where)),
+        grid3d=_grid3d_settings(_mapping(raw, "grid3d", where), where),
         source=source,
     )
     study.jobs.extend(_expand(study))
@@ -524,6 +542,33 @@ def _validation_settings(entry: dict, where: str) -> dict:
         raise StudyError(f"{where}: validation needs integer spp >= 1, seeds >= 2 and cases of three numbers "
                          f"(albedo, optical thickness, g), got {entry}")
     return out
+
+
+def _grid3d_settings(entry: dict, where: str) -> dict:
+    """The 3-D check's settings (the schema checked the types), or {} (none): no name
+    twice in a list, the perturbations' kinds and cases among those run, the control's
+    albedo in [0, 1); defaults filled in (perturbations none, on every kind and case)."""
+    if not entry:
+        return {}
+    for name in ("kinds", "cases", "perturbations", "perturb_kinds", "perturb_cases"):
+        values = list(entry.get(name) or [])
+        dup = sorted({v for v in values if values.count(v) > 1})
+        if dup:
+            raise StudyError(f"{where}: grid3d.{name}: duplicate entries {dup}")
+    for name, among in (("perturb_kinds", "kinds"), ("perturb_cases", "cases")):
+        extra = [v for v in entry.get(name) or [] if v not in entry[among]]
+        if extra:
+            raise StudyError(f"{where}: grid3d.{name}: {extra[0]!r} is not one of grid3d.{among} "
+                             f"({', '.join(entry[among])})")
+    flux = dict(entry.get("flux") or {})
+    if flux.get("control_albedo") is not None and not 0.0 <= flux["control_albedo"] < 1.0:
+        raise StudyError(f"{where}: grid3d.flux.control_albedo: {flux['control_albedo']} must be in [0, 1) "
+                         f"(the control absorbs)")
+    return {"spp": entry["spp"], "passes": entry["passes"], "film": entry.get("film"),
+            "kinds": list(entry["kinds"]), "cases": list(entry["cases"]),
+            "perturbations": list(entry.get("perturbations") or []),
+            "perturb_kinds": list(entry.get("perturb_kinds") or entry["kinds"]),
+            "perturb_cases": list(entry.get("perturb_cases") or entry["cases"]), "flux": flux}
 
 
 #: The laws' design when the preset's ``laws:`` block does not say: states per regime,
