@@ -80,6 +80,7 @@ def test_coverage_with_study_fields_and_bad_input():
     res = coverage.coverage(4, seed=1, mechanism="study", study_fields=fields)
     assert res["amplitude"] == pytest.approx(np.sqrt(np.nanmean((fields[0] - np.nanmean(fields[0])) ** 2)))
     assert res["per_source"] is None  # a list names no sources
+    assert res["emcee_coverage"] is None  # no replicate fitted in full
     # named fields: the coverage split by the field each replicate came from, which adds up
     named = {"smooth": fields[0], "rough": correlation.gaussian_field((60, 60), 1.0, rng) * 0.3}
     res = coverage.coverage(6, seed=1, mechanism="study", study_fields=named)
@@ -203,3 +204,13 @@ def test_kernel_coverage_section_reads_each_check():
     for cov in checks:
         assert f"length {cov['length_px']:g} px" in html
     assert kernel_coverage_html(None) == "" and kernel_coverage_html([]) == ""
+
+
+def test_emcee_coverage_counts_a_fixed_parameter_as_its_one_value():
+    checks = [{"covered": {n: {"68": hit, "95": True} for n in coverage.COVERAGE_PARAMS}, "fixed": fixed,
+               "converged": True} for hit, fixed in ((True, []), (False, ["n0"]), (True, []), (False, []))]
+    emc = coverage.emcee_coverage(checks)
+    assert emc["n"] == 4 and emc["fixed"] == {"mfp": 0, "delta": 0, "n0": 1}
+    assert emc["coverage"]["mfp"]["68"]["p"] == 0.5 and emc["coverage"]["mfp"]["95"]["p"] == 1.0
+    assert emc["coverage"]["mfp"]["68"]["se"] == pytest.approx(0.25)
+    assert coverage.emcee_coverage([]) is None

@@ -29,9 +29,13 @@ the MAP plus the priors' precision), once with independent pixels and once tempe
 the effective sample size measured at that MAP; with one term the MAP is the same and
 only the curvature changes. The interval of lambda, delta and N0 is the MAP +- z sd
 in the sampled (log) coordinate; coverage is the fraction of replicates whose interval
-holds the truth, with its binomial standard error ``sqrt(p (1 - p) / n)``. A few
-replicates (``emcee_checks``) are also fitted with the full emcee pipeline
-(:func:`~.fit.fit`) to compare the widths of its intervals with the Laplace ones.
+holds the truth, with its binomial standard error ``sqrt(p (1 - p) / n)``. The first
+``emcee_checks`` replicates are also fitted with the full emcee pipeline (:func:`~.fit.fit`):
+the widths of its intervals against the Laplace ones, and the coverage of the intervals the
+calibration ships (:func:`emcee_coverage`: emcee's quantiles after the Fisher rule has fixed
+what the tempered information leaves near the prior; a fixed parameter's interval is its one
+reference value). Where the study's fields come named, the coverage is also split by the
+field each replicate's misfit came from (``per_source``).
 
 What it found (the report quotes the numbers): under the exponential field the tempered
 intervals cover near their nominal level where the independent ones cover about half
@@ -76,6 +80,9 @@ COVERAGE_GRF_LENGTH_PX = 3.0
 COVERAGE_LEVELS = {"68": 1.0, "95": 1.959963984540054}
 #: The parameters whose coverage is checked (sampled in log).
 COVERAGE_PARAMS = ("mfp", "delta", "n0")
+#: The emcee intervals of the replicates fitted in full (the calibration's quantiles):
+#: level -> (lower, upper) quantile key of :data:`~.summary.QUANTILES`.
+EMCEE_INTERVALS = {"68": ("p16", "p84"), "95": ("p2.5", "p97.5")}
 
 
 def relative_residual(ds: Dataset, model_image: np.ndarray) -> np.ndarray:
@@ -204,6 +211,7 @@ def coverage(n_replicates: int, seed: int, *, mechanism: str = "exponential", st
                                 "them; on the study's references the intervals cover a pseudo-true parameter set by "
                                 "the pixels and their likelihood weights, not the scene's physics"}
     out["emcee_check"] = _emcee_check(datasets, reps, seed, method, model) if datasets else []
+    out["emcee_coverage"] = emcee_coverage(out["emcee_check"])
     out["wall_time_s"] = time.perf_counter() - t0
     return out
 
@@ -234,12 +242,33 @@ def _emcee_check(datasets, reps, seed, method, model) -> list:
             warnings.simplefilter("ignore", CalibrationWarning)
             res = fit([ds], method=method, seed=seed + 1000 + i, max_pixels=COVERAGE_MAX_PIXELS, model=model,
                       misfit="neff", name=f"coverage-{i}")
-        ratios = {}
+        ratios, covered = {}, {}
         for j, n in enumerate(COVERAGE_PARAMS):
             e = res["params"][n]
             ratios[n] = (None if e["fixed"] else
                          float(0.5 * (np.log(e["p84"]) - np.log(e["p16"])) / reps[i]["sd_tempered"][j]))
-        out.append({"width_ratio": ratios, "converged": res["convergence"]["converged"],
+            truth = float(np.exp(reps[i]["true"][j]))  # lambda, delta, N0 are sampled in log
+            # the interval the calibration ships (a fixed parameter's is its one value)
+            covered[n] = {level: bool(float(np.mean(e[lo])) <= truth <= float(np.mean(e[hi])))
+                          for level, (lo, hi) in EMCEE_INTERVALS.items()}
+        out.append({"width_ratio": ratios, "covered": covered, "converged": res["convergence"]["converged"],
                     "fixed": [n for n in res["fixed"] if n != "a"],
                     "weight": res["misfit"]["per_dataset"][ds.key]["linear"]["weight"]})
     return out
+
+
+def emcee_coverage(checks: list) -> dict | None:
+    """Coverage of the intervals the calibration ships (emcee's 16-84 % and 2.5-97.5 %, a
+    parameter the Fisher rule fixed counted with its one value) over the replicates fitted by
+    emcee: ``{"n", "fixed": {param: count}, "coverage": {param: {level: {"p", "se"}}}}``."""
+    if not checks:
+        return None
+    n = len(checks)
+    cov = {}
+    for name in COVERAGE_PARAMS:
+        cov[name] = {}
+        for level in EMCEE_INTERVALS:
+            p = float(np.mean([c["covered"][name][level] for c in checks]))
+            cov[name][level] = {"p": p, "se": float(np.sqrt(max(p * (1 - p), 1e-12) / n))}
+    return {"n": n, "fixed": {name: int(sum(name in c["fixed"] for c in checks)) for name in COVERAGE_PARAMS},
+            "converged": int(sum(bool(c["converged"]) for c in checks)), "coverage": cov}

@@ -89,8 +89,32 @@ def coverage_html(cov: dict | None) -> str:
               f"intervals). Cost {R.fmt(cov['wall_time_s'])} s.{emc_txt}</p>"
             + R.table(["likelihood", "parameter", "68 % coverage", "± (binomial)", "95 % coverage", "± (binomial)",
                        "RMS error / sd"], rows, classes=classes, left=2)
-            + _per_source_html(cov)
+            + _per_source_html(cov) + _emcee_coverage_html(cov)
             + f"<p class=small>Which parameter is covered: {R.esc(cov['covered_parameter'])}.</p>")
+
+
+def _emcee_coverage_html(cov: dict) -> str:
+    """The coverage of the intervals the calibration ships (emcee quantiles, a fixed parameter
+    counted with its one value) over the replicates fitted in full, beside the Laplace check."""
+    emc = cov.get("emcee_coverage")
+    if not emc:
+        return ""
+    rows, classes = [], []
+    for name, levels in emc["coverage"].items():
+        lap = cov["coverage"]["tempered"][name]
+        rows.append([name, emc["fixed"][name], levels["68"]["p"], levels["68"]["se"], lap["68"]["p"],
+                     levels["95"]["p"], levels["95"]["se"], lap["95"]["p"]])
+        under = any(levels[k]["p"] < nominal - 2 * levels[k]["se"] for k, nominal in cov["nominal"].items())
+        classes.append("bad" if under else "good")
+    fixed = [f"{name} in {k}" for name, k in emc["fixed"].items() if k]
+    return ("<p><b>The intervals the calibration ships.</b> The check above scores MAP ± Laplace sd; the "
+            f"calibration ships emcee's 16–84 % and 2.5–97.5 % quantiles, after its Fisher rule has fixed what "
+            f"the tempered information leaves near the prior. On the first {emc['n']} replicates the full fit was "
+            f"run ({emc['converged']} of {emc['n']} chains converged)"
+            + (f"; the Fisher rule fixed {R.esc(', '.join(fixed))} of them, and a fixed parameter's interval is "
+               f"its one value, which misses the truth" if fixed else "") + ".</p>"
+            + R.table(["parameter", "fits that fixed it", "emcee 68 %", "± (binomial)", "Laplace 68 % (all)",
+                       "emcee 95 %", "± (binomial)", "Laplace 95 % (all)"], rows, classes=classes, left=1))
 
 
 def _per_source_html(cov: dict) -> str:
