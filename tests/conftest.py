@@ -11,3 +11,15 @@ def mi():
     from hazestudy.infra.mitsuba_env import mitsuba
 
     return mitsuba()
+
+
+@pytest.fixture(scope="session")
+def ctx():
+    """The offscreen OpenGL context the shader tests run on (llvmpipe); a machine without
+    one fails the test with the runner's reason, never skips it."""
+    from analysis.glsl.runner import context
+
+    try:
+        return context()
+    except RuntimeError as exc:
+        pytest.fail(str(exc))

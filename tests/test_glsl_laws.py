@@ -19,7 +19,7 @@ import pytest
 
 from analysis.glsl.export import MANIFEST
 from analysis.glsl.laws import MFP_SIGNATURE, SIGNATURE, channel_mfp_glsl, export_laws, laws_glsl, run_laws
-from analysis.glsl.runner import QUAD, VERTEX, context
+from analysis.glsl.runner import QUAD, VERTEX
 from analysis.laws.evaluate import LawsError, evaluate, outside_domain
 from hazestudy.scenes import PARAMS, resolve
 from laws_fixture import laws_document
@@ -30,13 +30,6 @@ STATES = 600
 #: Relative distance from a domain edge below which float32 may round the flag either way [1].
 EDGE = 1e-5
 
-
-@pytest.fixture(scope="module")
-def ctx():
-    try:
-        return context()
-    except RuntimeError as exc:
-        pytest.fail(str(exc))
 
 
 def random_states(rng, n):

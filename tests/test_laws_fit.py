@@ -214,14 +214,9 @@ def test_the_derived_form_is_evaluated_as_the_fit_evaluates_it():
         evaluate(doc, st)
 
 
-def test_the_derived_form_in_glsl_matches_numpy():
-    from analysis.glsl.runner import context
+def test_the_derived_form_in_glsl_matches_numpy(ctx):
     from test_glsl_laws import _compare
 
-    try:
-        ctx = context()
-    except RuntimeError as exc:
-        pytest.fail(str(exc))
     doc = _derived_document()
     # the random states reach 250 lambda deep: a modest delta law keeps exp(delta lambda depth) in float32
     doc["regimes"]["inside"]["targets"]["log_delta_lambda"] = {"form": "loglinear", "features": ["one", "g"],

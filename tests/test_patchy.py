@@ -21,15 +21,6 @@ PHYS = ScenePhysics(mfp=10.0, albedo=0.99, g=0.7, layer_top=100.0, sun_elevation
 FIELD_SHAPE, FIELD_CV, FIELD_ELL = (16, 24, 24), 1.0, 15.0
 
 
-@pytest.fixture(scope="module")
-def ctx():
-    from analysis.glsl.runner import context
-
-    try:
-        return context()
-    except RuntimeError as exc:
-        pytest.fail(str(exc))
-
 
 def _field(period=None, filter="linear", extent=50.0):
     span = period or (2 * extent, 2 * extent)

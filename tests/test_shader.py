@@ -24,7 +24,7 @@ import pytest
 
 from analysis import model as M
 from analysis.glsl import EXPORTERS, export_shader
-from analysis.glsl.runner import context, run_shader
+from analysis.glsl.runner import run_shader
 from analysis.corrected.physics import ScenePhysics
 from tolerances import FLOAT32
 
@@ -35,13 +35,6 @@ TRACE_PX = 16
 #: Least fraction of pixels that must be comparable (float32 numpy conditioned) [1].
 MIN_COMPARABLE = 0.9
 
-
-@pytest.fixture(scope="module")
-def ctx():
-    try:
-        return context()
-    except RuntimeError as exc:
-        pytest.fail(str(exc))
 
 
 def _geometry_from_rays(d, dist, albedo, normal, eye_z, physics, dtype):
