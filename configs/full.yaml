@@ -20,7 +20,7 @@ validation:               # slab R, T against adding-doubling (8 cases)
   seeds: 16
 grid3d:                   # 3-D haze against Mitsuba's C++ grid medium, per pixel (hazestudy/checks/suite3d.py;
   spp: 64                 # docs/PHYSICS.md 8.13): every kind x case at 64 spp x 8 passes a side, 16 x 16 px
-  passes: 8               # (above 32 x 32, the probe 16 x 2); measured 380 CPU-s in all (cases 341, flux 24): 3-6 min
+  passes: 8               # (above 32 x 32, the probe 16 x 2); its CPU seconds per case are in the report (section 1)
   kinds: [inside, inside_up, above_down, above, probe]
   cases: [noise, noise_exponential, step, smooth_random, periodic]
   perturbations: [cpp_density, cpp_sun, haze_albedo]   # power: each scaled by 0.9 must disagree ...

@@ -17,7 +17,7 @@ from hazestudy.infra import paths
 from hazestudy.infra.progress import Progress
 from hazestudy.stages import Context
 from hazestudy.stages.references import grid3d_validation
-from hazestudy.stages.report_grid3d import grid3d_html, grid3d_sentence
+from hazestudy.stages.report_grid3d import flux_sum, grid3d_html, grid3d_sentence
 from hazestudy.study.plan import study_from_dict
 
 #: The smallest block that exercises every part: one kind, one file case (a cheap grid),
@@ -72,7 +72,7 @@ def test_tiny_block_numbers_reuse_and_report(tiny):
     assert html.count("<table>") == 3 and grid3d_sentence(g) in html
     values = []  # every number in g, collected by the JSON parser
     json.loads(json.dumps(g), parse_float=lambda t: values.append(float(t)), parse_int=lambda t: values.append(int(t)))
-    known = {fmt(v) for v in values}
+    known = {fmt(v) for v in values} | {flux_sum(v) for v in values}
     cells = re.findall(r"<td[^>]*>([^<]*)</td>", html)
     numeric = [c for c in cells if re.fullmatch(r"[−-]?[0-9][0-9.e+−-]*", c)]
     assert numeric and not sorted({c for c in numeric if c not in known})

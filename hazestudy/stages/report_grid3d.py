@@ -10,6 +10,12 @@ from analysis.agreement import AGREE, DISAGREE
 #: The flux balance's engines in words.
 FLUX_ENGINES = {"haze": "haze on hazeslab", "cpp": "volpath on the C++ grid"}
 
+def flux_sum(v: float) -> str:
+    """A flux balance's R + T + S with four decimals (the report's three significant digits
+    would print 0.9995 as 1, as if exact)."""
+    return f"{v:.4f}"
+
+
 def _band(r: dict) -> str:
     lo, hi = r.get("chi2_band") or (None, None)
     return f"{R.fmt(lo)} – {R.fmt(hi)}"
@@ -55,8 +61,12 @@ def grid3d_html(g: dict) -> str:
                  f"({R.esc(_where(worst_chi2[0]))}). The file cases' grids hold the files' own values: no sampling "
                  "error.</p>")
     if power:
-        body += (f"<p>Power: one tracker density or source term scaled by {R.fmt(g.get('perturbation_factor'))}, the "
-                 "other side's render reused; each must disagree.</p>"
+        kinds = sorted({r["kind"] for r in power})
+        body += (f"<p>Power: one input of one side scaled by {R.fmt(g.get('perturbation_factor'))} (the C++ grid's "
+                 "density, which its tracker samples; the C++ scene's sun; the haze side's albedo), on "
+                 f"{R.esc(', '.join(kinds))}, the other side's render reused; each should disagree. Where the image "
+                 "barely depends on the density (a thick, nearly conservative layer: docs/PHYSICS.md 8.13) the "
+                 "density's scaling can stay below what the test resolves.</p>"
                  + R.table(["perturbation", "scaled", "kind", "case", "haze / C++ − 1", "± s.e.", "R", "verdict"],
                            [[r["perturb"], R.esc((g.get("perturbations") or {}).get(r["perturb"], "")), r["kind"],
                              r["case"], r.get("mean_rel_diff"), r.get("mean_rel_diff_se"), r.get("chi2_dof"),
@@ -76,11 +86,20 @@ def grid3d_html(g: dict) -> str:
                  + R.table(["engine", "R", "± s.e.", "T", "of it direct", "± s.e.", "S", "± s.e.", "R + T + S",
                             "± s.e.", "z", "closes"],
                            [[names.get(k, k), b["R"], b["R_se"], b["T"], b["T_direct"], b["T_se"], b["S"], b["S_se"],
-                             b["sum"], b["sum_se"], b["z"], "yes" if b["closes"] else "no"] for k, b in flux.items()],
+                             flux_sum(b['sum']), b["sum_se"], b["z"], "yes" if b["closes"] else "no"]
+                            for k, b in flux.items()],
                            classes=["good" if b["closes"] != (k == "control") else "bad" for k, b in flux.items()],
                            left=1))
     body += f"<p>{grid3d_sentence(g)}</p>"
     return body
+
+
+def _missed(r: dict, rows: list) -> str:
+    """An undetected perturbation: haze / C++ - 1 under it, beside the unperturbed pair's."""
+    base = next((b for b in rows if b["kind"] == r["kind"] and b["case"] == r["case"]), None)
+    text = (f"{r['perturb']} on {R.esc(_where(r))}: haze / C++ − 1 = {R.fmt(r['mean_rel_diff'])} ± "
+            f"{R.fmt(r['mean_rel_diff_se'])} under it")
+    return text + (f", {R.fmt(base['mean_rel_diff'])} unperturbed" if base else "")
 
 
 def grid3d_sentence(g: dict) -> str:
@@ -94,15 +113,14 @@ def grid3d_sentence(g: dict) -> str:
     if power:
         missed = [r for r in power if r["verdict"] != DISAGREE]
         text += (f"; {len(power) - len(missed)} of {len(power)} perturbations are detected"
-                 + (" (not detected: " + "; ".join(f"{r['perturb']} on {R.esc(_where(r))}, a shift of "
-                                            f"{R.fmt(r['mean_rel_diff'])} ± {R.fmt(r['mean_rel_diff_se'])}"
-                                            for r in missed) + ")" if missed else ""))
+                 + (" (not detected: " + "; ".join(_missed(r, rows) for r in missed)
+                    + "; docs/PHYSICS.md 8.13: there the image barely depends on the density)" if missed else ""))
     if flux:
         text += "; the flux balance " + ", ".join(
             f"{'closes' if b['closes'] else 'does NOT close'} with {FLUX_ENGINES.get(k, k)} "
-            f"({R.fmt(b['sum'])} ± {R.fmt(b['sum_se'])})" for k, b in flux.items() if k != "control")
+            f"({flux_sum(b['sum'])} ± {R.fmt(b['sum_se'])})" for k, b in flux.items() if k != "control")
         if "control" in flux:
             c = flux["control"]
             outcome = "stays closed (the check cannot fail)" if c["closes"] else "breaks"
-            text += f", and with albedo {R.fmt(c['albedo'])} it {outcome} ({R.fmt(c['sum'])} ± {R.fmt(c['sum_se'])})"
+            text += f", and with albedo {R.fmt(c['albedo'])} it {outcome} ({flux_sum(c['sum'])} ± {R.fmt(c['sum_se'])})"
     return text + "."

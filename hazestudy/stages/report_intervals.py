@@ -69,10 +69,9 @@ def coverage_html(cov: dict | None) -> str:
                    + (f"; where it fitted all three parameters ({len(same)} of them) the half-width of its 16–84 % "
                       f"interval over the Laplace sd ranges {R.fmt(min(ratios))}–{R.fmt(max(ratios))} over lambda, "
                       f"delta, N0" if ratios else "")
-                   + (f"; on {len(emc) - len(same)} the tempered Fisher information fixed "
-                      f"{R.esc(', '.join(sorted({n for e in emc for n in e.get('fixed') or []})))} (no comparable "
-                      f"width)" if len(same) < len(emc) else "")
-                   + f" ({sum(bool(e['converged']) for e in emc)} of {len(emc)} chains converged).")
+                   + (f"; on {len(emc) - len(same)} the tempered Fisher information fixed a parameter (no "
+                      f"comparable width): {R.esc(_fixed_sets(emc))}" if len(same) < len(emc) else "")
+                   + f". {_convergence(emc)}")
     src = (f"the real relative residual fields of the study's references at their MAP "
            f"({R.esc(', '.join(cov.get('fields_from') or []))}), decimated to the replicate's size, randomly "
            f"flipped, transposed and circularly shifted" if cov["mechanism"] == "study" else
@@ -93,6 +92,28 @@ def coverage_html(cov: dict | None) -> str:
             + f"<p class=small>Which parameter is covered: {R.esc(cov['covered_parameter'])}.</p>")
 
 
+def _fixed_sets(emc: list) -> str:
+    """``"n0 in 5 fits, delta in 4, delta and mfp in 1"``: the sets of parameters the Fisher rule
+    fixed, with how many of the fits fixed each set."""
+    counts = {}
+    for e in emc:
+        if e.get("fixed"):
+            key = " and ".join(sorted(e["fixed"]))
+            counts[key] = counts.get(key, 0) + 1
+    items = sorted(counts.items(), key=lambda kv: -kv[1])
+    return ", ".join(f"{k} in {c}" + (" fits" if i == 0 else "") for i, (k, c) in enumerate(items))
+
+
+def _convergence(emc: list) -> str:
+    """How many of the emcee chains converged, split by whether the fit had fixed a parameter."""
+    fixed = [e for e in emc if e.get("fixed")]
+    free = [e for e in emc if not e.get("fixed")]
+    conv = lambda es: sum(bool(e["converged"]) for e in es)  # noqa: E731
+    return (f"{conv(emc)} of {len(emc)} chains converged within the chain budget: {conv(free)} of the {len(free)} "
+            f"that fitted lambda, delta and N0 together, {conv(fixed)} of the {len(fixed)} that had fixed one; an "
+            f"unconverged chain's quantiles are those of the chain as it stopped.")
+
+
 def _emcee_coverage_html(cov: dict) -> str:
     """The coverage of the intervals the calibration ships (emcee quantiles, a fixed parameter
     counted with its one value) over the replicates fitted in full, beside the Laplace check."""
@@ -106,20 +127,29 @@ def _emcee_coverage_html(cov: dict) -> str:
                      levels["95"]["p"], levels["95"]["se"], lap["95"]["p"]])
         under = any(levels[k]["p"] < nominal - 2 * levels[k]["se"] for k, nominal in cov["nominal"].items())
         classes.append("bad" if under else "good")
-    fixed = [f"{name} in {k}" for name, k in emc["fixed"].items() if k]
+    low = [f"{name} ({', '.join(lv + ' %' for lv in ('68', '95') if emc['coverage'][name][lv]['p'] < cov['nominal'][lv] - 2 * emc['coverage'][name][lv]['se'])})"
+           for name in emc["coverage"] if any(emc["coverage"][name][lv]["p"] < cov["nominal"][lv]
+                                               - 2 * emc["coverage"][name][lv]["se"] for lv in ("68", "95"))]
+    checks = cov.get("emcee_check") or []
     return ("<p><b>The intervals the calibration ships.</b> The check above scores MAP ± Laplace sd; the "
             f"calibration ships emcee's 16–84 % and 2.5–97.5 % quantiles, after its Fisher rule has fixed what "
             f"the tempered information leaves near the prior. On the first {emc['n']} replicates the full fit was "
-            f"run ({emc['converged']} of {emc['n']} chains converged)"
-            + (f"; the Fisher rule fixed {R.esc(', '.join(fixed))} of them, and a fixed parameter's interval is "
-               f"its one value, which misses the truth" if fixed else "") + ".</p>"
+            f"run. A fixed parameter's interval is its one reference value: for delta and N0 the physical start "
+            f"(delta = sigma_tr, N0 = the scene white), which is not the synthetic truth, so such a fit misses it; "
+            f"for lambda the scene's mean free path, which is the truth here, so a fit that fixed lambda counts as "
+            f"covering it. {_convergence(checks) if checks else ''} "
+            + (f"<b>Below nominal by more than two binomial standard errors: {R.esc('; '.join(low))}.</b>" if low else
+               "None falls below nominal by more than two binomial standard errors.")
+            + f" The Laplace columns are over all {cov['n_replicates']} replicates, the emcee ones over the first "
+              f"{emc['n']}.</p>"
             + R.table(["parameter", "fits that fixed it", "emcee 68 %", "± (binomial)", "Laplace 68 % (all)",
                        "emcee 95 %", "± (binomial)", "Laplace 95 % (all)"], rows, classes=classes, left=1))
 
 
 def _per_source_html(cov: dict) -> str:
     """The tempered coverage split by the study field each replicate's misfit came from, and
-    the fields whose 95 % coverage falls more than two binomial standard errors below nominal."""
+    the fields under which the coverage falls more than two binomial standard errors below
+    nominal, per level."""
     per = cov.get("per_source") or {}
     if not per:
         return ""
@@ -127,18 +157,20 @@ def _per_source_html(cov: dict) -> str:
     nominal = cov["nominal"]
     for source, entry in per.items():
         t = entry["coverage"]["tempered"]
-        rows.append([source, entry["replicates"]] + [t[n][lv]["p"] for lv in ("68", "95") for n in t])
-        under = [n for n in t if t[n]["95"]["p"] < nominal["95"] - 2 * t[n]["95"]["se"]]
-        classes.append("bad" if under else "good")
-        if under:
-            low.append(f"{source} ({', '.join(under)})")
+        rows.append([source, entry["replicates"]]
+                    + [f"{R.fmt(t[n][lv]['p'])} ± {R.fmt(t[n][lv]['se'])}" for lv in ("68", "95") for n in t])
+        under = {lv: [n for n in t if t[n][lv]["p"] < nominal[lv] - 2 * t[n][lv]["se"]] for lv in ("68", "95")}
+        classes.append("bad" if under["68"] or under["95"] else "good")
+        said = "; ".join(f"{lv} %: {', '.join(v)}" for lv, v in under.items() if v)
+        if said:
+            low.append(f"{source} ({said})")
     names = list(next(iter(per.values()))["coverage"]["tempered"])
-    verdict = (f"Tempered 95 % intervals fall more than two binomial standard errors below nominal under the "
+    verdict = (f"The tempered intervals fall more than two binomial standard errors below nominal under the "
                f"fields of {R.esc('; '.join(low))}; under the others they do not." if low else
-               "Under no single field do the tempered 95 % intervals fall more than two binomial standard errors "
+               "Under no single field do the tempered intervals fall more than two binomial standard errors "
                "below nominal.")
-    return ("<p>Split by the study field each replicate's misfit came from (tempered intervals; the binomial "
-            f"error of a field's row is larger, its replicates fewer). {verdict}</p>"
+    return ("<p>Split by the study field each replicate's misfit came from (tempered intervals, coverage ± its "
+            f"binomial standard error). {verdict}</p>"
             + R.table(["misfit from", "replicates"] + [f"{n} {lv} %" for lv in ("68", "95") for n in names],
                       rows, classes=classes, left=1))
 

@@ -174,20 +174,36 @@ def _joint_vs_guess(n: dict) -> str:
 
 
 def coverage_caveat(cov: dict | None) -> str:
-    """``; ...`` naming the parameters whose tempered 95 % intervals miss their nominal
-    coverage by more than two binomial errors in the calibration's check (section 2c), or ''."""
+    """``; ...`` naming the parameters whose intervals miss their nominal coverage by more than
+    two binomial errors in the calibration's check (section 2c): the tempered MAP ± Laplace
+    intervals of every replicate and, where some replicates were fitted in full, emcee's
+    quantiles (the intervals the calibration ships); or ''."""
     if not cov:
         return ""
-    t, nom = cov["coverage"]["tempered"], cov["nominal"]
+    nom = cov["nominal"]
     names = {"mfp": "lambda", "delta": "delta", "n0": "N0"}
-    low = {lvl: {names.get(k, k): v[lvl]["p"] for k, v in t.items() if v[lvl]["p"] < nom[lvl] - 2 * v[lvl]["se"]}
-           for lvl in ("68", "95")}
-    if not low["68"] and not low["95"]:
+
+    def low(table):
+        return {lvl: {names.get(k, k): v[lvl]["p"] for k, v in table.items() if v[lvl]["p"] < nom[lvl] - 2 * v[lvl]["se"]}
+                for lvl in ("68", "95")}
+
+    def said(found):
+        return "; ".join(f"{lvl} % intervals cover " + ", ".join(f"{k} {R.fmt(p)}" for k, p in sorted(v.items()))
+                         + f" of the time (nominal {R.fmt(nom[lvl])})" for lvl, v in found.items() if v)
+
+    parts = []
+    lap = low(cov["coverage"]["tempered"])
+    if lap["68"] or lap["95"]:
+        parts.append(f"the tempered MAP ± Laplace {said(lap)} ({cov['n_replicates']} synthetic images)")
+    emc = cov.get("emcee_coverage")
+    if emc:
+        found = low(emc["coverage"])
+        if found["68"] or found["95"]:
+            parts.append(f"emcee's {said(found)} ({emc['n']} of those images fitted in full as the calibration "
+                         f"fits, {emc['converged']} chains converged)")
+    if not parts:
         return ""
-    part = "; ".join(f"{lvl} % intervals cover " + ", ".join(f"{k} {R.fmt(p)}" for k, p in sorted(v.items()))
-                     + f" of the time (nominal {R.fmt(nom[lvl])})" for lvl, v in low.items() if v)
-    return (f"; in the coverage check under the study's own residual fields (section 2c: MAP ± Laplace intervals on "
-            f"synthetic images, not these emcee intervals themselves) the tempered {part}")
+    return "; in the coverage check under the study's own residual fields (section 2c) " + "; ".join(parts)
 
 
 def glance_html(n: dict) -> str:
