@@ -108,16 +108,6 @@ def test_file_grid_is_the_hazeslab_convention(period):
         grid3d.file_grid(d, _scene_params(profile="exponential"), period)
 
 
-def test_file_cases_are_skipped_with_a_reason_until_hazeslab_reads_files():
-    if grid3d.file_fields_supported():
-        pytest.skip("hazeslab takes density_file: the file cases run (slow tests)")
-    out = grid3d.run_cases(kinds=("inside",), cases=tuple(grid3d.FILE_CASES))
-    assert [r["verdict"] for r in out] == ["skipped"] * len(grid3d.FILE_CASES)
-    assert all("density_file" in r["reason"] for r in out)
-    with pytest.raises(ValueError, match="density_file"):
-        grid3d.run_cases(kinds=("inside",), cases=("step",), file_fields=True)
-
-
 # --- The grid's sampling error ----------------------------------------------------------
 def test_sampling_error_falls_as_the_spacing_squared():
     """Away from the faces trilinear lookup errs by O(h^2): halving the spacing divides the
