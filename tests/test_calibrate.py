@@ -455,9 +455,15 @@ def test_fisher_information_flags_what_structure_misses():
     probe = synthetic_probe(truth, np.random.default_rng(4), depths=[0.0, 0.0, 0.0])
     with pytest.warns(cal.CalibrationWarning):
         res = cal.fit([probe], seed=2, name="flat probe", **SHORT)
-    assert res["params"]["delta"]["fixed"] and "Fisher" in res["params"]["delta"]["note"]
+    # not fixed at a reference value (a zero-width interval at a value that is not the truth):
+    # flagged, sampled over its prior, so its 95 % interval spans most of the prior
+    d = res["params"]["delta"]
+    assert not d["fixed"] and d["identified"] is False and "delta" in res["not_identified"]
+    assert "Fisher" in d["note"] and "not identified" in d["note"]
+    span = np.log(d["p97.5"] / d["p2.5"]) / np.log(S.CAL_DELTA_PRIOR_PER_M[1] / S.CAL_DELTA_PRIOR_PER_M[0])
+    assert span > 0.8, span
     assert res["params"]["mfp_g"]["fixed"] and "probe" in res["params"]["mfp_g"]["note"]
-    assert not res["params"]["n0_g"]["fixed"]
+    assert not res["params"]["n0_g"]["fixed"] and res["params"]["n0_g"]["identified"]
 
 
 def test_probe_recovers_delta():

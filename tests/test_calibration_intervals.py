@@ -214,3 +214,33 @@ def test_emcee_coverage_counts_a_fixed_parameter_as_its_one_value():
     assert emc["coverage"]["mfp"]["68"]["p"] == 0.5 and emc["coverage"]["mfp"]["95"]["p"] == 1.0
     assert emc["coverage"]["mfp"]["68"]["se"] == pytest.approx(0.25)
     assert coverage.emcee_coverage([]) is None
+
+
+def test_emcee_coverage_verdict_and_per_source():
+    """The verdict is a rule on the numbers (nominal within two binomial errors of it), and the
+    shipped intervals split by the field each replicate came from add up."""
+    assert coverage.verdict(0.95, 0.95, 10) == "pass"
+    assert coverage.verdict(0.5, 0.95, 40) == "under-covers"
+    assert coverage.verdict(1.0, 0.6827, 100) == "over-covers"
+    checks = [{"covered": {n: {"68": i % 2 == 0, "95": True} for n in coverage.COVERAGE_PARAMS}, "fixed": [],
+               "not_identified": ["delta"] * (i == 1), "converged": True, "n_tau": 60.0, "source": i % 2}
+              for i in range(6)]
+    emc = coverage.emcee_coverage(checks, ["inside", "above"])
+    assert emc["not_identified"] == {"mfp": 0, "delta": 1, "n0": 0}
+    assert emc["per_source"]["inside"]["n"] == 3 and emc["per_source"]["inside"]["coverage"]["mfp"]["68"]["p"] == 1.0
+    assert emc["per_source"]["above"]["coverage"]["mfp"]["68"]["p"] == 0.0
+    assert emc["coverage"]["mfp"]["95"]["verdict"] == "pass"
+
+
+@pytest.mark.slow
+def test_shipped_intervals_cover_at_nominal_under_independent_noise():
+    """With no correlated misfit (amplitude 0: only independent noise) the intervals the
+    calibration ships (full emcee fits) cover within two binomial errors of nominal, every
+    chain converged to its stated number of autocorrelation times, nothing not identified."""
+    res = coverage.coverage(6, 21, mechanism="exponential", amplitude=0.0, emcee_checks=6)
+    emc = res["emcee_coverage"]
+    assert emc["converged"] == 6 and emc["median_n_tau"] >= 50
+    for name in coverage.COVERAGE_PARAMS:
+        for level in ("68", "95"):
+            assert emc["coverage"][name][level]["verdict"] == "pass", (name, level, emc["coverage"][name][level])
+    assert res["pseudo_true_offset"] < 1e-6  # the known answer is the pseudo-true parameter

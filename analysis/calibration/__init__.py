@@ -87,13 +87,16 @@ Priors (:mod:`analysis.calibration.settings`, ``CAL_*``): log-uniform lambda, de
 a is held at ``SIMULATOR_A`` in every fit (``fixed: true``, a display preference; its
 prior ``CAL_A_PRIOR`` is unused). Sampling is in ``log`` of the log-uniform parameters.
 
-Parameters the data cannot constrain are detected and fixed (``fixed: true`` with a
-note), never silently fitted: (i) structurally (a always, see above; a probe says
+Parameters the data cannot constrain are detected, never silently fitted: (i)
+structurally, and fixed (``fixed: true`` with a note: a always, see above; a probe says
 nothing about lambda; an image in which no pixel enters the haze says nothing about
-lambda or delta); (ii) from the Fisher information at the MAP:
-a parameter whose Laplace posterior sd (prior precision added) exceeds
-``CAL_UNCONSTRAINED_RATIO`` of its prior sd is fixed at its reference value. A ratio
-in ``physical`` of a parameter the fit fixed is None (``not_measured`` says why).
+lambda or delta); (ii) from the Fisher information at the MAP: a physical parameter whose
+Laplace posterior sd (prior precision added) exceeds ``CAL_UNCONSTRAINED_RATIO`` of its
+prior sd is not identified (``identified: false``, listed in ``not_identified``, a note):
+it stays free and is sampled over its prior, so its interval is prior-wide, not a
+measurement (fixing it at a reference value, as this code once did, shipped a zero-width
+interval at a value that is not the pseudo-true one: docs/DESIGN.md). A ratio in
+``physical`` of a parameter the fit fixed is None (``not_measured`` says why).
 Every fitted parameter (discrepancy scales included) whose median lies within
 ``CAL_PRIOR_BOUND_FRACTION`` of a prior bound is flagged ``at_prior_bound``; pairs of
 fitted parameters with posterior ``|rho| > CAL_DEGENERATE_RHO`` are listed in

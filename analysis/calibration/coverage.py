@@ -16,12 +16,18 @@ small independent noise:
 * ``"exponential"``: a Matern-1/2 Gaussian random field (correlation ``exp(-r / l)``,
   long tails) of correlation length ``length_px``.
 
-The misfit is zero-mean around the model at the known parameters, so the parameter
-the intervals should cover is the generating one (over replicates the fitted
-parameters scatter around it). For the study's real references the covered parameter
-is a pseudo-true one: the parameter set that minimises the expected misfit as the
-pixels and their likelihood weights count it (the subsample, the variances, the
-linear and perceptual terms), not the scene's physics.
+The covered parameter. Under a misspecified model an interval covers the pseudo-true
+parameter: the minimiser of the expected (tempered) negative log-likelihood given the
+pixels and their weights. Here the misfit has zero expectation at every pixel over the
+check's ensemble (uniform shifts and flips of a re-centred field; a stationary zero-mean
+random field), and with the discrepancy scale ``s`` at the misfit's amplitude the expected
+likelihood is stationary at the generating set (:func:`pseudo_true` finds it numerically;
+the result's ``pseudo_true_offset`` is the largest |log ratio| to the generating set), so
+the known answer IS the pseudo-true parameter and coverage is measured against it; each
+replicate's own fit scatters around it. For the study's real references the covered
+parameter is the pseudo-true one of the real misfit, set by the pixels and their
+likelihood weights (the subsample, the variances, the linear and perceptual terms), not
+the scene's physics.
 
 Per replicate: the MAP (:func:`~.sampling.find_map`, started at the truth: coverage is
 a property of the interval, not of the search) and the Laplace covariance (Hessian at
@@ -32,10 +38,11 @@ in the sampled (log) coordinate; coverage is the fraction of replicates whose in
 holds the truth, with its binomial standard error ``sqrt(p (1 - p) / n)``. The first
 ``emcee_checks`` replicates are also fitted with the full emcee pipeline (:func:`~.fit.fit`):
 the widths of its intervals against the Laplace ones, and the coverage of the intervals the
-calibration ships (:func:`emcee_coverage`: emcee's quantiles after the Fisher rule has fixed
-what the tempered information leaves near the prior; a fixed parameter's interval is its one
-reference value). Where the study's fields come named, the coverage is also split by the
-field each replicate's misfit came from (``per_source``).
+calibration ships (:func:`emcee_coverage`: emcee's quantiles; a parameter the Fisher rule finds
+not identified is sampled over its prior, so its interval is prior-wide), with each chain's
+convergence and a verdict per parameter and level (:func:`verdict`). Where the study's fields
+come named, the coverage is also split by the field each replicate's misfit came from
+(``per_source``, for the Laplace and the shipped intervals).
 
 What it found (the report quotes the numbers): under the exponential field the tempered
 intervals cover near their nominal level where the independent ones cover about half
@@ -56,6 +63,7 @@ import time
 import warnings
 
 import numpy as np
+from scipy import optimize
 
 from ..model import radiance
 from .correlation import effective_size, gaussian_field
@@ -143,6 +151,43 @@ def _point(ds, truth, rng, method, model):
     return out
 
 
+def pseudo_true(truth, geo, clean: np.ndarray, amplitude: float, method: str, model) -> dict:
+    """The parameter the check's intervals cover: the minimiser of the EXPECTED negative
+    log-likelihood over the check's ensemble of data, ``{"mfp", "delta", "n0", "s"}``.
+
+    A replicate's datum is ``clean (1 + amplitude f) + e`` (``f`` unit RMS, zero mean at every
+    pixel over the ensemble: uniform circular shifts and flips of a re-centred field, or a
+    stationary zero-mean random field; ``e`` the independent noise of variance ``v``), so with
+    the model ``mu`` and the likelihood's variance ``V = v + (s mu)^2`` the expected term per
+    pixel is ``((mu - clean)^2 + amplitude^2 clean^2 + v) / V + log V``. The stratified
+    subsample draws every valid pixel with the same probability and the tempering weight is
+    one scalar, so neither moves the minimiser: it is found on every valid pixel, untempered.
+    With ``s = amplitude`` the derivative in ``mu`` vanishes at ``mu = clean``
+    (``V = v + amplitude^2 clean^2`` cancels the two variance terms), so the minimiser is the
+    generating set with ``s = amplitude``: the check's known answer IS the pseudo-true
+    parameter; this function finds it numerically, so the check says so from a number."""
+    ds = Dataset("pseudo", COVERAGE_KIND, scene_params(truth), clean, (COVERAGE_REL_NOISE * clean) ** 2,
+                 geometry=geo, perceptual=False)
+    space = Space([ds], False, lin_groups={ds.key: ds.key}, perc_groups={}, grey=True)
+    term = Term(ds, np.flatnonzero(ds.valid_mask().ravel()), space, method, model)
+    post = Posterior([term], space, {"a": space.params[space.index["a"]].to_theta(truth.a)})
+    theta0 = space.reference_theta()
+    for n, v in (("mfp", truth.mfp.mean()), ("delta", truth.delta), ("n0", truth.n0.mean()),
+                 (f"s[{ds.key}]", max(amplitude, space.params[space.index[f"s[{ds.key}]"]].lo))):
+        theta0[space.index[n]] = space.params[space.index[n]].to_theta(float(v))
+
+    def expected_nll(x):
+        res, var = term.residuals(post.full(np.atleast_2d(x)))["linear"]
+        v = np.sum((res**2 + (amplitude * term.m[None]) ** 2 + term.v[None]) / var + np.log(var), axis=(1, 2))
+        return float(0.5 * v[0]) if np.isfinite(v[0]) else 1e300
+
+    x = optimize.minimize(expected_nll, theta0[post.free], method="Powell",
+                          options={"xtol": 1e-8, "ftol": 1e-12, "maxfev": 20000}).x
+    nat = space.natural(post.full(x[None]))[0]
+    return {"mfp": float(nat[space.index["mfp"]]), "delta": float(nat[space.index["delta"]]),
+            "n0": float(nat[space.index["n0"]]), "s": float(nat[space.index[f"s[{ds.key}]"]])}
+
+
 def coverage(n_replicates: int, seed: int, *, mechanism: str = "exponential", study_fields=None,
              amplitude: float | None = None, length_px: float = COVERAGE_GRF_LENGTH_PX, emcee_checks: int = 0,
              method: str = "paper", model=None, progress=None) -> dict:
@@ -176,6 +221,7 @@ def coverage(n_replicates: int, seed: int, *, mechanism: str = "exponential", st
     truth = true_params(mfp=(10.0,) * 3, n0=(0.3,) * 3)
     geo = synthetic_geometry(COVERAGE_KIND, COVERAGE_SHAPE)
     clean = radiance(geo, truth, method)
+    pseudo = pseudo_true(truth, geo, clean, amplitude, method, model)
     reps, datasets, sources = [], [], []
     for i in range(n_replicates):
         field, source = (_study_field(study_fields, COVERAGE_SHAPE, rng) if mechanism == "study" else
@@ -207,11 +253,18 @@ def coverage(n_replicates: int, seed: int, *, mechanism: str = "exponential", st
            "per_source": ({name: {"replicates": int(sum(np.array(sources) == k)),
                                   "coverage": _coverage_table(reps, err, np.array(sources) == k)}
                            for k, name in enumerate(names)} if names else None),
-           "covered_parameter": "the generating (known) parameters: the misfit is zero-mean around the model at "
-                                "them; on the study's references the intervals cover a pseudo-true parameter set by "
-                                "the pixels and their likelihood weights, not the scene's physics"}
-    out["emcee_check"] = _emcee_check(datasets, reps, seed, method, model) if datasets else []
-    out["emcee_coverage"] = emcee_coverage(out["emcee_check"])
+           "pseudo_true": pseudo,
+           "pseudo_true_offset": max(abs(math.log(pseudo[n] / t)) for n, t in (("mfp", float(truth.mfp.mean())),
+                                                                            ("delta", float(truth.delta)),
+                                                                            ("n0", float(truth.n0.mean())))),
+           "covered_parameter": "the pseudo-true parameter: the minimiser of the expected negative log-likelihood "
+                                "over the check's ensemble of misfit fields given its pixels and weights "
+                                "(pseudo_true); for this check it is the generating set (pseudo_true_offset: the "
+                                "largest |log ratio| of the two), which the coverage is measured against. On the "
+                                "study's references the intervals cover the pseudo-true parameter of the real "
+                                "misfit, set by the pixels and their likelihood weights, not the scene's physics"}
+    out["emcee_check"] = _emcee_check(datasets, reps, seed, method, model, sources) if datasets else []
+    out["emcee_coverage"] = emcee_coverage(out["emcee_check"], names)
     out["wall_time_s"] = time.perf_counter() - t0
     return out
 
@@ -231,11 +284,11 @@ def _coverage_table(reps: list, err: np.ndarray, keep: np.ndarray) -> dict:
     return cov
 
 
-def _emcee_check(datasets, reps, seed, method, model) -> list:
-    """Half-width of emcee's 68 % interval (p16..p84, log) over the tempered Laplace sd,
-    per checked replicate and parameter (1: the same width). :func:`~.fit.fit` fixes what the
-    tempered Fisher information leaves near the prior (``fixed``): with a parameter fixed the
-    others' widths are conditional ones and not comparable with the Laplace sd of the full set."""
+def _emcee_check(datasets, reps, seed, method, model, sources=None) -> list:
+    """Per checked replicate: the full fit's (:func:`~.fit.fit`) intervals against the truth,
+    the half-width of its 68 % interval (p16..p84, log) over the tempered Laplace sd (1: the
+    same width), its convergence record and which parameters the Fisher rule found not
+    identified (sampled over the prior, not fixed: their intervals are prior-wide)."""
     out = []
     for i, ds in enumerate(datasets):
         with warnings.catch_warnings():
@@ -248,27 +301,63 @@ def _emcee_check(datasets, reps, seed, method, model) -> list:
             ratios[n] = (None if e["fixed"] else
                          float(0.5 * (np.log(e["p84"]) - np.log(e["p16"])) / reps[i]["sd_tempered"][j]))
             truth = float(np.exp(reps[i]["true"][j]))  # lambda, delta, N0 are sampled in log
-            # the interval the calibration ships (a fixed parameter's is its one value)
+            # the interval the calibration ships (a structurally fixed parameter's is its one value)
             covered[n] = {level: bool(float(np.mean(e[lo])) <= truth <= float(np.mean(e[hi])))
                           for level, (lo, hi) in EMCEE_INTERVALS.items()}
-        out.append({"width_ratio": ratios, "covered": covered, "converged": res["convergence"]["converged"],
+        conv = res["convergence"]
+        out.append({"width_ratio": ratios, "covered": covered, "converged": conv["converged"],
+                    "n_tau": conv["n_tau"], "n_steps": conv["n_steps"], "acceptance": conv["acceptance"],
+                    "wall_time_s": res["wall_time_s"],
                     "fixed": [n for n in res["fixed"] if n != "a"],
+                    "not_identified": [n for n in res.get("not_identified", []) if n in COVERAGE_PARAMS],
+                    "source": None if sources is None else sources[i],
                     "weight": res["misfit"]["per_dataset"][ds.key]["linear"]["weight"]})
     return out
 
 
-def emcee_coverage(checks: list) -> dict | None:
-    """Coverage of the intervals the calibration ships (emcee's 16-84 % and 2.5-97.5 %, a
-    parameter the Fisher rule fixed counted with its one value) over the replicates fitted by
-    emcee: ``{"n", "fixed": {param: count}, "coverage": {param: {level: {"p", "se"}}}}``."""
+def emcee_coverage(checks: list, names=None) -> dict | None:
+    """Coverage of the intervals the calibration ships (emcee's 16-84 % and 2.5-97.5 %) over
+    the replicates fitted by emcee: ``{"n", "fixed", "not_identified": {param: count},
+    "converged", "coverage": {param: {level: {"p", "se", "nominal", "verdict"}}},
+    "per_source": {field: the same} | None}``. ``verdict`` (:func:`verdict`) is the rule
+    applied to the numbers, never typed."""
     if not checks:
         return None
+    out = _emcee_table(checks)
+    if names and any(c.get("source") is not None for c in checks):
+        out["per_source"] = {name: _emcee_table([c for c in checks if c.get("source") == k])
+                             for k, name in enumerate(names) if any(c.get("source") == k for c in checks)}
+    else:
+        out["per_source"] = None
+    return out
+
+
+#: The coverage verdict: the nominal level within this many binomial standard errors (of the
+#: nominal level, sqrt(q (1 - q) / n)) of the measured fraction passes [1].
+VERDICT_SIGMAS = 2.0
+
+
+def verdict(p: float, nominal: float, n: int) -> str:
+    """``"pass"`` where ``|p - nominal| <= VERDICT_SIGMAS sqrt(nominal (1 - nominal) / n)``, else
+    ``"under-covers"`` or ``"over-covers"`` (the standard error of the nominal level: it is not
+    zero where every replicate covered)."""
+    tol = VERDICT_SIGMAS * math.sqrt(nominal * (1.0 - nominal) / max(n, 1))
+    return "pass" if abs(p - nominal) <= tol else ("under-covers" if p < nominal else "over-covers")
+
+
+def _emcee_table(checks: list) -> dict:
     n = len(checks)
     cov = {}
     for name in COVERAGE_PARAMS:
         cov[name] = {}
-        for level in EMCEE_INTERVALS:
+        for level, z in COVERAGE_LEVELS.items():
             p = float(np.mean([c["covered"][name][level] for c in checks]))
-            cov[name][level] = {"p": p, "se": float(np.sqrt(max(p * (1 - p), 1e-12) / n))}
+            q = math.erf(z / math.sqrt(2.0))
+            cov[name][level] = {"p": p, "se": float(np.sqrt(max(p * (1 - p), 1e-12) / n)), "nominal": q,
+                                "verdict": verdict(p, q, n)}
     return {"n": n, "fixed": {name: int(sum(name in c["fixed"] for c in checks)) for name in COVERAGE_PARAMS},
-            "converged": int(sum(bool(c["converged"]) for c in checks)), "coverage": cov}
+            "not_identified": {name: int(sum(name in c.get("not_identified", []) for c in checks))
+                               for name in COVERAGE_PARAMS},
+            "converged": int(sum(bool(c["converged"]) for c in checks)),
+            "median_n_tau": float(np.median([c.get("n_tau", float("nan")) for c in checks])),
+            "coverage": cov}

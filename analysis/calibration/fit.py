@@ -12,7 +12,7 @@ from .. import perception
 from . import settings as S
 from .datasets import CHANNELS
 from .errors import CalibrationInputError, CalibrationWarning, MixedScenesError
-from .identifiability import degeneracies, fisher_fixes, hessian, laplace, structural_fixes
+from .identifiability import degeneracies, fisher_unidentified, hessian, laplace, structural_fixes
 from .correlation import effective_size
 from .likelihood import Posterior, Term, subsample
 from .parameters import Space, scene_mfp
@@ -45,7 +45,7 @@ def fit(datasets, *, method: str = "paper", seed: int, max_pixels: int | None = 
     white = _shared_white(datasets, name)
     space, terms, n_pixels = _problem(datasets, joint_groups, max_pixels, method, model, rng)
     search: dict = {}
-    post, x_map, notes, ratios = _identify(datasets, space, terms, n_pixels, name, progress, search)
+    post, x_map, notes, unidentified, ratios = _identify(datasets, space, terms, n_pixels, name, progress, search)
     correlated = None
     if misfit == "neff":
         correlated = temper(terms, post.full(x_map)[0], method, model, residual_fields)
@@ -53,8 +53,8 @@ def fit(datasets, *, method: str = "paper", seed: int, max_pixels: int | None = 
             progress(f"  {name}: correlated misfit, tempering "
                      f"{ {k: {t: round(v['weight'], 4) for t, v in e.items()} for k, e in correlated.items()} }; MAP again")
         search = {"first_pass": search}
-        post, x_map, notes, ratios = _identify(datasets, space, terms, n_pixels, name, None, search,
-                                               start=post.full(x_map)[0])
+        post, x_map, notes, unidentified, ratios = _identify(datasets, space, terms, n_pixels, name, None,
+                                                             search, start=post.full(x_map)[0])
     cov = laplace(hessian(post, x_map), np.array([space.params[i].prior_sd for i in post.free]))
     if progress:
         progress(f"  {name}: sampling {len(post.free)} free parameters")
@@ -63,7 +63,7 @@ def fit(datasets, *, method: str = "paper", seed: int, max_pixels: int | None = 
     if not conv["converged"]:
         warnings.warn(f"calibration {name}: chain not converged (n/tau = {conv['n_tau']:.1f}, need {n_tau}; "
                       f"acceptance {conv['acceptance']:.2f})", CalibrationWarning, stacklevel=2)
-    out = _result(datasets, space, post, terms, chain, x_map, notes, ratios, conv, white, n_pixels,
+    out = _result(datasets, space, post, terms, chain, x_map, notes, unidentified, ratios, conv, white, n_pixels,
                   method, seed, time.perf_counter() - t_start)
     out["map_search"] = search
     out["misfit"] = {"model": misfit, "per_dataset": correlated, "note": MISFIT_NOTE[misfit]}
@@ -145,37 +145,32 @@ def _problem(datasets, joint_groups: bool, max_pixels, method: str, model, rng, 
 
 
 def _identify(datasets, space: Space, terms, n_pixels: dict, name: str, progress, search=None, start=None):
-    """The posterior with what the data cannot constrain fixed (structurally, then by the
-    Fisher information at the MAP), and its MAP: ``(post, x_map, notes, fisher ratios)``;
-    ``search`` (a dict) receives :func:`~.sampling.find_map`'s record; ``start`` (full theta):
-    where the MAP search starts (default the reference)."""
-    def reference(names):
-        return {n: space.params[space.index[n]].to_theta(space.params[space.index[n]].ref) for n in names}
-
+    """The posterior with what the data cannot constrain structurally fixed, its MAP, and
+    the physical parameters the Fisher information at the MAP leaves near the prior (not
+    identified: they stay free and are sampled over their prior,
+    :func:`~.identifiability.fisher_unidentified`): ``(post, x_map, fixed notes, not-identified
+    notes, fisher ratios)``; ``search`` (a dict) receives :func:`~.sampling.find_map`'s record;
+    ``start`` (full theta): where the MAP search starts (default the reference)."""
     notes = structural_fixes(datasets, space)
-    post = Posterior(terms, space, reference(notes))
+    post = Posterior(terms, space, {n: space.params[space.index[n]].to_theta(space.params[space.index[n]].ref)
+                                    for n in notes})
     if progress:
         progress(f"  {name}: {len(space.names)} parameters, fixed {sorted(notes)}, pixels "
                  f"{ {k: v['used'] for k, v in n_pixels.items()} }; finding the MAP")
     x_map = find_map(post, (post.base if start is None else start)[post.free], search)
-    more, ratios = fisher_fixes(post, x_map, notes)
-    if more:
-        full_map = post.full(x_map)[0]
-        notes |= more
-        post.set_fixed(post.fixed | reference(more))
-        if progress:
-            progress(f"  {name}: Fisher information fixes {sorted(more)}; MAP again")
-        x_map = find_map(post, full_map[post.free], search)
-    for n, note in notes.items():
+    unidentified, ratios = fisher_unidentified(post, x_map)
+    if unidentified and progress:
+        progress(f"  {name}: not identified by the Fisher information (sampled over the prior): {sorted(unidentified)}")
+    for n, note in (notes | unidentified).items():
         if n != "a":  # a is held by design (a display preference), not for want of data
             warnings.warn(f"calibration {name}: {n} {note}", CalibrationWarning, stacklevel=3)
-    return post, x_map, notes, ratios
+    return post, x_map, notes, unidentified, ratios
 
 
-def _result(datasets, space, post, terms, chain, x_map, notes, ratios, conv, white, n_pixels, method, seed,
-            wall) -> dict:
+def _result(datasets, space, post, terms, chain, x_map, notes, unidentified, ratios, conv, white, n_pixels, method,
+            seed, wall) -> dict:
     """The JSON-ready result of one fit (see :func:`fit`)."""
-    summ = summaries(space, post, chain, x_map, notes)
+    summ = summaries(space, post, chain, x_map, notes, unidentified)
     nat_map = space.natural(post.full(x_map))[0]
     free_names = [space.names[i] for i in post.free]
     corr = np.corrcoef(chain.T) if len(free_names) > 1 else np.ones((1, 1))
@@ -194,6 +189,7 @@ def _result(datasets, space, post, terms, chain, x_map, notes, ratios, conv, whi
                    "delta": float(summ["delta"]["median"]), "n0": [summ[space.names[i]]["median"] for i in space.n0_idx],
                    "a": float(summ["a"]["median"])},
         "fixed": sorted(notes),
+        "not_identified": sorted(unidentified),
         "fisher_ratio": ratios,
         "correlation": {"names": free_names, "matrix": corr.tolist()},
         "degenerate": degenerate,

@@ -10,7 +10,7 @@ import numpy as np
 from .. import constants as C
 from . import settings as S
 from .likelihood import Posterior
-from .parameters import FIX_PRIORITY, Param, Space
+from .parameters import Param, Space
 
 
 def hessian(post: Posterior, x: np.ndarray, step: float = 1e-4) -> np.ndarray:
@@ -64,25 +64,29 @@ def structural_fixes(datasets, space: Space) -> dict[str, str]:
     return notes
 
 
-def fisher_fixes(post: Posterior, x_map: np.ndarray, already: dict) -> tuple[dict[str, str], dict]:
-    """Fix, one at a time, physical parameters the Fisher information leaves near the prior."""
+#: The note of a parameter the Fisher rule finds not identified (its ratio is filled in).
+NOT_IDENTIFIED_NOTE = ("not identified by these data: Fisher posterior sd / prior sd = {ratio:.2f} > {limit}; sampled "
+                       "over its prior (not fixed), so its interval is about as wide as the prior's and is not a "
+                       "measurement")
+
+
+def fisher_unidentified(post: Posterior, x_map: np.ndarray) -> tuple[dict[str, str], dict]:
+    """Physical parameters the Fisher information at the MAP leaves near the prior (Laplace
+    posterior sd, prior precision added, over the prior sd above ``CAL_UNCONSTRAINED_RATIO``),
+    with their notes, and every free parameter's ratio.
+
+    They stay free and are sampled over their prior: fixing one at a reference value would
+    ship a zero-width interval at a value that is neither the truth nor the pseudo-true
+    parameter of a misspecified fit (measured on the coverage check: every such fit missed),
+    and the other parameters' intervals would be conditional on it."""
     sp = post.space
-    fisher = hessian(post, x_map)
     free = [sp.names[i] for i in post.free]
     prior_sd = np.array([sp.params[i].prior_sd for i in post.free])
-    keep = list(range(len(free)))
-    notes, ratios = {}, {}
-    while True:
-        cov = laplace(fisher[np.ix_(keep, keep)], prior_sd[keep])
-        r = np.sqrt(np.diag(cov)) / prior_sd[keep]
-        ratios = {free[k]: float(x) for k, x in zip(keep, r)}
-        cands = [free[k] for k, x in zip(keep, r) if x > S.CAL_UNCONSTRAINED_RATIO and free[k] in sp.physical]
-        if not cands:
-            return notes, ratios
-        name = min(cands, key=lambda n: FIX_PRIORITY.index(n) if n in FIX_PRIORITY else 99)
-        notes[name] = (f"not constrained: Fisher posterior sd / prior sd = {ratios[name]:.2f} > "
-                       f"{S.CAL_UNCONSTRAINED_RATIO}; fixed at its reference value")
-        keep.remove(free.index(name))
+    r = np.sqrt(np.diag(laplace(hessian(post, x_map), prior_sd))) / prior_sd
+    ratios = {n: float(x) for n, x in zip(free, r)}
+    notes = {n: NOT_IDENTIFIED_NOTE.format(ratio=x, limit=S.CAL_UNCONSTRAINED_RATIO)
+             for n, x in ratios.items() if x > S.CAL_UNCONSTRAINED_RATIO and n in sp.physical}
+    return notes, ratios
 
 
 def at_prior_bound(p: Param, value: float) -> bool:

@@ -13,9 +13,6 @@ from ..model import HazeParams, diffusion_sigma_tr
 from . import settings as S
 from .datasets import CHANNELS
 
-#: Order in which unconstrained physical parameters are fixed (one at a time).
-FIX_PRIORITY = ("delta", "mfp", "mfp_r", "mfp_g", "mfp_b", "n0", "n0_r", "n0_g", "n0_b", "a")
-
 
 @dataclass(frozen=True)
 class Param:

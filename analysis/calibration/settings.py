@@ -32,7 +32,7 @@ CAL_CHECK_EVERY = 250
 #: Fewest walkers (at least 2 * dimensions + 2 are used) [1].
 CAL_MIN_WALKERS = 24
 #: A parameter whose Laplace posterior sd exceeds this fraction of its prior sd is
-#: not constrained by the data: it is fixed and reported as such [1].
+#: not identified by the data: it is flagged and sampled over its prior (not fixed) [1].
 CAL_UNCONSTRAINED_RATIO = 0.5
 #: A posterior median closer to a prior bound than this fraction of the prior range
 #: (in the sampled, log or linear, coordinate) is flagged as unconstrained [1].

@@ -15,9 +15,13 @@ from .parameters import Space, as_channels, scene_mfp, sigma_tr
 QUANTILES = {"p2.5": 2.5, "p16": 16.0, "median": 50.0, "p84": 84.0, "p97.5": 97.5}
 
 
-def summaries(space: Space, post: Posterior, chain: np.ndarray, x_map: np.ndarray, notes: dict) -> dict:
-    """Quantiles, MAP and flags of every parameter (fixed, at_prior_bound); ``a`` is always
-    fixed (a display preference: :data:`~.identifiability.A_FIXED_NOTE`)."""
+def summaries(space: Space, post: Posterior, chain: np.ndarray, x_map: np.ndarray, notes: dict,
+              unidentified: dict | None = None) -> dict:
+    """Quantiles, MAP and flags of every parameter (fixed, identified, at_prior_bound); ``a``
+    is always fixed (a display preference: :data:`~.identifiability.A_FIXED_NOTE`);
+    ``unidentified``: name -> note of the free parameters the Fisher rule finds not identified
+    (``identified: false``: sampled over the prior, a prior-wide interval)."""
+    unidentified = unidentified or {}
     out = {}
     nat_chain = space.natural(post.full(chain))
     nat_map = space.natural(post.full(x_map))[0]
@@ -28,7 +32,8 @@ def summaries(space: Space, post: Posterior, chain: np.ndarray, x_map: np.ndarra
         else:
             qs = np.percentile(nat_chain[:, i], list(QUANTILES.values()))
             entry = {q: float(v) for q, v in zip(QUANTILES, qs)} | {"map": float(nat_map[i]), "fixed": False}
-        entry["note"] = notes.get(p.name, "")
+        entry["identified"] = not entry["fixed"] and p.name not in unidentified
+        entry["note"] = notes.get(p.name, unidentified.get(p.name, ""))
         # every fitted parameter, the discrepancy scales s[..] and t[..] included
         if not entry["fixed"] and at_prior_bound(p, entry["median"]):
             entry["at_prior_bound"] = True

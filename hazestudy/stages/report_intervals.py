@@ -63,14 +63,15 @@ def coverage_html(cov: dict | None) -> str:
     emc = cov.get("emcee_check") or []
     emc_txt = ""
     if emc:
-        same = [e for e in emc if not e.get("fixed")]
+        same = [e for e in emc if not e.get("fixed") and not e.get("not_identified")]
         ratios = [v for e in same for v in e["width_ratio"].values() if v is not None]
         emc_txt = (f" On {len(emc)} of the replicates the full emcee fit (tempered) was run as well"
                    + (f"; where it fitted all three parameters ({len(same)} of them) the half-width of its 16–84 % "
                       f"interval over the Laplace sd ranges {R.fmt(min(ratios))}–{R.fmt(max(ratios))} over lambda, "
                       f"delta, N0" if ratios else "")
-                   + (f"; on {len(emc) - len(same)} the tempered Fisher information fixed a parameter (no "
-                      f"comparable width): {R.esc(_fixed_sets(emc))}" if len(same) < len(emc) else "")
+                   + (f"; on {len(emc) - len(same)} the tempered Fisher information left a parameter not "
+                      f"identified (sampled over its prior: a prior-wide interval, no comparable width): "
+                      f"{R.esc(_unidentified_sets(emc))}" if len(same) < len(emc) else "")
                    + f". {_convergence(emc)}")
     src = (f"the real relative residual fields of the study's references at their MAP "
            f"({R.esc(', '.join(cov.get('fields_from') or []))}), decimated to the replicate's size, randomly "
@@ -92,58 +93,78 @@ def coverage_html(cov: dict | None) -> str:
             + f"<p class=small>Which parameter is covered: {R.esc(cov['covered_parameter'])}.</p>")
 
 
-def _fixed_sets(emc: list) -> str:
+def _unidentified_sets(emc: list) -> str:
     """``"n0 in 5 fits, delta in 4, delta and mfp in 1"``: the sets of parameters the Fisher rule
-    fixed, with how many of the fits fixed each set."""
+    found not identified (sampled over the prior), with how many of the fits had each set."""
     counts = {}
     for e in emc:
-        if e.get("fixed"):
-            key = " and ".join(sorted(e["fixed"]))
+        if e.get("not_identified"):
+            key = " and ".join(sorted(e["not_identified"]))
             counts[key] = counts.get(key, 0) + 1
     items = sorted(counts.items(), key=lambda kv: -kv[1])
     return ", ".join(f"{k} in {c}" + (" fits" if i == 0 else "") for i, (k, c) in enumerate(items))
 
 
 def _convergence(emc: list) -> str:
-    """How many of the emcee chains converged, split by whether the fit had fixed a parameter."""
-    fixed = [e for e in emc if e.get("fixed")]
-    free = [e for e in emc if not e.get("fixed")]
-    conv = lambda es: sum(bool(e["converged"]) for e in es)  # noqa: E731
-    return (f"{conv(emc)} of {len(emc)} chains converged within the chain budget: {conv(free)} of the {len(free)} "
-            f"that fitted lambda, delta and N0 together, {conv(fixed)} of the {len(fixed)} that had fixed one; an "
-            f"unconverged chain's quantiles are those of the chain as it stopped.")
+    """How many of the emcee chains converged (each run to its stated number of
+    autocorrelation times, extended up to a hard cap), and their median length in tau."""
+    conv = sum(bool(e["converged"]) for e in emc)
+    n_tau = [e["n_tau"] for e in emc if e.get("n_tau") is not None]
+    return (f"{conv} of {len(emc)} chains converged"
+            + (f" (median chain length {R.fmt(float(np.median(n_tau)))} autocorrelation times)" if n_tau else "")
+            + ("; an unconverged chain's quantiles are those of the chain as it stopped." if conv < len(emc) else "."))
+
+
+_VERDICT_TEXT = {"pass": "within two binomial errors of nominal", "under-covers": "UNDER-COVERS",
+                 "over-covers": "over-covers"}
 
 
 def _emcee_coverage_html(cov: dict) -> str:
-    """The coverage of the intervals the calibration ships (emcee quantiles, a fixed parameter
-    counted with its one value) over the replicates fitted in full, beside the Laplace check."""
+    """The coverage of the intervals the calibration ships (emcee quantiles) over the replicates
+    fitted in full, beside the Laplace check, with each cell's verdict (the rule of
+    :func:`analysis.calibration.coverage.verdict`), overall and per source field."""
     emc = cov.get("emcee_coverage")
     if not emc:
         return ""
     rows, classes = [], []
     for name, levels in emc["coverage"].items():
         lap = cov["coverage"]["tempered"][name]
-        rows.append([name, emc["fixed"][name], levels["68"]["p"], levels["68"]["se"], lap["68"]["p"],
-                     levels["95"]["p"], levels["95"]["se"], lap["95"]["p"]])
-        under = any(levels[k]["p"] < nominal - 2 * levels[k]["se"] for k, nominal in cov["nominal"].items())
-        classes.append("bad" if under else "good")
-    low = [f"{name} ({', '.join(lv + ' %' for lv in ('68', '95') if emc['coverage'][name][lv]['p'] < cov['nominal'][lv] - 2 * emc['coverage'][name][lv]['se'])})"
-           for name in emc["coverage"] if any(emc["coverage"][name][lv]["p"] < cov["nominal"][lv]
-                                               - 2 * emc["coverage"][name][lv]["se"] for lv in ("68", "95"))]
+        rows.append([name, (emc.get("not_identified") or {}).get(name, 0),
+                     levels["68"]["p"], levels["68"]["se"], lap["68"]["p"], levels["95"]["p"], levels["95"]["se"],
+                     lap["95"]["p"], "; ".join(f"{lv} %: {_VERDICT_TEXT.get(levels[lv].get('verdict'), '—')}"
+                                               for lv in ("68", "95"))])
+        classes.append("bad" if any(levels[lv].get("verdict") == "under-covers" for lv in levels) else "good")
+    low = [f"{name} ({', '.join(lv + ' %' for lv, v in emc['coverage'][name].items() if v.get('verdict') == 'under-covers')})"
+           for name in emc["coverage"] if any(v.get("verdict") == "under-covers" for v in emc["coverage"][name].values())]
+    high = [f"{name} ({', '.join(lv + ' %' for lv, v in emc['coverage'][name].items() if v.get('verdict') == 'over-covers')})"
+            for name in emc["coverage"] if any(v.get("verdict") == "over-covers" for v in emc["coverage"][name].values())]
     checks = cov.get("emcee_check") or []
+    unident = _unidentified_sets(checks)
+    per = emc.get("per_source") or {}
+    per_rows = [[src, t["n"], t["converged"]] + [f"{R.fmt(t['coverage'][n][lv]['p'])} ± {R.fmt(t['coverage'][n][lv]['se'])}"
+                                                 for lv in ("68", "95") for n in t["coverage"]]
+                for src, t in per.items()]
+    per_cls = ["bad" if any(v.get("verdict") == "under-covers" for d in t["coverage"].values() for v in d.values())
+               else "good" for t in per.values()]
     return ("<p><b>The intervals the calibration ships.</b> The check above scores MAP ± Laplace sd; the "
-            f"calibration ships emcee's 16–84 % and 2.5–97.5 % quantiles, after its Fisher rule has fixed what "
-            f"the tempered information leaves near the prior. On the first {emc['n']} replicates the full fit was "
-            f"run. A fixed parameter's interval is its one reference value: for delta and N0 the physical start "
-            f"(delta = sigma_tr, N0 = the scene white), which is not the synthetic truth, so such a fit misses it; "
-            f"for lambda the scene's mean free path, which is the truth here, so a fit that fixed lambda counts as "
-            f"covering it. {_convergence(checks) if checks else ''} "
-            + (f"<b>Below nominal by more than two binomial standard errors: {R.esc('; '.join(low))}.</b>" if low else
-               "None falls below nominal by more than two binomial standard errors.")
+            f"calibration ships emcee's 16–84 % and 2.5–97.5 % quantiles. On the first {emc['n']} replicates the "
+            "full fit was run. A parameter the tempered Fisher information leaves near the prior is not fixed but "
+            "flagged not identified and sampled over its prior, so its interval is prior-wide"
+            + (f" ({R.esc(unident)})" if unident else " (none here)") + f". {_convergence(checks) if checks else ''} "
+            + "Verdict per parameter and level: the nominal level within two binomial standard errors of it "
+              "(sqrt(q (1 − q) / n), q nominal) passes. "
+            + (f"<b>Under-covering: {R.esc('; '.join(low))}.</b>" if low else
+               "<b>No shipped interval under-covers.</b>")
+            + (f" Over-covering (wider than needed): {R.esc('; '.join(high))}." if high else "")
             + f" The Laplace columns are over all {cov['n_replicates']} replicates, the emcee ones over the first "
               f"{emc['n']}.</p>"
-            + R.table(["parameter", "fits that fixed it", "emcee 68 %", "± (binomial)", "Laplace 68 % (all)",
-                       "emcee 95 %", "± (binomial)", "Laplace 95 % (all)"], rows, classes=classes, left=1))
+            + R.table(["parameter", "fits where not identified", "emcee 68 %", "± (binomial)", "Laplace 68 % (all)",
+                       "emcee 95 %", "± (binomial)", "Laplace 95 % (all)", "verdict"], rows, classes=classes, left=1)
+            + (("<p class=small>The shipped intervals split by the study field each replicate's misfit came from "
+                "(coverage ± its binomial standard error; few replicates per field).</p>"
+                + R.table(["misfit from", "replicates", "converged"]
+                          + [f"{n} {lv} %" for lv in ("68", "95") for n in emc["coverage"]], per_rows,
+                          classes=per_cls, left=1)) if per_rows else ""))
 
 
 def _per_source_html(cov: dict) -> str:
@@ -317,7 +338,8 @@ def pathtraced_html(n: dict) -> str:
             conv = fit.get("convergence") or {}
             bound = ([name for name, v in p.items() if v.get("at_prior_bound")]
                      + [f"{name} (95 % interval)" for name, v in p.items() if v.get("interval_at_prior_bound")])
-            fixed = [name for name, v in p.items() if v.get("fixed") and name != "a"]
+            fixed = ([name for name, v in p.items() if v.get("fixed") and name != "a"]
+                     + [f"{name} not identified (prior-wide)" for name, v in p.items() if v.get("identified") is False])
             rows.append([k, label, lam.get("median"), _span(lam, "p2.5", "p97.5"), (p.get("delta") or {}).get("median"),
                          _span(p.get("delta"), "p2.5", "p97.5"), _rho(fit, m, "delta") if m else None,
                          conv.get("n_tau"), "yes" if conv.get("converged") else "NO",
@@ -325,7 +347,8 @@ def pathtraced_html(n: dict) -> str:
             classes.append("good" if conv.get("converged") and not bound else "bad")
     return ("<h3>Per-scene fits: path-traced renders beside discrete ordinates</h3>"
             + R.table(["scene", "reference", "lambda median [m]", "lambda 95 %", "delta median [1/m]", "delta 95 %",
-                       "rho(lambda, delta)", "chain length / tau", "converged", "at a prior bound", "fixed"],
+                       "rho(lambda, delta)", "chain length / tau", "converged", "at a prior bound",
+                       "fixed or not identified"],
                       rows, classes=classes, left=2)
             + "<p class=small>A chain shorter than the required number of autocorrelation times is not converged; "
               "a median on a prior bound is the prior's, not a measurement; |rho| near 1 means only a combination "

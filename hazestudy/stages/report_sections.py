@@ -174,36 +174,40 @@ def _joint_vs_guess(n: dict) -> str:
 
 
 def coverage_caveat(cov: dict | None) -> str:
-    """``; ...`` naming the parameters whose intervals miss their nominal coverage by more than
-    two binomial errors in the calibration's check (section 2c): the tempered MAP ± Laplace
-    intervals of every replicate and, where some replicates were fitted in full, emcee's
-    quantiles (the intervals the calibration ships); or ''."""
+    """``; ...``: the verdict of the calibration's coverage check (section 2c) on the intervals
+    it ships (emcee's quantiles over the replicates fitted in full; without those, the tempered
+    MAP ± Laplace intervals of every replicate), a rule applied to the numbers
+    (:func:`analysis.calibration.coverage.verdict`: nominal within two binomial errors), with
+    the coverage of what fails; or '' without a check."""
     if not cov:
         return ""
+    from analysis.calibration.coverage import verdict
+
     nom = cov["nominal"]
     names = {"mfp": "lambda", "delta": "delta", "n0": "N0"}
-
-    def low(table):
-        return {lvl: {names.get(k, k): v[lvl]["p"] for k, v in table.items() if v[lvl]["p"] < nom[lvl] - 2 * v[lvl]["se"]}
-                for lvl in ("68", "95")}
-
-    def said(found):
-        return "; ".join(f"{lvl} % intervals cover " + ", ".join(f"{k} {R.fmt(p)}" for k, p in sorted(v.items()))
-                         + f" of the time (nominal {R.fmt(nom[lvl])})" for lvl, v in found.items() if v)
-
-    parts = []
-    lap = low(cov["coverage"]["tempered"])
-    if lap["68"] or lap["95"]:
-        parts.append(f"the tempered MAP ± Laplace {said(lap)} ({cov['n_replicates']} synthetic images)")
     emc = cov.get("emcee_coverage")
     if emc:
-        found = low(emc["coverage"])
-        if found["68"] or found["95"]:
-            parts.append(f"emcee's {said(found)} ({emc['n']} of those images fitted in full as the calibration "
-                         f"fits, {emc['converged']} chains converged)")
-    if not parts:
-        return ""
-    return "; in the coverage check under the study's own residual fields (section 2c) " + "; ".join(parts)
+        table, n = emc["coverage"], emc["n"]
+        what = (f"the shipped (emcee) intervals, {n} synthetic images fitted in full as the calibration fits, "
+                f"{emc['converged']} chains converged")
+    else:
+        table, n = cov["coverage"]["tempered"], cov["n_replicates"]
+        what = f"the tempered MAP ± Laplace intervals, {n} synthetic images (none fitted in full)"
+    def found(which):
+        return {lvl: {names.get(k, k): v[lvl]["p"] for k, v in table.items()
+                      if (v[lvl].get("verdict") or verdict(v[lvl]["p"], nom[lvl], n)) == which} for lvl in ("68", "95")}
+
+    def said(f):
+        return "; ".join(f"{lvl} % intervals cover " + ", ".join(f"{k} {R.fmt(p)}" for k, p in sorted(v.items()))
+                         + f" of the time (nominal {R.fmt(nom[lvl])})" for lvl, v in f.items() if v)
+
+    where = "in the coverage check under the study's own residual fields (section 2c)"
+    low, high = found("under-covers"), found("over-covers")
+    wide = f" (wider than needed: {said(high)})" if any(high.values()) else ""
+    if not any(low.values()):
+        return (f"; {where} {what}: no 68 % or 95 % interval of lambda, delta and N0 covers less than nominal by more "
+                f"than two binomial errors (verdict: pass){wide}")
+    return f"; {where} {what}: verdict UNDER-COVERS, {said(low)}{wide}"
 
 
 def glance_html(n: dict) -> str:
