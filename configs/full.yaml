@@ -40,7 +40,7 @@ calibration:
   misfit: neff             # correlated misfit: each term tempered by its effective sample size (analysis/calibration/correlation.py)
   holdout_blocks: 4        # held-out validation: k-fold over k x k spatial blocks per scene, leave-one-scene-out jointly, regime fits
   coverage_replicates: 240 # coverage check of the intervals under the study's own residual fields (binomial error ~3 % at 68 %)
-  coverage_emcee_checks: 40 # of them also fitted in full by emcee: the coverage of the intervals the calibration ships (~8 s each)
+  coverage_emcee_checks: 50 # of them also fitted in full by emcee: the coverage of the intervals the calibration ships (~6-8 s each, to 50 tau; binomial error ~7 % at 68 %)
 
 coverage_kernels:         # the calibration's coverage check again with exponential-kernel misfits of these
   lengths_px: [3, 6]         # correlation lengths (a mechanism unlike the likelihood's and the study's fields)

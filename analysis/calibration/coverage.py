@@ -46,7 +46,7 @@ come named, the coverage is also split by the field each replicate's misfit came
 
 What it found (the report quotes the numbers): under the exponential field the tempered
 intervals cover near their nominal level where the independent ones cover about half
-as often; under the study's own fields the tempered ones still under-cover (delta and
+as often; under the study's own fields the tempered Laplace ones still under-cover (delta and
 N0 most). The effective sample size is measured on the residual at the MAP, and the
 parameters absorb the part of the misfit that lies along the model's own gradients (a
 large-scale ramp the real fields carry): that part biases the parameters but is missing
@@ -54,6 +54,14 @@ from the residual, so its correlation is underestimated. The window of the corre
 sum (``NEFF_WINDOW_NOISE``) does not change this, nor does the image size, and a block
 sandwich (Godambe) estimate with 16 blocks covered worse (one-off measurements outside
 the pipeline: windows of 0, 1 and 2 standard errors, 48x48 against 24x24 images).
+The shipped (emcee) intervals, measured outside the pipeline on 120 replicates under the
+full study's four fields (two seeds; 115 chains converged to 50 tau, 5 stopped at the cap,
+none fixed, N0 not identified in 26, delta in 15): lambda 68 % .883 +- .029, 95 % .983 +-
+.012 (passes; wider than needed at 68 %); delta .500 +- .046 and .900 +- .027, N0 .492 +-
+.046 and .900 +- .027 (both under-cover). Before sampling the not-identified parameters
+and the ridge shear (40 replicates, 10 chains converged): delta .40 / .65, N0 .325 / .525.
+delta and N0 miss together: the misfit moves the fit along their ridge (the light at the
+ridge's depth is measured, the position along the ridge is biased beyond its width).
 """
 
 from __future__ import annotations
