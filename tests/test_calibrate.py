@@ -464,6 +464,8 @@ def test_fisher_information_flags_what_structure_misses():
     assert span > 0.8, span
     assert res["params"]["mfp_g"]["fixed"] and "probe" in res["params"]["mfp_g"]["note"]
     assert not res["params"]["n0_g"]["fixed"] and res["params"]["n0_g"]["identified"]
+    phys = res["physical"]
+    assert phys["ratio_delta_to_sigma_tr"] is None and "not identified" in phys["not_measured"]["ratio_delta_to_sigma_tr"]
 
 
 def test_probe_recovers_delta():

@@ -59,7 +59,9 @@ def physical_ratios(space: Space, summ: dict, params: dict, white: np.ndarray) -
     """The fitted physical parameters against the scene's physics (the shipped set, ``CAL_SHIPPED_SET``).
 
     A ratio whose fitted parameter was fixed by the fit (``fixed: true``) would only
-    restate the reference it was fixed at: it is None and ``not_measured`` says why.
+    restate the reference it was fixed at, and one whose parameter is not identified
+    (``identified: false``) would restate a point of a prior-wide posterior: it is None and
+    ``not_measured`` says why.
     """
     mfp_scene = scene_mfp(params)
     st = sigma_tr(mfp_scene, as_channels(params.get("albedo", C.ALBEDO)), float(params.get("g", C.HG_G)))
@@ -81,6 +83,14 @@ def physical_ratios(space: Space, summ: dict, params: dict, white: np.ndarray) -
     elif mfp_fixed:
         not_measured["ratio_delta_to_inv_mfp"] = ("lambda fixed by the fit: delta * lambda would use the scene's "
                                                   "lambda, not a fitted one")
+    # a parameter the Fisher rule finds not identified is sampled over its prior: its value is not a measurement
+    unid = "not identified by these data (sampled over its prior): not measured"
+    if any(summ[n].get("identified") is False for n in mfp_names):
+        for key in ("ratio_mfp", "ratio_delta_to_inv_mfp"):
+            not_measured.setdefault(key, f"lambda {unid}")
+    if summ["delta"].get("identified") is False:
+        for key in ("ratio_delta_to_sigma_tr", "ratio_delta_to_inv_mfp", "ratio_delta_to_sigma_t"):
+            not_measured.setdefault(key, f"delta {unid}")
     if st_mean <= 0:
         not_measured.setdefault("ratio_delta_to_sigma_tr", "sigma_tr = 0 (albedo 1): no ratio")
     ratios = {
