@@ -61,7 +61,12 @@ none fixed, N0 not identified in 26, delta in 15): lambda 68 % .883 +- .029, 95 
 .046 and .900 +- .027 (both under-cover). Before sampling the not-identified parameters
 and the ridge shear (40 replicates, 10 chains converged): delta .40 / .65, N0 .325 / .525.
 delta and N0 miss together: the misfit moves the fit along their ridge (the light at the
-ridge's depth is measured, the position along the ridge is biased beyond its width).
+ridge's depth is measured, the position along the ridge is biased beyond its width). A
+misfit scale inflation does not mend it: the tempering weight divided by 1.5^2 (24 of those
+replicates, paired; not calibrated on held-out fields, a probe only) raised the 95 % coverage
+of delta and N0 from .833 to .958 but lowered the 68 % from .58 / .54 to .33, because the wider
+posterior runs further along the ridge towards the prior's bound (N0 to 1e3) and its central
+interval moves with the prior's extent rather than the data.
 """
 
 from __future__ import annotations
