@@ -16,8 +16,10 @@ from analysis.perturbation import field as F
 #: L0_d median 3.1e-4 (p95 1.3e-3, max 1.4e-2 at a grazing view just below the top),
 #: j0 median 3.3e-4 (p95 1.5e-3, max 3.6e-3).
 TEST_RES = F.FieldResolution(n_x=33, n_mu=25, n_phi=37, quad_mu=32, quad_phi=32)
-#: Asserted: 2x the measured medians and p95s (trilinear interpolation error ~ h^2: one
-#: axis with twice the step fails them) [1].
+#: Asserted: about 2x the measured medians and p95s. The depth axis dominates: 17 depths
+#: instead of 33 give 2.0e-3 (p95 6.1e-3) and fail; 13 cosines per hemisphere give p95
+#: 3.0e-3; 19 azimuths change nothing (3.0e-4: the field is smooth in azimuth once the
+#: single-scattered sun is in closed form) [1].
 MEDIAN_BOUND, P95_BOUND = 7e-4, 3e-3
 #: At the nodes the table holds the solver's values (float64); the horizontal rows lie at
 #: |mu| = HORIZON_MU, which the fetch's coordinate asin|mu| puts 1.5e-5 of a row off the
