@@ -9,7 +9,7 @@ the sun's NEE difference ``beta w p(v . s) E (T - T0)`` (``T`` by ratio tracking
 noise residual on top of ``T0``, both toward the sun), then an HG bounce; at the ground
 ``beta A/pi E mu0 (T - T0)`` and a cosine bounce; through the top the walk ends. Camera
 rays are the path tracer's sensor's (random offsets per sample, shared by the pixels).
-Usage: ``python scripts/perturbation_prototype.py REF.exr [spp] [amplitude] [seed]``: prints the
+Usage: ``python scripts/perturbation_prototype.py REF.exr [spp] [amplitude] [seed] [save.npz]``: prints the
 per-pixel agreement with the reference render (z-scores) and the noise.
 """
 
@@ -25,7 +25,7 @@ import numpy as np
 RR_DEPTH = 5
 
 
-def main(ref_path: str, spp: int = 64, amplitude: float = 0.3, seed: int = 1) -> None:
+def main(ref_path: str, spp: int = 64, amplitude: float = 0.3, seed: int = 1, save: str = "") -> None:
     from analysis import disort, exr
     from analysis.corrected.physics import ScenePhysics
     from analysis.corrected.table import folded_azimuth
@@ -45,7 +45,13 @@ def main(ref_path: str, spp: int = 64, amplitude: float = 0.3, seed: int = 1) ->
     mu0 = s[2]
     noise = Noise(p["noise_scale"], p["noise_seed"])
     t0 = time.perf_counter()
-    fld = build_field(phys)
+    import os
+
+    from analysis.perturbation.field import FieldResolution
+
+    # PERTURB_RES="n_x,n_mu,n_phi,quad_mu,quad_phi" picks another table resolution
+    res = os.environ.get("PERTURB_RES")
+    fld = build_field(phys, FieldResolution(*map(int, res.split(","))) if res else FieldResolution())
     t_build = time.perf_counter() - t0
     sols = [disort.solve(phys.slab(c)) for c in range(3)]
     rng = np.random.default_rng(seed)
@@ -151,6 +157,8 @@ def main(ref_path: str, spp: int = 64, amplitude: float = 0.3, seed: int = 1) ->
     print(f"field build {t_build:.1f} s; walk {wall:.1f} s for {n} paths, {tentative} tentative collisions")
     print(f"dL share of the pixel: median {np.median(np.abs(score.reshape(spp, H, W, 3).mean(0)) / mean):.3e}")
     print(f"relative noise (std of the mean / mean): median {np.median(np.sqrt(var) / mean):.3e}")
+    if save:  # the image and its variance, for comparing two runs (e.g. two table resolutions)
+        np.savez(save, mean=mean, var=var)
     if ref_path:
         layers, _ = exr.read_exr(ref_path)
         rm, rv = layers[""], layers["var"]
@@ -186,4 +194,4 @@ def _cosine_up(rng, k):
 
 if __name__ == "__main__":
     args = sys.argv[1:]
-    main(args[0] if args else "", *[f(v) for f, v in zip((int, float, int), args[1:])])
+    main(args[0] if args else "", *[f(v) for f, v in zip((int, float, int, str), args[1:])])
