@@ -103,3 +103,42 @@ def test_drjit_texture_fetch_matches_the_numpy_fetch(setup):
 def test_bad_resolution_is_one_line():
     with pytest.raises(ValueError, match="FieldResolution.n_mu=1"):
         F.FieldResolution(n_mu=1)
+
+
+#: Uniform excess of the true extinction over the slab's: the true medium is then itself a
+#: slab, tau (1 + EXCESS) T, whose field the solver gives exactly [1].
+EXCESS = 0.1
+#: Walks per direction of the exact check (each ~0.3 ms in numpy; the noise of the mean is
+#: then 9-40 % of dL, and dropping the sun's T - T0 moves z to 7-13 at 400 walks) [1].
+WALKS = 1600
+#: |z| bound per direction: six directions, P(any |z| > 4) ~ 4e-4 for a correct walk [1].
+Z_BOUND = 4.0
+
+
+@pytest.mark.slow
+def test_walk_reproduces_the_thicker_slab_exactly(setup):
+    """``L0_d + dL`` of the walk (docs/PHYSICS.md 15.6) in a medium ``(1 + EXCESS)`` times
+    the slab's extinction equals the solver's field of the thicker slab at the eye: the
+    volume source, the sun's ``T - T0`` (ratio-tracked: ``T0`` times 0 or 1) and the
+    ground's difference together, to the walk's noise (z per direction)."""
+    from dataclasses import replace
+
+    from analysis import disort
+    from analysis.perturbation.walk import walk
+
+    physics, fld, sol = setup
+    sig0, h, z_eye = 1.0 / physics.mfp[0], physics.layer_top, 20.0
+    thick = disort.solve(replace(physics.slab(0), tau=(1 + EXCESS) * fld.tau_total[0]))
+    mu = np.array([0.95, 0.6, 0.2, -0.2, -0.6, -0.95])
+    phi = np.radians([10.0, 150.0, 60.0, 0.0, 100.0, 170.0])
+    d = np.stack([np.sqrt(1 - mu * mu) * np.cos(phi), np.sqrt(1 - mu * mu) * np.sin(phi), mu], -1)
+    # the solver's frame: x toward the sun's azimuth (0 in the study's scenes)
+    assert physics.sun_azimuth_deg == 0.0
+    rng = np.random.default_rng(5)
+    out = walk(fld, [0.0, 0.0, z_eye], np.repeat(d, WALKS, axis=0), lambda x: np.full(len(x), (1 + EXCESS) * sig0),
+               (1 + EXCESS) * sig0, EXCESS * sig0, rng)
+    dL = out["dL"][:, 0].reshape(len(mu), WALKS)
+    tau_eye = (h - z_eye) * sig0
+    want = thick.radiance((1 + EXCESS) * tau_eye, mu, np.degrees(phi)) - sol.radiance(tau_eye, mu, np.degrees(phi))
+    z = (dL.mean(axis=1) - want) / (dL.std(axis=1, ddof=1) / math.sqrt(WALKS))
+    assert np.all(np.abs(z) < Z_BOUND), (z, want, dL.mean(axis=1))
