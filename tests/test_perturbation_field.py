@@ -108,8 +108,8 @@ def test_bad_resolution_is_one_line():
 #: Uniform excess of the true extinction over the slab's: the true medium is then itself a
 #: slab, tau (1 + EXCESS) T, whose field the solver gives exactly [1].
 EXCESS = 0.1
-#: Walks per direction of the exact check (each ~0.3 ms in numpy; the noise of the mean is
-#: then 9-40 % of dL, and dropping the sun's T - T0 moves z to 7-13 at 400 walks) [1].
+#: Walks per direction of the exact check (each ~0.3 ms in numpy): the mean's noise is then
+#: 9-34 % of dL (measured z -2.0 .. +1.1), and leaving out the sun's T - T0 gives z 14-28 [1].
 WALKS = 1600
 #: |z| bound per direction: six directions, P(any |z| > 4) ~ 4e-4 for a correct walk [1].
 Z_BOUND = 4.0
