@@ -1,0 +1,166 @@
+"""``--engine perturbation``: renders by the perturbation estimator ``L = L0_d + dL``
+(docs/PHYSICS.md 15), for patchy haze without panels (uniform grey profile, the
+``hazeslab`` noise, eye inside or above; the ground the only surface).
+
+The scene is loaded as for the path tracer; its ``hazeslab`` and sensor are kept, the
+image is made by the ``perturbation`` integrator (:mod:`plugins.perturbation_integrator`,
+registered here, not by :func:`plugins.register_all`, so the path tracer's code digest
+does not see it), handed the tables of :func:`analysis.perturbation.field.build_field`
+as Dr.Jit textures. The file has the path tracer's layout (:mod:`hazestudy.engines.pathtracer`:
+mean, variance of the mean over ``K`` passes, the passes, the header) and its cache and
+resume rules (its helpers are imported); the digest's code is this module's import
+closure and the table resolution is part of the settings.
+"""
+
+from __future__ import annotations
+
+import datetime
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from analysis import constants as C, exr
+from analysis.passes import mean_and_variance
+from analysis.corrected.physics import ScenePhysics
+from analysis.perturbation.field import FieldResolution, build_field, texture_fetch, textures
+from analysis.perturbation.walk import RR_DEPTH
+
+from hazestudy.engines.errors import EngineError
+from hazestudy.engines.pathtracer import _claimed, _load_partial, _save_partial, check_settings
+from hazestudy.engines.renderfile import PASS_LAYER, cached_digest, output_path
+from hazestudy.infra import paths
+from hazestudy.infra.digests import code_digest_of
+from hazestudy.infra.floatmode import worker_float_mode
+from hazestudy.infra.mitsuba_env import drjit, mitsuba, versions
+from hazestudy.scenes import STUDY_INTEGRATOR, SceneSpec
+
+#: Name of the integrator and of the engine.
+INTEGRATOR = "perturbation"
+#: Head-room of the walk's majorant ``(1 + a) sigma_t0`` against float32 rounding [1].
+MAJORANT_SAFETY = 1e-5
+
+
+def check_scene(spec: SceneSpec) -> ScenePhysics:
+    """The scene's physics, if the estimator covers it (else EngineError in one line)."""
+    p = spec.params
+    if spec.mesh or int(p.get("target_rows", 0) or 0) > 0:
+        raise EngineError(f"--engine perturbation: scene {spec.kind!r} has panels (surface terms are not built; "
+                          f"--set target_rows=0)")
+    if p.get("density_file"):
+        raise EngineError("--engine perturbation: density files are not supported yet")
+    phys = ScenePhysics.from_scene_params(p)
+    if phys.profile != "uniform" or len(set(np.asarray(phys.mfp).tolist())) != 1:
+        raise EngineError("--engine perturbation: a uniform, grey haze profile only")
+    if spec.kind == "probe":
+        raise EngineError("--engine perturbation: the probe scene is not supported")
+    return phys
+
+
+def field_constants(mi, phys: ScenePhysics, resolution: FieldResolution, medium) -> dict:
+    """What :meth:`PerturbationIntegrator.set_field` needs: textures, fetch, constants."""
+    from analysis import disort
+
+    fld = build_field(phys, resolution)
+    tex = textures(mi, fld)
+    sols = [disort.solve(phys.slab(c)) for c in range(3)]
+    s = np.asarray(phys.sun_dir, dtype=np.float64)
+    horiz = np.hypot(s[0], s[1])
+    sig0 = 1.0 / float(phys.mfp[0])
+    a = float(medium.noise_amplitude)
+    return {
+        "smooth": tex["smooth"], "source": tex["source"],
+        "fetch": lambda t, x, mu, phi: texture_fetch(mi, t, resolution, x, mu, phi),
+        "medium": medium, "h": float(phys.layer_top), "sigma_t0": sig0, "amplitude": a,
+        "majorant_safety": 1.0 + MAJORANT_SAFETY, "residual_bar": (a if a > 0 else 1.0) * sig0,
+        "albedo": tuple(float(v) for v in phys.albedo), "g": float(phys.g),
+        "ground_albedo": tuple(float(v) for v in phys.ground_albedo),
+        "E": float(phys.sun_irradiance), "sun_dir": tuple(float(c) for c in s),
+        "sun_h": (float(s[0] / horiz), float(s[1] / horiz)) if horiz > 0 else (1.0, 0.0),
+        "tau_total": tuple(float(t) for t in fld.tau_total),
+        "shrink": tuple(float(1.0 - sol.f * sol.slab.albedo) for sol in sols),
+        "sky": tuple(float(sol.slab.sky_radiance) for sol in sols),
+        "ground": tuple(float(sol.ground_radiance) for sol in sols),
+        "build_s": fld.build_s,
+    }
+
+
+def make_integrator(mi, spec: SceneSpec, scene, resolution: FieldResolution = FieldResolution(),
+                    rr_depth: int = RR_DEPTH, **debug):
+    """The ``perturbation`` integrator for a loaded ``scene`` of ``spec``, tables handed in
+    (``debug``: ``volume_scale``, ``sun_scale``)."""
+    from plugins import perturbation_integrator
+    from plugins.haze_integrator import find_slab
+
+    phys = check_scene(spec)
+    perturbation_integrator.register(mi)
+    integ = mi.load_dict({"type": INTEGRATOR, "rr_depth": int(rr_depth), **{k: float(v) for k, v in debug.items()}})
+    integ.set_field(field_constants(mi, phys, resolution, find_slab(scene)))
+    return integ
+
+
+def render_pass(mi, scene, integrator, seed: int, spp: int) -> np.ndarray:
+    """One independent pass as float64 (H, W, 3), in the worker threads' float mode."""
+    with worker_float_mode():
+        return np.array(mi.render(scene, integrator=integrator, seed=seed, spp=spp), dtype=np.float64)[..., :3]
+
+
+def render_settings(spp: int, passes: int, seed: int, threads: int = C.RENDER_THREADS,
+                    resolution: FieldResolution = FieldResolution()) -> dict:
+    """Everything besides the scene that determines the image (part of the digest)."""
+    return {"spp": int(spp), "passes": int(passes), "seed": int(seed), "threads": int(threads),
+            "integrator": {"type": INTEGRATOR, "rr_depth": RR_DEPTH, "field": resolution.__dict__},
+            "code": code_digest_of(__name__)}
+
+
+def render(spec: SceneSpec, spp: int = C.SPP, passes: int = C.PASSES, seed: int = C.BASE_SEED, out=None,
+           force: bool = False, partial_dir=None, stream=None, threads: int = C.RENDER_THREADS,
+           resolution: FieldResolution = FieldResolution()) -> Path:
+    """Render ``spec`` by the perturbation estimator; write the EXR, return its path (cached)."""
+    w, h = spec.film_size
+    check_settings(spp, passes, seed, pixels=w * h)
+    check_scene(spec)
+    stream = stream if stream is not None else sys.stderr
+    settings = render_settings(spp, passes, seed, threads, resolution)
+    digest = spec.digest(settings)
+    path = output_path(spec, digest, out, prefix="perturbation-")
+    if path.is_file() and not force and cached_digest(path, stream) == digest:
+        print(f"render {spec.kind}: reusing {path} (same digest {digest[:12]})", file=stream, flush=True)
+        return path
+    partial = Path(partial_dir) if partial_dir is not None else paths.cache_dir() / "partial"
+    partial_file = partial / f"perturbation-{spec.kind}-{digest}.npz"
+    mi = mitsuba()
+    with _claimed(partial_file, spec.kind, stream):
+        state = _load_partial(partial_file, digest, passes, stream) if not force else None
+        drjit().set_thread_count(int(threads))
+        t_start = time.perf_counter()
+        scene = spec.load(STUDY_INTEGRATOR, spp=spp, max_depth=C.MAX_DEPTH, rr_depth=C.RR_DEPTH)
+        integ = make_integrator(mi, spec, scene, resolution)
+        build_s = time.perf_counter() - t_start
+        state = state or {"images": [], "pass_times": []}
+        resumed = len(state["pass_times"])
+        for k in range(resumed, passes):
+            t0 = time.perf_counter()
+            state["images"].append(render_pass(mi, scene, integ, seed + k, spp))
+            state["pass_times"].append(time.perf_counter() - t0)
+            _save_partial(partial_file, digest, state)
+            print(f"render {spec.kind} (perturbation): pass {k + 1}/{passes} {state['pass_times'][-1]:.1f} s",
+                  file=stream, flush=True)
+        stack = np.stack(state["images"])
+        mean, var = mean_and_variance(stack)
+        meta = spec.metadata()
+        meta.update({
+            "engine": INTEGRATOR, "spp": spp, "passes": passes, "seeds": [seed + k for k in range(passes)],
+            "threads": int(threads), "integrator": settings["integrator"], "variant": mi.variant(),
+            "wall_time_s": float(np.sum(state["pass_times"])), "pass_times_s": state["pass_times"],
+            "field_build_s": build_s, "versions": versions(), "digest": digest, "resumed_after_passes": resumed,
+            "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        })
+        meta.update({k: meta["versions"][k] for k in ("mitsuba", "drjit", "llvm")})
+        meta["load_and_write_s"] = time.perf_counter() - t_start - float(np.sum(state["pass_times"][resumed:]))
+        exr.write_exr(path, {"": mean, "var": var, **{f"{PASS_LAYER}.{k}": im for k, im in enumerate(stack)}},
+                      meta)
+        partial_file.unlink(missing_ok=True)
+    print(f"render {spec.kind}: wrote {path} ({meta['wall_time_s']:.1f} s)", file=stream, flush=True)
+    return path
