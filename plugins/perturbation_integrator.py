@@ -45,10 +45,10 @@ def _make_class(mi):
         return (1.0 - g * g) / (4.0 * math.pi * dr.power(1.0 + g * g - 2.0 * g * cos_t, 1.5))
 
     def relexp(x):
+        """``(1 - exp(-x)) / x`` for x >= 0, its series below 1e-6."""
         small = x < 1e-6
         safe = dr.select(small, 1.0, x)
-        return dr.select(small, 1.0 - 0.5 * x, -dr.expm1(-safe) / safe) if hasattr(dr, "expm1") else \
-            dr.select(small, 1.0 - 0.5 * x, (1.0 - dr.exp(-safe)) / safe)
+        return dr.select(small, 1.0 - 0.5 * x, (1.0 - dr.exp(-safe)) / safe)  # (Dr.Jit has no expm1)
 
     class PerturbationIntegrator(mi.SamplingIntegrator):
         """See the module docstring."""

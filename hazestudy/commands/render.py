@@ -1,8 +1,9 @@
 """``hazestudy render``: a reference render of a scene (EXR with mean, variance, metadata).
 
 The command parses its arguments and calls an engine: the path tracer
-(:func:`hazestudy.engines.pathtracer.render`) or the discrete-ordinates solution
-(:func:`hazestudy.engines.disort.render`). The engines raise their own errors
+(:func:`hazestudy.engines.pathtracer.render`), the discrete-ordinates solution
+(:func:`hazestudy.engines.disort.render`) or the perturbation estimator
+(:func:`hazestudy.engines.perturbation.render`, patchy haze without panels). The engines raise their own errors
 (:class:`hazestudy.engines.errors.EngineError`, :class:`hazestudy.scenes.SceneError`);
 this module turns them into one-line usage errors.
 """
@@ -14,6 +15,7 @@ from analysis import constants as C
 from hazestudy.engines import disort as disort_render
 from hazestudy.engines.errors import EngineError
 from hazestudy.engines import pathtracer as R
+from hazestudy.engines import perturbation as perturbation_render
 from hazestudy.engines.pathtracer import MAX_PASSES, MAX_SPP, render
 from hazestudy.infra import paths
 from hazestudy.infra.argtypes import int_in, nonnegative_int, parse_sets, positive_int
@@ -23,8 +25,9 @@ from hazestudy.infra.outpaths import check_output_file, check_replaceable
 from hazestudy.scenes import INTEGRATORS, KINDS, STUDY_INTEGRATOR, SceneError, describe, resolve
 
 #: Reference engines of ``--engine``: the path tracer, and the discrete-ordinates
-#: solution of plane-parallel scenes (:mod:`hazestudy.engines.disort`).
-ENGINES = ("mitsuba", "disort")
+#: solution of plane-parallel scenes (:mod:`hazestudy.engines.disort`), and the
+#: perturbation estimator L0 + dL (:mod:`hazestudy.engines.perturbation`).
+ENGINES = ("mitsuba", "disort", "perturbation")
 
 
 def add_arguments(parser) -> None:
@@ -48,7 +51,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--list", action="store_true", help="list scene kinds and parameters, then exit")
     parser.add_argument("--engine", choices=ENGINES, default=ENGINES[0],
                         help="mitsuba: volumetric path tracing (default, any scene); disort: the noise-free "
-                             "discrete-ordinates solution of plane-parallel scenes (no noise)")
+                             "discrete-ordinates solution of plane-parallel scenes (no noise); perturbation: "
+                             "L0 + dL, patchy haze without panels (docs/PHYSICS.md 15)")
 
 
 def main(args) -> int:
@@ -63,11 +67,13 @@ def main(args) -> int:
     except SceneError as exc:
         raise UsageError(str(exc)) from exc
     check_output_file(args.out, paths.renders_dir())
-    if args.engine == "disort" and args.integrator != STUDY_INTEGRATOR:
-        raise UsageError("--integrator applies to the path tracer (--engine mitsuba), not to --engine disort")
+    if args.engine != "mitsuba" and args.integrator != STUDY_INTEGRATOR:
+        raise UsageError(f"--integrator applies to the path tracer (--engine mitsuba), not to --engine {args.engine}")
     if args.out is not None and str(args.out).lower().endswith(".exr"):
-        settings = disort_render.render_settings() if args.engine == "disort" else R.render_settings(
-            args.spp, args.passes, args.seed, args.threads, args.integrator)
+        settings = (disort_render.render_settings() if args.engine == "disort" else
+                    perturbation_render.render_settings(args.spp, args.passes, args.seed, args.threads)
+                    if args.engine == "perturbation" else
+                    R.render_settings(args.spp, args.passes, args.seed, args.threads, args.integrator))
         check_replaceable(args.out, spec.digest(settings), args.force)
     if args.engine == "disort":
         try:
@@ -77,10 +83,12 @@ def main(args) -> int:
         print(path)
         return 0
 
+    engine = perturbation_render.render if args.engine == "perturbation" else render
+    extra = {} if args.engine == "perturbation" else {"integrator": args.integrator}
     try:
-        path = render(spec, spp=args.spp, passes=args.passes, seed=args.seed, out=args.out, force=args.force,
-                      threads=args.threads, integrator=args.integrator)
-    except EngineError as exc:
+        path = engine(spec, spp=args.spp, passes=args.passes, seed=args.seed, out=args.out, force=args.force,
+                      threads=args.threads, **extra)
+    except (EngineError, SceneError) as exc:
         raise UsageError(str(exc)) from None
     except RenderingUnavailableError as exc:
         raise UsageError(f"cannot render here: {exc}") from None
