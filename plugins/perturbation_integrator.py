@@ -5,9 +5,9 @@ A camera ray from the eye along view direction ``v`` scores ``L0_d(z_eye, v) + d
 plane-parallel field from the tables (``B`` x table ``smooth`` + the solver's closed-form
 parts, here in Dr.Jit: the TMS single-scattered sun, the uncollided sky and ground) plus
 the walk. The walk (direction = view direction, as :mod:`analysis.perturbation.walk`,
-whose numpy walk it ports) tracks the layer ``0 <= z <= h`` with the constant majorant
-``sigma_bar = (1 + a) sigma_t0`` (delta tracking), laterally without end: the true
-``sigma_t`` is the medium's own (``hazeslab``'s ``density``, zero outside its box), so
+whose numpy walk it ports) tracks the layer ``0 <= z <= h`` with a constant majorant
+``sigma_bar >= max((1 + a) sigma_t, sigma_t0)`` (delta tracking), laterally without end:
+the true ``sigma_t`` is the medium's own (``hazeslab``'s ``density``, zero outside its box), so
 beyond the box the volume score is ``-sigma_t0 (j0 - L0_d)`` (15.2). At each tentative
 collision it scores ``beta (sigma_t - sigma_t0)/sigma_bar (j0 - L0_d)``; a real one
 (probability ``sigma_t / sigma_bar``) scores the sun's NEE difference ``beta w p(v . s) E
@@ -20,7 +20,8 @@ iteration is one tentative collision or one boundary event (megakernel).
 The tables and the scene's constants come from the application (plugins import only
 :mod:`analysis.constants`): :meth:`set_field` hands them in after loading. Debug
 properties ``volume_scale`` and ``sun_scale`` (default 1) scale the two sources (the
-power test). Not covered: panels and other surfaces (15.4), density files, other profiles.
+power test). The medium's ``sigma_t0`` may differ from the slab's (the exact check of
+``tests/test_perturbation_engine.py``: a medium 1.1 x the slab's). Not covered: panels and other surfaces (15.4), density files, other profiles.
 """
 
 from __future__ import annotations
@@ -63,7 +64,8 @@ def _make_class(mi):
         def set_field(self, field: dict) -> None:
             """Hand in the tables and constants (keys: ``smooth``, ``source`` textures,
             ``fetch(tex, x, mu, phi)``, ``medium`` (the ``hazeslab``), ``h`` [m],
-            ``sigma_t0`` [1/m], ``amplitude``, ``albedo``, ``g``, ``ground_albedo``, ``E``,
+            ``sigma_t0`` (the slab's) and ``sigma_scene`` (the medium's ``sigma_t0``) [1/m], ``majorant``
+            ``>= sigma_scene (1 + a)`` and ``> 0``, ``residual_bar`` [1/m], ``albedo``, ``g``, ``ground_albedo``, ``E``,
             ``sun_dir`` (3,), ``tau_total``, ``shrink`` (1 - f w), ``sky``, ``ground``
             (the solver's ground radiance), per channel tuples where the solver's differ)."""
             self.f = dict(field)
@@ -117,7 +119,7 @@ def _make_class(mi):
             return f["fetch"](f["source"], x, mu, phi) + direct
 
         def _sigma_t(self, p, active):
-            return self.f["sigma_t0"] * self.f["medium"].density(p, active)
+            return self.f["sigma_scene"] * self.f["medium"].density(p, active)
 
         def _sun_difference(self, sampler, p, active):
             """``T - T0`` toward the sun from ``p`` (in the layer): ratio tracking of the
@@ -161,7 +163,7 @@ def _make_class(mi):
         def _step(self, sampler, o, d, beta, score, depth, active):
             f = self.f
             h, sig0 = f["h"], f["sigma_t0"]
-            sbar = (1.0 + f["amplitude"]) * sig0 * f["majorant_safety"]
+            sbar = f["majorant"]
             t = -dr.log(1.0 - sampler.next_1d(active)) / sbar
             t_top = dr.select(d.z > 0.0, (h - o.z) / d.z, dr.inf)
             t_gnd = dr.select(d.z < 0.0, -o.z / d.z, dr.inf)

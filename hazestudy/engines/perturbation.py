@@ -34,18 +34,22 @@ from hazestudy.infra import paths
 from hazestudy.infra.digests import code_digest_of
 from hazestudy.infra.floatmode import worker_float_mode
 from hazestudy.infra.mitsuba_env import drjit, mitsuba, versions
-from hazestudy.scenes import STUDY_INTEGRATOR, SceneSpec
+from hazestudy.scenes import KINDS, STUDY_INTEGRATOR, SceneSpec
 
 #: Name of the integrator and of the engine.
 INTEGRATOR = "perturbation"
 #: Head-room of the walk's majorant ``(1 + a) sigma_t0`` against float32 rounding [1].
 MAJORANT_SAFETY = 1e-5
+#: Rate of the sun rays' residual ratio tracking in units of the residual's bound [1]:
+#: weights in ``[1 - 1/kappa, 1 + 1/kappa]``, relative variance ``exp(int r^2 / (kappa
+#: r_max)) - 1``; 2 keeps a residual at its bound from giving all-or-nothing weights.
+RESIDUAL_RATE = 2.0
 
 
 def check_scene(spec: SceneSpec) -> ScenePhysics:
     """The scene's physics, if the estimator covers it (else EngineError in one line)."""
     p = spec.params
-    if spec.mesh or int(p.get("target_rows", 0) or 0) > 0:
+    if KINDS[spec.kind].targets and int(p.get("target_rows", 0) or 0) > 0:
         raise EngineError(f"--engine perturbation: scene {spec.kind!r} has panels (surface terms are not built; "
                           f"--set target_rows=0)")
     if p.get("density_file"):
@@ -69,11 +73,14 @@ def field_constants(mi, phys: ScenePhysics, resolution: FieldResolution, medium)
     horiz = np.hypot(s[0], s[1])
     sig0 = 1.0 / float(phys.mfp[0])
     a = float(medium.noise_amplitude)
+    scene_sig = float(medium.sigma_t0[0])
+    hi, lo = scene_sig * (1.0 + a), scene_sig * (1.0 - a)
+    residual = max(hi - sig0, sig0 - lo)
     return {
         "smooth": tex["smooth"], "source": tex["source"],
         "fetch": lambda t, x, mu, phi: texture_fetch(mi, t, resolution, x, mu, phi),
-        "medium": medium, "h": float(phys.layer_top), "sigma_t0": sig0, "amplitude": a,
-        "majorant_safety": 1.0 + MAJORANT_SAFETY, "residual_bar": (a if a > 0 else 1.0) * sig0,
+        "medium": medium, "h": float(phys.layer_top), "sigma_t0": sig0, "sigma_scene": scene_sig,
+        "majorant": max(hi, sig0) * (1.0 + MAJORANT_SAFETY), "residual_bar": RESIDUAL_RATE * (residual if residual > 0 else sig0),
         "albedo": tuple(float(v) for v in phys.albedo), "g": float(phys.g),
         "ground_albedo": tuple(float(v) for v in phys.ground_albedo),
         "E": float(phys.sun_irradiance), "sun_dir": tuple(float(c) for c in s),
@@ -87,13 +94,16 @@ def field_constants(mi, phys: ScenePhysics, resolution: FieldResolution, medium)
 
 
 def make_integrator(mi, spec: SceneSpec, scene, resolution: FieldResolution = FieldResolution(),
-                    rr_depth: int = RR_DEPTH, **debug):
+                    rr_depth: int = RR_DEPTH, slab: SceneSpec | None = None, **debug):
     """The ``perturbation`` integrator for a loaded ``scene`` of ``spec``, tables handed in
-    (``debug``: ``volume_scale``, ``sun_scale``)."""
+    (``debug``: ``volume_scale``, ``sun_scale``); ``slab`` another scene whose slab gives
+    ``L0`` (default ``spec``'s; the exact check: a thinner one)."""
     from plugins import perturbation_integrator
     from plugins.haze_integrator import find_slab
 
     phys = check_scene(spec)
+    if slab is not None:
+        phys = check_scene(slab)
     perturbation_integrator.register(mi)
     integ = mi.load_dict({"type": INTEGRATOR, "rr_depth": int(rr_depth), **{k: float(v) for k, v in debug.items()}})
     integ.set_field(field_constants(mi, phys, resolution, find_slab(scene)))

@@ -1,0 +1,100 @@
+"""The perturbation engine (``--engine perturbation``, docs/PHYSICS.md 15.10): the Dr.Jit walk
+against the haze integrator on patchy haze, an exact check free of the path tracer, and
+the check's power against a source term scaled by 0.9.
+
+All comparisons use :func:`analysis.agreement.compare` on channel 0 only: the scenes are
+grey, the three channels are one value (counting them thrice would narrow the chi^2 band
+by sqrt(3)). The tables are the coarse tested grid (:data:`COARSE`; its bias, 15.8, is
+~1e-4 of the pixel, far under these tests' noise).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from analysis import exr
+from analysis.agreement import compare, mean_and_variance
+from analysis.perturbation.field import FieldResolution
+from hazestudy.engines import perturbation as P
+from hazestudy.engines.errors import EngineError
+from hazestudy.scenes import resolve
+
+#: The coarse grid of tests/test_perturbation_field.py (builds in ~4 s).
+COARSE = FieldResolution(33, 25, 37, 32, 32)
+#: Film [px], passes; the exact check's medium is THICKER x the slab's extinction.
+FILM, PASSES, THICKER = 16, 8, 1.3
+#: Samples per pass: against the haze integrator (both), and in the exact check.
+SPP_HAZE, SPP_EXACT = 32, 256
+#: The power test's scale of one source term.
+SCALE = 0.9
+
+
+def _scene(**over):
+    return resolve("inside", {"width": FILM, "height": FILM, "target_rows": 0, **over})
+
+
+def _passes(mi, scene, integrator, seed, spp):
+    stack = np.stack([P.render_pass(mi, scene, integrator, seed + k, spp) for k in range(PASSES)])[..., 0]
+    return mean_and_variance(stack)
+
+
+def _agreement(ref, img):
+    return compare(ref[0], ref[1], PASSES, img[0], img[1], PASSES)
+
+
+def test_refuses_panels():
+    with pytest.raises(EngineError, match="panels"):
+        P.check_scene(resolve("inside", {"width": FILM, "height": FILM}))
+
+
+@pytest.mark.slow
+def test_agrees_with_haze_integrator(mi):
+    """Patchy haze, amplitude 0.3, eye inside (no panels): per-pixel agreement."""
+    spec = _scene(noise_amplitude=0.3)
+    scene = spec.load("haze", spp=SPP_HAZE, max_depth=-1, rr_depth=1000)
+    haze = mean_and_variance(np.stack([np.array(mi.render(scene, seed=100 + k, spp=SPP_HAZE))[..., 0]
+                                       for k in range(PASSES)]))
+    pert = _passes(mi, scene, P.make_integrator(mi, spec, scene, COARSE), 300, SPP_HAZE)
+    result = _agreement(haze, pert)
+    assert result.ok, str(result)
+
+
+@pytest.fixture(scope="module")
+def exact(mi):
+    """In a medium THICKER x the slab's, ``L0_d + dL`` (the slab's tables) must be the
+    thicker slab's ``L0_d`` (its own tables, no walk) at the same sensor rays."""
+    thin = _scene()
+    thick = _scene(mfp=float(thin.params["mfp"][0]) / THICKER)
+    scene = thick.load("haze", spp=SPP_EXACT, max_depth=-1, rr_depth=1000)
+    ref = _passes(mi, scene, P.make_integrator(mi, thick, scene, COARSE, volume_scale=0.0, sun_scale=0.0), 100, 16)
+
+    def run(**scales):
+        return _agreement(ref, _passes(mi, scene, P.make_integrator(mi, thick, scene, COARSE, slab=thin, **scales),
+                                       200, SPP_EXACT))
+    return run
+
+
+@pytest.mark.slow
+def test_exact_thicker_slab(exact):
+    result = exact()
+    assert result.ok, str(result)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("term", ["volume_scale", "sun_scale"])
+def test_power_one_term_scaled(exact, term):
+    """The exact check fails when the volume score or the sun's T - T0 is scaled by 0.9."""
+    result = exact(**{term: SCALE})
+    assert not result.ok and not result.no_bias, str(result)
+
+
+@pytest.mark.slow
+def test_render_file_layout(tmp_path):
+    """The engine's EXR: mean, variance, the passes, the path tracer's header fields."""
+    spec = resolve("inside_up", {"width": 4, "height": 4, "noise_amplitude": 0.3})
+    path = P.render(spec, spp=2, passes=2, out=tmp_path, resolution=COARSE, partial_dir=tmp_path)
+    layers, meta = exr.read_exr(path)
+    assert sorted(layers) == ["", "pass.0", "pass.1", "var"]
+    assert meta["integrator"]["type"] == "perturbation" and meta["passes"] == 2 and meta["digest"]
+    assert P.render(spec, spp=2, passes=2, out=tmp_path, resolution=COARSE, partial_dir=tmp_path) == path
