@@ -1,4 +1,4 @@
-"""The perturbation engine (``--engine perturbation``, docs/PHYSICS.md 15.10): the Dr.Jit walk
+"""The perturbation engine (``--engine perturbation``, docs/PHYSICS.md 15.9): the Dr.Jit walk
 against the haze integrator on patchy haze, an exact check free of the path tracer, and
 the check's power against a source term scaled by 0.9.
 

@@ -12,6 +12,7 @@ from hazestudy.benchmarks.field import bench_field
 from hazestudy.benchmarks.integrator import bench_integrator
 from hazestudy.benchmarks.medium import bench_medium
 from hazestudy.benchmarks.model import BENCH_GEOMETRY_PX, bench_model
+from hazestudy.benchmarks.perturbation import bench_perturbation
 from hazestudy.benchmarks.shader import bench_shader
 from hazestudy.scenes import resolve
 
@@ -44,5 +45,7 @@ BENCHMARKS = {
     "disort": (_bench_disort, "discrete-ordinates image seconds (128, 512 px) vs path tracing to 1 % median s.e."),
     "shader": (_bench_shader, "exported GLSL shaders: px/s on the headless GL (llvmpipe) at 1024^2 vs paper, vs numpy"),
     "field": (bench_field, "haze integrator on a patchy density field: coarse bound grid vs one global bound"),
+    "perturbation": (bench_perturbation, "perturbation engine (L0 + dL) vs haze integrator on patchy haze: efficiency, "
+                                         "time to 1 % noise at 128 px"),
     "integrator": (_bench_integrator, "haze integrator vs volpath + hazeslab / homogeneous: efficiency 1/(var x time)"),
 }
