@@ -75,9 +75,18 @@ def test_a_product_digest_covers_its_own_module_and_the_plugins():
     assert "analysis.profile" in code_files(PRODUCTS["calibration"])
 
 
+#: Plugins registered by their own engine, not by register_all (kept out of the path
+#: tracer's digest, so its render cache does not see them): plugin -> the engine module.
+ENGINE_PLUGINS = {"perturbation_integrator": "hazestudy.engines.perturbation"}
+
+
 def test_register_all_names_every_plugin():
     """Every plugin module with a ``register`` is imported by name in register_all, so a
-    render's code digest covers it."""
+    render's code digest covers it -- or, for :data:`ENGINE_PLUGINS`, by its engine, whose
+    digest covers it (and the path tracer's does not)."""
     with_register = {p.stem for p in (ROOT / "plugins").glob("*.py") if "\ndef register(mi)" in p.read_text()}
     named = {m.rpartition(".")[2] for m in code_files("plugins")}
-    assert with_register <= named
+    assert with_register - set(ENGINE_PLUGINS) <= named
+    for plugin, engine in ENGINE_PLUGINS.items():
+        assert f"plugins.{plugin}" in code_files(engine)
+        assert f"plugins.{plugin}" not in code_files(PRODUCTS["render"])
