@@ -16,6 +16,19 @@ reference, not ``mixed``):
   ensemble method (``effective``) can be right where it cannot be per pixel.
 
 Each is the median and 90th percentile of :func:`analysis.metrics.robust_summary`.
+
+Net of the reference's noise (:func:`noise_net`): a path-traced reference ``r`` carries
+noise of variance ``v`` (its render's ``var`` layer), which inflates every error measured
+against it. On the channel-mean radiance (``v`` that of perfectly correlated channels,
+``(mean_c sqrt(v_c))^2``, an upper bound), over the ``N`` scored pixels (or blocks, their
+variance ``mean(v) / block^2``): the squared excess ``e2 = mean((m - r)^2 - v) / mean(r)^2``
+is unbiased for the method's mean squared error against the noise-free image, with the
+standard error its noise leaves, ``sqrt(sum(4 (m - r)^2_+ v + 2 v^2)) / N / mean(r)^2``
+(Gaussian noise; ``(m - r)^2_+`` the excess's own estimate, which makes it conservative:
+on a synthetic test the actual scatter is 0.7 of it). ``rms_excess = sqrt(max(e2, 0))``; a method **holds within** ``tol`` where ``e2 + Z se < tol^2``,
+**breaks** where ``e2 - Z se > tol^2``, and the reference leaves it **undecided** otherwise
+(:data:`VERDICT_Z`). The mean bias ``mean(m - r) / mean(r)`` comes with its noise standard
+error ``sqrt(sum v) / N / mean(r)``.
 """
 
 from __future__ import annotations
@@ -30,6 +43,10 @@ MEAN_FED = ("paper", "table", "twostream")
 PATCHY = ("effective", "column")
 #: Every method scored, in the order reported.
 SCORED = MEAN_FED + PATCHY
+#: A noise-net verdict is decided beyond this many standard errors of the squared excess [1].
+VERDICT_Z = 2.0
+#: The verdicts of :func:`noise_net`.
+HOLDS, BREAKS, UNDECIDED = "holds", "breaks", "undecided"
 
 
 def mean_fed_params(pp) -> model.HazeParams:
@@ -52,6 +69,15 @@ def method_images(geometry, pp, methods=SCORED, paper_params=None) -> dict:
         else:
             out[m] = model.radiance(geometry, pp, m)
     return out
+
+
+def scored_mask(ref: np.ndarray, geometry) -> np.ndarray:
+    """The pixels scored: a finite reference, a ray that enters the haze, not ``mixed``."""
+    seg = model.haze_segment(geometry.eye_z, geometry.sin_phi, geometry.distance, geometry.layer_top)
+    mask = np.isfinite(ref).all(-1) & np.asarray(seg.entered, bool)
+    if geometry.mixed is not None:
+        mask &= ~np.asarray(geometry.mixed, bool)
+    return mask
 
 
 def block_means(img: np.ndarray, mask: np.ndarray, block: int) -> tuple:
@@ -83,13 +109,46 @@ def score(ref: np.ndarray, geometry, pp, white, block: int, images: dict | None 
     pixels scored (default: valid and entering the haze)."""
     images = method_images(geometry, pp) if images is None else images
     if mask is None:
-        seg = model.haze_segment(geometry.eye_z, geometry.sin_phi, geometry.distance, geometry.layer_top)
-        mask = np.isfinite(ref).all(-1) & np.asarray(seg.entered, bool)
-        if geometry.mixed is not None:
-            mask &= ~np.asarray(geometry.mixed, bool)
+        mask = scored_mask(ref, geometry)
     ref_b, ok = block_means(ref, mask, block)
     out = {"pixel": {}, "area": {}, "block_px": int(block), "pixels": int(mask.sum()), "blocks": int(ok.sum())}
     for m, img in images.items():
         out["pixel"][m] = _errors(img, ref, white, mask)
         out["area"][m] = _errors(block_means(img, mask, block)[0], ref_b, white, ok)
+    return out
+
+
+def channel_mean_variance(var: np.ndarray) -> np.ndarray:
+    """The variance (H, W) of the channel mean of a radiance whose channels have variances
+    ``var`` (H, W, C), bounded above by perfectly correlated channels: ``(mean_c sqrt(var))^2``."""
+    return np.mean(np.sqrt(np.maximum(var, 0.0)), axis=-1) ** 2
+
+
+def _net(m, r, v, tol: float) -> dict:
+    n, scale = m.size, float(np.mean(r))
+    d2 = (m - r) ** 2
+    e2 = float(np.mean(d2 - v)) / scale**2
+    se = float(np.sqrt(np.sum(4.0 * np.maximum(d2 - v, 0.0) * v + 2.0 * v * v))) / n / scale**2
+    verdict = HOLDS if e2 + VERDICT_Z * se < tol**2 else BREAKS if e2 - VERDICT_Z * se > tol**2 else UNDECIDED
+    return {"e2": e2, "e2_se": se, "rms_excess": float(np.sqrt(max(e2, 0.0))), "verdict": verdict,
+            "bias": float(np.mean(m - r)) / scale, "bias_se": float(np.sqrt(np.sum(v))) / n / scale,
+            "noise_median": float(np.median(np.sqrt(v) / r)), "n": int(n)}
+
+
+def noise_net(images: dict, ref: np.ndarray, var: np.ndarray, mask: np.ndarray, block: int, tol: float) -> dict:
+    """The errors of ``images`` (method -> (H, W, 3)) against the reference ``ref`` net of its
+    noise ``var`` (both (H, W, 3)) on ``mask``, per pixel and on ``block``-px block means (see
+    the module docstring): ``{"pixel": {method: r}, "area": {...}}``, ``r`` with ``e2``,
+    ``e2_se``, ``rms_excess``, ``verdict`` (within ``tol``, relative), ``bias``, ``bias_se``,
+    ``noise_median`` (the reference's median relative standard error there) and ``n``."""
+    r, v = np.mean(ref, -1), channel_mean_variance(var)
+    mask = np.asarray(mask, bool) & np.isfinite(r) & np.isfinite(v) & (r > 0)
+    rb, ok = block_means(r[..., None], mask, block)
+    vb = block_means(v[..., None], mask, block)[0][..., 0] / block**2
+    out = {"pixel": {}, "area": {}}
+    for name, img in images.items():
+        m = np.mean(img, -1)
+        out["pixel"][name] = _net(m[mask], r[mask], v[mask], tol)
+        mb = block_means(m[..., None], mask, block)[0][..., 0]
+        out["area"][name] = _net(mb[ok], rb[..., 0][ok], vb[ok], tol) if ok.any() else None
     return out

@@ -26,6 +26,19 @@ grid3d:                   # 3-D haze against Mitsuba's C++ grid medium, per pixe
   perturbations: [cpp_density, cpp_sun, haze_albedo]   # power: each scaled by 0.9 must disagree ...
   perturb_kinds: [inside]                               # ... on one kind, every case
   flux: {spp: 16384, passes: 8, control_albedo: 0.9}    # flux balance per face meter; the control absorbs
+patchy_atlas:             # patchy haze (hazestudy/stages/patchy_atlas.py, docs/PHYSICS.md 14): CV 0 once, then
+  kinds: [inside, above_down]  # lognormal fields of CV 0.3 / 0.6 / 1 at ell = 0.5 mfp, the transport mfp and
+  film: 24                # the diffusion length 1/sigma_tr (~ h at the default layer), and the Kolmogorov
+  spp: 32                 # field; 24 x 24 px at 4 x 32 spp on both views: the renders' CPU seconds and noise
+  passes: 4               # are in the report (section patchy), with the cost of a converged reference
+  cvs: [0.3, 0.6, 1.0]
+  lengths:
+    sub_mfp: {scale: mfp, factor: 0.5}
+    transport: {scale: transport_mfp, factor: 1.0}
+    diffusion: {scale: diffusion_length, factor: 1.0}
+  realistic: {cv: 1.0, outer_scale_m: 200, period_m: 800, cells: 64}
+  block_px: 6             # area means over 6 x 6 px blocks (their width in ell is in the table)
+  tolerance: 0.05         # a verdict: holds within 5 % rms (net of the reference's noise), or breaks
 shader_cost:              # every method as GLSL on the headless OpenGL here: px/s, cost vs the paper's
   px: 1024
   frames: 15

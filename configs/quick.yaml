@@ -26,6 +26,16 @@ grid3d:                   # 3-D haze against Mitsuba's C++ grid medium, per pixe
   cases: [noise]
   perturbations: [haze_albedo]
   flux: {spp: 4096, passes: 8, control_albedo: 0.9}
+patchy_atlas:             # patchy haze (hazestudy/stages/patchy_atlas.py): a uniform field, one lognormal (CV 1,
+  kinds: [inside]         # ell = the transport mfp) and the Kolmogorov field, 8 x 8 px at 2 x 16 spp on the
+  film: 8                 # inside view: the machinery, not a verdict (about 20 s, most of it the scoring)
+  spp: 16
+  passes: 2
+  cvs: [1.0]
+  lengths: {transport: {scale: transport_mfp, factor: 1.0}}
+  realistic: {cv: 1.0, outer_scale_m: 200, period_m: 800, cells: 32}
+  block_px: 4
+  tolerance: 0.05
 shader_cost:              # every method as GLSL on the headless OpenGL here: px/s, cost vs the paper's
   px: 256
   frames: 7

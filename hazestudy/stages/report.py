@@ -22,6 +22,7 @@ from .report_results import (
     stability_section,
     time_section,
 )
+from .report_patchy import patchy_html
 from .report_sections import glance_html, recommended_html
 from .report_ship import ship_section
 from .report_util import figure_html, write_csv
@@ -68,7 +69,13 @@ def recommended_section(ctx: Context, n: dict) -> tuple[str, str, str]:
     return ("recommended", "Recommended parameters for shaders", recommended_html(n))
 
 
+def patchy_section(ctx: Context, n: dict) -> tuple[str, str, str]:
+    """Beside the atlas: where the methods break as the haze becomes patchy."""
+    return ("patchy", "Patchy haze in the atlas", patchy_html(ctx, n.get("patchy_atlas") or {})
+            or "<p>No patchy_atlas block in the preset.</p>")
+
+
 #: The report's sections, in the page's order.
 SECTIONS = (glance_section, recommended_section, repro_section, references_section, calibration_section,
-            intervals_section, side_section, atlas_section, time_section, stability_section, slips_section,
+            intervals_section, side_section, atlas_section, patchy_section, time_section, stability_section, slips_section,
             corrected_section, laws_section, colour_section, ship_section)

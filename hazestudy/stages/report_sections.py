@@ -12,6 +12,7 @@ from .context import Context
 from .contrast import KOSCHMIEDER
 from .parameters import PARAMETER_SETS, REFERENCE_NAMES, SHIPPED_SET_NAME
 from .report_grid3d import grid3d_sentence
+from .report_patchy import patchy_sentence
 
 
 def edge_text(edges) -> str:
@@ -254,6 +255,8 @@ def glance_html(n: dict) -> str:
                        f"CIEDE2000 of one standard error {R.fmt(noise_de)} (0 for the noise-free discrete-ordinates "
                        f"solution; section 3 separates noise from model error pixel by pixel).")
     items += corrected_items(n)
+    if (n.get("patchy_atlas") or {}).get("rows"):
+        items.append(patchy_sentence(n["patchy_atlas"]))
     prof = (n.get("light_profile") or {})
     for key, f0 in prof.items():
         # the shape test of (5)/(6) on the diffuse field where one shape can hold (section 7, fit iii)

@@ -97,6 +97,8 @@ class Study:
     coverage_kernels: dict = field(default_factory=dict)
     #: 3-D haze against the C++ grid medium and the flux balance (:func:`_grid3d_settings`) or {} (none)
     grid3d: dict = field(default_factory=dict)
+    #: patchy haze in the failure atlas (:func:`_patchy_settings`, :mod:`hazestudy.stages.patchy_atlas`) or {} (none)
+    patchy_atlas: dict = field(default_factory=dict)
     source: str = ""
     jobs: list = field(default_factory=list)
 
@@ -299,6 +301,18 @@ GRID3D_FIELDS = {"spp": Int(1, 2**20), "passes": Int(MIN_PASSES, 10_000), "film"
                  "flux": Record({"spp": Int(1, 2**24), "passes": Int(2, 10_000), "control_albedo": Num()},
                                 required=("spp", "passes"))}
 
+#: The patchy-haze atlas (``patchy_atlas:``, :mod:`hazestudy.stages.patchy_atlas`): the views,
+#: film [px], samples per pass and passes, the swept CVs and correlation lengths (a factor
+#: of one of the scene's scales), the realistic field, the area-mean block [px] and the
+#: verdicts' tolerance (relative rms error).
+PATCHY_FIELDS = {"kinds": ListOf(Text(("inside", "inside_up", "above_down", "above"))), "film": Int(4, 512),
+                 "spp": Int(1, 2**20), "passes": Int(2, 10_000), "cvs": ListOf(Num()),
+                 "lengths": MapOf(Record({"scale": Text(("mfp", "transport_mfp", "diffusion_length", "h")),
+                                          "factor": Num()}, required=("scale", "factor"))),
+                 "realistic": Record({"cv": Num(), "outer_scale_m": Num(), "period_m": Num(), "cells": Int(4, 256),
+                                      "slope": Num()}, required=("cv", "outer_scale_m", "period_m", "cells")),
+                 "block_px": Int(1, 512), "tolerance": Num()}
+
 #: The whole preset.
 PRESET = Record({
     "name": Text(),
@@ -326,6 +340,7 @@ PRESET = Record({
     "stability": Record({"render": ListOf(CASE, 0), "render_settings": Record(RENDER_FIELDS, required=_RENDER_KEYS)}),
     "coverage_kernels": Record({"lengths_px": ListOf(Num()), "replicates": Int(0, 100_000)}),
     "grid3d": Record(GRID3D_FIELDS, required=("spp", "passes", "kinds", "cases")),
+    "patchy_atlas": Record(PATCHY_FIELDS, required=tuple(PATCHY_FIELDS)),
     "laws": Record({"states": Int(0, 4096), "seed": Int(0, MAX_SEED), "size": Record({"width": _SIDE, "height": _SIDE}),
                     "max_pixels": Int(0, 10**9), "folds": Int(2, 100),
                     "corrected": ListOf(Text(("table", "twostream")), 0, 2)}),
@@ -477,6 +492,7 @@ def study_from_dict(raw: dict, source: str = "<dict>") -> Study:
         ship=_ship_settings(_mapping(raw, "ship", where), where),
         coverage_kernels=dict(_mapping(raw, "coverage_kernels", where)),
         grid3d=_grid3d_settings(_mapping(raw, "grid3d", where), where),
+        patchy_atlas=_patchy_settings(_mapping(raw, "patchy_atlas", where), where),
         source=source,
     )
     study.jobs.extend(_expand(study))
@@ -542,6 +558,30 @@ def _validation_settings(entry: dict, where: str) -> dict:
         raise StudyError(f"{where}: validation needs integer spp >= 1, seeds >= 2 and cases of three numbers "
                          f"(albedo, optical thickness, g), got {entry}")
     return out
+
+
+def _patchy_settings(entry: dict, where: str) -> dict:
+    """The patchy atlas's settings (the schema checked the types), or {} (none): CVs in (0, 3],
+    length factors and the realistic field's scales > 0, its CV in (0, 3], the block within
+    the film, the tolerance in (0, 1)."""
+    if not entry:
+        return {}
+    re = dict(entry["realistic"])
+    problems = [f"cvs: {v} must be in (0, 3]" for v in entry["cvs"] if not 0 < v <= 3]
+    problems += [f"lengths.{k}.factor: {v['factor']} must be > 0" for k, v in entry["lengths"].items()
+                 if not v["factor"] > 0]
+    problems += [f"realistic.{k}: {re[k]} must be > 0" for k in ("outer_scale_m", "period_m") if not re[k] > 0]
+    if not 0 < re["cv"] <= 3:
+        problems.append(f"realistic.cv: {re['cv']} must be in (0, 3]")
+    if entry["block_px"] > entry["film"]:
+        problems.append(f"block_px: {entry['block_px']} is wider than the film ({entry['film']} px)")
+    if not 0 < entry["tolerance"] < 1:
+        problems.append(f"tolerance: {entry['tolerance']} must be in (0, 1)")
+    if problems:
+        raise StudyError(f"{where}: patchy_atlas." + problems[0])
+    return {**{k: entry[k] for k in PATCHY_FIELDS}, "kinds": list(entry["kinds"]),
+            "cvs": [float(v) for v in entry["cvs"]], "lengths": {k: dict(v) for k, v in entry["lengths"].items()},
+            "realistic": re}
 
 
 def _grid3d_settings(entry: dict, where: str) -> dict:

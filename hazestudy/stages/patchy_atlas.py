@@ -1,0 +1,311 @@
+"""Patchy haze in the failure atlas (issue 21): where ``paper``, ``table`` and ``twostream``
+fed the mean extinction break as the haze becomes patchy, and whether ``effective`` and
+``column`` (:mod:`analysis.corrected.patchy`) recover it, on path-traced references of
+density fields specified by what they measurably are: coefficient of variation and
+correlation length (the preset's ``patchy_atlas`` block; none: skipped).
+
+The sweep: a uniform field (CV 0) once, then lognormal fields (:func:`analysis.fields.lognormal`)
+at every CV of ``cvs`` x every correlation length of ``lengths`` (each a factor times one of
+the scene's scales, :data:`SCALES`: the mean free path, the transport mean free path, the
+diffusion length ``1/sigma_tr``, the layer height), and the realistic field
+(:func:`analysis.fields.power_law_lognormal`, Kolmogorov's law between an outer scale and
+the grid). Each field tiles the medium box horizontally with period
+:data:`PERIOD_LENGTHS` correlation lengths on :data:`HORIZONTAL_CELLS` cells a side and spans
+its height on cells no taller than the horizontal ones (at least :data:`MIN_VERTICAL_CELLS`,
+at most :data:`MAX_VERTICAL_CELLS`); field ``i``'s seed is the study's seed +
+:data:`FIELD_SEED_OFFSET` + ``i``, its ``.npy`` kept in the results cache. Every field is
+rendered on each of ``kinds`` (the kind's default scene: its mfp, albedo, g, h) by the
+study's path tracer (:func:`hazestudy.engines.pathtracer.render`, the ``haze`` integrator
+tracking the field) at ``film`` px, ``spp`` x ``passes``, seeds from the study's seed +
+:data:`RENDER_SEED_OFFSET`; CV and correlation length are measured on the field as placed
+(:func:`hazestudy.scenes.patchy.patchy_physics`; the correlation length horizontally,
+:func:`field_statistics`).
+
+Scores (:mod:`analysis.patchy_score`): per pixel and on means over ``block_px`` blocks,
+median and p90 |rel| and CIEDE2000, and, net of the reference's noise, the rms excess, the
+mean bias and a verdict within ``tolerance`` that only the reference can decide
+(:func:`analysis.patchy_score.noise_net`). Each block's width is given in correlation lengths
+at the scored pixels' median distance, so a reader sees where area means are not many
+correlation lengths wide. Cost: process CPU seconds per reference, and the CPU seconds a
+reference would need for :data:`CONVERGED_NOISE` median per-pixel noise at
+:data:`CONVERGED_SIDE` px (noise ~ 1/sqrt(spp), cost ~ pixels x spp). Cached by the
+settings, the kinds' scenes, the seed and the code (results/cache/patchy_atlas.json); the
+realistic field's images for the report's strip beside it (patchy_atlas_strip.npz).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from analysis import fields, figures, metrics, perception
+from analysis import patchy_score as PS
+from analysis.calibration.parameters import sigma_tr
+from analysis.corrected.physics import ScenePhysics
+from analysis.exr import read_exr
+from analysis.jsonio import write_json
+
+from hazestudy.engines.geometry import compute_geometry, with_box_cut
+from hazestudy.engines.pathtracer import render
+from hazestudy.infra import paths
+from hazestudy.scenes import resolve
+from hazestudy.scenes.patchy import patchy_physics
+from .cache import digest, product_code, reusable
+from .context import Context
+
+#: The scales a correlation length is given in (``lengths: {name: {scale, factor}}``).
+SCALES = ("mfp", "transport_mfp", "diffusion_length", "h")
+#: Field seeds and render seeds start this far above the study's seed, clear of the
+#: validation's (1000) and the 3-D check's (5000 and up) [1].
+FIELD_SEED_OFFSET, RENDER_SEED_OFFSET = 9000, 9500
+#: A swept field's horizontal period, in correlation lengths, and its cells a side [1].
+PERIOD_LENGTHS, HORIZONTAL_CELLS = 12, 24
+#: A field's vertical cells: no taller than its horizontal ones, within these bounds (the
+#: upper one keeps the tracking affordable: a finer field costs its renders ~3 x at ell 0.3 mfp) [1].
+MIN_VERTICAL_CELLS, MAX_VERTICAL_CELLS = 8, 32
+#: The converged reference the cost is extrapolated to: median per-pixel relative
+#: standard error, image side [px].
+CONVERGED_NOISE, CONVERGED_SIDE = 0.01, 128
+#: The medium box's half-width [m] (the scene's ``extent``): at the default 2000 m the
+#: ``haze`` integrator returns NaN on ~30 % of the pixels of a periodic field's render
+#: (4 spp, 8 x 8 and 32 x 32 px; none at 200 m): an open bug of the field tracking, avoided
+#: here; the pixels the box cuts short are left out (``with_box_cut``).
+EXTENT_M = 200.0
+#: The name of the realistic field in the rows.
+REALISTIC = "realistic"
+
+
+def scales(p: dict) -> dict:
+    """The scene's length scales [m] (channel means): mean free path, transport mean free path
+    ``mfp / (1 - albedo g)``, diffusion length ``1 / sigma_tr``, layer height."""
+    mfp, albedo = float(np.mean(p["mfp"])), float(np.mean(p["albedo"]))
+    str_ = float(np.mean(sigma_tr(p["mfp"], p["albedo"], p["g"])))
+    return {"mfp": mfp, "transport_mfp": mfp / (1.0 - albedo * float(p["g"])),
+            "diffusion_length": 1.0 / str_ if str_ > 0 else math.inf, "h": float(p["h"])}
+
+
+def field_plan(settings: dict, sc: dict) -> list[dict]:
+    """The fields of the sweep, in order: ``name``, ``kind`` (``uniform``, ``lognormal``,
+    ``realistic``), target ``cv`` and ``length_m`` (None for the realistic field), the
+    length's class, the array's ``shape`` (nz, ny, nx) and ``period_m``."""
+    out = [{"name": "cv 0", "kind": "uniform", "cv": 0.0, "length_m": None, "length_class": None}]
+    for cls, spec in settings["lengths"].items():
+        ell = float(spec["factor"]) * sc[spec["scale"]]
+        out += [{"name": f"cv {cv:g}, {cls}", "kind": "lognormal", "cv": float(cv), "length_m": ell,
+                 "length_class": cls} for cv in settings["cvs"]]
+    re = settings["realistic"]
+    out.append({"name": REALISTIC, "kind": REALISTIC, "cv": float(re["cv"]), "length_m": None, "length_class": None,
+                "outer_scale_m": float(re["outer_scale_m"]), "slope": float(re.get("slope", fields.KOLMOGOROV_SLOPE))})
+    return out
+
+
+def _grid(period: float, cells: int, height: float) -> tuple:
+    dx = period / cells
+    nz = int(np.clip(math.ceil(height / dx), MIN_VERTICAL_CELLS, MAX_VERTICAL_CELLS))
+    return (nz, cells, cells), (height / nz, dx, dx)
+
+
+def make_field(f: dict, settings: dict, height: float, seed: int) -> tuple[np.ndarray, float]:
+    """``(array, period [m])`` of the planned field ``f`` over a medium ``height`` [m] high."""
+    if f["kind"] == REALISTIC:
+        re = settings["realistic"]
+        shape, spacing = _grid(float(re["period_m"]), int(re["cells"]), height)
+        return fields.power_law_lognormal(shape, spacing, f["cv"], f["outer_scale_m"], seed, f["slope"]), \
+            float(re["period_m"])
+    ell = f["length_m"] or PERIOD_LENGTHS  # the uniform field: any grid
+    period = PERIOD_LENGTHS * ell
+    shape, spacing = _grid(period, HORIZONTAL_CELLS, height)
+    if f["kind"] == "uniform":
+        return np.ones((MIN_VERTICAL_CELLS, 4, 4), np.float32), period
+    return fields.lognormal(shape, spacing, f["cv"], ell, seed), period
+
+
+def field_statistics(p: dict) -> tuple[float, float]:
+    """``(CV, correlation length [m])`` of the scene's field, the length measured along the
+    horizontal axes (:func:`analysis.fields.correlation_length`; 0 for a uniform field): the
+    lateral scale is the one the methods' assumptions are about, and the vertical axis spans
+    only the layer."""
+    data = np.load(p["density_file"])
+    cv = fields.measured_cv(data)
+    if cv < 1e-6:
+        return 0.0, 0.0
+    nz, ny, nx = data.shape
+    px, py = p["density_period"]
+    return cv, fields.correlation_length(data, (1.0, py / ny, px / nx), axes=(1, 2))
+
+
+def _pixel_angle(geom) -> float:
+    """Mean angle [rad] between horizontally adjacent pixels' view directions."""
+    v = np.asarray(geom.view_dir, np.float64)
+    return float(np.mean(np.arccos(np.clip(np.sum(v[:, 1:] * v[:, :-1], -1), -1.0, 1.0))))
+
+
+def _score_one(spec, path, settings: dict, with_images: bool) -> dict:
+    layers, meta = read_exr(path)
+    ref, var = layers[""], layers["var"]
+    geom, _ = with_box_cut(spec, compute_geometry(spec), path_traced=True)
+    pp = patchy_physics(spec.params, *field_statistics(spec.params))
+    white = perception.scene_white(spec.params)
+    images = PS.method_images(geom, pp)
+    block = int(settings["block_px"])
+    s = PS.score(ref, geom, pp, white, block, images=images)
+    mask = PS.scored_mask(ref, geom)
+    net = PS.noise_net(images, ref, var, mask, block, float(settings["tolerance"]))
+    dist = np.asarray(geom.distance, np.float64)[mask]
+    dist = dist[np.isfinite(dist)]
+    median_distance = float(np.median(dist)) if dist.size else float(geom.layer_top)  # sky pixels: the layer
+    out = {"score": s, "net": net, "cv": float(pp.cv), "length_m": float(pp.correlation_length),
+           "mean_density": float(pp.mean_density), "median_distance_m": median_distance,
+           "block_width_m": block * _pixel_angle(geom) * median_distance,
+           "noise_median": float(np.nanmedian((np.sqrt(PS.channel_mean_variance(var)) / np.mean(ref, -1))[mask])),
+           "spp": meta.get("spp"), "passes": meta.get("passes"), "wall_time_s": meta.get("wall_time_s")}
+    if with_images:
+        out["_images"] = {"reference": ref, "mask": mask, **images,
+                          **{f"rel_{m}": metrics.relative_error(img, ref) for m, img in images.items()},
+                          **{f"de_{m}": perception.delta_e_2000(perception.reference_lab(img, white),
+                                                                  perception.reference_lab(ref, white))
+                             for m, img in images.items()}}
+    return out
+
+
+def converged_cost(cpu_s: float, noise: float, pixels: int) -> float:
+    """CPU seconds for :data:`CONVERGED_NOISE` median noise at :data:`CONVERGED_SIDE`^2 px from a
+    render of ``pixels`` px at median noise ``noise`` that took ``cpu_s`` (noise ~ 1/sqrt(spp))."""
+    return cpu_s * (noise / CONVERGED_NOISE) ** 2 * CONVERGED_SIDE**2 / pixels
+
+
+def run(settings: dict, out, seed: int, progress=None) -> tuple[dict, dict]:
+    """Every field x kind of ``settings``: ``(numbers, strip images)``."""
+    cache = paths.cache_dir(out) / "patchy_atlas"
+    cache.mkdir(parents=True, exist_ok=True)
+    film = int(settings["film"])
+    rows, strip = [], {}
+    base = {k: resolve(k, {"extent": EXTENT_M}).params for k in settings["kinds"]}
+    for kind in settings["kinds"]:
+        p = base[kind]
+        sc = scales(p)
+        height = ScenePhysics.from_scene_params(p).box_top
+        for i, f in enumerate(field_plan(settings, sc)):
+            data, period = make_field(f, settings, height, seed + FIELD_SEED_OFFSET + i)
+            npy = cache / f"field-{kind}-{i}-{digest({'f': f, 'seed': seed, 'h': height})[:12]}.npy"
+            np.save(npy, data)
+            spec = resolve(kind, {"width": film, "height": film, "density_file": str(npy),
+                                  "density_period": f"{period:g},{period:g}", "extent": EXTENT_M})
+            t0 = time.process_time()
+            w0 = time.perf_counter()
+            path = render(spec, spp=int(settings["spp"]), passes=int(settings["passes"]),
+                          seed=seed + RENDER_SEED_OFFSET, out=paths.renders_dir(out) / "patchy_atlas",
+                          partial_dir=paths.cache_dir(out) / "partial", stream=progress and progress.stream)
+            cpu, wall = time.process_time() - t0, time.perf_counter() - w0
+            r = _score_one(spec, path, settings, with_images=f["kind"] == REALISTIC)
+            images = r.pop("_images", None)
+            if images is not None:
+                strip[kind] = images
+            pix = film * film
+            r.update({**{k: f[k] for k in ("name", "kind", "length_class")}, "view": kind, "target_cv": f["cv"],
+                      "target_length_m": f["length_m"], "period_m": period, "shape": list(data.shape),
+                      "field_seed": seed + FIELD_SEED_OFFSET + i, "cpu_s": cpu, "render_wall_s": wall,
+                      "converged_cpu_s": converged_cost(cpu, r["noise_median"], pix),
+                      "length_in": {k: r["length_m"] / v for k, v in sc.items()},
+                      "block_lengths": r["block_width_m"] / r["length_m"] if r["length_m"] > 0 else None,
+                      "file": str(path.relative_to(out)) if path.is_relative_to(out) else str(path)})
+            if f["kind"] == REALISTIC:
+                r["outer_scale_m"], r["slope"] = f["outer_scale_m"], f["slope"]
+            rows.append(r)
+            if progress:
+                best = min(PS.SCORED, key=lambda m: r["net"]["pixel"][m]["rms_excess"])
+                progress.info(f"[{len(rows)}] {kind} / {f['name']}: CV {r['cv']:.2f}, ell {r['length_m']:.3g} m, noise "
+                              f"{r['noise_median']:.3f}, best {best} (rms excess "
+                              f"{r['net']['pixel'][best]['rms_excess']:.3f}); {cpu:.0f} CPU-s")
+    cost = {kind: {"cpu_s_median": float(np.median([r["cpu_s"] for r in rows if r["view"] == kind])),
+                   "converged_cpu_s_median": float(np.median([r["converged_cpu_s"] for r in rows if r["view"] == kind])),
+                   "converged_cpu_s_max": float(np.max([r["converged_cpu_s"] for r in rows if r["view"] == kind]))}
+            for kind in settings["kinds"]}
+    return ({"settings": settings, "rows": rows, "cost": cost, "scales": {k: scales(base[k]) for k in base},
+             "scene": {k: {n: base[k][n] for n in ("mfp", "albedo", "g", "h", "eye_z", "sun_elevation", "extent")
+                           if n in base[k]} for k in base},
+             "render_cpu_s": float(sum(r["cpu_s"] for r in rows)),
+             "render_wall_s": float(sum(r["render_wall_s"] for r in rows)),
+             "tolerance": float(settings["tolerance"]), "verdict_z": PS.VERDICT_Z,
+             "converged": {"noise": CONVERGED_NOISE, "side_px": CONVERGED_SIDE},
+             "seeds": {"fields": seed + FIELD_SEED_OFFSET, "renders": seed + RENDER_SEED_OFFSET},
+             "methods": list(PS.SCORED)}, strip)
+
+
+def patchy_atlas(ctx: Context) -> None:
+    """Stage: the patchy-haze sweeps (the preset's ``patchy_atlas`` block; none: skipped);
+    cached by its settings, the kinds' scenes, the seed and the code; its figures drawn
+    from the numbers and the cached strip images every run."""
+    settings = ctx.study.patchy_atlas
+    if not settings:
+        ctx.progress.info("no patchy_atlas block in the preset: skipped")
+        return
+    key = digest({"settings": settings, "scenes": {k: resolve(k).digest() for k in settings["kinds"]},
+                  "seed": ctx.study.seed, "code": product_code("patchy_atlas")})
+    target = paths.cache_dir(ctx.out) / "patchy_atlas.json"
+    strip_file = paths.cache_dir(ctx.out) / "patchy_atlas_strip.npz"
+    result = reusable(target, "digest", key, ctx.progress, "the patchy-haze atlas")
+    if result is None or not strip_file.is_file():
+        result, strip = run(settings, ctx.out, ctx.study.seed, ctx.progress)
+        result["digest"] = key
+        np.savez_compressed(strip_file, **{f"{k}|{n}": v for k, imgs in strip.items() for n, v in imgs.items()})
+        write_json(target, result)
+    result["summary"] = summary(result)
+    ctx.numbers["patchy_atlas"] = result
+    _figures(ctx, result, strip_file)
+
+
+def summary(n: dict) -> dict:
+    """Per view, scope (``pixel``, ``area``), method and correlation-length class (and
+    ``realistic``): the smallest measured CV at which the method breaks (None: nowhere), the
+    largest at which it holds, and the counts of each verdict; the views' CV-0 verdicts."""
+    out = {}
+    for kind in n["settings"]["kinds"]:
+        rows = [r for r in n["rows"] if r["view"] == kind]
+        classes = list(dict.fromkeys(r["length_class"] for r in rows if r["length_class"])) + [REALISTIC]
+        for scope in ("pixel", "area"):
+            for m in n["methods"]:
+                for cls in classes:
+                    group = [r for r in rows if (r["length_class"] or r["kind"]) == cls and r["net"][scope][m]]
+                    v = {w: [r["cv"] for r in group if r["net"][scope][m]["verdict"] == w]
+                         for w in (PS.HOLDS, PS.BREAKS, PS.UNDECIDED)}
+                    out.setdefault(kind, {}).setdefault(scope, {}).setdefault(m, {})[cls] = {
+                        "breaks_from_cv": min(v[PS.BREAKS]) if v[PS.BREAKS] else None,
+                        "holds_to_cv": max(v[PS.HOLDS]) if v[PS.HOLDS] else None,
+                        **{f"n_{w}": len(c) for w, c in v.items()}}
+        uniform = next((r for r in rows if r["kind"] == "uniform"), None)
+        out[kind]["uniform"] = {m: uniform["net"]["pixel"][m]["verdict"] for m in n["methods"]} if uniform else {}
+    return out
+
+
+def _figures(ctx: Context, n: dict, strip_file) -> None:
+    out = paths.report_dir(ctx.out)
+    for kind in n["settings"]["kinds"]:
+        rows = [r for r in n["rows"] if r["view"] == kind]
+        path = figures.patchy_error_vs_cv(out / f"patchy_{kind}.png", f"Patchy haze, {kind}: error against CV",
+                                          rows, list(PS.SCORED), n["tolerance"])
+        ctx.figures[f"patchy_{kind}"] = (
+            path, f"{kind}: rms error per pixel against the path-traced realisation, net of the reference's noise "
+                  "(sqrt of the squared excess, analysis.patchy_score.noise_net), against the field's measured CV, "
+                  "one panel per correlation-length class (CV 0 in each); grey band: the reference's median "
+                  "per-pixel relative noise; dotted: the tolerance.", "analysis.figures.patchy_error_vs_cv")
+    with np.load(strip_file) as z:
+        for kind in n["settings"]["kinds"]:
+            img = {k.split("|", 1)[1]: z[k] for k in z.files if k.startswith(f"{kind}|")}
+            if not img:
+                continue
+            path = figures.side_by_side(out / f"patchy_strip_{kind}.png", f"Realistic field, {kind}: reference and "
+                                        "methods", img["reference"], {m: img[m] for m in PS.SCORED},
+                                        {m: img[f"rel_{m}"] for m in PS.SCORED},
+                                        {m: img[f"de_{m}"] for m in PS.SCORED}, excluded=~img["mask"])
+            ctx.figures[f"patchy_strip_{kind}"] = (
+                path, f"The realistic field (Kolmogorov lognormal, CV {_realistic_cv(n, kind)}), {kind}: the path-traced "
+                      "reference beside every method (mean-fed paper, table, twostream; effective; column), their "
+                      "signed relative error and CIEDE2000; crossed: pixels not scored.", "analysis.figures.side_by_side")
+
+
+def _realistic_cv(n: dict, kind: str) -> str:
+    r = next((r for r in n["rows"] if r["view"] == kind and r["kind"] == REALISTIC), None)
+    return f"{r['cv']:.2f}" if r else "?"

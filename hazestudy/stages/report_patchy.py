@@ -1,0 +1,113 @@
+"""The report's patchy-haze atlas (:mod:`hazestudy.stages.patchy_atlas`, numbers
+``patchy_atlas``): a table per view and scope (per pixel, area means) of every method's rms
+error net of the reference's noise with its verdict, the error-against-CV figure, the
+realistic field's strip, the render cost, and the sentence at a glance; every figure read
+from the numbers."""
+
+from __future__ import annotations
+
+from analysis import report as R
+from .report_util import figure_html
+
+#: The scopes in words.
+SCOPES = {"pixel": "per pixel (what a viewer sees: the realisation rendered)",
+          "area": "on block means (the realisation's own patchiness averaged over each block)"}
+
+
+def _row(r: dict, scope: str, methods: list) -> list:
+    li = r["length_in"]
+    net = r["net"][scope]
+    noise = r["noise_median"] if scope == "pixel" else next(
+        (net[m]["noise_median"] for m in methods if net.get(m)), None)
+    return ([r["name"], r["cv"], r["length_m"], li["mfp"], li["diffusion_length"], li["h"], r["block_lengths"], noise]
+            + [net[m]["rms_excess"] if net.get(m) else None for m in methods]
+            + [net[m]["verdict"] if net.get(m) else "no block" for m in methods])
+
+
+def patchy_html(ctx, n: dict) -> str:
+    """The section's body; nothing if the study has no patchy atlas."""
+    if not n:
+        return ""
+    st, methods = n["settings"], n["methods"]
+    body = ("<p>Patchy haze (issue 21; hazestudy/stages/patchy_atlas.py, docs/PHYSICS.md 14). Each view is the scene "
+            "kind's default layer (" + "; ".join(
+                f"{R.esc(k)}: mfp {R.fmt(sc['mfp'][0])} m, albedo {R.fmt(sc['albedo'][0])}, g {R.fmt(sc['g'])}, "
+                f"h {R.fmt(sc['h'])} m, box half-width {R.fmt(sc['extent'])} m" for k, sc in n["scene"].items())
+            + ") with the density field multiplying its extinction; its length scales: " + "; ".join(
+                f"{R.esc(k)}: mfp {R.fmt(s['mfp'])} m, transport mfp {R.fmt(s['transport_mfp'])} m, diffusion length "
+                f"1/σ_tr {R.fmt(s['diffusion_length'])} m, h {R.fmt(s['h'])} m" for k, s in n["scales"].items())
+            + ". Fields: uniform (CV 0), lognormal at each CV and correlation length, and the realistic field (the "
+              "log of a Gaussian field with a Kolmogorov k^−5/3 line spectrum between an outer scale of "
+            + f"{R.fmt(st['realistic']['outer_scale_m'])} m and the grid, CV {R.fmt(st['realistic']['cv'])}); CV and "
+              "ell are measured on each array (ell horizontally, 1/e of the autocorrelation). Each reference is the "
+              f"study's path tracer at {R.fmt(st['film'])} × {R.fmt(st['film'])} px, {R.fmt(st['passes'])} passes of "
+              f"{R.fmt(st['spp'])} spp. paper, table and twostream are fed the mean extinction (paper with its "
+              "physical parameter set, off already at CV 0: its patchy signal is the change from there); effective "
+              "the field's CV and ell; column the realisation. Errors are on the channel-mean radiance, <b>net of "
+              "the reference's noise</b>: the rms excess sqrt(max(0, mean((m − r)² − var_r)))/mean(r); a method "
+              f"<b>holds</b> within {R.fmt(n['tolerance'])} where the squared excess is below "
+              f"{R.fmt(n['tolerance'])}² by more than {R.fmt(n['verdict_z'])} of its noise standard errors, "
+              "<b>breaks</b> where it is above by as much, and is <b>undecided</b> where the reference cannot tell "
+              "(analysis/patchy_score.py). Area means: blocks of "
+              f"{R.fmt(st['block_px'])} × {R.fmt(st['block_px'])} px, whose width at the scored pixels' median "
+              "distance is given in correlation lengths: where it is not many, the block means are still the "
+              "realisation, not the ensemble. Median |rel| and CIEDE2000 per method are in numbers.json "
+              "(<code>patchy_atlas.rows[].score</code>).</p>")
+    head = ["field", "CV", "ell [m]", "ell / mfp", "ell σ_tr", "ell / h", "block [ell]", "ref. noise"] + \
+        [f"{m} rms" for m in methods] + [f"{m}" for m in methods]
+    for kind in st["kinds"]:
+        rows = [r for r in n["rows"] if r["view"] == kind]
+        for scope, words in SCOPES.items():
+            body += f"<h3>{R.esc(kind)}: {R.esc(words)}</h3>"
+            body += R.table(head, [_row(r, scope, methods) for r in rows], left=1)
+        body += figure_html(ctx, f"patchy_{kind}") + figure_html(ctx, f"patchy_strip_{kind}")
+    body += "<p>" + cost_text(n) + "</p>"
+    return body
+
+
+def cost_text(n: dict) -> str:
+    """The render cost in words, from the numbers."""
+    c = n["converged"]
+    return ("Render cost (process CPU seconds on this machine's two shared cores): " + "; ".join(
+        f"{R.esc(k)}: {R.fmt(v['cpu_s_median'])} s per reference (median), so a converged reference "
+        f"({R.fmt(c['noise'])} median per-pixel noise, {R.fmt(c['side_px'])} × {R.fmt(c['side_px'])} px, noise ~ "
+        f"1/sqrt(spp)) would cost {R.fmt(v['converged_cpu_s_median'])} CPU-s (median over the fields; at most "
+        f"{R.fmt(v['converged_cpu_s_max'])})" for k, v in n["cost"].items())
+        + f"; all {len(n['rows'])} references {R.fmt(n['render_cpu_s'])} CPU-s, {R.fmt(n['render_wall_s'])} s wall. "
+          "The shader cost of effective and column is not measured by the shader-cost stage (it times paper, "
+          "table and twostream).")
+
+
+def _cvs(summ: dict, method: str) -> str:
+    parts = []
+    for cls, v in summ[method].items():
+        if v["breaks_from_cv"] is not None:
+            parts.append(f"{R.esc(cls)} from CV {R.fmt(v['breaks_from_cv'])}")
+    return ", ".join(parts)
+
+
+def patchy_sentence(n: dict) -> str:
+    """The glance's sentence: where the mean-fed methods break per pixel (inside view, or the
+    first), whether effective and column hold there, and the cost."""
+    kind = "inside" if "inside" in n["settings"]["kinds"] else n["settings"]["kinds"][0]
+    summ = n["summary"][kind]
+    broke = {m: _cvs(summ["pixel"], m) for m in ("table", "twostream")}
+    out = (f"Patchy haze ({R.esc(kind)}, per pixel, errors net of the reference's noise, tolerance "
+           f"{R.fmt(n['tolerance'])}): ")
+    out += "; ".join(f"{m} breaks {b}" if b else f"{m} breaks in no decided bin" for m, b in broke.items())
+    helped = []
+    for m in ("effective", "column"):
+        fixes = [cls for cls, v in summ["pixel"][m].items()
+                 if v["n_holds"] and summ["pixel"]["twostream"][cls]["n_breaks"]]
+        worse = [cls for cls, v in summ["pixel"][m].items() if v["n_breaks"] > summ["pixel"]["twostream"][cls]["n_breaks"]]
+        helped.append(f"{m} holds where twostream breaks in {R.esc(', '.join(fixes)) or 'no class'}"
+                      + (f" and breaks more often in {R.esc(', '.join(worse))}" if worse else ""))
+    area = _cvs(summ["area"], "twostream")
+    out += "; " + "; ".join(helped) + (f"; on block means twostream breaks {area}" if area else
+                                       "; on block means twostream breaks in no decided bin")
+    c = n["cost"][kind]
+    out += (f". A reference here costs {R.fmt(c['cpu_s_median'])} CPU-s; a converged one "
+            f"({R.fmt(n['converged']['noise'])} noise, {R.fmt(n['converged']['side_px'])}² px) "
+            f"{R.fmt(c['converged_cpu_s_median'])} CPU-s (section patchy).")
+    return out
+
