@@ -91,10 +91,12 @@ def patchy_sentence(n: dict) -> str:
     first), whether effective and column hold there, and the cost."""
     kind = "inside" if "inside" in n["settings"]["kinds"] else n["settings"]["kinds"][0]
     summ = n["summary"][kind]
-    broke = {m: _cvs(summ["pixel"], m) for m in ("table", "twostream")}
+    broke = {m: _cvs(summ["pixel"], m) for m in ("paper", "table", "twostream")}
     out = (f"Patchy haze ({R.esc(kind)}, per pixel, errors net of the reference's noise, tolerance "
-           f"{R.fmt(n['tolerance'])}): ")
-    out += "; ".join(f"{m} breaks {b}" if b else f"{m} breaks in no decided bin" for m, b in broke.items())
+           f"{R.fmt(n['tolerance'])}, mean extinction as input): ")
+    out += "; ".join((f"{m} breaks {b}" if b else f"{m} breaks in no decided bin")
+                     + (f" (at CV 0 it {summ['uniform'][m]})" if summ["uniform"].get(m) else "")
+                     for m, b in broke.items())
     helped = []
     for m in ("effective", "column"):
         fixes = [cls for cls, v in summ["pixel"][m].items()
