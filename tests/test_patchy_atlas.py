@@ -70,6 +70,13 @@ def test_tiny_block_numbers_reuse_and_report(tiny):
         said.replace("reusing the patchy", "")
     assert (paths.cache_dir(tiny.out) / "patchy_atlas.json").is_file()
 
+    # without the stage's numbers the renders are reused, and their measured cost kept
+    (paths.cache_dir(tiny.out) / "patchy_atlas.json").unlink()
+    third = Context(study=tiny.study, out=tiny.out, progress=Progress(io.StringIO()))
+    patchy_atlas(third)
+    assert [r["cpu_s"] for r in third.numbers["patchy_atlas"]["rows"]] == [r["cpu_s"] for r in n["rows"]]
+    assert {r["cost_source"] for r in n["rows"]} == {"process"} and "wrote" not in third.progress.stream.getvalue()
+
     # the report: a table per scope, the sentence, every number in a cell from the numbers
     html = patchy_html(tiny, n)
     assert html.count("<table>") == 2 and "CPU-s" in html

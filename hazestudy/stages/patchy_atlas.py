@@ -26,7 +26,7 @@ median and p90 |rel| and CIEDE2000, and, net of the reference's noise, the rms e
 mean bias and a verdict within ``tolerance`` that only the reference can decide
 (:func:`analysis.patchy_score.noise_net`). Each block's width is given in correlation lengths
 at the scored pixels' median distance, so a reader sees where area means are not many
-correlation lengths wide. Cost: process CPU seconds per reference, and the CPU seconds a
+correlation lengths wide. Cost: process CPU seconds per reference (:func:`render_cost`), and the CPU seconds a
 reference would need for :data:`CONVERGED_NOISE` median per-pixel noise at
 :data:`CONVERGED_SIDE` px (noise ~ 1/sqrt(spp), cost ~ pixels x spp). Cached by the
 settings, the kinds' scenes, the seed and the code (results/cache/patchy_atlas.json); the
@@ -45,7 +45,7 @@ from analysis import patchy_score as PS
 from analysis.calibration.parameters import sigma_tr
 from analysis.corrected.physics import ScenePhysics
 from analysis.exr import read_exr
-from analysis.jsonio import write_json
+from analysis.jsonio import read_json, write_json
 
 from hazestudy.engines.geometry import compute_geometry, with_box_cut
 from hazestudy.engines.pathtracer import render
@@ -170,6 +170,23 @@ def _score_one(spec, path, settings: dict, with_images: bool) -> dict:
     return out
 
 
+def render_cost(cache, path, cpu: float, wall: float, started: float) -> tuple[float, float, str]:
+    """``(CPU seconds, wall seconds, source)`` of the render at ``path``: measured now
+    (``process``, kept beside the field as ``cost-<render>.json``) if the file was written
+    since ``started`` [epoch s]; else the kept measurement; else (a render reused from an
+    older run) its header's wall seconds x threads (``header``; more than the CPU seconds on
+    a loaded machine)."""
+    side = cache / f"cost-{path.stem}.json"
+    if path.stat().st_mtime >= started:
+        write_json(side, {"cpu_s": cpu, "wall_s": wall})
+        return cpu, wall, "process"
+    if side.is_file():
+        kept = read_json(side, "a render's cost")
+        return float(kept["cpu_s"]), float(kept["wall_s"]), "process"
+    _, meta = read_exr(path)
+    return float(meta["wall_time_s"]) * int(meta["threads"]), float(meta["wall_time_s"]), "header"
+
+
 def converged_cost(cpu_s: float, noise: float, pixels: int) -> float:
     """CPU seconds for :data:`CONVERGED_NOISE` median noise at :data:`CONVERGED_SIDE`^2 px from a
     render of ``pixels`` px at median noise ``noise`` that took ``cpu_s`` (noise ~ 1/sqrt(spp))."""
@@ -193,12 +210,12 @@ def run(settings: dict, out, seed: int, progress=None) -> tuple[dict, dict]:
             np.save(npy, data)
             spec = resolve(kind, {"width": film, "height": film, "density_file": str(npy),
                                   "density_period": f"{period:g},{period:g}", "extent": EXTENT_M})
-            t0 = time.process_time()
-            w0 = time.perf_counter()
+            t0, w0, started = time.process_time(), time.perf_counter(), time.time()
             path = render(spec, spp=int(settings["spp"]), passes=int(settings["passes"]),
                           seed=seed + RENDER_SEED_OFFSET, out=paths.renders_dir(out) / "patchy_atlas",
                           partial_dir=paths.cache_dir(out) / "partial", stream=progress and progress.stream)
-            cpu, wall = time.process_time() - t0, time.perf_counter() - w0
+            cpu, wall, cost_source = render_cost(cache, path, time.process_time() - t0, time.perf_counter() - w0,
+                                                 started)
             r = _score_one(spec, path, settings, with_images=f["kind"] == REALISTIC)
             images = r.pop("_images", None)
             if images is not None:
@@ -206,7 +223,7 @@ def run(settings: dict, out, seed: int, progress=None) -> tuple[dict, dict]:
             pix = film * film
             r.update({**{k: f[k] for k in ("name", "kind", "length_class")}, "view": kind, "target_cv": f["cv"],
                       "target_length_m": f["length_m"], "period_m": period, "shape": list(data.shape),
-                      "field_seed": seed + FIELD_SEED_OFFSET + i, "cpu_s": cpu, "render_wall_s": wall,
+                      "field_seed": seed + FIELD_SEED_OFFSET + i, "cpu_s": cpu, "render_wall_s": wall, "cost_source": cost_source,
                       "converged_cpu_s": converged_cost(cpu, r["noise_median"], pix),
                       "length_in": {k: r["length_m"] / v for k, v in sc.items()},
                       "block_lengths": r["block_width_m"] / r["length_m"] if r["length_m"] > 0 else None,
@@ -227,6 +244,7 @@ def run(settings: dict, out, seed: int, progress=None) -> tuple[dict, dict]:
              "scene": {k: {n: base[k][n] for n in ("mfp", "albedo", "g", "h", "eye_z", "sun_elevation", "extent")
                            if n in base[k]} for k in base},
              "render_cpu_s": float(sum(r["cpu_s"] for r in rows)),
+             "cost_sources": sorted({r["cost_source"] for r in rows}),
              "render_wall_s": float(sum(r["render_wall_s"] for r in rows)),
              "tolerance": float(settings["tolerance"]), "verdict_z": PS.VERDICT_Z,
              "converged": {"noise": CONVERGED_NOISE, "side_px": CONVERGED_SIDE},

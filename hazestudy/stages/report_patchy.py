@@ -74,7 +74,10 @@ def cost_text(n: dict) -> str:
         f"1/sqrt(spp)) would cost {R.fmt(v['converged_cpu_s_median'])} CPU-s (median over the fields; at most "
         f"{R.fmt(v['converged_cpu_s_max'])})" for k, v in n["cost"].items())
         + f"; all {len(n['rows'])} references {R.fmt(n['render_cpu_s'])} CPU-s, {R.fmt(n['render_wall_s'])} s wall. "
-          "The shader cost of effective and column is not measured by the shader-cost stage (it times paper, "
+          + ("Some references were reused from an older run without a kept measurement: their seconds are "
+             "their headers' wall seconds × threads, more than their CPU seconds on a loaded machine. "
+             if "header" in n.get("cost_sources", []) else "")
+        + "The shader cost of effective and column is not measured by the shader-cost stage (it times paper, "
           "table and twostream).")
 
 
