@@ -288,12 +288,18 @@ def contrast(path, rows: list[dict], koschmieder: dict) -> Path:
     return _finish(fig, ax, path, "target contrast against distance", "distance d / lambda", "|C| = |L - L_bg| / L_bg")
 
 
+#: The patchy figure's lowest error drawn (a noise-net error of 0 on a log scale) [1].
+PATCHY_FLOOR = 0.01
+
+
 def patchy_error_vs_cv(path, title: str, rows: list[dict], methods: list, tolerance: float) -> Path:
     """Patchy haze: each method's per-pixel rms error net of the reference's noise
     (``row["net"]["pixel"][method]["rms_excess"]``) against the field's measured CV, one
     panel per correlation-length class (``row["length_class"]``; rows without one, the
     uniform field, in every panel, the realistic field in its own), the reference's median
-    noise as a grey band and ``tolerance`` dotted."""
+    noise as a grey band and ``tolerance`` dotted; log scale, errors below
+    :data:`PATCHY_FLOOR` drawn at it."""
+    floor = PATCHY_FLOOR
     uniform = [r for r in rows if r["kind"] == "uniform"]
     classes = list(dict.fromkeys(r["length_class"] for r in rows if r["length_class"]))
     panels = [(c, uniform + [r for r in rows if r["length_class"] == c]) for c in classes]
@@ -302,15 +308,16 @@ def patchy_error_vs_cv(path, title: str, rows: list[dict], methods: list, tolera
     for ax, (name, group) in zip(axes[0], panels):
         group = sorted(group, key=lambda r: r["cv"])
         cv = [r["cv"] for r in group]
-        ax.fill_between(cv, 0, [r["noise_median"] for r in group], color="0.85", label="reference noise")
+        ax.fill_between(cv, floor, [r["noise_median"] for r in group], color="0.85", label="reference noise")
         for m in methods:
-            ax.plot(cv, [r["net"]["pixel"][m]["rms_excess"] for r in group], "o-", ms=3, label=m)
+            ax.plot(cv, [max(r["net"]["pixel"][m]["rms_excess"], floor) for r in group], "o-", ms=3, label=m)
+        ax.set_yscale("log")
         ax.axhline(tolerance, ls=":", color="k", lw=1)
         ells = [r["length_m"] for r in group if r["cv"] > 0]
         ax.set_title(f"{name} (ell {min(ells):.3g}-{max(ells):.3g} m)" if ells else name, fontsize=8)
         ax.set_xlabel("measured CV")
         ax.grid(alpha=0.3)
-    axes[0, 0].set_ylabel("rms error net of noise [relative]")
+    axes[0, 0].set_ylabel(f"rms error net of noise [relative; floor {floor:g}]")
     axes[0, -1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     fig.suptitle(title, fontsize=10)
     return _save(fig, path)

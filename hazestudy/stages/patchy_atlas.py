@@ -278,7 +278,8 @@ def patchy_atlas(ctx: Context) -> None:
 def summary(n: dict) -> dict:
     """Per view, scope (``pixel``, ``area``), method and correlation-length class (and
     ``realistic``): the smallest measured CV at which the method breaks (None: nowhere), the
-    largest at which it holds, and the counts of each verdict; the views' CV-0 verdicts."""
+    largest at which it holds, and the counts of each verdict; per view and scope, on how many
+    patchy fields each patchy method's rms excess is below twostream's; the CV-0 verdicts."""
     out = {}
     for kind in n["settings"]["kinds"]:
         rows = [r for r in n["rows"] if r["view"] == kind]
@@ -293,6 +294,12 @@ def summary(n: dict) -> dict:
                         "breaks_from_cv": min(v[PS.BREAKS]) if v[PS.BREAKS] else None,
                         "holds_to_cv": max(v[PS.HOLDS]) if v[PS.HOLDS] else None,
                         **{f"n_{w}": len(c) for w, c in v.items()}}
+        patchy = [r for r in rows if r["cv"] > 0]
+        for scope in ("pixel", "area"):
+            ok = [r for r in patchy if r["net"][scope]["twostream"]]
+            out[kind][scope]["better_than_twostream"] = {
+                m: {"n": sum(r["net"][scope][m]["rms_excess"] < r["net"][scope]["twostream"]["rms_excess"] for r in ok),
+                    "of": len(ok)} for m in PS.PATCHY}
         uniform = next((r for r in rows if r["kind"] == "uniform"), None)
         out[kind]["uniform"] = {m: uniform["net"]["pixel"][m]["verdict"] for m in n["methods"]} if uniform else {}
     return out

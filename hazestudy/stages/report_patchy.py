@@ -7,6 +7,9 @@ from the numbers."""
 from __future__ import annotations
 
 from analysis import report as R
+from analysis.patchy_score import PATCHY
+
+from .patchy_atlas import REALISTIC
 from .report_util import figure_html
 
 #: The scopes in words.
@@ -85,7 +88,8 @@ def _cvs(summ: dict, method: str) -> str:
     parts = []
     for cls, v in summ[method].items():
         if v["breaks_from_cv"] is not None:
-            parts.append(f"{R.esc(cls)} from CV {R.fmt(v['breaks_from_cv'])}")
+            parts.append(f"the realistic field (CV {R.fmt(v['breaks_from_cv'])})" if cls == REALISTIC
+                         else f"ell {R.esc(cls)} from CV {R.fmt(v['breaks_from_cv'])}")
     return ", ".join(parts)
 
 
@@ -98,15 +102,15 @@ def patchy_sentence(n: dict) -> str:
     out = (f"Patchy haze ({R.esc(kind)}, per pixel, errors net of the reference's noise, tolerance "
            f"{R.fmt(n['tolerance'])}, mean extinction as input): ")
     out += "; ".join((f"{m} breaks {b}" if b else f"{m} breaks in no decided bin")
-                     + (f" (at CV 0 it {summ['uniform'][m]})" if summ["uniform"].get(m) else "")
+                     + (f" (at CV 0: {summ['uniform'][m]})" if summ["uniform"].get(m) else "")
                      for m, b in broke.items())
     helped = []
-    for m in ("effective", "column"):
-        fixes = [cls for cls, v in summ["pixel"][m].items()
-                 if v["n_holds"] and summ["pixel"]["twostream"][cls]["n_breaks"]]
-        worse = [cls for cls, v in summ["pixel"][m].items() if v["n_breaks"] > summ["pixel"]["twostream"][cls]["n_breaks"]]
-        helped.append(f"{m} holds where twostream breaks in {R.esc(', '.join(fixes)) or 'no class'}"
-                      + (f" and breaks more often in {R.esc(', '.join(worse))}" if worse else ""))
+    for m in PATCHY:
+        b = summ["pixel"]["better_than_twostream"][m]
+        worse = [cls for cls, v in summ["pixel"][m].items() if cls != "better_than_twostream"
+                 and v["n_breaks"] > summ["pixel"]["twostream"][cls]["n_breaks"]]
+        helped.append(f"{m}'s error is below twostream's on {R.fmt(b['n'])} of {R.fmt(b['of'])} patchy fields"
+                      + (f" and it breaks more often at ell {R.esc(', '.join(worse))}" if worse else ""))
     area = _cvs(summ["area"], "twostream")
     out += "; " + "; ".join(helped) + (f"; on block means twostream breaks {area}" if area else
                                        "; on block means twostream breaks in no decided bin")
