@@ -9,7 +9,7 @@ from __future__ import annotations
 from analysis import report as R
 from analysis.patchy_score import PATCHY
 
-from .patchy_atlas import REALISTIC
+from hazestudy.study.patchy_atlas import REALISTIC
 from .report_util import figure_html
 
 #: The scopes in words.

@@ -1,0 +1,281 @@
+"""The computation of the patchy-haze atlas (issue 21; the stage is
+:mod:`hazestudy.stages.patchy_atlas`): where ``paper``, ``table`` and ``twostream``
+fed the mean extinction break as the haze becomes patchy, and whether ``effective`` and
+``column`` (:mod:`analysis.corrected.patchy`) recover it, on path-traced references of
+density fields specified by what they measurably are: coefficient of variation and
+correlation length (the preset's ``patchy_atlas`` block; none: skipped).
+
+The sweep: a uniform field (CV 0) once, then lognormal fields (:func:`analysis.fields.lognormal`)
+at every CV of ``cvs`` x every correlation length of ``lengths`` (each a factor times one of
+the scene's scales, :data:`SCALES`: the mean free path, the transport mean free path, the
+diffusion length ``1/sigma_tr``, the layer height), and the realistic field
+(:func:`analysis.fields.power_law_lognormal`, Kolmogorov's law between an outer scale and
+the grid). Each field tiles the medium box horizontally with period
+:data:`PERIOD_LENGTHS` correlation lengths on :data:`HORIZONTAL_CELLS` cells a side and spans
+its height on cells no taller than the horizontal ones (at least :data:`MIN_VERTICAL_CELLS`,
+at most :data:`MAX_VERTICAL_CELLS`); field ``i``'s seed is the study's seed +
+:data:`FIELD_SEED_OFFSET` + ``i``, its ``.npy`` kept in the results cache. Every field is
+rendered on each of ``kinds`` (the kind's default scene: its mfp, albedo, g, h) by the
+study's path tracer (:func:`hazestudy.engines.pathtracer.render`, the ``haze`` integrator
+tracking the field) at ``film`` px, ``spp`` x ``passes``, seeds from the study's seed +
+:data:`RENDER_SEED_OFFSET`; CV and correlation length are measured on the field as placed
+(:func:`hazestudy.scenes.patchy.patchy_physics`; the correlation length horizontally,
+:func:`field_statistics`).
+
+Scores (:mod:`analysis.patchy_score`): per pixel and on means over ``block_px`` blocks,
+median and p90 |rel| and CIEDE2000, and, net of the reference's noise, the rms excess, the
+mean bias and a verdict within ``tolerance`` that only the reference can decide
+(:func:`analysis.patchy_score.noise_net`). Each block's width is given in correlation lengths
+at the scored pixels' median distance, so a reader sees where area means are not many
+correlation lengths wide. Cost: process CPU seconds per reference (:func:`render_cost`), and the CPU seconds a
+reference would need for :data:`CONVERGED_NOISE` median per-pixel noise at
+:data:`CONVERGED_SIDE` px (noise ~ 1/sqrt(spp), cost ~ pixels x spp). :func:`run` returns the numbers and the
+realistic field's images for the report's strip; the stage caches them.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from analysis import fields, metrics, perception
+from analysis import patchy_score as PS
+from analysis.calibration.parameters import sigma_tr
+from analysis.corrected.physics import ScenePhysics
+from analysis.exr import read_exr
+from analysis.jsonio import read_json, write_json
+
+from hazestudy.engines.geometry import compute_geometry, with_box_cut
+from hazestudy.engines.pathtracer import render
+from hazestudy.infra import paths
+from hazestudy.scenes import resolve
+from hazestudy.scenes.patchy import patchy_physics
+from hazestudy.infra.digests import digest
+
+#: The scales a correlation length is given in (``lengths: {name: {scale, factor}}``).
+SCALES = ("mfp", "transport_mfp", "diffusion_length", "h")
+#: Field seeds and render seeds start this far above the study's seed, clear of the
+#: validation's (1000) and the 3-D check's (5000 and up) [1].
+FIELD_SEED_OFFSET, RENDER_SEED_OFFSET = 9000, 9500
+#: A swept field's horizontal period, in correlation lengths, and its cells a side [1].
+PERIOD_LENGTHS, HORIZONTAL_CELLS = 12, 24
+#: A field's vertical cells: no taller than its horizontal ones, within these bounds (the
+#: upper one keeps the tracking affordable: a finer field costs its renders ~3 x at ell 0.3 mfp) [1].
+MIN_VERTICAL_CELLS, MAX_VERTICAL_CELLS = 8, 32
+#: The converged reference the cost is extrapolated to: median per-pixel relative
+#: standard error, image side [px].
+CONVERGED_NOISE, CONVERGED_SIDE = 0.01, 128
+#: The medium box's half-width [m] (the scene's ``extent``): at the default 2000 m the
+#: ``haze`` integrator returns NaN on ~30 % of the pixels of a periodic field's render
+#: (4 spp, 8 x 8 and 32 x 32 px; none at 200 m): an open bug of the field tracking, avoided
+#: here; the pixels the box cuts short are left out (``with_box_cut``).
+EXTENT_M = 200.0
+#: The name of the realistic field in the rows.
+REALISTIC = "realistic"
+
+
+def scales(p: dict) -> dict:
+    """The scene's length scales [m] (channel means): mean free path, transport mean free path
+    ``mfp / (1 - albedo g)``, diffusion length ``1 / sigma_tr``, layer height."""
+    mfp, albedo = float(np.mean(p["mfp"])), float(np.mean(p["albedo"]))
+    str_ = float(np.mean(sigma_tr(p["mfp"], p["albedo"], p["g"])))
+    return {"mfp": mfp, "transport_mfp": mfp / (1.0 - albedo * float(p["g"])),
+            "diffusion_length": 1.0 / str_ if str_ > 0 else math.inf, "h": float(p["h"])}
+
+
+def field_plan(settings: dict, sc: dict) -> list[dict]:
+    """The fields of the sweep, in order: ``name``, ``kind`` (``uniform``, ``lognormal``,
+    ``realistic``), target ``cv`` and ``length_m`` (None for the realistic field), the
+    length's class, the array's ``shape`` (nz, ny, nx) and ``period_m``."""
+    out = [{"name": "cv 0", "kind": "uniform", "cv": 0.0, "length_m": None, "length_class": None}]
+    for cls, spec in settings["lengths"].items():
+        ell = float(spec["factor"]) * sc[spec["scale"]]
+        out += [{"name": f"cv {cv:g}, {cls}", "kind": "lognormal", "cv": float(cv), "length_m": ell,
+                 "length_class": cls} for cv in settings["cvs"]]
+    re = settings["realistic"]
+    out.append({"name": REALISTIC, "kind": REALISTIC, "cv": float(re["cv"]), "length_m": None, "length_class": None,
+                "outer_scale_m": float(re["outer_scale_m"]), "slope": float(re.get("slope", fields.KOLMOGOROV_SLOPE))})
+    return out
+
+
+def _grid(period: float, cells: int, height: float) -> tuple:
+    dx = period / cells
+    nz = int(np.clip(math.ceil(height / dx), MIN_VERTICAL_CELLS, MAX_VERTICAL_CELLS))
+    return (nz, cells, cells), (height / nz, dx, dx)
+
+
+def make_field(f: dict, settings: dict, height: float, seed: int) -> tuple[np.ndarray, float]:
+    """``(array, period [m])`` of the planned field ``f`` over a medium ``height`` [m] high."""
+    if f["kind"] == REALISTIC:
+        re = settings["realistic"]
+        shape, spacing = _grid(float(re["period_m"]), int(re["cells"]), height)
+        return fields.power_law_lognormal(shape, spacing, f["cv"], f["outer_scale_m"], seed, f["slope"]), \
+            float(re["period_m"])
+    ell = f["length_m"] or PERIOD_LENGTHS  # the uniform field: any grid
+    period = PERIOD_LENGTHS * ell
+    shape, spacing = _grid(period, HORIZONTAL_CELLS, height)
+    if f["kind"] == "uniform":
+        return np.ones((MIN_VERTICAL_CELLS, 4, 4), np.float32), period
+    return fields.lognormal(shape, spacing, f["cv"], ell, seed), period
+
+
+def field_statistics(p: dict) -> tuple[float, float]:
+    """``(CV, correlation length [m])`` of the scene's field, the length measured along the
+    horizontal axes (:func:`analysis.fields.correlation_length`; 0 for a uniform field): the
+    lateral scale is the one the methods' assumptions are about, and the vertical axis spans
+    only the layer."""
+    data = np.load(p["density_file"])
+    cv = fields.measured_cv(data)
+    if cv < 1e-6:
+        return 0.0, 0.0
+    nz, ny, nx = data.shape
+    px, py = p["density_period"]
+    return cv, fields.correlation_length(data, (1.0, py / ny, px / nx), axes=(1, 2))
+
+
+def _pixel_angle(geom) -> float:
+    """Mean angle [rad] between horizontally adjacent pixels' view directions."""
+    v = np.asarray(geom.view_dir, np.float64)
+    return float(np.mean(np.arccos(np.clip(np.sum(v[:, 1:] * v[:, :-1], -1), -1.0, 1.0))))
+
+
+def _score_one(spec, path, settings: dict, with_images: bool) -> dict:
+    layers, meta = read_exr(path)
+    ref, var = layers[""], layers["var"]
+    geom, _ = with_box_cut(spec, compute_geometry(spec), path_traced=True)
+    pp = patchy_physics(spec.params, *field_statistics(spec.params))
+    white = perception.scene_white(spec.params)
+    images = PS.method_images(geom, pp)
+    block = int(settings["block_px"])
+    s = PS.score(ref, geom, pp, white, block, images=images)
+    mask = PS.scored_mask(ref, geom)
+    net = PS.noise_net(images, ref, var, mask, block, float(settings["tolerance"]))
+    dist = np.asarray(geom.distance, np.float64)[mask]
+    dist = dist[np.isfinite(dist)]
+    median_distance = float(np.median(dist)) if dist.size else float(geom.layer_top)  # sky pixels: the layer
+    out = {"score": s, "net": net, "cv": float(pp.cv), "length_m": float(pp.correlation_length),
+           "mean_density": float(pp.mean_density), "median_distance_m": median_distance,
+           "block_width_m": block * _pixel_angle(geom) * median_distance,
+           "noise_median": float(np.nanmedian((np.sqrt(PS.channel_mean_variance(var)) / np.mean(ref, -1))[mask])),
+           "spp": meta.get("spp"), "passes": meta.get("passes"), "wall_time_s": meta.get("wall_time_s")}
+    if with_images:
+        out["_images"] = {"reference": ref, "mask": mask, **images,
+                          **{f"rel_{m}": metrics.relative_error(img, ref) for m, img in images.items()},
+                          **{f"de_{m}": perception.delta_e_2000(perception.reference_lab(img, white),
+                                                                  perception.reference_lab(ref, white))
+                             for m, img in images.items()}}
+    return out
+
+
+def render_cost(cache, path, cpu: float, wall: float, started: float) -> tuple[float, float, str]:
+    """``(CPU seconds, wall seconds, source)`` of the render at ``path``: measured now
+    (``process``, kept beside the field as ``cost-<render>.json``) if the file was written
+    since ``started`` [epoch s]; else the kept measurement; else (a render reused from an
+    older run) its header's wall seconds x threads (``header``; more than the CPU seconds on
+    a loaded machine)."""
+    side = cache / f"cost-{path.stem}.json"
+    if path.stat().st_mtime >= started:
+        write_json(side, {"cpu_s": cpu, "wall_s": wall})
+        return cpu, wall, "process"
+    if side.is_file():
+        kept = read_json(side, "a render's cost")
+        return float(kept["cpu_s"]), float(kept["wall_s"]), "process"
+    _, meta = read_exr(path)
+    return float(meta["wall_time_s"]) * int(meta["threads"]), float(meta["wall_time_s"]), "header"
+
+
+def converged_cost(cpu_s: float, noise: float, pixels: int) -> float:
+    """CPU seconds for :data:`CONVERGED_NOISE` median noise at :data:`CONVERGED_SIDE`^2 px from a
+    render of ``pixels`` px at median noise ``noise`` that took ``cpu_s`` (noise ~ 1/sqrt(spp))."""
+    return cpu_s * (noise / CONVERGED_NOISE) ** 2 * CONVERGED_SIDE**2 / pixels
+
+
+def run(settings: dict, out, seed: int, progress=None) -> tuple[dict, dict]:
+    """Every field x kind of ``settings``: ``(numbers, strip images)``."""
+    cache = paths.cache_dir(out) / "patchy_atlas"
+    cache.mkdir(parents=True, exist_ok=True)
+    film = int(settings["film"])
+    rows, strip = [], {}
+    base = {k: resolve(k, {"extent": EXTENT_M}).params for k in settings["kinds"]}
+    for kind in settings["kinds"]:
+        p = base[kind]
+        sc = scales(p)
+        height = ScenePhysics.from_scene_params(p).box_top
+        for i, f in enumerate(field_plan(settings, sc)):
+            data, period = make_field(f, settings, height, seed + FIELD_SEED_OFFSET + i)
+            npy = cache / f"field-{kind}-{i}-{digest({'f': f, 'seed': seed, 'h': height})[:12]}.npy"
+            np.save(npy, data)
+            spec = resolve(kind, {"width": film, "height": film, "density_file": str(npy),
+                                  "density_period": f"{period:g},{period:g}", "extent": EXTENT_M})
+            t0, w0, started = time.process_time(), time.perf_counter(), time.time()
+            path = render(spec, spp=int(settings["spp"]), passes=int(settings["passes"]),
+                          seed=seed + RENDER_SEED_OFFSET, out=paths.renders_dir(out) / "patchy_atlas",
+                          partial_dir=paths.cache_dir(out) / "partial", stream=progress and progress.stream)
+            cpu, wall, cost_source = render_cost(cache, path, time.process_time() - t0, time.perf_counter() - w0,
+                                                 started)
+            r = _score_one(spec, path, settings, with_images=f["kind"] == REALISTIC)
+            images = r.pop("_images", None)
+            if images is not None:
+                strip[kind] = images
+            pix = film * film
+            r.update({**{k: f[k] for k in ("name", "kind", "length_class")}, "view": kind, "target_cv": f["cv"],
+                      "target_length_m": f["length_m"], "period_m": period, "shape": list(data.shape),
+                      "field_seed": seed + FIELD_SEED_OFFSET + i, "cpu_s": cpu, "render_wall_s": wall, "cost_source": cost_source,
+                      "converged_cpu_s": converged_cost(cpu, r["noise_median"], pix),
+                      "length_in": {k: r["length_m"] / v for k, v in sc.items()},
+                      "block_lengths": r["block_width_m"] / r["length_m"] if r["length_m"] > 0 else None,
+                      "file": str(path.relative_to(out)) if path.is_relative_to(out) else str(path)})
+            if f["kind"] == REALISTIC:
+                r["outer_scale_m"], r["slope"] = f["outer_scale_m"], f["slope"]
+            rows.append(r)
+            if progress:
+                best = min(PS.SCORED, key=lambda m: r["net"]["pixel"][m]["rms_excess"])
+                progress.info(f"[{len(rows)}] {kind} / {f['name']}: CV {r['cv']:.2f}, ell {r['length_m']:.3g} m, noise "
+                              f"{r['noise_median']:.3f}, best {best} (rms excess "
+                              f"{r['net']['pixel'][best]['rms_excess']:.3f}); {cpu:.0f} CPU-s")
+    cost = {kind: {"cpu_s_median": float(np.median([r["cpu_s"] for r in rows if r["view"] == kind])),
+                   "converged_cpu_s_median": float(np.median([r["converged_cpu_s"] for r in rows if r["view"] == kind])),
+                   "converged_cpu_s_max": float(np.max([r["converged_cpu_s"] for r in rows if r["view"] == kind]))}
+            for kind in settings["kinds"]}
+    return ({"settings": settings, "rows": rows, "cost": cost, "scales": {k: scales(base[k]) for k in base},
+             "scene": {k: {n: base[k][n] for n in ("mfp", "albedo", "g", "h", "eye_z", "sun_elevation", "extent")
+                           if n in base[k]} for k in base},
+             "render_cpu_s": float(sum(r["cpu_s"] for r in rows)),
+             "cost_sources": sorted({r["cost_source"] for r in rows}),
+             "render_wall_s": float(sum(r["render_wall_s"] for r in rows)),
+             "tolerance": float(settings["tolerance"]), "verdict_z": PS.VERDICT_Z,
+             "converged": {"noise": CONVERGED_NOISE, "side_px": CONVERGED_SIDE},
+             "seeds": {"fields": seed + FIELD_SEED_OFFSET, "renders": seed + RENDER_SEED_OFFSET},
+             "methods": list(PS.SCORED)}, strip)
+
+
+def summary(n: dict) -> dict:
+    """Per view, scope (``pixel``, ``area``), method and correlation-length class (and
+    ``realistic``): the smallest measured CV at which the method breaks (None: nowhere), the
+    largest at which it holds, and the counts of each verdict; per view and scope, on how many
+    patchy fields each patchy method's rms excess is below twostream's; the CV-0 verdicts."""
+    out = {}
+    for kind in n["settings"]["kinds"]:
+        rows = [r for r in n["rows"] if r["view"] == kind]
+        classes = list(dict.fromkeys(r["length_class"] for r in rows if r["length_class"])) + [REALISTIC]
+        for scope in ("pixel", "area"):
+            for m in n["methods"]:
+                for cls in classes:
+                    group = [r for r in rows if (r["length_class"] or r["kind"]) == cls and r["net"][scope][m]]
+                    v = {w: [r["cv"] for r in group if r["net"][scope][m]["verdict"] == w]
+                         for w in (PS.HOLDS, PS.BREAKS, PS.UNDECIDED)}
+                    out.setdefault(kind, {}).setdefault(scope, {}).setdefault(m, {})[cls] = {
+                        "breaks_from_cv": min(v[PS.BREAKS]) if v[PS.BREAKS] else None,
+                        "holds_to_cv": max(v[PS.HOLDS]) if v[PS.HOLDS] else None,
+                        **{f"n_{w}": len(c) for w, c in v.items()}}
+        patchy = [r for r in rows if r["cv"] > 0]
+        for scope in ("pixel", "area"):
+            ok = [r for r in patchy if r["net"][scope]["twostream"]]
+            out[kind][scope]["better_than_twostream"] = {
+                m: {"n": sum(r["net"][scope][m]["rms_excess"] < r["net"][scope]["twostream"]["rms_excess"] for r in ok),
+                    "of": len(ok)} for m in PS.PATCHY}
+        uniform = next((r for r in rows if r["kind"] == "uniform"), None)
+        out[kind]["uniform"] = {m: uniform["net"]["pixel"][m]["verdict"] for m in n["methods"]} if uniform else {}
+    return out
