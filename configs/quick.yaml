@@ -35,7 +35,7 @@ patchy_atlas:             # patchy haze (hazestudy/stages/patchy_atlas.py): a un
   lengths: {transport: {scale: transport_mfp, factor: 1.0}}
   realistic: {cv: 1.0, outer_scale_m: 200, period_m: 800, cells: 32}
   block_px: 4
-  tolerance: 0.05
+  tolerance: 0.1          # as the full study's
 shader_cost:              # every method as GLSL on the headless OpenGL here: px/s, cost vs the paper's
   px: 256
   frames: 7
