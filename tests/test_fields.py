@@ -1,4 +1,4 @@
-"""The realistic field (:func:`analysis.fields.power_law_lognormal`): reproducible by seed, its
+"""The realistic field (:func:`analysis.power_law_field.power_law_lognormal`): reproducible by seed, its
 coefficient of variation, its clear gaps and its spectral law measured on generated arrays."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.stats import norm
 
-from analysis import fields
+from analysis import fields, power_law_field
 
 #: One array of 64^2 x 32 cells, 6.25 m horizontally, outer scale 200 m (a quarter of the
 #: 400 m array): the fit runs from twice the outer wavenumber to half Nyquist.
@@ -34,13 +34,13 @@ def _grid_slope(slope: float) -> float:
 
 
 def test_reproducible_by_seed():
-    a, b = (fields.power_law_lognormal(SHAPE, SPACING, 1.0, OUTER, 7) for _ in range(2))
+    a, b = (power_law_field.power_law_lognormal(SHAPE, SPACING, 1.0, OUTER, 7) for _ in range(2))
     assert a.dtype == np.float32 and np.array_equal(a, b)
-    assert not np.array_equal(a, fields.power_law_lognormal(SHAPE, SPACING, 1.0, OUTER, 8))
+    assert not np.array_equal(a, power_law_field.power_law_lognormal(SHAPE, SPACING, 1.0, OUTER, 8))
 
 
 def test_kolmogorov_cv_and_gaps():
-    d = [fields.power_law_lognormal(SHAPE, SPACING, 1.0, OUTER, s) for s in SEEDS]
+    d = [power_law_field.power_law_lognormal(SHAPE, SPACING, 1.0, OUTER, s) for s in SEEDS]
     assert all(abs(float(x.mean()) - 1.0) < 1e-5 for x in d)
     assert np.mean([fields.measured_cv(x) for x in d]) == pytest.approx(1.0, abs=0.05)
     s = math.sqrt(math.log(2.0))
@@ -49,18 +49,18 @@ def test_kolmogorov_cv_and_gaps():
 
 
 def test_spectral_law():
-    slope = fields.KOLMOGOROV_SLOPE
-    d = [fields.power_law_lognormal(SHAPE, SPACING, 1.0, OUTER, s) for s in SEEDS]
+    slope = power_law_field.KOLMOGOROV_SLOPE
+    d = [power_law_field.power_law_lognormal(SHAPE, SPACING, 1.0, OUTER, s) for s in SEEDS]
     # the law is the log's (a Gaussian field), measured on the arrays
-    log_slope = np.mean([fields.spectral_slope(np.log(x), SPACING, K_LO, K_HI) for x in d])
+    log_slope = np.mean([power_law_field.spectral_slope(np.log(x), SPACING, K_LO, K_HI) for x in d])
     assert log_slope == pytest.approx(_grid_slope(slope), abs=SLOPE_TOL)
     # d's own spectrum: the exponential moves power to small scales, never steeper than the log's
-    d_slope = np.mean([fields.spectral_slope(x, SPACING, K_LO, K_HI) for x in d])
+    d_slope = np.mean([power_law_field.spectral_slope(x, SPACING, K_LO, K_HI) for x in d])
     assert log_slope < d_slope < log_slope + 0.5
 
 
 def test_bad_input():
     with pytest.raises(ValueError, match="cv"):
-        fields.power_law_lognormal(SHAPE, SPACING, 0.0, OUTER, 1)
+        power_law_field.power_law_lognormal(SHAPE, SPACING, 0.0, OUTER, 1)
     with pytest.raises(ValueError, match="slope"):
-        fields.power_law_lognormal(SHAPE, SPACING, 1.0, OUTER, 1, slope=0.5)
+        power_law_field.power_law_lognormal(SHAPE, SPACING, 1.0, OUTER, 1, slope=0.5)

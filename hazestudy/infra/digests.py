@@ -55,7 +55,6 @@ PRODUCTS = {
     "geometry": "hazestudy.engines.geometry",
     "validation": "hazestudy.checks.adding_doubling",
     "grid3d": "hazestudy.checks.suite3d",
-    "patchy_atlas": "hazestudy.study.patchy_atlas",
     "calibration": "analysis.calibration",
     "model_image": "hazestudy.commands.model",
 }

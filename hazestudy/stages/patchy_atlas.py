@@ -14,12 +14,17 @@ from analysis import patchy_score as PS
 from analysis.jsonio import write_json
 
 from hazestudy.infra import paths
+from hazestudy.infra.digests import code_digest_of
 from hazestudy.scenes import resolve
 from hazestudy.study.patchy_atlas import REALISTIC, run, summary
-from .cache import digest, product_code, reusable
+from .cache import digest, reusable
 from .context import Context
 
 __all__ = ["REALISTIC", "patchy_atlas"]
+
+#: The module whose import closure keys the stage's cache (not a :data:`~hazestudy.infra.digests.PRODUCTS`
+#: entry: editing that table would re-key every product, the renders included).
+CODE = "hazestudy.study.patchy_atlas"
 
 
 def patchy_atlas(ctx: Context) -> None:
@@ -31,7 +36,7 @@ def patchy_atlas(ctx: Context) -> None:
         ctx.progress.info("no patchy_atlas block in the preset: skipped")
         return
     key = digest({"settings": settings, "scenes": {k: resolve(k).digest() for k in settings["kinds"]},
-                  "seed": ctx.study.seed, "code": product_code("patchy_atlas")})
+                  "seed": ctx.study.seed, "code": code_digest_of(CODE)})
     target = paths.cache_dir(ctx.out) / "patchy_atlas.json"
     strip_file = paths.cache_dir(ctx.out) / "patchy_atlas_strip.npz"
     result = reusable(target, "digest", key, ctx.progress, "the patchy-haze atlas")

@@ -9,7 +9,7 @@ The sweep: a uniform field (CV 0) once, then lognormal fields (:func:`analysis.f
 at every CV of ``cvs`` x every correlation length of ``lengths`` (each a factor times one of
 the scene's scales, :data:`SCALES`: the mean free path, the transport mean free path, the
 diffusion length ``1/sigma_tr``, the layer height), and the realistic field
-(:func:`analysis.fields.power_law_lognormal`, Kolmogorov's law between an outer scale and
+(:func:`analysis.power_law_field.power_law_lognormal`, Kolmogorov's law between an outer scale and
 the grid). Each field tiles the medium box horizontally with period
 :data:`PERIOD_LENGTHS` correlation lengths on :data:`HORIZONTAL_CELLS` cells a side and spans
 its height on cells no taller than the horizontal ones (at least :data:`MIN_VERTICAL_CELLS`,
@@ -40,7 +40,7 @@ import time
 
 import numpy as np
 
-from analysis import fields, metrics, perception
+from analysis import fields, metrics, perception, power_law_field
 from analysis import patchy_score as PS
 from analysis.calibration.parameters import sigma_tr
 from analysis.corrected.physics import ScenePhysics
@@ -96,7 +96,7 @@ def field_plan(settings: dict, sc: dict) -> list[dict]:
                  "length_class": cls} for cv in settings["cvs"]]
     re = settings["realistic"]
     out.append({"name": REALISTIC, "kind": REALISTIC, "cv": float(re["cv"]), "length_m": None, "length_class": None,
-                "outer_scale_m": float(re["outer_scale_m"]), "slope": float(re.get("slope", fields.KOLMOGOROV_SLOPE))})
+                "outer_scale_m": float(re["outer_scale_m"]), "slope": float(re.get("slope", power_law_field.KOLMOGOROV_SLOPE))})
     return out
 
 
@@ -111,7 +111,7 @@ def make_field(f: dict, settings: dict, height: float, seed: int) -> tuple[np.nd
     if f["kind"] == REALISTIC:
         re = settings["realistic"]
         shape, spacing = _grid(float(re["period_m"]), int(re["cells"]), height)
-        return fields.power_law_lognormal(shape, spacing, f["cv"], f["outer_scale_m"], seed, f["slope"]), \
+        return power_law_field.power_law_lognormal(shape, spacing, f["cv"], f["outer_scale_m"], seed, f["slope"]), \
             float(re["period_m"])
     ell = f["length_m"] or PERIOD_LENGTHS  # the uniform field: any grid
     period = PERIOD_LENGTHS * ell
