@@ -29,7 +29,7 @@ grid3d:                   # 3-D haze against Mitsuba's C++ grid medium, per pixe
 patchy_atlas:             # patchy haze (hazestudy/stages/patchy_atlas.py, docs/PHYSICS.md 14): CV 0 once, then
   kinds: [inside, above_down]  # lognormal fields of CV 0.3 / 0.6 / 1 at ell = 0.5 mfp, the transport mfp and
   film: 24                # the diffusion length 1/sigma_tr (~ h at the default layer), and the Kolmogorov
-  spp: 32                 # field; 24 x 24 px at 4 x 32 spp on both views: the renders' CPU seconds and noise
+  spp: 64                 # field; 24 x 24 px at 4 x 64 spp on both views: the renders' CPU seconds and noise
   passes: 4               # are in the report (section patchy), with the cost of a converged reference
   cvs: [0.3, 0.6, 1.0]
   lengths:
@@ -38,8 +38,8 @@ patchy_atlas:             # patchy haze (hazestudy/stages/patchy_atlas.py, docs/
     diffusion: {scale: diffusion_length, factor: 1.0}
   realistic: {cv: 1.0, outer_scale_m: 200, period_m: 800, cells: 64}
   block_px: 6             # area means over 6 x 6 px blocks (their width in ell is in the table)
-  tolerance: 0.1          # a verdict: holds within 10 % rms net of the reference's noise, or breaks (table and
-                          # twostream are 5-7 % too bright at CV 0 already)
+  tolerance: 0.1          # a verdict: holds within 10 % rms net of the reference's noise, or breaks
+  set: {target_rows: 0}   # no panels or ground targets: what the methods miss at CV 0 is then theirs, not the panels'
 shader_cost:              # every method as GLSL on the headless OpenGL here: px/s, cost vs the paper's
   px: 1024
   frames: 15

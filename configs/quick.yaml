@@ -36,6 +36,7 @@ patchy_atlas:             # patchy haze (hazestudy/stages/patchy_atlas.py): a un
   realistic: {cv: 1.0, outer_scale_m: 200, period_m: 800, cells: 32}
   block_px: 4
   tolerance: 0.1          # as the full study's
+  set: {target_rows: 0}   # no panels: the plane-parallel methods' error at CV 0 is then their own
 shader_cost:              # every method as GLSL on the headless OpenGL here: px/s, cost vs the paper's
   px: 256
   frames: 7

@@ -36,7 +36,11 @@ def patchy_html(ctx, n: dict) -> str:
             "kind's default layer (" + "; ".join(
                 f"{R.esc(k)}: mfp {R.fmt(sc['mfp'][0])} m, albedo {R.fmt(sc['albedo'][0])}, g {R.fmt(sc['g'])}, "
                 f"h {R.fmt(sc['h'])} m, box half-width {R.fmt(sc['extent'])} m" for k, sc in n["scene"].items())
-            + ") with the density field multiplying its extinction; its length scales: " + "; ".join(
+            + ")" + (" with " + ", ".join(f"{R.esc(k)} = {R.fmt(v)}" for k, v in st.get("set", {}).items())
+                     + " (the preset's <code>set</code>"
+                     + ("; no panels or targets, so a method's error at CV 0 is its own, not the panels'"
+                        if st.get("set", {}).get("target_rows") == 0 else "") + ")" if st.get("set") else "")
+            + ", the density field multiplying its extinction; its length scales: " + "; ".join(
                 f"{R.esc(k)}: mfp {R.fmt(s['mfp'])} m, transport mfp {R.fmt(s['transport_mfp'])} m, diffusion length "
                 f"1/σ_tr {R.fmt(s['diffusion_length'])} m, h {R.fmt(s['h'])} m" for k, s in n["scales"].items())
             + ". Fields: uniform (CV 0), lognormal at each CV and correlation length, and the realistic field (the "

@@ -198,7 +198,8 @@ def run(settings: dict, out, seed: int, progress=None) -> tuple[dict, dict]:
     cache.mkdir(parents=True, exist_ok=True)
     film = int(settings["film"])
     rows, strip = [], {}
-    base = {k: resolve(k, {"extent": EXTENT_M}).params for k in settings["kinds"]}
+    sets = {**settings.get("set", {}), "extent": EXTENT_M}
+    base = {k: resolve(k, sets).params for k in settings["kinds"]}
     for kind in settings["kinds"]:
         p = base[kind]
         sc = scales(p)
@@ -207,8 +208,8 @@ def run(settings: dict, out, seed: int, progress=None) -> tuple[dict, dict]:
             data, period = make_field(f, settings, height, seed + FIELD_SEED_OFFSET + i)
             npy = cache / f"field-{kind}-{i}-{digest({'f': f, 'seed': seed, 'h': height})[:12]}.npy"
             np.save(npy, data)
-            spec = resolve(kind, {"width": film, "height": film, "density_file": str(npy),
-                                  "density_period": f"{period:g},{period:g}", "extent": EXTENT_M})
+            spec = resolve(kind, {**sets, "width": film, "height": film, "density_file": str(npy),
+                                  "density_period": f"{period:g},{period:g}"})
             t0, w0, started = time.process_time(), time.perf_counter(), time.time()
             path = render(spec, spp=int(settings["spp"]), passes=int(settings["passes"]),
                           seed=seed + RENDER_SEED_OFFSET, out=paths.renders_dir(out) / "patchy_atlas",

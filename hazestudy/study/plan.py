@@ -304,14 +304,14 @@ GRID3D_FIELDS = {"spp": Int(1, 2**20), "passes": Int(MIN_PASSES, 10_000), "film"
 #: The patchy-haze atlas (``patchy_atlas:``, :mod:`hazestudy.stages.patchy_atlas`): the views,
 #: film [px], samples per pass and passes, the swept CVs and correlation lengths (a factor
 #: of one of the scene's scales), the realistic field, the area-mean block [px] and the
-#: verdicts' tolerance (relative rms error).
+#: verdicts' tolerance (relative rms error); ``set``: scene parameters every view takes (optional).
 PATCHY_FIELDS = {"kinds": ListOf(Text(("inside", "inside_up", "above_down", "above"))), "film": Int(4, 512),
                  "spp": Int(1, 2**20), "passes": Int(2, 10_000), "cvs": ListOf(Num()),
                  "lengths": MapOf(Record({"scale": Text(("mfp", "transport_mfp", "diffusion_length", "h")),
                                           "factor": Num()}, required=("scale", "factor"))),
                  "realistic": Record({"cv": Num(), "outer_scale_m": Num(), "period_m": Num(), "cells": Int(4, 256),
                                       "slope": Num()}, required=("cv", "outer_scale_m", "period_m", "cells")),
-                 "block_px": Int(1, 512), "tolerance": Num()}
+                 "block_px": Int(1, 512), "tolerance": Num(), "set": SETS}
 
 #: The whole preset.
 PRESET = Record({
@@ -340,7 +340,7 @@ PRESET = Record({
     "stability": Record({"render": ListOf(CASE, 0), "render_settings": Record(RENDER_FIELDS, required=_RENDER_KEYS)}),
     "coverage_kernels": Record({"lengths_px": ListOf(Num()), "replicates": Int(0, 100_000)}),
     "grid3d": Record(GRID3D_FIELDS, required=("spp", "passes", "kinds", "cases")),
-    "patchy_atlas": Record(PATCHY_FIELDS, required=tuple(PATCHY_FIELDS)),
+    "patchy_atlas": Record(PATCHY_FIELDS, required=tuple(k for k in PATCHY_FIELDS if k != "set")),
     "laws": Record({"states": Int(0, 4096), "seed": Int(0, MAX_SEED), "size": Record({"width": _SIDE, "height": _SIDE}),
                     "max_pixels": Int(0, 10**9), "folds": Int(2, 100),
                     "corrected": ListOf(Text(("table", "twostream")), 0, 2)}),
@@ -579,7 +579,8 @@ def _patchy_settings(entry: dict, where: str) -> dict:
         problems.append(f"tolerance: {entry['tolerance']} must be in (0, 1)")
     if problems:
         raise StudyError(f"{where}: patchy_atlas." + problems[0])
-    return {**{k: entry[k] for k in PATCHY_FIELDS}, "kinds": list(entry["kinds"]),
+    return {**{k: entry[k] for k in PATCHY_FIELDS if k in entry}, "kinds": list(entry["kinds"]),
+            "set": dict(entry.get("set") or {}),
             "cvs": [float(v) for v in entry["cvs"]], "lengths": {k: dict(v) for k, v in entry["lengths"].items()},
             "realistic": re}
 
