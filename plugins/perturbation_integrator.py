@@ -1,5 +1,5 @@
 """``perturbation``: the random walk of ``dL = L - L0`` (docs/PHYSICS.md 15.6) in Dr.Jit, for a
-``hazeslab`` of the uniform profile, grey, with the noise and no surfaces but the ground.
+``hazeslab`` of the uniform profile, grey, with the noise, the ground and target panels in the layer.
 
 A camera ray from the eye along view direction ``v`` scores ``L0_d(z_eye, v) + dL``: the
 plane-parallel field from the tables (``B`` x table ``smooth`` + the solver's closed-form
@@ -13,15 +13,22 @@ collision it scores ``beta (sigma_t - sigma_t0)/sigma_bar (j0 - L0_d)``; a real 
 (probability ``sigma_t / sigma_bar``) scores the sun's NEE difference ``beta w p(v . s) E
 (T - T0)`` (``T`` = ``T0`` x the ratio-tracked residual along the sun ray, rate
 ``residual_bar``) and bounces by HG; the ground (the plane ``z = 0``) scores ``beta A/pi E
-mu0 (T - T0)`` and bounces by the cosine; through the top the walk ends. Russian roulette
+mu0 (T - T0)`` and bounces by the cosine; a panel (15.4; a scene of the panels alone,
+intersected once per flight direction, the distance carried through null collisions)
+scores its surface source ``a/pi [E0(z, n) + E (T - T0) max(0, n . s)] - L0_d(z, -v)`` (``E0``
+the slab's irradiance on the face's normal: a table in depth per normal, plus the direct
+beam in closed form; the back face black, ``a = 0``) and bounces by the cosine about the
+face's normal with weight ``a``; every sun ray also tests the panels (``T = 0`` in their
+shadow); through the top the walk ends. Russian roulette
 from ``rr_depth`` bounces on the largest channel of ``beta``, as ``haze``. One loop
 iteration is one tentative collision or one boundary event (megakernel).
 
 The tables and the scene's constants come from the application (plugins import only
 :mod:`analysis.constants`): :meth:`set_field` hands them in after loading. Debug
-properties ``volume_scale`` and ``sun_scale`` (default 1) scale the two sources (the
-power test). The medium's ``sigma_t0`` may differ from the slab's (the exact check of
-``tests/test_perturbation_engine.py``: a medium 1.1 x the slab's). Not covered: panels and other surfaces (15.4), density files, other profiles.
+properties ``volume_scale``, ``sun_scale``, ``surface_scale`` (default 1) scale the three
+sources (the power tests); ``zeroth_order`` (default 0) keeps only the panels' surface source
+carried to the eye by extinction alone, no walk: 15.5's check against ``--engine disort``. The medium's ``sigma_t0`` may differ from the slab's (the exact check of
+``tests/test_perturbation_engine.py``: a medium 1.1 x the slab's). Not covered: surfaces outside the layer, density files, other profiles.
 """
 
 from __future__ import annotations
@@ -32,6 +39,10 @@ import math
 WALK_LABEL, SUN_LABEL = "perturbation walk", "perturbation sun ratio tracking"
 #: Smallest |cos| used for a view direction's boundary distances (avoids 0 / 0) [1].
 MU_TINY = 1e-12
+#: Two panel normals are the same when their cosine exceeds 1 - this [1].
+NORMAL_MATCH = 1e-4
+#: A walk leaving a panel starts this far off it along the face normal, x (1 + |p|_max) [m/m].
+SPAWN_OFFSET = 1e-5
 
 
 def _float_property(props, name, default):
@@ -59,6 +70,8 @@ def _make_class(mi):
             self.rr_depth = int(props["rr_depth"]) if "rr_depth" in props else 5
             self.volume_scale = _float_property(props, "volume_scale", 1.0)
             self.sun_scale = _float_property(props, "sun_scale", 1.0)
+            self.surface_scale = _float_property(props, "surface_scale", 1.0)
+            self.zeroth_order = _float_property(props, "zeroth_order", 0.0) > 0.0
             self.f = None
 
         def set_field(self, field: dict) -> None:
@@ -67,10 +80,22 @@ def _make_class(mi):
             ``sigma_t0`` (the slab's) and ``sigma_scene`` (the medium's ``sigma_t0``) [1/m], ``majorant``
             ``>= sigma_scene (1 + a)`` and ``> 0``, ``residual_bar`` [1/m], ``albedo``, ``g``, ``ground_albedo``, ``E``,
             ``sun_dir`` (3,), ``tau_total``, ``shrink`` (1 - f w), ``sky``, ``ground``
-            (the solver's ground radiance), per channel tuples where the solver's differ)."""
+            (the solver's ground radiance), per channel tuples where the solver's differ);
+            ``panels``: None (no surfaces but the ground) or a dict ``scene`` (a Mitsuba scene
+            of the panels alone), ``albedo`` (front, per channel), ``back_albedo``,
+            ``normals`` (K front normals, world), ``x_lo``, ``x_hi`` and ``irradiance``
+            (K x 3 arrays of the slab's diffuse irradiance on each normal at uniform relative
+            depths ``x_lo .. x_hi``)."""
             self.f = dict(field)
             for name in ("albedo", "ground_albedo"):  # per channel
                 self.f[name] = mi.Color3f(self.f[name])
+            panels = self.f.get("panels")
+            if panels is not None:
+                panels = dict(panels)
+                panels["albedo"], panels["back_albedo"] = mi.Color3f(panels["albedo"]), mi.Color3f(panels["back_albedo"])
+                panels["irradiance"] = [[mi.Float(list(map(float, ch))) for ch in k] for k in panels["irradiance"]]
+                panels["nodes"] = len(panels["irradiance"][0][0])
+                self.f["panels"] = panels
 
         def aov_names(self):
             return []
@@ -123,9 +148,13 @@ def _make_class(mi):
 
         def _sun_difference(self, sampler, p, active):
             """``T - T0`` toward the sun from ``p`` (in the layer): ratio tracking of the
-            residual ``sigma_t - sigma_t0`` at rate ``residual_bar`` (Float)."""
+            residual ``sigma_t - sigma_t0`` at rate ``residual_bar``; ``T = 0`` where a panel
+            blocks the sun ray (Float)."""
             f = self.f
             s = mi.Vector3f(f["sun_dir"])
+            if f.get("panels") is not None:
+                blocked = f["panels"]["scene"].ray_test(mi.Ray3f(p, s), active)
+                active = mi.Bool(active) & ~blocked
             length = dr.maximum(f["h"] - p.z, 0.0) / f["sun_dir"][2]
             T0 = dr.exp(-f["sigma_t0"] * length)
             rb = f["residual_bar"]
@@ -139,7 +168,61 @@ def _make_class(mi):
 
             out = dr.while_loop((sampler, mi.Float(0.0), mi.Float(1.0), mi.Bool(active)), lambda *s: s[-1], body,
                                 label=SUN_LABEL)
+            if f.get("panels") is not None:
+                return dr.select(blocked, -T0, T0 * (out[2] - 1.0))
             return T0 * (out[2] - 1.0)
+
+        # --- the panels (15.3) -----------------------------------------------------------
+        def _panel_hit(self, o, d, active):
+            """Distance [m] to the first panel along ``(o, d)`` (inf if none) and its face normal."""
+            si = self.f["panels"]["scene"].ray_intersect(mi.Ray3f(o, d), active)
+            hit = active & si.is_valid()
+            return dr.select(hit, si.t, dr.inf), mi.Vector3f(si.n)
+
+        def _panel_irradiance(self, x, n):
+            """The slab's diffuse irradiance (Color3f) at relative depth ``x`` on the panel
+            normal of the K tabulated ones that ``n`` is (0 on any other: the back faces)."""
+            P = self.f["panels"]
+            m = P["nodes"]
+            u = dr.clip((x - P["x_lo"]) / max(P["x_hi"] - P["x_lo"], 1e-12), 0.0, 1.0) * (m - 1)
+            i = mi.UInt32(dr.minimum(dr.floor(u), m - 2.0))
+            w = u - mi.Float(i)
+            out = mi.Color3f(0.0)
+            for nk, table in zip(P["normals"], P["irradiance"]):
+                match = (n.x * nk[0] + n.y * nk[1] + n.z * nk[2]) > 1.0 - NORMAL_MATCH
+                val = [(1.0 - w) * dr.gather(mi.Float, ch, i) + w * dr.gather(mi.Float, ch, i + 1) for ch in table]
+                out = dr.select(match, mi.Color3f(*val), out)
+            return out
+
+        def _surface_source(self, p, d, n, front, dT):
+            """The surface's ``a/pi [E0 + E (T - T0) max(0, n . s)] - L0_d(p, -d)`` (15.3) at a
+            panel point ``p`` met along view direction ``d`` (Color3f), ``n`` the face's normal
+            (toward the walk), ``dT`` the sun's ``T - T0`` (already times ``E``)."""
+            f, P = self.f, self.f["panels"]
+            x, mu, phi = self._coords(p, d)
+            cos_n = dr.maximum(self._sun_cos(n), 0.0)
+            T0 = dr.exp(-mi.Color3f(f["tau_total"]) * x / f["sun_dir"][2])
+            E0 = dr.select(front, self._panel_irradiance(x, n), 0.0) + f["E"] * T0 * cos_n
+            a = dr.select(front, P["albedo"], P["back_albedo"])
+            src = a / math.pi * E0 - self._radiance(x, mu, phi, self._sun_cos(d))
+            return src * self.surface_scale + a / math.pi * (cos_n * dT)
+
+        def _zeroth(self, o, d, active):
+            """15.5: the panel's surface source carried to the eye by extinction alone
+            (``exp(-sigma_t t)``, the medium's own ``sigma_t`` of a plane-parallel haze in the
+            layer), no sun difference, no walk (Color3f)."""
+            f = self.f
+            if f.get("panels") is None:
+                return mi.Color3f(0.0)
+            t, n = self._panel_hit(o, d, active)
+            hit = active & dr.isfinite(t)
+            front = dr.dot(n, d) < 0.0
+            n = dr.select(front, n, -n)
+            p = o + d * dr.select(hit, t, 0.0)
+            seg = dr.select(dr.abs(d.z) > MU_TINY,
+                            dr.abs(dr.clip(p.z, 0.0, f["h"]) - dr.clip(o.z, 0.0, f["h"])) / dr.abs(d.z), t)
+            src = self._surface_source(p, d, n, front, mi.Float(0.0))
+            return dr.select(hit, dr.exp(-f["sigma_scene"] * seg) * src, 0.0)
 
         # --- the walk ------------------------------------------------------------------
         def sample(self, scene, sampler, ray, medium=None, active=True):
@@ -155,23 +238,40 @@ def _make_class(mi):
             t_in = dr.select(above & (d.z < 0.0), (h - o.z) / d.z, 0.0)
             o = mi.Point3f(dr.select(above, o + d * t_in, o))
             alive = mi.Bool(active) & ~(above & (d.z >= 0.0))
-            state = (sampler, o, d, mi.Color3f(1.0), mi.Color3f(0.0), mi.UInt32(0), alive)
+            if self.zeroth_order:
+                return L0 + self._zeroth(o, d, alive), mi.Bool(True), []
+            # the distance to the next panel along the flight and its normal, found again
+            # after each change of direction (``stale``), carried through null collisions
+            state = (sampler, o, d, mi.Color3f(1.0), mi.Color3f(0.0), mi.UInt32(0), mi.Float(dr.inf),
+                     mi.Vector3f(0.0, 0.0, 1.0), mi.Bool(True), alive)
             out = dr.while_loop(state, lambda *s: s[-1], lambda *s: self._step(*s), label=WALK_LABEL)
             return L0 + out[4], mi.Bool(True), []
 
         # One tentative collision or boundary event of the walk (a Dr.Jit loop body).
-        def _step(self, sampler, o, d, beta, score, depth, active):
+        def _step(self, sampler, o, d, beta, score, depth, t_srf, n_srf, stale, active):
             f = self.f
             h, sig0 = f["h"], f["sigma_t0"]
             sbar = f["majorant"]
+            panels = f.get("panels") is not None
+            if panels:
+                need = active & stale
+                t_new, n_new = self._panel_hit(o, d, need)
+                t_srf, n_srf = dr.select(need, t_new, t_srf), dr.select(need, n_new, n_srf)
             t = -dr.log(1.0 - sampler.next_1d(active)) / sbar
             t_top = dr.select(d.z > 0.0, (h - o.z) / d.z, dr.inf)
             t_gnd = dr.select(d.z < 0.0, -o.z / d.z, dr.inf)
-            top = active & (t >= t_top) & (t_top <= t_gnd)
-            gnd = active & (t >= t_gnd) & ~top
-            coll = active & ~(top | gnd)
+            srf = active & (t >= t_srf) & (t_srf <= dr.minimum(t_top, t_gnd)) if panels else mi.Bool(False)
+            top = active & ~srf & (t >= t_top) & (t_top <= t_gnd)
+            gnd = active & ~srf & (t >= t_gnd) & ~top
+            coll = active & ~(top | gnd | srf)
 
             p = mi.Point3f(dr.select(gnd, mi.Point3f(o.x + d.x * t_gnd, o.y + d.y * t_gnd, 0.0), o + d * t))
+            front = dr.dot(n_srf, d) < 0.0
+            n_face = dr.select(front, n_srf, -n_srf)  # toward the side the walk came from
+            if panels:
+                p_s = o + d * t_srf
+                p_s = p_s + n_face * (SPAWN_OFFSET * (1.0 + dr.max(dr.abs(p_s))))
+                p = mi.Point3f(dr.select(srf, p_s, p))
             st = self._sigma_t(p, coll)
             x, mu, phi = self._coords(p, d)
             cos_s = self._sun_cos(d)
@@ -179,12 +279,14 @@ def _make_class(mi):
             score = dr.select(coll, score + beta * ((st - sig0) / sbar * self.volume_scale) * src, score)
             real = coll & (sampler.next_1d(coll) * sbar < st)
 
-            # the sun's T - T0 at a real collision and at the ground
-            nee = real | gnd
+            # the sun's T - T0 at a real collision and at the ground; a panel's source (15.3)
+            nee = real | gnd | srf
             dT = self._sun_difference(sampler, p, nee) * (f["E"] * self.sun_scale)
             mu0 = f["sun_dir"][2]
             score = dr.select(real, score + beta * (f["albedo"] * hg(cos_s, f["g"]) * dT), score)
             score = dr.select(gnd, score + beta * (f["ground_albedo"] / math.pi * mu0 * dT), score)
+            if panels:
+                score = dr.select(srf, score + beta * self._surface_source(p, d, n_face, front, dT), score)
 
             # the next direction: HG about d, or the cosine about +z at the ground
             u1, u2 = sampler.next_1d(nee), sampler.next_1d(nee)
@@ -200,11 +302,18 @@ def _make_class(mi):
             local = mi.Vector3f(st_ * dr.cos(ps), st_ * dr.sin(ps), ct)
             d_hg = mi.Frame3f(d).to_world(local)
             d_gnd = mi.warp.square_to_cosine_hemisphere(mi.Point2f(u1, u2))
-            d = dr.normalize(dr.select(real, d_hg, dr.select(gnd, d_gnd, d)))
+            d_new = dr.select(real, d_hg, d_gnd)
+            if panels:
+                d_new = dr.select(srf, mi.Frame3f(n_face).to_world(d_gnd), d_new)
+                a_srf = dr.select(front, f["panels"]["albedo"], f["panels"]["back_albedo"])
+                beta = dr.select(srf, beta * a_srf, beta)
+            d = dr.normalize(dr.select(nee, d_new, d))
             beta = dr.select(real, beta * f["albedo"], dr.select(gnd, beta * f["ground_albedo"], beta))
             o = mi.Point3f(p)
             d = mi.Vector3f(d)
             depth = dr.select(nee, depth + 1, depth)
+            t_srf = dr.select(coll & ~real, t_srf - t, t_srf)
+            stale = nee
 
             # Russian roulette on the throughput, as haze (continue with min(max beta, 1))
             q = dr.minimum(dr.max(beta), 1.0)
@@ -212,7 +321,7 @@ def _make_class(mi):
             keep = ~rr | (sampler.next_1d(rr) < q)
             beta = dr.select(rr & keep, beta / q, beta)
             active = active & ~top & keep & (dr.max(beta) > 0.0)
-            return sampler, o, d, beta, score, depth, active
+            return sampler, o, d, beta, score, depth, t_srf, n_srf, stale, active
 
     return PerturbationIntegrator
 

@@ -28,6 +28,11 @@ FILM, PASSES, THICKER = 16, 8, 1.3
 SPP_HAZE, SPP_EXACT = 32, 256
 #: The power test's scale of one source term.
 SCALE = 0.9
+#: Zeroth-order check: samples per pixel (one pass) and the tolerance on the median panel
+#: pixel's |panel term - disort's| / pixel (the coarse tables' error, ~3e-4, 15.11) [1].
+ZEROTH_SPP, ZEROTH_TOL = 16, 1e-3
+#: The haze integrator's samples per pass on the panel scene (15.11: skewed at 32).
+PANEL_SPP_HAZE = 256
 
 
 def _scene(**over):
@@ -43,9 +48,72 @@ def _agreement(ref, img):
     return compare(ref[0], ref[1], PASSES, img[0], img[1], PASSES)
 
 
-def test_refuses_panels():
-    with pytest.raises(EngineError, match="panels"):
-        P.check_scene(resolve("inside", {"width": FILM, "height": FILM}))
+def test_refuses_panels_above_the_layer():
+    with pytest.raises(EngineError, match="panels above the layer"):
+        P.check_scene(resolve("above", {"width": FILM, "height": FILM}))
+    P.check_scene(resolve("inside", {"width": FILM, "height": FILM}))  # panels in the layer: covered
+
+
+def _panel_pixels(spec) -> np.ndarray:
+    mask = np.zeros(spec.film_size[::-1], dtype=bool)
+    for t in spec.targets:
+        x0, x1, y0, y1 = t["pixels"]
+        mask[y0:y1, x0:x1] = True
+    return mask
+
+
+@pytest.fixture(scope="module")
+def zeroth(mi):
+    """15.5: the zeroth-order score (the panels' surface source carried by extinction alone)
+    against ``--engine disort``'s image on ``inside`` with its panels: per panel pixel, the
+    panel term ``L - L(no panels)`` of each (the same sensor rays within each engine, so the
+    pixel footprint's sampling cancels) relative to disort's pixel."""
+    from hazestudy.engines import disort as D
+
+    spec = resolve("inside", {"width": FILM, "height": FILM})
+    bare = resolve("inside", {"width": FILM, "height": FILM, "target_rows": 0})
+    mask = _panel_pixels(spec)
+    ref = D.image(spec)[..., 0]
+    ref_term = ref - D.image(bare)[..., 0]
+    scene = spec.load("haze", spp=ZEROTH_SPP, max_depth=-1, rr_depth=1000)
+    bare_scene = bare.load("haze", spp=ZEROTH_SPP, max_depth=-1, rr_depth=1000)
+    no_panels = P.render_pass(mi, bare_scene, P.make_integrator(mi, bare, bare_scene, COARSE, zeroth_order=1),
+                              1, ZEROTH_SPP)[..., 0]
+
+    def run(**scales):
+        img = P.render_pass(mi, scene, P.make_integrator(mi, spec, scene, COARSE, zeroth_order=1, **scales),
+                            1, ZEROTH_SPP)[..., 0]
+        return np.abs((img - no_panels) - ref_term)[mask] / ref[mask]
+    return run
+
+
+@pytest.mark.slow
+def test_zeroth_order_is_the_disort_panel_formula(zeroth):
+    err = zeroth()
+    assert np.median(err) < ZEROTH_TOL, f"median {np.median(err):.2e}, max {err.max():.2e}"
+
+
+@pytest.mark.slow
+def test_zeroth_order_power_surface_scaled(zeroth):
+    """The same check fails when the surface source is scaled by 0.9."""
+    err = zeroth(surface_scale=SCALE)
+    assert np.median(err) > 3 * ZEROTH_TOL, f"median {np.median(err):.2e}"
+
+
+@pytest.mark.slow
+def test_agrees_with_haze_on_panels(mi):
+    """``inside`` with its panels (plane-parallel haze: dL is the panels' alone): per-pixel
+    agreement with the haze integrator, whose passes need PANEL_SPP_HAZE samples each (its
+    skew at fewer: 15.11); and the surface source scaled by 0.9 disagrees."""
+    spec = resolve("inside", {"width": FILM, "height": FILM})
+    scene = spec.load("haze", spp=PANEL_SPP_HAZE, max_depth=-1, rr_depth=1000)
+    haze = mean_and_variance(np.stack([np.array(mi.render(scene, seed=100 + k, spp=PANEL_SPP_HAZE))[..., 0]
+                                       for k in range(PASSES)]))
+    result = _agreement(haze, _passes(mi, scene, P.make_integrator(mi, spec, scene, COARSE), 300, SPP_HAZE))
+    assert result.ok, str(result)
+    scaled = _agreement(haze, _passes(mi, scene, P.make_integrator(mi, spec, scene, COARSE, surface_scale=SCALE),
+                                      300, SPP_HAZE))
+    assert not scaled.ok, str(scaled)
 
 
 @pytest.mark.slow

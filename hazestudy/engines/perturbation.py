@@ -1,12 +1,14 @@
 """``--engine perturbation``: renders by the perturbation estimator ``L = L0_d + dL``
-(docs/PHYSICS.md 15), for patchy haze without panels (uniform grey profile, the
-``hazeslab`` noise, eye inside or above; the ground the only surface).
+(docs/PHYSICS.md 15), for patchy haze with the target panels in the layer (uniform grey
+profile, the ``hazeslab`` noise, eye inside or above; ``inside``'s panels, ``above_down``'s
+ground targets; ``above``'s panels, above the layer, are refused).
 
 The scene is loaded as for the path tracer; its ``hazeslab`` and sensor are kept, the
 image is made by the ``perturbation`` integrator (:mod:`plugins.perturbation_integrator`,
 registered here, not by :func:`plugins.register_all`, so the path tracer's code digest
 does not see it), handed the tables of :func:`analysis.perturbation.field.build_field`
-as Dr.Jit textures. The file has the path tracer's layout (:mod:`hazestudy.engines.pathtracer`:
+as Dr.Jit textures, and the panels (:func:`panel_constants`: a scene of the panels alone,
+per normal the slab's irradiance in depth from ``Solution.irradiance``). The file has the path tracer's layout (:mod:`hazestudy.engines.pathtracer`:
 mean, variance of the mean over ``K`` passes, the passes, the header) and its cache and
 resume rules (its helpers are imported); the digest's code is this module's import
 closure and the table resolution is part of the settings.
@@ -34,7 +36,7 @@ from hazestudy.infra import paths
 from hazestudy.infra.digests import code_digest_of
 from hazestudy.infra.floatmode import worker_float_mode
 from hazestudy.infra.mitsuba_env import drjit, mitsuba, versions
-from hazestudy.scenes import KINDS, STUDY_INTEGRATOR, SceneSpec
+from hazestudy.scenes import STUDY_INTEGRATOR, SceneSpec
 
 #: Name of the integrator and of the engine.
 INTEGRATOR = "perturbation"
@@ -44,14 +46,77 @@ MAJORANT_SAFETY = 1e-5
 #: weights in ``[1 - 1/kappa, 1 + 1/kappa]``, relative variance ``exp(int r^2 / (kappa
 #: r_max)) - 1``; 2 keeps a residual at its bound from giving all-or-nothing weights.
 RESIDUAL_RATE = 2.0
+#: Kinds whose panels stand above the layer, where the walk does not go (refused with panels).
+PANELS_OUTSIDE_LAYER = ("above",)
+#: Uniform relative depths of the panels' irradiance tables over their height range [1]
+#: (linear interpolation; docs/PHYSICS.md 15.11).
+PANEL_IRRADIANCE_NODES = 33
+#: Albedo of a panel's back face: the scene's ``diffuse`` BSDF is one-sided (Mitsuba's
+#: diffuse reflects nothing seen from behind), so the back is black [1].
+BACK_ALBEDO = (0.0, 0.0, 0.0)
+
+
+def _mesh_quads(spec: SceneSpec) -> np.ndarray:
+    """The panels' quads (P, 4, 3) as the scene's OBJ orders them (face normal toward the eye)."""
+    v = [[float(c) for c in line.split()[1:4]] for line in spec.mesh.splitlines() if line.startswith("v ")]
+    return np.asarray(v, dtype=np.float64).reshape(-1, 4, 3)
+
+
+def _front_normals(quads: np.ndarray) -> np.ndarray:
+    """The distinct unit front normals (K, 3) of the quads, Mitsuba's face normal
+    ``(p1 - p0) x (p2 - p0)`` (each faces the eye: :func:`hazestudy.scenes.targets._facing`)."""
+    out = []
+    for q in quads:
+        n = np.cross(q[1] - q[0], q[2] - q[0])
+        n = n / np.linalg.norm(n)
+        if not any(np.dot(n, m) > 1.0 - 1e-9 for m in out):
+            out.append(n)
+    return np.array(out)
+
+
+def panel_constants(mi, spec: SceneSpec, phys: ScenePhysics, sols: list, nodes: int = PANEL_IRRADIANCE_NODES):
+    """The ``panels`` entry of :meth:`PerturbationIntegrator.set_field` (None without panels):
+    a scene of the panels alone, their albedos, front normals and, per normal, the slab's
+    diffuse irradiance ``Solution.irradiance - E T0 max(0, n . s)`` at ``nodes`` uniform
+    relative depths over the panels' height range (the normal turned into the solver's
+    frame: x toward the sun's azimuth)."""
+    import tempfile
+
+    if not spec.targets:
+        return None
+    quads = _mesh_quads(spec)
+    h = float(phys.layer_top)
+    z = quads[..., 2]
+    x_lo, x_hi = (float(np.clip((h - v) / h, 0.0, 1.0)) for v in (z.max(), z.min()))
+    x = np.linspace(x_lo, x_hi, nodes)
+    s = np.asarray(phys.sun_dir, dtype=np.float64)
+    horiz = np.hypot(s[0], s[1])
+    hx = s[:2] / horiz if horiz > 0 else np.array([1.0, 0.0])
+    normals = _front_normals(quads)
+    tables = []
+    for n in normals:
+        n_sol = np.array([n[0] * hx[0] + n[1] * hx[1], -n[0] * hx[1] + n[1] * hx[0], n[2]])
+        rows = []
+        for sol in sols:
+            tau = x * sol.slab.tau
+            direct = sol.slab.sun_irradiance * np.exp(-tau / sol.slab.mu0) * max(0.0, float(np.dot(n, s)))
+            rows.append(sol.irradiance(tau, np.broadcast_to(n_sol, tau.shape + (3,))) - direct)
+        tables.append(rows)
+    with tempfile.TemporaryDirectory(prefix="hazestudy-perturbation-") as tmp:
+        mesh = Path(tmp) / "targets.obj"
+        mesh.write_text(spec.mesh)
+        scene = mi.load_dict({"type": "scene", "panels": {"type": "obj", "filename": str(mesh), "face_normals": True}})
+    return {"scene": scene, "albedo": tuple(float(a) for a in spec.params["target_albedo"]),
+            "back_albedo": BACK_ALBEDO, "normals": [tuple(float(c) for c in n) for n in normals],
+            "x_lo": x_lo, "x_hi": x_hi, "irradiance": tables}
 
 
 def check_scene(spec: SceneSpec) -> ScenePhysics:
     """The scene's physics, if the estimator covers it (else EngineError in one line)."""
     p = spec.params
-    if KINDS[spec.kind].targets and int(p.get("target_rows", 0) or 0) > 0:
-        raise EngineError(f"--engine perturbation: scene {spec.kind!r} has panels (surface terms are not built; "
-                          f"--set target_rows=0)")
+    if spec.kind in PANELS_OUTSIDE_LAYER and spec.targets:
+        raise EngineError(f"--engine perturbation: scene {spec.kind!r} has panels above the layer (the walk "
+                          f"tracks the layer only; --set target_rows=0)")
     if p.get("density_file"):
         raise EngineError("--engine perturbation: density files are not supported yet")
     phys = ScenePhysics.from_scene_params(p)
@@ -62,7 +127,7 @@ def check_scene(spec: SceneSpec) -> ScenePhysics:
     return phys
 
 
-def field_constants(mi, phys: ScenePhysics, resolution: FieldResolution, medium) -> dict:
+def field_constants(mi, phys: ScenePhysics, resolution: FieldResolution, medium, spec: SceneSpec | None = None) -> dict:
     """What :meth:`PerturbationIntegrator.set_field` needs: textures, fetch, constants."""
     from analysis import disort
 
@@ -90,14 +155,16 @@ def field_constants(mi, phys: ScenePhysics, resolution: FieldResolution, medium)
         "sky": tuple(float(sol.slab.sky_radiance) for sol in sols),
         "ground": tuple(float(sol.ground_radiance) for sol in sols),
         "build_s": fld.build_s,
+        "panels": panel_constants(mi, spec, phys, sols) if spec is not None else None,
     }
 
 
 def make_integrator(mi, spec: SceneSpec, scene, resolution: FieldResolution = FieldResolution(),
                     rr_depth: int = RR_DEPTH, slab: SceneSpec | None = None, **debug):
     """The ``perturbation`` integrator for a loaded ``scene`` of ``spec``, tables handed in
-    (``debug``: ``volume_scale``, ``sun_scale``); ``slab`` another scene whose slab gives
-    ``L0`` (default ``spec``'s; the exact check: a thinner one)."""
+    (``debug``: ``volume_scale``, ``sun_scale``, ``surface_scale``, ``zeroth_order``); ``slab``
+    another scene whose slab gives ``L0`` (default ``spec``'s; the exact check: a thinner one);
+    the panels are ``spec``'s."""
     from plugins import perturbation_integrator
     from plugins.haze_integrator import find_slab
 
@@ -106,7 +173,7 @@ def make_integrator(mi, spec: SceneSpec, scene, resolution: FieldResolution = Fi
         phys = check_scene(slab)
     perturbation_integrator.register(mi)
     integ = mi.load_dict({"type": INTEGRATOR, "rr_depth": int(rr_depth), **{k: float(v) for k, v in debug.items()}})
-    integ.set_field(field_constants(mi, phys, resolution, find_slab(scene)))
+    integ.set_field(field_constants(mi, phys, resolution, find_slab(scene), spec))
     return integ
 
 
