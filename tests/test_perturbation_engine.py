@@ -29,8 +29,8 @@ SPP_HAZE, SPP_EXACT = 32, 256
 #: The power test's scale of one source term.
 SCALE = 0.9
 #: Zeroth-order check: samples per pixel (one pass) and the tolerance on the median panel
-#: pixel's |panel term - disort's| / pixel (the coarse tables' error, ~3e-4, 15.11) [1].
-ZEROTH_SPP, ZEROTH_TOL = 16, 1e-3
+#: pixel's |panel term - disort's| / pixel (footprint sampling ~1e-4 at 256 spp, the tables' below: 15.11) [1].
+ZEROTH_SPP, ZEROTH_TOL = 256, 5e-4
 #: The haze integrator's samples per pass on the panel scene (15.11: skewed at 32).
 PANEL_SPP_HAZE = 256
 

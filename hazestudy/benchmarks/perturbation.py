@@ -1,6 +1,7 @@
 """``hazestudy bench perturbation``: efficiency of the perturbation engine (``L0_d + dL``,
-:mod:`hazestudy.engines.perturbation`) against the ``haze`` integrator on ``inside``
-without panels, patchy haze of amplitude 0.1 and 0.3.
+:mod:`hazestudy.engines.perturbation`) against the ``haze`` integrator on ``inside``:
+without panels, patchy haze of amplitude 0.1 and 0.3, and with its panels (the default
+target rows) at amplitude 0.3 (:data:`CASES`).
 
 Both render the same scene at :data:`FILM` px, :data:`PASSES` x :data:`SPP`, the same
 seeds; efficiency per pixel is ``1 / (variance of one pass x CPU time of one pass)``
@@ -22,8 +23,8 @@ import numpy as np
 from hazestudy.checks import integrator_check as ic
 from hazestudy.scenes import resolve
 
-#: Noise amplitudes benchmarked [1].
-AMPLITUDES = (0.1, 0.3)
+#: Cases benchmarked: (noise amplitude [1], target rows: 0 none, None the scene's default).
+CASES = ((0.1, 0), (0.3, 0), (0.3, None))
 #: Film [px], samples per pass, passes, first seed; the image side of the projection [px].
 FILM, SPP, PASSES, SEED, PROJECT_PX = 32, 64, 8, 101, 128
 #: The target median per-pixel relative noise (standard deviation of the mean / mean) [1].
@@ -56,12 +57,16 @@ def _projected_s(p: ic.Passes) -> float:
 
 
 def bench_perturbation(args) -> dict:
-    """Run the benchmark; print and return ``{amplitude: row}``."""
-    print(f"efficiency = 1 / (variance x CPU time) per pixel, median over pixels; inside, no panels, "
+    """Run the benchmark; print and return ``{"amplitude panels|no panels": row}``."""
+    print(f"efficiency = 1 / (variance x CPU time) per pixel, median over pixels; inside, "
           f"{FILM} px, {PASSES} x {SPP} spp, seeds {SEED}..{SEED + PASSES - 1}")
     out = {}
-    for a in AMPLITUDES:
-        spec = resolve("inside", {"width": FILM, "height": FILM, "target_rows": 0, "noise_amplitude": a})
+    for a, rows in CASES:
+        over = {"width": FILM, "height": FILM, "noise_amplitude": a}
+        if rows is not None:
+            over["target_rows"] = rows
+        spec = resolve("inside", over)
+        label = f"{a} {'panels' if spec.targets else 'no panels'}"
         haze = ic.render_spec(spec, "haze", PASSES, SPP, SEED)
         pert, build = _perturbation_passes(spec)
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -73,9 +78,9 @@ def bench_perturbation(args) -> dict:
                                 "perturbation": float(np.median(np.sqrt(pert.var) / pert.mean))},
                "projected_s": {"haze": _projected_s(haze), "perturbation": _projected_s(pert)},
                "agreement": str(ic.compare(haze, pert))}
-        out[str(a)] = row
+        out[label] = row
         s, n, pr = row["seconds"], row["noise_median"], row["projected_s"]
-        print(f"amplitude {a}: perturbation/haze efficiency {row['efficiency_ratio']:.0f}x  "
+        print(f"amplitude {label}: perturbation/haze efficiency {row['efficiency_ratio']:.0f}x  "
               f"[haze {s['haze']:.1f} s, noise {n['haze']:.2%}; perturbation {s['perturbation']:.1f} s, "
               f"noise {n['perturbation']:.2%}; field build {s['field_build']:.1f} s]", flush=True)
         print(f"  to 1 % median noise at {PROJECT_PX}x{PROJECT_PX}: haze {pr['haze']:.0f} s, perturbation "
