@@ -1,6 +1,8 @@
 """The perturbation engine (``--engine perturbation``, docs/PHYSICS.md 15.9): the Dr.Jit walk
 against the haze integrator on patchy haze, an exact check free of the path tracer, and
-the check's power against a source term scaled by 0.9.
+the check's power against a source term scaled by 0.9; with panels (15.11): the zeroth order
+against ``--engine disort``'s panel formula and per-pixel agreement with the haze integrator
+on ``inside`` and ``above_down``, with the surface source's power.
 
 All comparisons use :func:`analysis.agreement.compare` on channel 0 only: the scenes are
 grey, the three channels are one value (counting them thrice would narrow the chi^2 band
@@ -33,6 +35,9 @@ SCALE = 0.9
 ZEROTH_SPP, ZEROTH_TOL = 256, 5e-4
 #: The haze integrator's samples per pass on the panel scene (15.11: skewed at 32).
 PANEL_SPP_HAZE = 256
+#: ``above_down``'s mean free path in its panel test [m]: tau 2, so its ground targets show
+#: (at the default tau 10 they are exp(-10) of the pixel).
+THIN_MFP = 50.0
 
 
 def _scene(**over):
@@ -101,19 +106,23 @@ def test_zeroth_order_power_surface_scaled(zeroth):
 
 
 @pytest.mark.slow
-def test_agrees_with_haze_on_panels(mi):
-    """``inside`` with its panels (plane-parallel haze: dL is the panels' alone): per-pixel
+@pytest.mark.parametrize("kind, over, power", [("inside", {}, True), ("above_down", {"mfp": THIN_MFP}, False)])
+def test_agrees_with_haze_on_panels(mi, kind, over, power):
+    """A scene with its panels (plane-parallel haze: dL is the panels' alone): per-pixel
     agreement with the haze integrator, whose passes need PANEL_SPP_HAZE samples each (its
-    skew at fewer: 15.11); and the surface source scaled by 0.9 disagrees."""
-    spec = resolve("inside", {"width": FILM, "height": FILM})
+    skew at fewer: 15.11). On ``inside`` the surface source scaled by 0.9 disagrees; on
+    ``above_down`` (thinned to tau 2 so the ground targets show) that change, -0.6 % of the
+    image, is under this comparison's power (its zeroth order has it, 15.11)."""
+    spec = resolve(kind, {"width": FILM, "height": FILM, **over})
     scene = spec.load("haze", spp=PANEL_SPP_HAZE, max_depth=-1, rr_depth=1000)
     haze = mean_and_variance(np.stack([np.array(mi.render(scene, seed=100 + k, spp=PANEL_SPP_HAZE))[..., 0]
                                        for k in range(PASSES)]))
     result = _agreement(haze, _passes(mi, scene, P.make_integrator(mi, spec, scene, COARSE), 300, SPP_HAZE))
     assert result.ok, str(result)
-    scaled = _agreement(haze, _passes(mi, scene, P.make_integrator(mi, spec, scene, COARSE, surface_scale=SCALE),
-                                      300, SPP_HAZE))
-    assert not scaled.ok, str(scaled)
+    if power:
+        scaled = _agreement(haze, _passes(mi, scene, P.make_integrator(mi, spec, scene, COARSE,
+                                                                         surface_scale=SCALE), 300, SPP_HAZE))
+        assert not scaled.ok, str(scaled)
 
 
 @pytest.mark.slow
