@@ -17,7 +17,7 @@ mu0 (T - T0)`` and bounces by the cosine; a panel (15.4; a scene of the panels a
 intersected once per flight direction, the distance carried through null collisions)
 scores its surface source ``a/pi [E0(z, n) + E (T - T0) max(0, n . s)] - L0_d(z, -v)`` (``E0``
 the slab's irradiance on the face's normal: a table in depth per normal, plus the direct
-beam in closed form; the back face black, ``a = 0``) and bounces by the cosine about the
+beam in closed form; the back face black, ``a = 0``, as the scene's one-sided ``diffuse``) and bounces by the cosine about the
 face's normal with weight ``a``; every sun ray also tests the panels (``T = 0`` in their
 shadow); through the top the walk ends. Russian roulette
 from ``rr_depth`` bounces on the largest channel of ``beta``, as ``haze``. One loop
@@ -83,7 +83,7 @@ def _make_class(mi):
             (the solver's ground radiance), per channel tuples where the solver's differ);
             ``panels``: None (no surfaces but the ground) or a dict ``scene`` (a Mitsuba scene
             of the panels alone), ``albedo`` (front, per channel), ``back_albedo``,
-            ``normals`` (K front normals, world), ``x_lo``, ``x_hi`` and ``irradiance``
+            ``normals`` (K face normals, world: the fronts and the backs), ``x_lo``, ``x_hi`` and ``irradiance``
             (K x 3 arrays of the slab's diffuse irradiance on each normal at uniform relative
             depths ``x_lo .. x_hi``)."""
             self.f = dict(field)
@@ -181,7 +181,7 @@ def _make_class(mi):
 
         def _panel_irradiance(self, x, n):
             """The slab's diffuse irradiance (Color3f) at relative depth ``x`` on the panel
-            normal of the K tabulated ones that ``n`` is (0 on any other: the back faces)."""
+            normal of the K tabulated ones (fronts and backs) that ``n`` is."""
             P = self.f["panels"]
             m = P["nodes"]
             u = dr.clip((x - P["x_lo"]) / max(P["x_hi"] - P["x_lo"], 1e-12), 0.0, 1.0) * (m - 1)
@@ -202,7 +202,7 @@ def _make_class(mi):
             x, mu, phi = self._coords(p, d)
             cos_n = dr.maximum(self._sun_cos(n), 0.0)
             T0 = dr.exp(-mi.Color3f(f["tau_total"]) * x / f["sun_dir"][2])
-            E0 = dr.select(front, self._panel_irradiance(x, n), 0.0) + f["E"] * T0 * cos_n
+            E0 = self._panel_irradiance(x, n) + f["E"] * T0 * cos_n
             a = dr.select(front, P["albedo"], P["back_albedo"])
             src = a / math.pi * E0 - self._radiance(x, mu, phi, self._sun_cos(d))
             return src * self.surface_scale + a / math.pi * (cos_n * dT)

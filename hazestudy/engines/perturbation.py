@@ -76,7 +76,7 @@ def _front_normals(quads: np.ndarray) -> np.ndarray:
 
 def panel_constants(mi, spec: SceneSpec, phys: ScenePhysics, sols: list, nodes: int = PANEL_IRRADIANCE_NODES):
     """The ``panels`` entry of :meth:`PerturbationIntegrator.set_field` (None without panels):
-    a scene of the panels alone, their albedos, front normals and, per normal, the slab's
+    a scene of the panels alone, their albedos, the faces' normals (fronts, backs) and, per normal, the slab's
     diffuse irradiance ``Solution.irradiance - E T0 max(0, n . s)`` at ``nodes`` uniform
     relative depths over the panels' height range (the normal turned into the solver's
     frame: x toward the sun's azimuth)."""
@@ -92,7 +92,8 @@ def panel_constants(mi, spec: SceneSpec, phys: ScenePhysics, sols: list, nodes: 
     s = np.asarray(phys.sun_dir, dtype=np.float64)
     horiz = np.hypot(s[0], s[1])
     hx = s[:2] / horiz if horiz > 0 else np.array([1.0, 0.0])
-    normals = _front_normals(quads)
+    front = _front_normals(quads)
+    normals = np.concatenate([front, -front])  # each face's own normal: the fronts, then the backs
     tables = []
     for n in normals:
         n_sol = np.array([n[0] * hx[0] + n[1] * hx[1], -n[0] * hx[1] + n[1] * hx[0], n[2]])
