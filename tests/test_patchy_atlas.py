@@ -104,3 +104,22 @@ def test_noise_net_verdicts():
         if sd == 0.01:
             assert out["pixel"]["m"]["rms_excess"] == pytest.approx(0.1, rel=0.05)
             assert out["pixel"]["exact"]["rms_excess"] < 0.01 and out["area"]["m"]["n"] == 16
+
+
+def test_the_paper_takes_the_laws_parameters_at_the_mean_state():
+    """With laws, the paper's parameters are the laws' at the view's mean state (what
+    ``hazestudy params`` prints for it); without, its physical set, said so."""
+    from analysis.laws.evaluate import evaluate
+    from hazestudy.scenes import resolve
+    from hazestudy.study.patchy_atlas import paper_params
+    from laws_fixture import laws_document
+
+    p = resolve("inside", {"target_rows": 0, "h": 100, "mfp": 20, "albedo": 0.9, "g": 0.7, "sun_elevation": 45,
+                           "eye_z": 20}).params
+    doc = laws_document()
+    params, rec = paper_params(doc, p)
+    want = evaluate(doc, p).haze_params()
+    assert rec["source"] == "laws" and rec["regime"] == "inside"
+    assert params.as_dict()["mfp"] == pytest.approx(want["mfp"]) and params.delta == pytest.approx(want["delta"])
+    none, rec = paper_params(None, p)
+    assert none is None and rec["source"] == "physical" and "no laws" in rec["why"]

@@ -36,12 +36,12 @@ def patchy_atlas(ctx: Context) -> None:
         ctx.progress.info("no patchy_atlas block in the preset: skipped")
         return
     key = digest({"settings": settings, "scenes": {k: resolve(k).digest() for k in settings["kinds"]},
-                  "seed": ctx.study.seed, "code": code_digest_of(CODE)})
+                  "seed": ctx.study.seed, "code": code_digest_of(CODE), "laws": digest(ctx.numbers.get("laws") or {})})
     target = paths.cache_dir(ctx.out) / "patchy_atlas.json"
     strip_file = paths.cache_dir(ctx.out) / "patchy_atlas_strip.npz"
     result = reusable(target, "digest", key, ctx.progress, "the patchy-haze atlas")
     if result is None or not strip_file.is_file():
-        result, strip = run(settings, ctx.out, ctx.study.seed, ctx.progress)
+        result, strip = run(settings, ctx.out, ctx.study.seed, ctx.progress, laws=ctx.numbers.get("laws"))
         result["digest"] = key
         np.savez_compressed(strip_file, **{f"{k}|{n}": v for k, imgs in strip.items() for n, v in imgs.items()})
         write_json(target, result)

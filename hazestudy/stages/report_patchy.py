@@ -48,8 +48,8 @@ def patchy_html(ctx, n: dict) -> str:
             + f"{R.fmt(st['realistic']['outer_scale_m'])} m and the grid, CV {R.fmt(st['realistic']['cv'])}); CV and "
               "ell are measured on each array (ell horizontally, 1/e of the autocorrelation). Each reference is the "
               f"study's path tracer at {R.fmt(st['film'])} × {R.fmt(st['film'])} px, {R.fmt(st['passes'])} passes of "
-              f"{R.fmt(st['spp'])} spp. paper, table and twostream are fed the mean extinction (paper with its "
-              "physical parameter set, off already at CV 0: its patchy signal is the change from there); effective "
+              f"{R.fmt(st['spp'])} spp. paper, table and twostream are fed the mean extinction (paper "
+            + _paper_words(n.get("paper_params") or {}) + "); effective "
               "the field's CV and ell; column the realisation. Errors are on the channel-mean radiance, <b>net of "
               "the reference's noise</b>: the rms excess sqrt(max(0, mean((m − r)² − var_r)))/mean(r); a method "
               f"<b>holds</b> within {R.fmt(n['tolerance'])} where the squared excess is below "
@@ -70,6 +70,22 @@ def patchy_html(ctx, n: dict) -> str:
         body += figure_html(ctx, f"patchy_{kind}") + figure_html(ctx, f"patchy_strip_{kind}")
     body += "<p>" + cost_text(n) + "</p>"
     return body
+
+
+def _paper_words(pp: dict) -> str:
+    """Where the paper's parameters came from, per view, in words."""
+    parts = []
+    for kind, rec in pp.items():
+        if rec.get("source") == "laws":
+            parts.append(f"{R.esc(kind)}: from the study's laws at the mean state ({R.esc(rec['regime'])} regime; "
+                         f"lambda {R.fmt(rec['mfp'][0])} m, delta {R.fmt(rec['delta'])} /m, N0 {R.fmt(rec['n0'][0])}"
+                         + (f"; outside the laws' domain in {R.esc(', '.join(rec['outside']))}" if rec.get("outside")
+                            else "") + ")")
+        else:
+            parts.append(f"{R.esc(kind)}: its physical set, lambda the mean free path and delta = 1/lambda "
+                         f"({R.esc(rec.get('why', ''))}), off already at CV 0, so only its change from there is "
+                         "a patchy signal")
+    return ("with " + "; ".join(parts)) if parts else "with its physical parameter set"
 
 
 def cost_text(n: dict) -> str:

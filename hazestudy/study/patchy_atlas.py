@@ -22,6 +22,10 @@ tracking the field) at ``film`` px, ``spp`` x ``passes``, seeds from the study's
 (:func:`hazestudy.scenes.patchy.patchy_physics`; the correlation length horizontally,
 :func:`field_statistics`).
 
+The paper's parameters are those its users ship, from the study's laws at the mean state
+(:func:`paper_params`; its physical set where there are no laws), ``table`` and ``twostream``
+take the mean slab's physics.
+
 Scores (:mod:`analysis.patchy_score`): per pixel and on means over ``block_px`` blocks,
 median and p90 |rel| and CIEDE2000, and, net of the reference's noise, the rms excess, the
 mean bias and a verdict within ``tolerance`` that only the reference can decide
@@ -46,6 +50,8 @@ from analysis.calibration.parameters import sigma_tr
 from analysis.corrected.physics import ScenePhysics
 from analysis.exr import read_exr
 from analysis.jsonio import read_json, write_json
+from analysis.laws.evaluate import LawsError, evaluate as evaluate_laws
+from analysis.model import HazeParams
 
 from hazestudy.engines.geometry import compute_geometry, with_box_cut
 from hazestudy.engines.pathtracer import render
@@ -141,13 +147,33 @@ def _pixel_angle(geom) -> float:
     return float(np.mean(np.arccos(np.clip(np.sum(v[:, 1:] * v[:, :-1], -1), -1.0, 1.0))))
 
 
-def _score_one(spec, path, settings: dict, with_images: bool) -> dict:
+def paper_params(laws: dict | None, p: dict) -> tuple:
+    """``(params, record)``: the paper's parameters for the mean slab of scene parameters ``p``
+    from the study's laws (:func:`analysis.laws.evaluate.evaluate`: the rule a shader author
+    ships, "paper with the laws"), or, without laws or where they do not cover the state's
+    regime, its physical set (:func:`analysis.patchy_score.mean_fed_params`: ``lambda`` the
+    mean free path, ``delta = 1/lambda``); ``record`` says which, with the values and the
+    variables outside the laws' domain."""
+    if laws:
+        try:
+            lp = evaluate_laws(laws, p)
+        except LawsError as exc:
+            why = str(exc)
+        else:
+            hp = HazeParams.from_dict(lp.haze_params())
+            return hp, {"source": "laws", "regime": lp.regime, **hp.as_dict(), "outside": lp.outside}
+    else:
+        why = "the study has no laws"
+    return None, {"source": "physical", "why": why}
+
+
+def _score_one(spec, path, settings: dict, with_images: bool, paper=None) -> dict:
     layers, meta = read_exr(path)
     ref, var = layers[""], layers["var"]
     geom, _ = with_box_cut(spec, compute_geometry(spec), path_traced=True)
     pp = patchy_physics(spec.params, *field_statistics(spec.params))
     white = perception.scene_white(spec.params)
-    images = PS.method_images(geom, pp)
+    images = PS.method_images(geom, pp, paper_params=paper)
     block = int(settings["block_px"])
     s = PS.score(ref, geom, pp, white, block, images=images)
     mask = PS.scored_mask(ref, geom)
@@ -192,14 +218,16 @@ def converged_cost(cpu_s: float, noise: float, pixels: int) -> float:
     return cpu_s * (noise / CONVERGED_NOISE) ** 2 * CONVERGED_SIDE**2 / pixels
 
 
-def run(settings: dict, out, seed: int, progress=None) -> tuple[dict, dict]:
-    """Every field x kind of ``settings``: ``(numbers, strip images)``."""
+def run(settings: dict, out, seed: int, progress=None, laws: dict | None = None) -> tuple[dict, dict]:
+    """Every field x kind of ``settings``: ``(numbers, strip images)``; the paper's parameters
+    from ``laws`` (the study's laws document) where they cover the view (:func:`paper_params`)."""
     cache = paths.cache_dir(out) / "patchy_atlas"
     cache.mkdir(parents=True, exist_ok=True)
     film = int(settings["film"])
     rows, strip = [], {}
     sets = {**settings.get("set", {}), "extent": EXTENT_M}
     base = {k: resolve(k, sets).params for k in settings["kinds"]}
+    papers = {k: paper_params(laws, base[k]) for k in base}
     for kind in settings["kinds"]:
         p = base[kind]
         sc = scales(p)
@@ -216,7 +244,7 @@ def run(settings: dict, out, seed: int, progress=None) -> tuple[dict, dict]:
                           partial_dir=paths.cache_dir(out) / "partial", stream=progress and progress.stream)
             cpu, wall, cost_source = render_cost(cache, path, time.process_time() - t0, time.perf_counter() - w0,
                                                  started)
-            r = _score_one(spec, path, settings, with_images=f["kind"] == REALISTIC)
+            r = _score_one(spec, path, settings, with_images=f["kind"] == REALISTIC, paper=papers[kind][0])
             images = r.pop("_images", None)
             if images is not None:
                 strip[kind] = images
@@ -249,7 +277,7 @@ def run(settings: dict, out, seed: int, progress=None) -> tuple[dict, dict]:
              "tolerance": float(settings["tolerance"]), "verdict_z": PS.VERDICT_Z,
              "converged": {"noise": CONVERGED_NOISE, "side_px": CONVERGED_SIDE},
              "seeds": {"fields": seed + FIELD_SEED_OFFSET, "renders": seed + RENDER_SEED_OFFSET},
-             "methods": list(PS.SCORED)}, strip)
+             "methods": list(PS.SCORED), "paper_params": {k: v[1] for k, v in papers.items()}}, strip)
 
 
 def summary(n: dict) -> dict:
