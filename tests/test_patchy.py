@@ -188,6 +188,26 @@ def test_model_command_images_the_patchy_methods(tmp_path, capsys):
     assert "unknown for the patchy-haze methods" in capsys.readouterr().err
 
 
+def test_shader_command_exports_the_patchy_methods(tmp_path, capsys):
+    """``hazestudy shader`` writes effective's and column's GLSL (column with its two 3-D
+    textures), the statistics from ``--param`` or the field; refusals in one line."""
+    from hazestudy.cli import main
+
+    np.save(tmp_path / "d.npy", _field().data.astype(np.float32))
+    field = ["--set", f"density_file={tmp_path / 'd.npy'}"]
+    assert main(["shader", "--method", "column", *field, "--out", str(tmp_path / "c")]) == 0
+    assert {p.name for p in (tmp_path / "c").iterdir()} >= {"haze_column.glsl", "haze_density.npy",
+                                                            "haze_column_ratio.npy", "README.md"}
+    assert main(["shader", "--method", "effective", "--param", "cv=0.8", "--param", "ell=20",
+                 "--out", str(tmp_path / "e")]) == 0
+    text = (tmp_path / "e" / "haze_effective.glsl").read_text()
+    assert "0.8" in text and "20" in text
+    assert main(["shader", "--method", "column", "--out", str(tmp_path / "n")]) == 2
+    assert "needs a density field" in capsys.readouterr().err
+    assert main(["shader", "--method", "table", "--param", "cv=1", "--out", str(tmp_path / "t")]) == 2
+    assert "only the patchy-haze methods" in capsys.readouterr().err
+
+
 def test_score_is_zero_for_the_method_that_made_the_reference():
     """The scorer on a reference that is ``column``'s own image: column scores 0 per pixel and
     on area means; the mean-fed twostream does not; the blocks count only scored pixels."""
