@@ -221,3 +221,21 @@ def test_score_is_zero_for_the_method_that_made_the_reference():
     assert out["pixel"]["column"]["de00"]["p90"] == 0 and out["area"]["column"]["abs_rel"]["median"] == 0
     assert out["pixel"]["twostream"]["abs_rel"]["median"] > 0 and set(out["pixel"]) == set(patchy_score.SCORED)
     assert 0 < out["blocks"] <= 16
+
+
+def test_shader_cost_times_the_patchy_methods_on_a_field(tmp_path):
+    """The shader-cost measurement takes the patchy methods when given a field (their
+    shaders agree with numpy there as everywhere), and the report says when it was not."""
+    from analysis.glsl.timing import measure_methods
+    from hazestudy.engines.geometry import float32_trace
+    from hazestudy.scenes.patchy import patchy_physics
+    from hazestudy.stages.report_patchy import shader_text
+
+    spec, g = float32_trace("inside", 16)
+    np.save(tmp_path / "d.npy", _field().data.astype(np.float32))
+    pp = patchy_physics({**spec.params, "density_file": str(tmp_path / "d.npy"), "density_period": "100,100"})
+    out = measure_methods(g, spec.params, 3, 1, lambda *_: None, patchy=pp)["methods"]
+    assert set(P.PATCHY_METHODS) <= set(out)
+    assert all(out[m]["max_rel_vs_numpy"] < 1e-4 and out[m]["shader_cost_vs_paper"] > 0 for m in P.PATCHY_METHODS)
+    assert "not measured" in shader_text({"methods": {k: v for k, v in out.items() if k not in P.PATCHY_METHODS}})
+    assert "× the paper's cost" in shader_text({"methods": out, "patchy_field": {"shape": [8, 16, 16]}})

@@ -59,12 +59,14 @@ def time_numpy(g, params, method: str, repeats: int) -> float:
     return statistics.median(times)
 
 
-def measure_methods(g, scene_params: dict, frames: int, repeats: int, say=print) -> dict:
+def measure_methods(g, scene_params: dict, frames: int, repeats: int, say=print, patchy=None) -> dict:
     """Every exported shader and its numpy model over the float32 geometry ``g`` of a scene
     with parameters ``scene_params``: seconds per frame and pixels per second of each, cost
     per pixel relative to :data:`BASELINE` on the same engine, and the shader's largest
     relative difference from the float32 numpy image (pixels where numpy exceeds 1e-6 of its
-    maximum). ``RuntimeError`` where no OpenGL context can be made."""
+    maximum); with ``patchy`` (:class:`analysis.corrected.patchy.PatchyPhysics` of the same
+    scene with a density field) the patchy-haze methods too. ``RuntimeError`` where no
+    OpenGL context can be made."""
     h, w = g.sky.shape
     physics = ScenePhysics.from_scene_params(scene_params)
     hp = M.physical_params(scene_params)
@@ -75,10 +77,12 @@ def measure_methods(g, scene_params: dict, frames: int, repeats: int, say=print)
         renderer = ctx.info.get("GL_RENDERER", "?")
         say(f"shader: {w}x{h} px ({g.sky.mean():.0%} sky), GL renderer {renderer}; median of {frames} frames (glFinish), numpy float32 median of {repeats}")
         exports = {m: export_shader(m, physics, hp) for m in EXPORTERS}
+        if patchy is not None:
+            exports.update({m: export_shader(m, patchy) for m in M.PATCHY_METHODS})
         gl = time_shaders(ctx, exports, g, physics.sun_dir, frames)
         rows = {}
         for method, gl_s in gl.items():
-            params = hp32 if method in M.METHODS else physics
+            params = hp32 if method in M.METHODS else patchy if method in M.PATCHY_METHODS else physics
             np_s = time_numpy(g, params, method, repeats)
             rows[method] = {"shader_s": gl_s, "shader_px_per_s": w * h / gl_s, "numpy_s": np_s,
                             "numpy_px_per_s": w * h / np_s,

@@ -68,7 +68,7 @@ def patchy_html(ctx, n: dict) -> str:
             body += f"<h3>{R.esc(kind)}: {R.esc(words)}</h3>"
             body += R.table(head, [_row(r, scope, methods) for r in rows], left=1)
         body += figure_html(ctx, f"patchy_{kind}") + figure_html(ctx, f"patchy_strip_{kind}")
-    body += "<p>" + cost_text(n) + "</p>"
+    body += "<p>" + cost_text(n, (getattr(ctx, "numbers", None) or {}).get("shader_cost")) + "</p>"
     return body
 
 
@@ -88,7 +88,7 @@ def _paper_words(pp: dict) -> str:
     return ("with " + "; ".join(parts)) if parts else "with its physical parameter set"
 
 
-def cost_text(n: dict) -> str:
+def cost_text(n: dict, shader: dict | None = None) -> str:
     """The render cost in words, from the numbers."""
     c = n["converged"]
     return ("Render cost (process CPU seconds on this machine's two shared cores): " + "; ".join(
@@ -100,8 +100,18 @@ def cost_text(n: dict) -> str:
           + ("Some references were reused from an older run without a kept measurement: their seconds are "
              "their headers' wall seconds × threads, more than their CPU seconds on a loaded machine. "
              if "header" in n.get("cost_sources", []) else "")
-        + "The shader cost of effective and column is not measured by the shader-cost stage (it times paper, "
-          "table and twostream).")
+        + shader_text(shader or {}))
+
+
+def shader_text(sc: dict) -> str:
+    """The patchy methods' cost in a shader (the shader-cost stage, section 9), in words."""
+    m = sc.get("methods") or {}
+    if not all(k in m for k in PATCHY + ("twostream",)):
+        return ("The shader cost of effective and column was not measured in this study (the shader-cost stage "
+                "times them only on the patchy atlas's realistic field).")
+    return ("In a shader (llvmpipe, section 'Cost in a shader'): " + ", ".join(
+        f"{k} {R.fmt(m[k]['shader_cost_vs_paper'])} × the paper's cost per pixel" for k in ("twostream",) + PATCHY)
+        + f", on the realistic field ({R.esc(' x '.join(map(str, sc['patchy_field']['shape'])))} voxels).")
 
 
 def _cvs(summ: dict, method: str) -> str:

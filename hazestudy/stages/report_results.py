@@ -352,7 +352,11 @@ def shader_cost_html(sc: dict) -> str:
         + f"<p class=small>Every method exported as GLSL 330 (hazestudy shader) and executed on "
           f"{R.esc(sc['gl_renderer'])} over a trace of the inside scene at {sc['px']}x{sc['px']} (median of "
           f"{sc['frames']} frames each, the shaders taking turns; numpy in float32, median of {sc['repeats']}). "
-          f"Shared CPU cores: absolute rates vary between runs; the ratios, measured in one run, are steadier but "
-          f"move by some tenths between runs (the README gives the spread of the committed study's runs). "
-          f"llvmpipe is a CPU rasterizer: on a GPU a texture fetch costs relatively less than here, and no GPU "
-          f"was timed.</p>")
+        + (f"effective and column are timed with the patchy-haze atlas's {R.esc(sc['patchy_field']['field'])} field "
+           f"({R.esc(sc['patchy_field']['view'])} view: {R.esc(' x '.join(map(str, sc['patchy_field']['shape'])))} "
+           f"voxels (z, y, x), tiled every {R.fmt(sc['patchy_field']['period_m'])} m) laid on the same scene; "
+           f"column marches it and reads two 3-D textures. " if sc.get("patchy_field") else "")
+        + "Shared CPU cores: absolute rates vary between runs; the ratios, measured in one run, are steadier but "
+          "move by some tenths between runs (the README gives the spread of the committed study's runs). "
+          "llvmpipe is a CPU rasterizer: on a GPU a texture fetch costs relatively less than here, and no GPU "
+          "was timed.</p>")

@@ -255,7 +255,8 @@ def run(settings: dict, out, seed: int, progress=None, laws: dict | None = None)
                       "converged_cpu_s": converged_cost(cpu, r["noise_median"], pix),
                       "length_in": {k: r["length_m"] / v for k, v in sc.items()},
                       "block_lengths": r["block_width_m"] / r["length_m"] if r["length_m"] > 0 else None,
-                      "file": str(path.relative_to(out)) if path.is_relative_to(out) else str(path)})
+                      "file": str(path.relative_to(out)) if path.is_relative_to(out) else str(path),
+                      "field_file": str(npy.relative_to(out)) if npy.is_relative_to(out) else str(npy)})
             if f["kind"] == REALISTIC:
                 r["outer_scale_m"], r["slope"] = f["outer_scale_m"], f["slope"]
             rows.append(r)
