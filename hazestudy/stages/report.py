@@ -71,7 +71,7 @@ def recommended_section(ctx: Context, n: dict) -> tuple[str, str, str]:
 
 def patchy_section(ctx: Context, n: dict) -> tuple[str, str, str]:
     """Beside the atlas: where the methods break as the haze becomes patchy."""
-    return ("patchy", "Patchy haze in the atlas", patchy_html(ctx, n.get("patchy_atlas") or {})
+    return ("patchy", "4b. Patchy haze in the atlas", patchy_html(ctx, n.get("patchy_atlas") or {})
             or "<p>No patchy_atlas block in the preset.</p>")
 
 

@@ -135,7 +135,10 @@ def calibration_section(ctx: Context, n: dict) -> tuple[str, str, str]:
                                                      "status"], prow, classes=classes, left=1)
                  + "<p class=small>Convergence: " + ", ".join(
                      f"{k} {R.fmt(conv.get(k))}" for k in ("converged", "n_steps", "n_tau", "acceptance") if k in conv)
-                 + ". Against the physics (fitted parameters only): " + ", ".join(measured) + "."
+                 + (". Against the physics (fitted parameters only): " + ", ".join(measured) + "."
+                    if conv.get("converged", True) else
+                    ". Against the physics, from a chain that did NOT converge (its MAP and quantiles are the chain's "
+                    "as it stopped, not a measurement): " + ", ".join(measured) + ".")
                  + (" Not measured: " + "; ".join(unmeasured) + "." if unmeasured else "")
                  + (" Degenerate directions (only their combination is measured): " + "; ".join(degenerate) + "."
                     if degenerate else "") + "</p>")

@@ -7,6 +7,8 @@ from __future__ import annotations
 import numpy as np
 
 from analysis import report as R
+from analysis.calibration.coverage import verdict as coverage_verdict
+from analysis.calibration.settings import CAL_MAX_STEPS, CAL_N_TAU
 
 from .context import Context
 from .parameters import near_prior_bound
@@ -57,8 +59,9 @@ def coverage_html(cov: dict | None) -> str:
         for name, levels in cov["coverage"][model].items():
             rows.append([label, name, levels["68"]["p"], levels["68"]["se"], levels["95"]["p"], levels["95"]["se"],
                          cov["rms_error_over_sd"][model][name]])
-            # within two binomial standard errors of the nominal probability
-            ok = all(abs(levels[k]["p"] - nominal) <= 2 * levels[k]["se"] for k, nominal in cov["nominal"].items())
+            # the shipped intervals' rule: within two binomial standard errors of the nominal level
+            ok = all(coverage_verdict(levels[k]["p"], nominal, cov["n_replicates"]) == "pass"
+                     for k, nominal in cov["nominal"].items())
             classes.append("good" if ok else "bad")
     emc = cov.get("emcee_check") or []
     emc_txt = ""
@@ -69,8 +72,8 @@ def coverage_html(cov: dict | None) -> str:
                    + (f"; where it fitted all three parameters ({len(same)} of them) the half-width of its 16–84 % "
                       f"interval over the Laplace sd ranges {R.fmt(min(ratios))}–{R.fmt(max(ratios))} over lambda, "
                       f"delta, N0" if ratios else "")
-                   + (f"; on {len(emc) - len(same)} the tempered Fisher information left a parameter not "
-                      f"identified (sampled over its prior: a prior-wide interval, no comparable width): "
+                   + (f"; on {len(emc) - len(same)} the tempered Fisher information at the MAP left a parameter "
+                      f"not identified (sampled, not fixed, and flagged; no comparable width): "
                       f"{R.esc(_unidentified_sets(emc))}" if len(same) < len(emc) else "")
                    + f". {_convergence(emc)}")
     src = (f"the real relative residual fields of the study's references at their MAP "
@@ -95,7 +98,7 @@ def coverage_html(cov: dict | None) -> str:
 
 def _unidentified_sets(emc: list) -> str:
     """``"n0 in 5 fits, delta in 4, delta and mfp in 1"``: the sets of parameters the Fisher rule
-    found not identified (sampled over the prior), with how many of the fits had each set."""
+    found not identified (sampled, not fixed), with how many of the fits had each set."""
     counts = {}
     for e in emc:
         if e.get("not_identified"):
@@ -110,9 +113,35 @@ def _convergence(emc: list) -> str:
     autocorrelation times, extended up to a hard cap), and their median length in tau."""
     conv = sum(bool(e["converged"]) for e in emc)
     n_tau = [e["n_tau"] for e in emc if e.get("n_tau") is not None]
-    return (f"{conv} of {len(emc)} chains converged"
+    return (f"{conv} of {len(emc)} chains converged (run to {CAL_N_TAU:g} autocorrelation times, at most "
+            f"{CAL_MAX_STEPS} steps, in the coordinate log N0 − D delta that straightens the N0–delta ridge, D from "
+            f"the Laplace covariance: analysis/calibration/sampling.py RidgeShear)"
             + (f" (median chain length {R.fmt(float(np.median(n_tau)))} autocorrelation times)" if n_tau else "")
             + ("; an unconverged chain's quantiles are those of the chain as it stopped." if conv < len(emc) else "."))
+
+
+def _cell(level: dict, nominal: float, n: int) -> str:
+    """A coverage cell: the coverage and its verdict (:func:`analysis.calibration.coverage.verdict`)."""
+    v = coverage_verdict(level["p"], nominal, n)
+    return f"{R.fmt(level['p'])} ({'pass' if v == 'pass' else v})"
+
+
+def _identified_only(cov: dict, checks: list) -> str:
+    """The shipped intervals' coverage over the fits where the parameter was identified,
+    with its verdict; kept in the numbers (``emcee_coverage.identified_only``)."""
+    out, parts = {}, []
+    for name in (cov.get("emcee_coverage") or {}).get("coverage", {}):
+        kept = [e for e in checks if name not in (e.get("not_identified") or []) and name in (e.get("covered") or {})]
+        if not kept:
+            continue
+        out[name] = {lv: {"p": sum(bool(e["covered"][name][lv]) for e in kept) / len(kept), "n": len(kept)}
+                     for lv in ("68", "95")}
+        for lv in ("68", "95"):
+            out[name][lv]["verdict"] = coverage_verdict(out[name][lv]["p"], cov["nominal"][lv], len(kept))
+        parts.append(f"{name} " + ", ".join(f"{R.fmt(out[name][lv]['p'])} at {lv} % ({out[name][lv]['verdict']})"
+                                             for lv in ("68", "95")) + f" over {len(kept)} fits")
+    cov["emcee_coverage"]["identified_only"] = out
+    return "; ".join(parts)
 
 
 _VERDICT_TEXT = {"pass": "within two binomial errors of nominal", "under-covers": "UNDER-COVERS",
@@ -141,16 +170,20 @@ def _emcee_coverage_html(cov: dict) -> str:
     checks = cov.get("emcee_check") or []
     unident = _unidentified_sets(checks)
     per = emc.get("per_source") or {}
-    per_rows = [[src, t["n"], t["converged"]] + [f"{R.fmt(t['coverage'][n][lv]['p'])} ± {R.fmt(t['coverage'][n][lv]['se'])}"
+    per_rows = [[src, t["n"], t["converged"]] + [_cell(t["coverage"][n][lv], cov["nominal"][lv], t["n"])
                                                  for lv in ("68", "95") for n in t["coverage"]]
                 for src, t in per.items()]
     per_cls = ["bad" if any(v.get("verdict") == "under-covers" for d in t["coverage"].values() for v in d.values())
                else "good" for t in per.values()]
     return ("<p><b>The intervals the calibration ships.</b> The check above scores MAP ± Laplace sd; the "
             f"calibration ships emcee's 16–84 % and 2.5–97.5 % quantiles. On the first {emc['n']} replicates the "
-            "full fit was run. A parameter the tempered Fisher information leaves near the prior is not fixed but "
-            "flagged not identified and sampled over its prior, so its interval is prior-wide"
-            + (f" ({R.esc(unident)})" if unident else " (none here)") + f". {_convergence(checks) if checks else ''} "
+            "full fit was run. A parameter whose Laplace sd at the MAP exceeds half its prior's is not fixed but "
+            "flagged not identified and sampled with the others"
+            + (f" ({R.esc(unident)})" if unident else " (none here)")
+            + "; the flag says the curvature at the MAP is weak, not that the interval is the prior's: emcee's "
+              "interval can still be much narrower than the prior"
+            + (f". Over the fits where each parameter was identified: {R.esc(_identified_only(cov, checks))}"
+               if unident else "") + f". {_convergence(checks) if checks else ''} "
             + "Verdict per parameter and level: the nominal level within two binomial standard errors of it "
               "(sqrt(q (1 − q) / n), q nominal) passes. "
             + (f"<b>Under-covering: {R.esc('; '.join(low))}.</b>" if low else
@@ -158,10 +191,11 @@ def _emcee_coverage_html(cov: dict) -> str:
             + (f" Over-covering (wider than needed): {R.esc('; '.join(high))}." if high else "")
             + f" The Laplace columns are over all {cov['n_replicates']} replicates, the emcee ones over the first "
               f"{emc['n']}.</p>"
-            + R.table(["parameter", "fits where not identified", "emcee 68 %", "± (binomial)", "Laplace 68 % (all)",
-                       "emcee 95 %", "± (binomial)", "Laplace 95 % (all)", "verdict"], rows, classes=classes, left=1)
+            + R.table(["parameter", "fits where not identified", "emcee 68 %", "± (binomial, at the observed p)", "Laplace 68 % (all)",
+                       "emcee 95 %", "± (binomial, at the observed p)", "Laplace 95 % (all)", "verdict"], rows, classes=classes, left=1)
             + (("<p class=small>The shipped intervals split by the study field each replicate's misfit came from "
-                "(coverage ± its binomial standard error; few replicates per field).</p>"
+                "(coverage, and in brackets its verdict by the same rule with that field's replicates; few "
+                "replicates per field).</p>"
                 + R.table(["misfit from", "replicates", "converged"]
                           + [f"{n} {lv} %" for lv in ("68", "95") for n in emc["coverage"]], per_rows,
                           classes=per_cls, left=1)) if per_rows else ""))
@@ -179,8 +213,9 @@ def _per_source_html(cov: dict) -> str:
     for source, entry in per.items():
         t = entry["coverage"]["tempered"]
         rows.append([source, entry["replicates"]]
-                    + [f"{R.fmt(t[n][lv]['p'])} ± {R.fmt(t[n][lv]['se'])}" for lv in ("68", "95") for n in t])
-        under = {lv: [n for n in t if t[n][lv]["p"] < nominal[lv] - 2 * t[n][lv]["se"]] for lv in ("68", "95")}
+                    + [_cell(t[n][lv], nominal[lv], entry["replicates"]) for lv in ("68", "95") for n in t])
+        under = {lv: [n for n in t if coverage_verdict(t[n][lv]["p"], nominal[lv], entry["replicates"])
+                      == "under-covers"] for lv in ("68", "95")}
         classes.append("bad" if under["68"] or under["95"] else "good")
         said = "; ".join(f"{lv} %: {', '.join(v)}" for lv, v in under.items() if v)
         if said:
@@ -190,8 +225,8 @@ def _per_source_html(cov: dict) -> str:
                f"fields of {R.esc('; '.join(low))}; under the others they do not." if low else
                "Under no single field do the tempered intervals fall more than two binomial standard errors "
                "below nominal.")
-    return ("<p>Split by the study field each replicate's misfit came from (tempered intervals, coverage ± its "
-            f"binomial standard error). {verdict}</p>"
+    return ("<p>Split by the study field each replicate's misfit came from (tempered intervals; coverage and, in "
+            f"brackets, its verdict: the nominal level within two binomial standard errors of it). {verdict}</p>"
             + R.table(["misfit from", "replicates"] + [f"{n} {lv} %" for lv in ("68", "95") for n in names],
                       rows, classes=classes, left=1))
 
@@ -206,7 +241,8 @@ def kernel_coverage_html(checks: list | None) -> str:
     for cov in checks:
         t = cov["coverage"]["tempered"]
         ok = [name for name, levels in t.items()
-              if all(abs(levels[k]["p"] - nominal) <= 2 * levels[k]["se"] for k, nominal in cov["nominal"].items())]
+              if all(coverage_verdict(levels[k]["p"], nominal, cov["n_replicates"]) == "pass"
+                     for k, nominal in cov["nominal"].items())]
         held.append(f"length {R.fmt(cov['length_px'])} px: {R.esc(', '.join(ok)) if ok else 'none'} of "
                     f"{R.esc(', '.join(t))} within two binomial standard errors of nominal at 68 % and 95 %")
     return ("<h3>The same check under exponential-kernel misfits</h3>"
@@ -339,7 +375,8 @@ def pathtraced_html(n: dict) -> str:
             bound = ([name for name, v in p.items() if v.get("at_prior_bound")]
                      + [f"{name} (95 % interval)" for name, v in p.items() if v.get("interval_at_prior_bound")])
             fixed = ([name for name, v in p.items() if v.get("fixed") and name != "a"]
-                     + [f"{name} not identified (prior-wide)" for name, v in p.items() if v.get("identified") is False])
+                     + [f"{name} not identified (flagged)" for name, v in p.items()
+                        if v.get("identified") is False and not v.get("fixed")])
             rows.append([k, label, lam.get("median"), _span(lam, "p2.5", "p97.5"), (p.get("delta") or {}).get("median"),
                          _span(p.get("delta"), "p2.5", "p97.5"), _rho(fit, m, "delta") if m else None,
                          conv.get("n_tau"), "yes" if conv.get("converged") else "NO",
@@ -350,7 +387,8 @@ def pathtraced_html(n: dict) -> str:
                        "rho(lambda, delta)", "chain length / tau", "converged", "at a prior bound",
                        "fixed or not identified"],
                       rows, classes=classes, left=2)
-            + "<p class=small>A chain shorter than the required number of autocorrelation times is not converged; "
+            + f"<p class=small>A chain shorter than {CAL_N_TAU:g} autocorrelation times after at most {CAL_MAX_STEPS} "
+              "steps is not converged (its quantiles are the chain's as it stopped); "
               "a median on a prior bound is the prior's, not a measurement; |rho| near 1 means only a combination "
               "of lambda and delta is measured. lambda of a per-channel fit: the green channel.</p>")
 

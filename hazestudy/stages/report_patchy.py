@@ -22,7 +22,9 @@ def _row(r: dict, scope: str, methods: list) -> list:
     net = r["net"][scope]
     noise = r["noise_median"] if scope == "pixel" else next(
         (net[m]["noise_median"] for m in methods if net.get(m)), None)
-    return ([r["name"], r["cv"], r["length_m"], li["mfp"], li["diffusion_length"], li["h"], r["block_lengths"], noise]
+    scored = r["score"]["pixels"] if scope == "pixel" else r["score"]["blocks"]
+    return ([r["name"], r["cv"], r["length_m"], li["mfp"], li["diffusion_length"], li["h"], r["block_lengths"],
+             r.get("box_periods"), scored, noise]
             + [net[m]["rms_excess"] if net.get(m) else None for m in methods]
             + [net[m]["verdict"] if net.get(m) else "no block" for m in methods])
 
@@ -44,7 +46,7 @@ def patchy_html(ctx, n: dict) -> str:
                 f"{R.esc(k)}: mfp {R.fmt(s['mfp'])} m, transport mfp {R.fmt(s['transport_mfp'])} m, diffusion length "
                 f"1/σ_tr {R.fmt(s['diffusion_length'])} m, h {R.fmt(s['h'])} m" for k, s in n["scales"].items())
             + ". Fields: uniform (CV 0), lognormal at each CV and correlation length, and the realistic field (the "
-              "log of a Gaussian field with a Kolmogorov k^−5/3 line spectrum between an outer scale of "
+              "exponential of a Gaussian field (lognormal) with a Kolmogorov k^−5/3 line spectrum between an outer scale of "
             + f"{R.fmt(st['realistic']['outer_scale_m'])} m and the grid, CV {R.fmt(st['realistic']['cv'])}); CV and "
               "ell are measured on each array (ell horizontally, 1/e of the autocorrelation). Each reference is the "
               f"study's path tracer at {R.fmt(st['film'])} × {R.fmt(st['film'])} px, {R.fmt(st['passes'])} passes of "
@@ -58,9 +60,13 @@ def patchy_html(ctx, n: dict) -> str:
               "(analysis/patchy_score.py). Area means: blocks of "
               f"{R.fmt(st['block_px'])} × {R.fmt(st['block_px'])} px, whose width at the scored pixels' median "
               "distance is given in correlation lengths: where it is not many, the block means are still the "
-              "realisation, not the ensemble. Median |rel| and CIEDE2000 per method are in numbers.json "
+              "realisation, not the ensemble (only complete blocks of scored pixels count: their number is in the "
+              "tables). 'box [periods]': the medium box's width in the field's periods; below 1 the haze in view "
+              "holds part of one period, so the realisation rendered is not the field's statistics, and a verdict "
+              "there is one sample. Median |rel| and CIEDE2000 per method are in numbers.json "
               "(<code>patchy_atlas.rows[].score</code>).</p>")
-    head = ["field", "CV", "ell [m]", "ell / mfp", "ell σ_tr", "ell / h", "block [ell]", "ref. noise"] + \
+    head = ["field", "CV", "ell [m]", "ell / mfp", "ell σ_tr", "ell / h", "block [ell]", "box [periods]",
+            "scored (px or blocks)", "ref. noise"] + \
         [f"{m} rms" for m in methods] + [f"{m}" for m in methods]
     for kind in st["kinds"]:
         rows = [r for r in n["rows"] if r["view"] == kind]
@@ -123,6 +129,12 @@ def _cvs(summ: dict, method: str) -> str:
     return ", ".join(parts)
 
 
+def _counts(scope: dict, m: str) -> str:
+    """``"2 below / 1 above of 10"``: fields where ``m`` is clearly below / above twostream."""
+    b = scope["better_than_twostream"][m]
+    return f"{R.fmt(b['n'])} below / {R.fmt(b['worse'])} above of {R.fmt(b['of'])}"
+
+
 def patchy_sentence(n: dict) -> str:
     """The glance's sentence: where the mean-fed methods break per pixel (inside view, or the
     first), whether effective and column hold there, and the cost."""
@@ -139,14 +151,18 @@ def patchy_sentence(n: dict) -> str:
         b = summ["pixel"]["better_than_twostream"][m]
         worse = [cls for cls, v in summ["pixel"][m].items() if cls != "better_than_twostream"
                  and v["n_breaks"] > summ["pixel"]["twostream"][cls]["n_breaks"]]
-        helped.append(f"{m}'s error is below twostream's on {R.fmt(b['n'])} of {R.fmt(b['of'])} patchy fields"
-                      + (f" and it breaks more often at ell {R.esc(', '.join(worse))}" if worse else ""))
+        others = "; ".join(f"{R.esc(k)}: per pixel {_counts(t['pixel'], m)}, on block means {_counts(t['area'], m)}"
+                           for k, t in n["summary"].items() if k != kind)
+        helped.append(f"{m}'s error is clearly below twostream's on {R.fmt(b['n'])} and above it on "
+                      f"{R.fmt(b['worse'])} of {R.fmt(b['of'])} patchy fields, the rest within the reference's "
+                      f"noise (on block means {_counts(summ['area'], m)}" + (f"; {others}" if others else "") + ")"
+                      + (f", and it breaks more often at ell {R.esc(', '.join(worse))}" if worse else ""))
     area = _cvs(summ["area"], "twostream")
     out += "; " + "; ".join(helped) + (f"; on block means twostream breaks {area}" if area else
                                        "; on block means twostream breaks in no decided bin")
     c = n["cost"][kind]
     out += (f". A reference here costs {R.fmt(c['cpu_s_median'])} CPU-s; a converged one "
             f"({R.fmt(n['converged']['noise'])} noise, {R.fmt(n['converged']['side_px'])}² px) "
-            f"{R.fmt(c['converged_cpu_s_median'])} CPU-s (section patchy).")
+            f"{R.fmt(c['converged_cpu_s_median'])} CPU-s (section 4b).")
     return out
 

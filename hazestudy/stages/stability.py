@@ -258,9 +258,8 @@ def fit_verdict(fit: dict) -> tuple[bool, str]:
                    "found none, and fails it")
     search = fit.get("map_search") or {}
     # the two-pass fit (correlated misfit): the first pass searches from the physical start on
-    # the independent-pixel posterior; the second starts at its MAP on the tempered posterior,
-    # with what the tempered Fisher information leaves unconstrained fixed (another parameter
-    # set: its log-posterior is not comparable with the first pass's)
+    # the independent-pixel posterior; the second starts at its MAP on the tempered posterior
+    # (another posterior: its log-posterior is not comparable with the first pass's)
     first = search.get("first_pass") or search
     moved = bool(first) and first["map_logp"] > first["start_logp"]
     converged = bool(first.get("converged")) and bool(search.get("converged"))
@@ -270,11 +269,11 @@ def fit_verdict(fit: dict) -> tuple[bool, str]:
     if first is not search:
         result += (f"; tempered second pass from that MAP: log-posterior {search.get('map_logp', float('nan')):.6g} "
                    f"at its MAP ({search.get('chosen', '?')}, "
-                   f"{'converged' if search.get('converged') else 'NOT converged'}; on the tempered posterior with "
-                   f"what it leaves unconstrained fixed, so not comparable with the first pass's)")
+                   f"{'converged' if search.get('converged') else 'NOT converged'}; on the tempered posterior, so not "
+                   f"comparable with the first pass's)")
     fixed = [k for k in fit.get("fixed") or [] if k != "a"]
     if fixed:
-        result += f"; fixed as not constrained by the data: {', '.join(fixed)}"
+        result += f"; fixed as not informed by these pixels at all: {', '.join(fixed)}"
     if not moved:  # a MAP equal to its start has not been searched for
         ok = False
         result += "; the MAP is its start: not a pass"

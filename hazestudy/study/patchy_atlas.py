@@ -251,6 +251,7 @@ def run(settings: dict, out, seed: int, progress=None, laws: dict | None = None)
             pix = film * film
             r.update({**{k: f[k] for k in ("name", "kind", "length_class")}, "view": kind, "target_cv": f["cv"],
                       "target_length_m": f["length_m"], "period_m": period, "shape": list(data.shape),
+                      "box_periods": 2.0 * float(spec.params["extent"]) / period,
                       "field_seed": seed + FIELD_SEED_OFFSET + i, "cpu_s": cpu, "render_wall_s": wall, "cost_source": cost_source,
                       "converged_cpu_s": converged_cost(cpu, r["noise_median"], pix),
                       "length_in": {k: r["length_m"] / v for k, v in sc.items()},
@@ -281,11 +282,20 @@ def run(settings: dict, out, seed: int, progress=None, laws: dict | None = None)
              "methods": list(PS.SCORED), "paper_params": {k: v[1] for k, v in papers.items()}}, strip)
 
 
+def _clearly_below(a: dict, b: dict) -> bool:
+    """Whether score ``a``'s squared excess is below ``b``'s by more than
+    :data:`~analysis.patchy_score.VERDICT_Z` standard errors of the difference."""
+    return a["e2"] + PS.VERDICT_Z * math.hypot(a["e2_se"], b["e2_se"]) < b["e2"]
+
+
 def summary(n: dict) -> dict:
     """Per view, scope (``pixel``, ``area``), method and correlation-length class (and
     ``realistic``): the smallest measured CV at which the method breaks (None: nowhere), the
     largest at which it holds, and the counts of each verdict; per view and scope, on how many
-    patchy fields each patchy method's rms excess is below twostream's; the CV-0 verdicts."""
+    patchy fields each patchy method's squared excess is below twostream's (``n``) and above it
+    (``worse``) by more than :data:`analysis.patchy_score.VERDICT_Z` standard errors of their
+    difference (both standard errors combined as if independent: conservative, their noise
+    being the same reference's), the rest within noise; the CV-0 verdicts."""
     out = {}
     for kind in n["settings"]["kinds"]:
         rows = [r for r in n["rows"] if r["view"] == kind]
@@ -304,7 +314,8 @@ def summary(n: dict) -> dict:
         for scope in ("pixel", "area"):
             ok = [r for r in patchy if r["net"][scope]["twostream"]]
             out[kind][scope]["better_than_twostream"] = {
-                m: {"n": sum(r["net"][scope][m]["rms_excess"] < r["net"][scope]["twostream"]["rms_excess"] for r in ok),
+                m: {"n": sum(_clearly_below(r["net"][scope][m], r["net"][scope]["twostream"]) for r in ok),
+                    "worse": sum(_clearly_below(r["net"][scope]["twostream"], r["net"][scope][m]) for r in ok),
                     "of": len(ok)} for m in PS.PATCHY}
         uniform = next((r for r in rows if r["kind"] == "uniform"), None)
         out[kind]["uniform"] = {m: uniform["net"]["pixel"][m]["verdict"] for m in n["methods"]} if uniform else {}
