@@ -50,7 +50,7 @@ def _strip(x):
 def _run(out, **where):
     study = study_from_dict(json.loads(json.dumps(MINI)), source="tests/mini")
     with runner(**where) as r:
-        run_study(study, out=out, validation=True, runner=r)
+        run_study(study, out=out, validation=True, runner=r, until="calibration")  # what the cluster computes
     renders = {p.name: read_exr(p) for p in sorted(paths.renders_dir(out).glob("*.exr"))}
     validation = json.loads((paths.cache_dir(out) / "validation.json").read_text())
     return renders, json.loads(paths.calibration_file(out).read_text()), validation

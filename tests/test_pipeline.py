@@ -165,3 +165,10 @@ def test_report_opens_in_headless_chromium(tiny_run, tmp_path):
     subprocess.run(["chromium", *flags, f"--screenshot={shot}", "--window-size=1200,2000", page.as_uri()],
                    capture_output=True, timeout=120)
     assert shot.exists() and shot.stat().st_size > 20_000  # a blank page compresses to a few kB
+
+
+def test_until_names_a_stage_or_is_refused_before_any_work(tmp_path):
+    study = study_from_dict(json.loads(json.dumps(TINY)), source="tests/tiny")
+    with pytest.raises(ValueError, match="choose from references"):
+        run_study(study, out=tmp_path / "out", until="nope")
+    assert not (tmp_path / "out").exists()

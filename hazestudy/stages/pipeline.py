@@ -64,12 +64,18 @@ def _relative(source: str) -> str:
 
 
 def run_study(study: Study, out=None, validation: bool = True, progress: Progress | None = None,
-              runner=None) -> Path:
+              runner=None, until: str | None = None) -> Path | None:
     """Run every stage of ``study``; return the path of the report page.
 
     A study with a part the scene layer refuses fails (:class:`StudyError`) before any
-    stage; damaged cache entries of earlier runs are reported and recomputed.
+    stage; damaged cache entries of earlier runs are reported and recomputed. ``until``: the
+    name of the last stage to run (of :data:`hazestudy.stages.STAGES`; e.g. ``"calibration"``
+    for the renders, validation and fits a cluster computes), after which the run stops
+    without a report and returns None.
     """
+    names = [name for name, _, _ in stages.STAGES]
+    if until is not None and until not in names:
+        raise ValueError(f"run_study: until={until!r} is not a stage; choose from {', '.join(names)}")
     check_refusals(study)
     progress = progress or Progress()
     out = paths.results_dir(out)
@@ -99,6 +105,9 @@ def run_study(study: Study, out=None, validation: bool = True, progress: Progres
                 if len(steps) > 1:
                     progress.step(j, len(steps), label)
                 page = step(ctx)  # the last stage, the report, returns its page
+            if name == until:
+                progress.info(f"stopped after the {name} stage (until={until!r}): no report")
+                break
     progress.summary()
     if progress.warnings:
         progress.info(f"{sum(w['count'] for w in progress.warnings)} warnings ({len(progress.warnings)} distinct, "
