@@ -173,8 +173,8 @@ def _emcee_coverage_html(cov: dict) -> str:
     per_rows = [[src, t["n"], t["converged"]] + [_cell(t["coverage"][n][lv], cov["nominal"][lv], t["n"])
                                                  for lv in ("68", "95") for n in t["coverage"]]
                 for src, t in per.items()]
-    per_cls = ["bad" if any(v.get("verdict") == "under-covers" for d in t["coverage"].values() for v in d.values())
-               else "good" for t in per.values()]
+    per_cls = ["bad" if any(coverage_verdict(v["p"], cov["nominal"][lv], t["n"]) == "under-covers"
+                            for d in t["coverage"].values() for lv, v in d.items()) else "good" for t in per.values()]
     return ("<p><b>The intervals the calibration ships.</b> The check above scores MAP ± Laplace sd; the "
             f"calibration ships emcee's 16–84 % and 2.5–97.5 % quantiles. On the first {emc['n']} replicates the "
             "full fit was run. A parameter whose Laplace sd at the MAP exceeds half its prior's is not fixed but "
@@ -186,7 +186,7 @@ def _emcee_coverage_html(cov: dict) -> str:
                if unident else "") + f". {_convergence(checks) if checks else ''} "
             + "Verdict per parameter and level: the nominal level within two binomial standard errors of it "
               "(sqrt(q (1 − q) / n), q nominal) passes. "
-            + (f"<b>Under-covering: {R.esc('; '.join(low))}.</b>" if low else
+            + (f"<b>Under-covering (over all the fits): {R.esc('; '.join(low))}.</b>" if low else
                "<b>No shipped interval under-covers.</b>")
             + (f" Over-covering (wider than needed): {R.esc('; '.join(high))}." if high else "")
             + f" The Laplace columns are over all {cov['n_replicates']} replicates, the emcee ones over the first "

@@ -61,9 +61,11 @@ def patchy_html(ctx, n: dict) -> str:
               f"{R.fmt(st['block_px'])} × {R.fmt(st['block_px'])} px, whose width at the scored pixels' median "
               "distance is given in correlation lengths: where it is not many, the block means are still the "
               "realisation, not the ensemble (only complete blocks of scored pixels count: their number is in the "
-              "tables). 'box [periods]': the medium box's width in the field's periods; below 1 the haze in view "
-              "holds part of one period, so the realisation rendered is not the field's statistics, and a verdict "
-              "there is one sample. Median |rel| and CIEDE2000 per method are in numbers.json "
+              "tables). 'box [periods]': the medium box's width in the field's periods (none for the uniform field); "
+              "below 1 the medium holds part of one period, so the realisation rendered is not the field's "
+              "statistics (CV and ell are measured on the whole array, not on the part in view), and a verdict "
+              "there is one sample; the part in view is smaller still ('block [ell]' says how many correlation "
+              "lengths a block spans). Median |rel| and CIEDE2000 per method are in numbers.json "
               "(<code>patchy_atlas.rows[].score</code>).</p>")
     head = ["field", "CV", "ell [m]", "ell / mfp", "ell σ_tr", "ell / h", "block [ell]", "box [periods]",
             "scored (px or blocks)", "ref. noise"] + \
@@ -86,7 +88,8 @@ def _paper_words(pp: dict) -> str:
             parts.append(f"{R.esc(kind)}: from the study's laws at the mean state ({R.esc(rec['regime'])} regime; "
                          f"lambda {R.fmt(rec['mfp'][0])} m, delta {R.fmt(rec['delta'])} /m, N0 {R.fmt(rec['n0'][0])}"
                          + (f"; outside the laws' domain in {R.esc(', '.join(rec['outside']))}" if rec.get("outside")
-                            else "") + ")")
+                            else "") + "; N0 is the law's layer-top value; where the paper breaks already at CV 0, "
+                         "its error is its parameters', and only a change from there would be a patchy signal)")
         else:
             parts.append(f"{R.esc(kind)}: its physical set, lambda the mean free path and delta = 1/lambda "
                          f"({R.esc(rec.get('why', ''))}), off already at CV 0, so only its change from there is "
@@ -115,9 +118,10 @@ def shader_text(sc: dict) -> str:
     if not all(k in m for k in PATCHY + ("twostream",)):
         return ("The shader cost of effective and column was not measured in this study (the shader-cost stage "
                 "times them only on the patchy atlas's realistic field).")
-    return ("In a shader (llvmpipe, section 'Cost in a shader'): " + ", ".join(
+    return ("In a shader (llvmpipe, section 'Cost in a shader', a trace of the inside view): " + ", ".join(
         f"{k} {R.fmt(m[k]['shader_cost_vs_paper'])} × the paper's cost per pixel" for k in ("twostream",) + PATCHY)
-        + f", on the realistic field ({R.esc(' x '.join(map(str, sc['patchy_field']['shape'])))} voxels).")
+        + f"; effective and column on the realistic field "
+          f"({R.esc(' x '.join(map(str, sc['patchy_field']['shape'])))} voxels).")
 
 
 def _cvs(summ: dict, method: str) -> str:
@@ -143,9 +147,12 @@ def patchy_sentence(n: dict) -> str:
     broke = {m: _cvs(summ["pixel"], m) for m in ("paper", "table", "twostream")}
     out = (f"Patchy haze ({R.esc(kind)}, per pixel, errors net of the reference's noise, tolerance "
            f"{R.fmt(n['tolerance'])}, mean extinction as input): ")
-    out += "; ".join((f"{m} breaks {b}" if b else f"{m} breaks in no decided bin")
-                     + (f" (at CV 0: {summ['uniform'][m]})" if summ["uniform"].get(m) else "")
+    out += "; ".join((f"{m} breaks already at CV 0 (its error there is its parameters', not patchiness': its "
+                      "patchy verdicts say nothing)" if summ["uniform"].get(m) == "breaks" else
+                      (f"{m} breaks {b}" if b else f"{m} breaks in no decided bin")
+                      + (f" (at CV 0: {summ['uniform'][m]})" if summ["uniform"].get(m) else ""))
                      for m, b in broke.items())
+    blocks = next((r["score"]["blocks"] for r in n["rows"] if r["view"] == kind), None)
     helped = []
     for m in PATCHY:
         b = summ["pixel"]["better_than_twostream"][m]
@@ -155,7 +162,8 @@ def patchy_sentence(n: dict) -> str:
                            for k, t in n["summary"].items() if k != kind)
         helped.append(f"{m}'s error is clearly below twostream's on {R.fmt(b['n'])} and above it on "
                       f"{R.fmt(b['worse'])} of {R.fmt(b['of'])} patchy fields, the rest within the reference's "
-                      f"noise (on block means {_counts(summ['area'], m)}" + (f"; {others}" if others else "") + ")"
+                      f"noise (on block means, {R.fmt(blocks)} blocks a field, {_counts(summ['area'], m)}"
+                      + (f"; {others}" if others else "") + ")"
                       + (f", and it breaks more often at ell {R.esc(', '.join(worse))}" if worse else ""))
     area = _cvs(summ["area"], "twostream")
     out += "; " + "; ".join(helped) + (f"; on block means twostream breaks {area}" if area else

@@ -356,7 +356,6 @@ def shader_cost_html(sc: dict) -> str:
            f"({R.esc(sc['patchy_field']['view'])} view: {R.esc(' x '.join(map(str, sc['patchy_field']['shape'])))} "
            f"voxels (z, y, x), tiled every {R.fmt(sc['patchy_field']['period_m'])} m) laid on the same scene; "
            f"column marches it and reads two 3-D textures. " if sc.get("patchy_field") else "")
-        + "Shared CPU cores: absolute rates vary between runs; the ratios, measured in one run, are steadier but "
-          "move by some tenths between runs (the README gives the spread of the committed study's runs). "
+        + "Shared CPU cores: absolute rates vary between runs; the ratios, measured in one run, are steadier. "
           "llvmpipe is a CPU rasterizer: on a GPU a texture fetch costs relatively less than here, and no GPU "
           "was timed.</p>")

@@ -251,7 +251,7 @@ def run(settings: dict, out, seed: int, progress=None, laws: dict | None = None)
             pix = film * film
             r.update({**{k: f[k] for k in ("name", "kind", "length_class")}, "view": kind, "target_cv": f["cv"],
                       "target_length_m": f["length_m"], "period_m": period, "shape": list(data.shape),
-                      "box_periods": 2.0 * float(spec.params["extent"]) / period,
+                      "box_periods": 2.0 * float(spec.params["extent"]) / period if f["kind"] != "uniform" else None,
                       "field_seed": seed + FIELD_SEED_OFFSET + i, "cpu_s": cpu, "render_wall_s": wall, "cost_source": cost_source,
                       "converged_cpu_s": converged_cost(cpu, r["noise_median"], pix),
                       "length_in": {k: r["length_m"] / v for k, v in sc.items()},
