@@ -42,7 +42,7 @@ from hazestudy.infra import paths
 from hazestudy.infra.calibration_arg import named_calibration
 from hazestudy.infra.errors import UsageError
 from hazestudy.infra.outpaths import check_output_file, check_replaceable
-from hazestudy.infra.argtypes import parse_sets
+from hazestudy.infra.argtypes import PATCHY_PARAMS, parse_patchy_params, parse_sets
 from hazestudy.scenes import KINDS, SceneError, resolve
 from hazestudy.scenes.patchy import patchy_physics
 
@@ -98,8 +98,6 @@ class Corrected:
         return radiance, radiance
 
 
-#: ``--param`` names of the patchy-haze methods -> :class:`~analysis.corrected.patchy.PatchyPhysics` fields.
-PATCHY_PARAMS = {"cv": "cv", "ell": "correlation_length"}
 
 
 @dataclass(frozen=True)
@@ -206,22 +204,6 @@ def parse_params(items: list[str]) -> dict:
                 span = f"in [{lo:g}, {hi:g}]" if inclusive else f"> {lo:g}" + (f" and <= {hi:g}" if hi < math.inf else "")
                 raise UsageError(f"--param {name}={text!r}: must be finite and {span}")
         out[field] = values
-    return out
-
-
-def parse_patchy_params(items: list[str]) -> dict:
-    """``["cv=1", "ell=30"]`` -> ``{"cv": 1.0, "correlation_length": 30.0}`` (each finite, >= 0)."""
-    out = {}
-    for name, text in parse_sets(items, "--param").items():
-        if name not in PATCHY_PARAMS:
-            raise UsageError(f"--param {name}: unknown for the patchy-haze methods (choose from {', '.join(PATCHY_PARAMS)})")
-        try:
-            value = float(text)
-        except ValueError:
-            raise UsageError(f"--param {name}={text!r}: expected a number") from None
-        if not (math.isfinite(value) and value >= 0):
-            raise UsageError(f"--param {name}={text!r}: must be finite and >= 0")
-        out[PATCHY_PARAMS[name]] = value
     return out
 
 

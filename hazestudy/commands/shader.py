@@ -23,11 +23,10 @@ from analysis.corrected.physics import ScenePhysics
 
 from hazestudy.infra.errors import UsageError
 from hazestudy.infra.calibration_arg import named_calibration
-from hazestudy.infra.argtypes import parse_sets
+from hazestudy.infra.argtypes import parse_patchy_params, parse_sets
 from hazestudy.infra.exportpaths import check_export_out
 from hazestudy.scenes import KINDS, SceneError, resolve
 from hazestudy.scenes.patchy import patchy_physics
-from hazestudy.commands.model import parse_patchy_params
 
 
 def add_arguments(parser) -> None:

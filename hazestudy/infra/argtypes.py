@@ -7,6 +7,7 @@ into one argparse error line naming the flag's value and the range, before any w
 from __future__ import annotations
 
 import argparse
+import math
 
 from hazestudy.infra.errors import UsageError
 
@@ -52,4 +53,25 @@ def parse_sets(items: list[str], flag: str = "--set") -> dict[str, str]:
         if name in out:
             raise UsageError(f"{flag} {name}: given twice ({name}={out[name]} and {item}); give each name once")
         out[name] = value.strip()
+    return out
+
+
+#: ``--param`` names of the patchy-haze methods -> :class:`~analysis.corrected.patchy.PatchyPhysics` fields
+#: (``hazestudy model`` and ``hazestudy shader``).
+PATCHY_PARAMS = {"cv": "cv", "ell": "correlation_length"}
+
+
+def parse_patchy_params(items: list[str]) -> dict:
+    """``["cv=1", "ell=30"]`` -> ``{"cv": 1.0, "correlation_length": 30.0}`` (each finite, >= 0)."""
+    out = {}
+    for name, text in parse_sets(items, "--param").items():
+        if name not in PATCHY_PARAMS:
+            raise UsageError(f"--param {name}: unknown for the patchy-haze methods (choose from {', '.join(PATCHY_PARAMS)})")
+        try:
+            value = float(text)
+        except ValueError:
+            raise UsageError(f"--param {name}={text!r}: expected a number") from None
+        if not (math.isfinite(value) and value >= 0):
+            raise UsageError(f"--param {name}={text!r}: must be finite and >= 0")
+        out[PATCHY_PARAMS[name]] = value
     return out
