@@ -33,6 +33,26 @@ collisions and the grid only has to follow the field:
   leave the clear gaps with a residual as large as the control; per cell, a cell where the
   field is constant (zero in a gap) is crossed exactly, without a point.
 
+Float32 range. The mid control's weights exceed 1 wherever ``d`` lies below the cell's
+middle, which in a skewed field (lognormal: mean near the minimum, the peaks setting the
+maximum) is most of the way; the product then estimates ``exp(sigma_t0 int f (c - d))``,
+the exponential of an optical depth, and the control's factor ``exp(-sigma_t0 sum_k c_k
+R_k)`` an even smaller one. Along a ray whose control optical depth is in the hundreds
+(2 km of haze at a 10 m mean free path: the default box's horizontal shadow rays; measured:
+NaN on 2 % of random rays from near the centre, a third to nine tenths of a tiny render's
+pixels, none in a 200 m box) the product passed float32's maximum (``2**128``,
+``e**88.7``) while the factor underflowed (Dr.Jit's float32 ``exp`` is 0 below about
+``-87.3``), and ``inf * 0`` made the estimate NaN though the transmittance, their product,
+is a plain (tiny) number. So the product is kept as ``w 2**(64 m)``: whenever
+``w`` exceeds :data:`WEIGHT_RESCALE` it is divided by it (exact, a power of two) and ``m``
+counted, and with both scales in one exponent ``x = m 64 ln 2 - sigma_t0 sum_k c_k R_k``
+the estimate is ``w exp(x)`` where ``exp(x)`` is a normal float32 number at most 1
+(:data:`LOG_FLOAT32_TINY` ``<= x <= 0``), else ``exp(log w + x)`` (``w`` up to ``2**65``
+times a factor that alone underflows is still a number). A ray whose product never exceeds
+``2**64`` and whose control depth stays below 87 (every ray of a uniform field, where ``w =
+1``) gets ``m = 0`` and the same float32 operations, bit for bit, as before the rescaling;
+beyond 87 a ray that came out 0 (``w`` times an underflowed factor) now gets its tiny value.
+
 Both are one ``dr.while_loop`` whose step either samples in the current cell or crosses
 into the next (the face nearest along the ray). Cell indices along x and y are global
 integers wrapped modulo the cell count where the field is periodic, clamped to the grid
@@ -53,6 +73,14 @@ from .density_field import MAJORANT_BLOCK
 BOUND_SAFETY = 1e-6
 #: Controls of the shadow rays' residual ratio tracking (module docstring); first: default.
 CONTROLS = ("mid", "min")
+#: The shadow rays' product of weights is divided by this power of two whenever it exceeds
+#: it, the divisions counted in an exponent (its natural log: ``LOG_WEIGHT_RESCALE``), so
+#: that it stays finite in float32 (module docstring, "Float32 range") [1].
+WEIGHT_RESCALE = 2.0**64
+LOG_WEIGHT_RESCALE = 64.0 * math.log(2.0)
+#: Natural log of float32's smallest normal number: Dr.Jit's float32 ``exp`` returns 0
+#: below it (no subnormals; measured on Dr.Jit 1.5, LLVM) [1].
+LOG_FLOAT32_TINY = math.log(float(np.finfo(np.float32).tiny))
 #: Label of the field's tracking loops in Dr.Jit's kernel listings.
 FIELD_LABEL = "hazeslab field tracking"
 
@@ -181,7 +209,7 @@ class FieldTracker:
         ``[t0, t1]`` (Float) and its number of field lookups (UInt32)."""
         mi, dr, tr = self.mi, self.dr, self.tracker
 
-        def body(sampler, t, ix, iy, iz, depth, w, points, act):
+        def body(sampler, t, ix, iy, iz, depth, w, shift, points, act):
             idx = [ix, iy, iz]
             cell, faces, t_exit = self._segment(ray, t, t1, idx)
             c = dr.gather(mi.Float, self.control, cell, act)
@@ -193,13 +221,22 @@ class FieldTracker:
             depth += dr.select(act, c * dr.select(point, u, rest), 0.0)
             d = self._value(ray, t_new, point)
             w = dr.select(point, w * (1.0 - (d - c) / h), w)
+            big = w > WEIGHT_RESCALE  # exact: a power of two (module docstring)
+            w = dr.select(big, w * (1.0 / WEIGHT_RESCALE), w)
+            shift += dr.select(big, LOG_WEIGHT_RESCALE, 0.0)
             cross = act & ~point
             ix, iy, iz = self._step(ray, idx, faces, cross)
             points += dr.select(point, 1, 0)
-            return sampler, dr.select(act, t_new, t), ix, iy, iz, depth, w, points, act & ~(cross & (t_exit >= t1))
+            return (sampler, dr.select(act, t_new, t), ix, iy, iz, depth, w, shift, points,
+                    act & ~(cross & (t_exit >= t1)))
 
         ix, iy, iz = self._start(ray, t0)
-        state = (sampler, mi.Float(t0), ix, iy, iz, mi.Float(0.0), mi.Float(1.0), mi.UInt32(0), mi.Bool(active))
+        state = (sampler, mi.Float(t0), ix, iy, iz, mi.Float(0.0), mi.Float(1.0), mi.Float(0.0), mi.UInt32(0),
+                 mi.Bool(active))
         out = dr.while_loop(state, lambda *s: s[-1], body, label=FIELD_LABEL)
-        depth, w, points = out[5], out[6], out[7]
-        return w * dr.exp(-self.sigma * depth), points
+        depth, w, shift, points = out[5], out[6], out[7], out[8]
+        # the weights' scale and the control's depth meet in one exponent; where its exp
+        # would leave float32's normal range, w joins it as a log (module docstring)
+        x = shift - self.sigma * depth
+        plain = (x >= LOG_FLOAT32_TINY) & (x <= 0.0)
+        return dr.select(plain, w * dr.exp(x), dr.exp(dr.log(w) + x)), points

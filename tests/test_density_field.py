@@ -4,7 +4,8 @@
 Bad files are refused in one line through ``hazestudy render``; the lookup follows
 ``gridvolume``'s voxel convention (against an independent reimplementation and against
 Dr.Jit's own ``Texture3f``, the code ``gridvolume`` runs); the coarse bounds bound it; the
-trackers' flights and transmittance match quadrature; and renders: a tiled field against
+trackers' flights and transmittance match quadrature, a long shadow ray's estimate stays in
+float32's range (no NaN at the default box); and renders: a tiled field against
 the same field written out over the periods, a constant field against the smooth slab,
 the ``haze`` integrator against ``volpath`` (and a tracker 10 % off fails that test).
 """
@@ -259,6 +260,81 @@ def test_field_free_flight_and_transmittance(mi, field_file, filt, period):
     # nearest on one-voxel cells: every cell constant, the estimate exact up to float32
     exact = math.exp(-depth(length))
     assert abs(tr.mean() - exact) < Z_MAX * tr.std() / math.sqrt(FLIGHTS) + FLOAT32 * exact
+
+
+#: The long shadow ray's test: box half-width and period [m]; sigma_t [1/m]; the field's
+#: peak (its cells' middle control is half of it); rays [1]. The ray's optical depth under
+#: the control, sigma_t (peak / 2) 2 extent = 200, underflows float32's exp; its ~200
+#: weights of 2 overflow float32; their product ~e^-61 is a float32 number.
+LONG_EXTENT, LONG_PERIOD, LONG_SIGMA, LONG_PEAK, LONG_RAYS = 100.0, 10.0, 1.0, 2.0, 1000
+#: The lognormal field of the default box's render (analysis.fields.lognormal): voxels
+#: (nz, ny, nx), spacing [m], CV [1], correlation length [m], seed; film [px].
+LOGNORMAL_SHAPE, LOGNORMAL_SPACING, LOGNORMAL_CV, LOGNORMAL_LENGTH, LOGNORMAL_SEED = (4, 8, 8), (25.0, 50.0, 50.0), \
+    1.0, 100.0, 3
+LOGNORMAL_FILM = 8
+
+
+def test_long_shadow_ray_keeps_the_weights_in_range(mi, tmp_path):
+    """Residual ratio tracking along a shadow ray whose weights' product overflows float32
+    while the control's factor exp(-sigma_t c R) underflows (plugins.field_tracking, "Float32
+    range"; it was inf * 0 = NaN, on many of a lognormal field's pixels at the default box):
+    the ray runs along a row of zero density between rows of peaks, so every weight is
+    ``1 + c / r`` and the estimate is exactly ``(1 + c / r)^N exp(-sigma_t c R)`` for its
+    ``N`` points, which the tracker must return in float32 (0 only where that underflows)."""
+    from plugins.haze_tracking import SlabTracker
+
+    path = tmp_path / "rows.npy"
+    np.save(path, np.array([0.0, LONG_PEAK]).reshape(1, 2, 1))  # y: a clear row, a peak row
+    period = LONG_PERIOD
+    medium = mi.load_dict({"type": "hazeslab", "sigma_t": LONG_SIGMA, "albedo": 0.9, "profile": "uniform",
+                           "top": ZMAX, "extent": LONG_EXTENT, "density_file": str(path),
+                           "density_period": f"{period:g}, {period:g}"})
+    tracker = SlabTracker(mi, medium)
+    f = tracker.field
+    c = float(np.array(f.control)[0])
+    h = float(np.array(f.residual)[0]) * f.kappa
+    assert np.all(np.array(f.control) == c) and c == LONG_PEAK / 2  # every cell: lo = 0, hi = peak
+    # y on the clear row's voxel centres (exact in float32): the linear lookup reads it alone
+    y = -LONG_EXTENT + period / 4
+    assert medium.field.lookup(np, 0.0, y, 1.0) == 0.0
+    ray = mi.Ray3f(mi.Point3f(-LONG_EXTENT, y + period, ZMAX / 2), mi.Vector3f(1.0, 0.0, 0.0))
+    t0, t1 = mi.Float(0.0), mi.Float(2.0 * LONG_EXTENT)
+    sampler = mi.load_dict({"type": "independent"})
+    sampler.seed(3, LONG_RAYS)
+    tr, points = tracker.field.transmittance(sampler, ray, t0, t1, mi.Bool(True))
+    tr, n = np.array(tr, dtype=np.float64), np.array(points, dtype=np.float64)
+    log_weights, log_control = n * math.log1p(c / h), -LONG_SIGMA * c * 2.0 * LONG_EXTENT
+    f32 = np.finfo(np.float32)
+    # the premise: the factors alone leave float32 (most products overflow, exp underflows)
+    assert np.mean(log_weights > math.log(f32.max)) > 0.9 and log_control < math.log(f32.tiny)
+    log_want = log_weights + log_control
+    assert np.all(np.isfinite(tr)), f"{np.sum(~np.isfinite(tr))} of {LONG_RAYS} estimates not finite"
+    assert np.all(log_want[tr == 0.0] < math.log(f32.tiny))  # 0 only where the estimate underflows
+    # float32 (a bound, not a fit): each of the N points and cell faces rounds a distance
+    # (<= 2 extent) by at most one ulp, an error sigma c ulp in log T
+    steps = n + 2.0 * LONG_EXTENT / period
+    tol = steps * LONG_SIGMA * c * float(np.spacing(np.float32(2.0 * LONG_EXTENT)))
+    ok = tr > 0.0
+    assert np.all(np.abs(np.log(tr[ok]) - log_want[ok]) <= tol[ok]), \
+        f"worst {np.max(np.abs(np.log(tr[ok]) - log_want[ok]) / tol[ok]):.3g} x the float32 bound"
+
+
+def test_lognormal_field_renders_without_nan_at_the_default_box(mi, tmp_path):
+    """A periodic lognormal field in the default box (half-width 2 km: horizontal shadow
+    rays of optical depth ~100 under the control, the case of the test above): every pixel
+    of a tiny ``haze`` render is a number (before the fix, about a third were NaN)."""
+    from analysis import constants as C
+    from analysis import fields
+
+    path = tmp_path / "lognormal.npy"
+    np.save(path, fields.lognormal(LOGNORMAL_SHAPE, LOGNORMAL_SPACING, LOGNORMAL_CV, LOGNORMAL_LENGTH,
+                                   LOGNORMAL_SEED))
+    period = LOGNORMAL_SHAPE[2] * LOGNORMAL_SPACING[2]
+    spec = resolve("inside", {"width": LOGNORMAL_FILM, "height": LOGNORMAL_FILM, "target_rows": 0,
+                              "extent": C.LATERAL_EXTENT_M, "density_file": str(path),
+                              "density_period": f"{period:g}, {period:g}"})
+    image = ic.render_spec(spec, "haze", 1, 1, SEED).passes
+    assert np.all(np.isfinite(image)), f"{int(np.sum(~np.isfinite(image)))} of {image.size} pixels not finite"
 
 
 def _kinks(f, o, d, length):
