@@ -65,9 +65,9 @@ def structural_fixes(datasets, space: Space) -> dict[str, str]:
 
 
 #: The note of a parameter the Fisher rule finds not identified (its ratio is filled in).
-NOT_IDENTIFIED_NOTE = ("not identified by these data: Fisher posterior sd / prior sd = {ratio:.2f} > {limit}; sampled "
-                       "over its prior (not fixed), so its interval is about as wide as the prior's and is not a "
-                       "measurement")
+NOT_IDENTIFIED_NOTE = ("not identified by these data: Fisher posterior sd / prior sd = {ratio:.2f} > {limit} at the "
+                       "MAP; sampled with the others (not fixed) and flagged: its interval is what the data and the "
+                       "prior give, possibly much narrower than the prior, and is not a measurement")
 
 
 def fisher_unidentified(post: Posterior, x_map: np.ndarray) -> tuple[dict[str, str], dict]:
