@@ -298,7 +298,8 @@ def patchy_error_vs_cv(path, title: str, rows: list[dict], methods: list, tolera
     panel per correlation-length class (``row["length_class"]``; rows without one, the
     uniform field, in every panel, the realistic field in its own), the reference's median
     noise as a grey band and ``tolerance`` dotted; log scale, errors below
-    :data:`PATCHY_FLOOR` drawn at it."""
+    :data:`PATCHY_FLOOR` drawn at it; a bin whose verdict is undecided (within two standard
+    errors of the tolerance) as an open marker, a decided one filled."""
     floor = PATCHY_FLOOR
     uniform = [r for r in rows if r["kind"] == "uniform"]
     classes = list(dict.fromkeys(r["length_class"] for r in rows if r["length_class"]))
@@ -310,7 +311,12 @@ def patchy_error_vs_cv(path, title: str, rows: list[dict], methods: list, tolera
         cv = [r["cv"] for r in group]
         ax.fill_between(cv, floor, [r["noise_median"] for r in group], color="0.85", label="reference noise")
         for m in methods:
-            ax.plot(cv, [max(r["net"]["pixel"][m]["rms_excess"], floor) for r in group], "o-", ms=3, label=m)
+            err = [max(r["net"]["pixel"][m]["rms_excess"], floor) for r in group]
+            line, = ax.plot(cv, err, "-", lw=1, label=m)
+            undecided = np.array([r["net"]["pixel"][m].get("verdict") == "undecided" for r in group])
+            x, y = np.asarray(cv), np.asarray(err)
+            ax.plot(x[~undecided], y[~undecided], "o", ms=3.5, color=line.get_color())
+            ax.plot(x[undecided], y[undecided], "o", ms=4.5, mfc="none", color=line.get_color())
         ax.set_yscale("log")
         ax.axhline(tolerance, ls=":", color="k", lw=1)
         ells = [r["length_m"] for r in group if r["cv"] > 0]

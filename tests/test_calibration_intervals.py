@@ -230,6 +230,51 @@ def test_emcee_coverage_verdict_and_per_source():
     assert emc["per_source"]["inside"]["n"] == 3 and emc["per_source"]["inside"]["coverage"]["mfp"]["68"]["p"] == 1.0
     assert emc["per_source"]["above"]["coverage"]["mfp"]["68"]["p"] == 0.0
     assert emc["coverage"]["mfp"]["95"]["verdict"] == "pass"
+    # the fits where delta was identified: every one but the second
+    assert emc["identified_only"]["delta"]["68"]["n"] == 5 and emc["identified_only"]["mfp"]["68"]["n"] == 6
+    assert emc["identified_only"]["delta"]["68"]["p"] == pytest.approx(3 / 5)
+    assert emc["ridge_light"] is None  # no fit had a ridge
+
+
+def test_ridge_light_coverage_counts_only_fits_with_a_ridge():
+    checks = [{"covered": {n: {"68": False, "95": True} for n in coverage.COVERAGE_PARAMS}, "fixed": [],
+               "converged": True, "ridge": None if i == 0 else {"depth_m": 10.0 * i, "covered": {"68": i > 1, "95": True}}}
+              for i in range(4)]
+    r = coverage.emcee_coverage(checks)["ridge_light"]
+    assert r["68"]["n"] == 3 and r["68"]["p"] == pytest.approx(2 / 3) and r["95"]["p"] == 1.0
+    assert r["median_depth_m"] == 20.0
+
+
+def test_ridge_light_is_the_combination_the_chain_fixes():
+    """Along the ridge log N0 = c + D delta the light at depth D is one value though N0 and
+    delta each spread over a decade; without a free delta there is no ridge."""
+    from analysis.calibration.summary import ridge_light
+
+    class Space:
+        names = ["delta", "n0"]
+        index = {"delta": 0, "n0": 1}
+
+        @staticmethod
+        def natural(theta):
+            return np.exp(theta)
+
+    class Post:
+        free = [0, 1]
+
+        @staticmethod
+        def full(chain):
+            return np.atleast_2d(chain)
+
+    rng = np.random.default_rng(3)
+    delta = np.exp(rng.uniform(np.log(0.005), np.log(0.05), 2000))
+    depth, light = 40.0, 0.3
+    chain = np.log(np.column_stack([delta, light * np.exp(delta * depth)]))
+    r = ridge_light(Space, Post, chain, chain[:1], [depth])["n0"]
+    assert r["depth_m"] == depth and r["p2.5"] == pytest.approx(light) and r["p97.5"] == pytest.approx(light)
+    assert r["map"] == pytest.approx(light)
+    assert ridge_light(Space, Post, chain, chain[:1], [0.0]) == {}  # no positive slope: no ridge
+    Post.free = [1]
+    assert ridge_light(Space, Post, chain, chain[:1], [depth]) == {}
 
 
 @pytest.mark.slow

@@ -301,7 +301,8 @@ def _emcee_check(datasets, reps, seed, method, model, sources=None) -> list:
     """Per checked replicate: the full fit's (:func:`~.fit.fit`) intervals against the truth,
     the half-width of its 68 % interval (p16..p84, log) over the tempered Laplace sd (1: the
     same width), its convergence record and which parameters the Fisher rule found not
-    identified (sampled over the prior, not fixed: their intervals are prior-wide)."""
+    identified (sampled with the others, not fixed), and the coverage of the light at the
+    ridge's depth (``ridge``: None without a ridge)."""
     out = []
     for i, ds in enumerate(datasets):
         with warnings.catch_warnings():
@@ -318,7 +319,15 @@ def _emcee_check(datasets, reps, seed, method, model, sources=None) -> list:
             covered[n] = {level: bool(float(np.mean(e[lo])) <= truth <= float(np.mean(e[hi])))
                           for level, (lo, hi) in EMCEE_INTERVALS.items()}
         conv = res["convergence"]
-        out.append({"width_ratio": ratios, "covered": covered, "converged": conv["converged"],
+        # the light at the ridge's depth D, N0 exp(-delta D): the combination the pixels fix
+        ridge = (res.get("ridge_light") or {}).get("n0")
+        if ridge is not None:
+            d_true, n0_true = (float(np.exp(reps[i]["true"][COVERAGE_PARAMS.index(k)])) for k in ("delta", "n0"))
+            truth = n0_true * math.exp(-d_true * ridge["depth_m"])
+            ridge = {"depth_m": ridge["depth_m"],
+                     "covered": {level: bool(ridge[lo] <= truth <= ridge[hi])
+                                 for level, (lo, hi) in EMCEE_INTERVALS.items()}}
+        out.append({"width_ratio": ratios, "covered": covered, "ridge": ridge, "converged": conv["converged"],
                     "n_tau": conv["n_tau"], "n_steps": conv["n_steps"], "acceptance": conv["acceptance"],
                     "wall_time_s": res["wall_time_s"],
                     "fixed": [n for n in res["fixed"] if n != "a"],
@@ -360,17 +369,44 @@ def verdict(p: float, nominal: float, n: int) -> str:
 
 def _emcee_table(checks: list) -> dict:
     n = len(checks)
-    cov = {}
-    for name in COVERAGE_PARAMS:
-        cov[name] = {}
-        for level, z in COVERAGE_LEVELS.items():
-            p = float(np.mean([c["covered"][name][level] for c in checks]))
-            q = math.erf(z / math.sqrt(2.0))
-            cov[name][level] = {"p": p, "se": float(np.sqrt(max(p * (1 - p), 1e-12) / n)), "nominal": q,
-                                "verdict": verdict(p, q, n)}
+    cov = {name: _level_table([c["covered"][name] for c in checks]) for name in COVERAGE_PARAMS}
     return {"n": n, "fixed": {name: int(sum(name in c["fixed"] for c in checks)) for name in COVERAGE_PARAMS},
             "not_identified": {name: int(sum(name in c.get("not_identified", []) for c in checks))
                                for name in COVERAGE_PARAMS},
             "converged": int(sum(bool(c["converged"]) for c in checks)),
             "median_n_tau": float(np.median([c.get("n_tau", float("nan")) for c in checks])),
-            "coverage": cov}
+            "coverage": cov, "identified_only": _identified_only(checks), "ridge_light": _ridge_table(checks)}
+
+
+def _level_table(hits: list) -> dict:
+    """``{level: {"p", "se", "n", "nominal", "verdict"}}`` of per-fit ``{level: covered}``."""
+    n = len(hits)
+    out = {}
+    for level, z in COVERAGE_LEVELS.items():
+        p = float(np.mean([h[level] for h in hits]))
+        q = math.erf(z / math.sqrt(2.0))
+        out[level] = {"p": p, "se": float(np.sqrt(max(p * (1 - p), 1e-12) / n)), "n": n, "nominal": q,
+                      "verdict": verdict(p, q, n)}
+    return out
+
+
+def _identified_only(checks: list) -> dict:
+    """The shipped intervals' coverage over the fits where each parameter was identified
+    (``{param: level table}``; a parameter identified in no fit is left out)."""
+    out = {}
+    for name in COVERAGE_PARAMS:
+        kept = [c["covered"][name] for c in checks if name not in (c.get("not_identified") or [])]
+        if kept:
+            out[name] = _level_table(kept)
+    return out
+
+
+def _ridge_table(checks: list) -> dict | None:
+    """Coverage of the light at the ridge's depth, ``N0 exp(-delta D)``, over the fits that had
+    a ridge (a free delta with a positive N0-delta slope), with the median ``D`` [m]; None
+    where no fit had one."""
+    kept = [c["ridge"] for c in checks if c.get("ridge")]
+    if not kept:
+        return None
+    return {**_level_table([r["covered"] for r in kept]),
+            "median_depth_m": float(np.median([r["depth_m"] for r in kept]))}

@@ -17,7 +17,7 @@ from .correlation import effective_size
 from .likelihood import Posterior, Term, subsample
 from .parameters import Space, scene_mfp
 from .sampling import find_map, run_chain
-from .summary import n0_over_white, physical_ratios, summaries
+from .summary import n0_over_white, physical_ratios, ridge_light, summaries
 
 
 def fit(datasets, *, method: str = "paper", seed: int, max_pixels: int | None = S.CAL_MAX_PIXELS,
@@ -194,6 +194,8 @@ def _result(datasets, space, post, terms, chain, x_map, notes, unidentified, rat
         "correlation": {"names": free_names, "matrix": corr.tolist()},
         "degenerate": degenerate,
         "convergence": conv,
+        # where N0 and delta trade along a ridge, the light at its depth is what the pixels fix
+        "ridge_light": ridge_light(space, post, chain, x_map, conv.get("ridge_depth_m", [])),
         "white": white.tolist(),
         "n0_over_white": n0_w[S.CAL_SHIPPED_SET],
         "n0_over_white_interval": {q: n0_w[q] for q in ("p16", "p84", "map")},

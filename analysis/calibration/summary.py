@@ -20,7 +20,8 @@ def summaries(space: Space, post: Posterior, chain: np.ndarray, x_map: np.ndarra
     """Quantiles, MAP and flags of every parameter (fixed, identified, at_prior_bound); ``a``
     is always fixed (a display preference: :data:`~.identifiability.A_FIXED_NOTE`);
     ``unidentified``: name -> note of the free parameters the Fisher rule finds not identified
-    (``identified: false``: sampled over the prior, a prior-wide interval)."""
+    (``identified: false``: weak curvature at the MAP; sampled with the others, its interval
+    can still be much narrower than the prior's)."""
     unidentified = unidentified or {}
     out = {}
     nat_chain = space.natural(post.full(chain))
@@ -114,3 +115,28 @@ def physical_ratios(space: Space, summ: dict, params: dict, white: np.ndarray) -
                 "one the light-profile probes and the report's glance quote); a ratio "
                 "of a parameter the fit fixed is None (not_measured); white = (E_sun sin(elev) + pi L_sky)/pi",
     }
+
+
+def ridge_light(space: Space, post: Posterior, chain: np.ndarray, x_map: np.ndarray, depths) -> dict:
+    """The combination the data identify where N0 and delta are degenerate: the light at the
+    ridge's depth ``D``, ``N0 exp(-delta D)`` (eq. (6) at ``dz = D``), per free N0 with a
+    positive ``D`` (``depths``: metres, in the order of the free N0 parameters, as
+    :class:`~.sampling.RidgeShear` reads them from the Laplace covariance):
+    ``{n0 name: {"depth_m": D, quantile: value, "map": value at the MAP}}``; empty without a
+    free delta."""
+    names = [space.names[i] for i in post.free]
+    if "delta" not in names:
+        return {}
+    nat = space.natural(post.full(chain))
+    delta = nat[:, space.index["delta"]]
+    nat_map = space.natural(post.full(x_map))[0]
+    free_n0 = [n for n in names if n == "n0" or n.startswith("n0_")]
+    out = {}
+    for n, d in zip(free_n0, depths):
+        if d > 0:
+            light = nat[:, space.index[n]] * np.exp(-delta * d)
+            qs = np.percentile(light, list(QUANTILES.values()))
+            out[n] = ({"depth_m": float(d)} | {q: float(v) for q, v in zip(QUANTILES, qs)}
+                      | {"map": float(nat_map[space.index[n]] * np.exp(-nat_map[space.index["delta"]] * d))})
+    return out
+

@@ -44,6 +44,14 @@ HORIZON_MU = 1e-6
 TABLE_CACHE = 8
 
 
+def check_node_counts(resolution) -> None:
+    """Raise ``ValueError`` unless every field of the dataclass ``resolution`` is an integer
+    node count >= 2 (a table axis needs two nodes to interpolate between)."""
+    for name, value in resolution.__dict__.items():
+        if isinstance(value, bool) or not isinstance(value, int) or value < 2:
+            raise ValueError(f"{type(resolution).__name__}.{name}={value!r} must be an integer >= 2")
+
+
 @dataclass(frozen=True)
 class TableResolution:
     """Nodes per axis of the two tables (each >= 2)."""
@@ -56,9 +64,7 @@ class TableResolution:
     n_az: int = 7  #: normal azimuths in [0, 180] deg (30 deg steps)
 
     def __post_init__(self):
-        for name, value in self.__dict__.items():
-            if isinstance(value, bool) or not isinstance(value, int) or value < 2:
-                raise ValueError(f"TableResolution.{name}={value!r} must be an integer >= 2")
+        check_node_counts(self)
 
     @property
     def bytes(self) -> int:

@@ -44,7 +44,7 @@ from dataclasses import dataclass, field as dc_field
 import numpy as np
 
 from analysis.corrected.physics import ScenePhysics
-from analysis.corrected.table import (azimuth_coord, depth_coord, depth_nodes, trilinear, view_coord,
+from analysis.corrected.table import (azimuth_coord, check_node_counts, depth_coord, depth_nodes, trilinear, view_coord,
                                       view_nodes)
 
 #: Output rows of the phase quadrature handled at once (bounds memory: rows x inputs x 8 B) [1].
@@ -64,9 +64,7 @@ class FieldResolution:
     quad_phi: int = 48  #: midpoint azimuths in [0, 180] deg of the phase quadrature (mirrored)
 
     def __post_init__(self):
-        for name, value in self.__dict__.items():
-            if isinstance(value, bool) or not isinstance(value, int) or value < 2:
-                raise ValueError(f"FieldResolution.{name}={value!r} must be an integer >= 2")
+        check_node_counts(self)
 
     @property
     def bytes(self) -> int:

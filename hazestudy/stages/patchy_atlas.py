@@ -60,7 +60,8 @@ def _figures(ctx: Context, n: dict, strip_file) -> None:
             path, f"{kind}: rms error per pixel against the path-traced realisation, net of the reference's noise "
                   "(sqrt of the squared excess, analysis.patchy_score.noise_net), against the field's measured CV, "
                   "one panel per correlation-length class (CV 0 in each); grey band: the reference's median "
-                  "per-pixel relative noise; dotted: the tolerance.", "analysis.figures.patchy_error_vs_cv")
+                  "per-pixel relative noise; dotted: the tolerance; open markers: undecided (the error within two "
+                  "standard errors of the tolerance), filled: holds or breaks.", "analysis.figures.patchy_error_vs_cv")
     with np.load(strip_file) as z:
         for kind in n["settings"]["kinds"]:
             img = {k.split("|", 1)[1]: z[k] for k in z.files if k.startswith(f"{kind}|")}

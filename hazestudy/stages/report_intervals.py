@@ -126,22 +126,23 @@ def _cell(level: dict, nominal: float, n: int) -> str:
     return f"{R.fmt(level['p'])} ({'pass' if v == 'pass' else v})"
 
 
-def _identified_only(cov: dict, checks: list) -> str:
-    """The shipped intervals' coverage over the fits where the parameter was identified,
-    with its verdict; kept in the numbers (``emcee_coverage.identified_only``)."""
-    out, parts = {}, []
-    for name in (cov.get("emcee_coverage") or {}).get("coverage", {}):
-        kept = [e for e in checks if name not in (e.get("not_identified") or []) and name in (e.get("covered") or {})]
-        if not kept:
-            continue
-        out[name] = {lv: {"p": sum(bool(e["covered"][name][lv]) for e in kept) / len(kept), "n": len(kept)}
-                     for lv in ("68", "95")}
-        for lv in ("68", "95"):
-            out[name][lv]["verdict"] = coverage_verdict(out[name][lv]["p"], cov["nominal"][lv], len(kept))
-        parts.append(f"{name} " + ", ".join(f"{R.fmt(out[name][lv]['p'])} at {lv} % ({out[name][lv]['verdict']})"
-                                             for lv in ("68", "95")) + f" over {len(kept)} fits")
-    cov["emcee_coverage"]["identified_only"] = out
-    return "; ".join(parts)
+def _identified_only(emc: dict) -> str:
+    """The shipped intervals' coverage over the fits where each parameter was identified, with
+    its verdict (``emcee_coverage.identified_only``, computed by the coverage check)."""
+    return "; ".join(f"{name} " + ", ".join(f"{R.fmt(t[lv]['p'])} at {lv} % ({t[lv]['verdict']})" for lv in ("68", "95"))
+                     + f" over {t['68']['n']} fits" for name, t in (emc.get("identified_only") or {}).items())
+
+
+def _ridge_light(emc: dict) -> str:
+    """The sentence on the coverage of the light at the ridge's depth (``emcee_coverage.ridge_light``)."""
+    r = emc.get("ridge_light")
+    if not r:
+        return ""
+    return (f" <b>The combination the pixels fix</b>, the light at the ridge's depth D, N0 exp(−delta D) (eq. (6) at "
+            f"dz = D; D from the Laplace covariance of each fit, median {R.fmt(r['median_depth_m'])} m; shipped as "
+            f"<code>ridge_light</code> in calibration.json), covers {R.fmt(r['68']['p'])} at 68 % "
+            f"({r['68']['verdict']}) and {R.fmt(r['95']['p'])} at 95 % ({r['95']['verdict']}) over the "
+            f"{r['68']['n']} fits that had a ridge.")
 
 
 _VERDICT_TEXT = {"pass": "within two binomial errors of nominal", "under-covers": "UNDER-COVERS",
@@ -182,8 +183,8 @@ def _emcee_coverage_html(cov: dict) -> str:
             + (f" ({R.esc(unident)})" if unident else " (none here)")
             + "; the flag says the curvature at the MAP is weak, not that the interval is the prior's: emcee's "
               "interval can still be much narrower than the prior"
-            + (f". Over the fits where each parameter was identified: {R.esc(_identified_only(cov, checks))}"
-               if unident else "") + f". {_convergence(checks) if checks else ''} "
+            + (f". Over the fits where each parameter was identified: {R.esc(_identified_only(emc))}"
+               if unident else "") + f". {_convergence(checks) if checks else ''}" + _ridge_light(emc) + " "
             + "Verdict per parameter and level: the nominal level within two binomial standard errors of it "
               "(sqrt(q (1 − q) / n), q nominal) passes. "
             + (f"<b>Under-covering (over all the fits): {R.esc('; '.join(low))}.</b>" if low else

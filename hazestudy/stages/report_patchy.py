@@ -174,3 +174,21 @@ def patchy_sentence(n: dict) -> str:
             f"{R.fmt(c['converged_cpu_s_median'])} CPU-s (section 4b).")
     return out
 
+
+def patchy_limits(n: dict | None) -> str:
+    """Section 9's pointer to where the shipped uses stop: per view, where table and twostream
+    break per pixel in patchy haze and how often effective / column beat twostream (the
+    patchy-haze atlas, section 4b); empty without the atlas."""
+    if not n:
+        return ""
+    parts = []
+    for kind, summ in n["summary"].items():
+        px = summ["pixel"]
+        breaks = "; ".join(f"{m} breaks {_cvs(px, m) or 'in no decided bin'}" for m in ("table", "twostream"))
+        better = ", ".join(f"{m} {_counts(px, m)}" for m in PATCHY)
+        parts.append(f"{R.esc(kind)}: {breaks} (clearly below / above twostream, of the patchy fields: {better})")
+    return ("<p><b>Limits in patchy haze.</b> The uses above were chosen on horizontally uniform layers. With the "
+            f"mean extinction as input, per pixel against the path-traced realisation (tolerance "
+            f"{R.fmt(n['tolerance'])}, net of the reference's noise; section 4b): " + "; ".join(parts)
+            + ".</p>")
+

@@ -50,6 +50,17 @@ def bin_rows(ctx: Context, quantity: str, key: str = "all cases | paper") -> lis
             for i, (e, v) in enumerate(zip(b["edges"], b["verdict"]))]
 
 
+def _ridge_row(ridge: dict | None) -> list:
+    """The recommended table's row for the light at the joint fit's ridge depth (none without a ridge)."""
+    if not ridge:
+        return []
+    ow = ridge["over_white"]
+    return [[f"N0 exp(−delta D) / white, D = {R.fmt(float(np.mean(ridge['depth_m'])))} m",
+             "the light at depth D below the layer top, (6): the combination of N0 and delta the pixels fix "
+             "(the two trade along it; section 2c)", "", float(np.mean(ow[CAL_SHIPPED_SET])),
+             f"{R.fmt(float(np.mean(ow['p16'])))} – {R.fmt(float(np.mean(ow['p84'])))}"]]
+
+
 def recommended_html(n: dict) -> str:
     rec = n.get("recommended") or {}
     if not rec:
@@ -68,7 +79,7 @@ def recommended_html(n: dict) -> str:
         ["a", "Weber-Fechner parameter (9): a display preference, held, not fitted", "", p["a"], span("a")],
         ["N0 / white", "light at the layer top as a ratio to the white (a white Lambertian surface under sun and "
                        "sky)", "", float(np.mean(p["n0_over_white"])), span("n0_over_white")],
-    ], left=3)
+    ] + _ridge_row(rec.get("ridge_light")), left=3)
     caveat = coverage_caveat(((n.get("calibration") or {}).get("coverage")))
     bounded = rec.get("interval_at_prior_bound") or []
     body += (f"<p class=small>16–84 %: the joint posterior's interval under the tempered likelihood (section 2c)"

@@ -17,6 +17,7 @@ from analysis import metrics, model, report as R
 
 from .atlas import HOLDS_DE00
 from .context import Context
+from .report_patchy import patchy_limits
 
 #: The deciding percentile of the rule (the atlas's) [%] and its threshold [CIEDE2000].
 QUANTILE, THRESHOLD = metrics.DECIDE_PERCENTILE, HOLDS_DE00
@@ -296,7 +297,7 @@ def ship_html(n: dict) -> str:
     by_name = {r["name"]: r for r in rows}
     body += (f"<h3>What to ship</h3><p>The rule: {R.esc(RULE)}</p><ul>"
              + "".join(_use_text(use, u, by_name) for use, u in rec["uses"].items()) + "</ul>")
-    return body
+    return body + patchy_limits(n.get("patchy_atlas"))
 
 
 def ship_section(ctx: Context, n: dict) -> tuple[str, str, str]:

@@ -225,7 +225,8 @@ def fit_stability(ctx: Context) -> list[dict]:
         try:
             ds = cal.dataset_from_render(ctx.renders[job.id], key=job.label, geometry=ctx.geometry[job.id])
             fit = cal.fit([ds], method=ctx.study.calibration.get("method", "paper"), seed=ctx.study.seed,
-                          max_pixels=ctx.study.calibration.get("max_pixels"), max_steps=STABILITY_FIT_STEPS)
+                          max_pixels=ctx.study.calibration.get("max_pixels"), max_steps=STABILITY_FIT_STEPS,
+                          name=f"stability {job.label}")
             finite, result = fit_verdict(fit)
         except Exception as exc:  # noqa: BLE001 - the audit reports whatever happens
             finite, result = False, f"{type(exc).__name__}: {exc}"

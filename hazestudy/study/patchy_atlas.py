@@ -73,11 +73,6 @@ MIN_VERTICAL_CELLS, MAX_VERTICAL_CELLS = 8, 32
 #: The converged reference the cost is extrapolated to: median per-pixel relative
 #: standard error, image side [px].
 CONVERGED_NOISE, CONVERGED_SIDE = 0.01, 128
-#: The medium box's half-width [m] (the scene's ``extent``): at the default 2000 m the
-#: ``haze`` integrator returns NaN on ~30 % of the pixels of a periodic field's render
-#: (4 spp, 8 x 8 and 32 x 32 px; none at 200 m): an open bug of the field tracking, avoided
-#: here; the pixels the box cuts short are left out (``with_box_cut``).
-EXTENT_M = 200.0
 #: The name of the realistic field in the rows.
 REALISTIC = "realistic"
 
@@ -225,7 +220,7 @@ def run(settings: dict, out, seed: int, progress=None, laws: dict | None = None)
     cache.mkdir(parents=True, exist_ok=True)
     film = int(settings["film"])
     rows, strip = [], {}
-    sets = {**settings.get("set", {}), "extent": EXTENT_M}
+    sets = dict(settings.get("set", {}))
     base = {k: resolve(k, sets).params for k in settings["kinds"]}
     papers = {k: paper_params(laws, base[k]) for k in base}
     for kind in settings["kinds"]:
