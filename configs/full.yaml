@@ -40,6 +40,12 @@ patchy_atlas:             # patchy haze (hazestudy/stages/patchy_atlas.py, docs/
   block_px: 6             # area means over 6 x 6 px blocks (their width in ell is in the table)
   tolerance: 0.1          # a verdict: holds within 10 % rms net of the reference's noise, or breaks
   set: {target_rows: 0}   # no panels or ground targets: what the methods miss at CV 0 is then theirs, not the panels'
+panel_reference:          # converged references near the panels (hazestudy/stages/panel_reference.py, PHYSICS 15):
+  scenes: [inside, above_down]   # the scenes with panels or targets, by the perturbation estimator at their
+  spp: 64                 # discrete-ordinates film (128 x 128), 12 x 64 spp; each checked per pixel against the
+  passes: 12              # path tracer on the study's path-traced scene (40 x 40), both at 8 x 256 spp (few
+  check: {spp: 256, passes: 8}   # samples a pass are skewed on the panels: their variance estimate is too low)
+  near_px: 3              # "near the panels": sky and ground pixels within 3 px of a panel
 shader_cost:              # every method as GLSL on the headless OpenGL here: px/s, cost vs the paper's
   px: 1024
   frames: 15

@@ -37,6 +37,12 @@ patchy_atlas:             # patchy haze (hazestudy/stages/patchy_atlas.py): a un
   block_px: 4
   tolerance: 0.1          # as the full study's
   set: {target_rows: 0}   # no panels: the plane-parallel methods' error at CV 0 is then their own
+panel_reference:          # converged references near the panels (hazestudy/stages/panel_reference.py): the
+  scenes: [inside]        # inside view by the perturbation estimator at its discrete-ordinates film, checked
+  spp: 32                 # against the path tracer's render: the machinery (about 30 s, most of it the
+  passes: 6               # L0 tables)
+  check: {spp: 256, passes: 6}
+  near_px: 2
 shader_cost:              # every method as GLSL on the headless OpenGL here: px/s, cost vs the paper's
   px: 256
   frames: 7

@@ -3,7 +3,8 @@
 The command parses its arguments and calls an engine: the path tracer
 (:func:`hazestudy.engines.pathtracer.render`), the discrete-ordinates solution
 (:func:`hazestudy.engines.disort.render`) or the perturbation estimator
-(:func:`hazestudy.engines.perturbation.render`, patchy haze without panels). The engines raise their own errors
+(:func:`hazestudy.engines.perturbation.render`: uniform grey haze with its noise, panels inside the layer).
+The engines raise their own errors
 (:class:`hazestudy.engines.errors.EngineError`, :class:`hazestudy.scenes.SceneError`);
 this module turns them into one-line usage errors.
 """

@@ -22,6 +22,7 @@ from .report_results import (
     stability_section,
     time_section,
 )
+from .report_panel import panel_reference_html
 from .report_patchy import patchy_html
 from .report_sections import glance_html, recommended_html
 from .report_ship import ship_section
@@ -75,7 +76,14 @@ def patchy_section(ctx: Context, n: dict) -> tuple[str, str, str]:
             or "<p>No patchy_atlas block in the preset.</p>")
 
 
+def panel_reference_section(ctx: Context, n: dict) -> tuple[str, str, str]:
+    """Beside the references: the converged ones near the panels (perturbation estimator)."""
+    return ("panel_reference", "1c. Converged references near the panels",
+            panel_reference_html(ctx, n.get("panel_reference") or {}))
+
+
 #: The report's sections, in the page's order.
-SECTIONS = (glance_section, recommended_section, repro_section, references_section, calibration_section,
+SECTIONS = (glance_section, recommended_section, repro_section, references_section, panel_reference_section,
+            calibration_section,
             intervals_section, side_section, atlas_section, patchy_section, time_section, stability_section, slips_section,
             corrected_section, laws_section, colour_section, ship_section)

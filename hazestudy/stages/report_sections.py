@@ -12,6 +12,7 @@ from .context import Context
 from .contrast import KOSCHMIEDER
 from .parameters import PARAMETER_SETS, REFERENCE_NAMES, SHIPPED_SET_NAME
 from .report_grid3d import grid3d_sentence
+from .report_panel import panel_sentence
 from .report_patchy import patchy_sentence
 
 
@@ -272,6 +273,8 @@ def glance_html(n: dict) -> str:
     items += corrected_items(n)
     if (n.get("patchy_atlas") or {}).get("rows"):
         items.append(patchy_sentence(n["patchy_atlas"]))
+    if (n.get("panel_reference") or {}).get("rows"):
+        items.append(panel_sentence(n["panel_reference"]))
     prof = (n.get("light_profile") or {})
     for key, f0 in prof.items():
         # the shape test of (5)/(6) on the diffuse field where one shape can hold (section 7, fit iii)

@@ -19,6 +19,7 @@ from analysis.agreement import MIN_PASSES
 from analysis.model import METHODS
 
 from hazestudy.checks import grid3d, suite3d
+from hazestudy.engines.perturbation import PANELS_OUTSIDE_LAYER
 from hazestudy.infra import paths
 from hazestudy.scenes import INTEGRATORS, KINDS, STUDY_INTEGRATOR, resolve
 
@@ -99,6 +100,8 @@ class Study:
     grid3d: dict = field(default_factory=dict)
     #: patchy haze in the failure atlas (:func:`_patchy_settings`, :mod:`hazestudy.stages.patchy_atlas`) or {} (none)
     patchy_atlas: dict = field(default_factory=dict)
+    #: converged references near the panels (:func:`_panel_settings`, :mod:`hazestudy.stages.panel_reference`) or {} (none)
+    panel_reference: dict = field(default_factory=dict)
     source: str = ""
     jobs: list = field(default_factory=list)
 
@@ -313,6 +316,15 @@ PATCHY_FIELDS = {"kinds": ListOf(Text(("inside", "inside_up", "above_down", "abo
                                       "slope": Num()}, required=("cv", "outer_scale_m", "period_m", "cells")),
                  "block_px": Int(1, 512), "tolerance": Num(), "set": SETS}
 
+#: Converged references near the panels (``panel_reference:``, :mod:`hazestudy.stages.panel_reference`):
+#: the study scenes (keys of ``scenes:``) rendered by the perturbation estimator at their
+#: reference's film (samples per pass, passes), the check at the path tracer's film, and the
+#: width [px] of the ring of sky and ground pixels around the panels called "near" them.
+PANEL_REFERENCE_FIELDS = {"scenes": ListOf(Text()), "spp": Int(1, 2**20), "passes": Int(MIN_PASSES, 10_000),
+                          "check": Record({"spp": Int(1, 2**20), "passes": Int(MIN_PASSES, 10_000)},
+                                          required=("spp", "passes")),
+                          "near_px": Int(1, 64)}
+
 #: The whole preset.
 PRESET = Record({
     "name": Text(),
@@ -341,6 +353,7 @@ PRESET = Record({
     "coverage_kernels": Record({"lengths_px": ListOf(Num()), "replicates": Int(0, 100_000)}),
     "grid3d": Record(GRID3D_FIELDS, required=("spp", "passes", "kinds", "cases")),
     "patchy_atlas": Record(PATCHY_FIELDS, required=tuple(k for k in PATCHY_FIELDS if k != "set")),
+    "panel_reference": Record(PANEL_REFERENCE_FIELDS, required=tuple(PANEL_REFERENCE_FIELDS)),
     "laws": Record({"states": Int(0, 4096), "seed": Int(0, MAX_SEED), "size": Record({"width": _SIDE, "height": _SIDE}),
                     "max_pixels": Int(0, 10**9), "folds": Int(2, 100),
                     "corrected": ListOf(Text(("table", "twostream")), 0, 2)}),
@@ -493,6 +506,7 @@ def study_from_dict(raw: dict, source: str = "<dict>") -> Study:
         coverage_kernels=dict(_mapping(raw, "coverage_kernels", where)),
         grid3d=_grid3d_settings(_mapping(raw, "grid3d", where), where),
         patchy_atlas=_patchy_settings(_mapping(raw, "patchy_atlas", where), where),
+        panel_reference=_panel_settings(_mapping(raw, "panel_reference", where), raw["scenes"], where),
         source=source,
     )
     study.jobs.extend(_expand(study))
@@ -583,6 +597,36 @@ def _patchy_settings(entry: dict, where: str) -> dict:
             "set": dict(entry.get("set") or {}),
             "cvs": [float(v) for v in entry["cvs"]], "lengths": {k: dict(v) for k, v in entry["lengths"].items()},
             "realistic": re}
+
+
+#: Scene kinds the perturbation estimator does not render with their panels (the ``above``
+#: view's stand above the layer, where its walk does not go; the probe it refuses).
+PANEL_REFERENCE_REFUSED = (*PANELS_OUTSIDE_LAYER, "probe")
+
+
+def _panel_settings(entry: dict, scenes: dict, where: str) -> dict:
+    """The panel references' settings (the schema checked the types), or {} (none): each
+    scene once, among the preset's scenes, of a kind the estimator renders with its panels,
+    plane-parallel (it has a discrete-ordinates reference) and with panels."""
+    if not entry:
+        return {}
+    names = list(entry["scenes"])
+    problems = [f"scenes: {n!r} is listed twice" for n in sorted({n for n in names if names.count(n) > 1})]
+    for n in names:
+        sc = scenes.get(n)
+        if sc is None:
+            problems.append(f"scenes: {n!r} is not a scene of this preset (scenes: {', '.join(scenes)})")
+        elif sc["kind"] in PANEL_REFERENCE_REFUSED:
+            problems.append(f"scenes: {n!r} is of kind {sc['kind']!r}, which the perturbation estimator does not "
+                            f"render with its panels")
+        elif not plane_parallel(sc.get("set") or {}):
+            problems.append(f"scenes: {n!r} is not plane-parallel: it has no discrete-ordinates reference to compare")
+        elif KINDS[sc["kind"]].targets is None or (sc.get("set") or {}).get("target_rows") == 0:
+            problems.append(f"scenes: {n!r} has no panels or targets")
+    if problems:
+        raise StudyError(f"{where}: panel_reference." + problems[0])
+    return {"scenes": names, "spp": int(entry["spp"]), "passes": int(entry["passes"]), "check": dict(entry["check"]),
+            "near_px": int(entry["near_px"])}
 
 
 def _grid3d_settings(entry: dict, where: str) -> dict:
