@@ -40,6 +40,11 @@ patchy_atlas:             # patchy haze (hazestudy/stages/patchy_atlas.py, docs/
   block_px: 6             # area means over 6 x 6 px blocks (their width in ell is in the table)
   tolerance: 0.1          # a verdict: holds within 10 % rms net of the reference's noise, or breaks
   set: {target_rows: 0}   # no panels or ground targets: what the methods miss at CV 0 is then theirs, not the panels'
+  perturbation:           # up to CV 0.3 the reference is the perturbation estimator, checked per pixel against
+    spp: 64               # the path tracer at 6 x 64 spp; above, the path tracer's (the estimator's majorant is
+    passes: 8             # the field's maximum: `hazestudy bench perturbation` prints both engines' efficiency)
+    max_cv: 0.35
+    check: {spp: 64, passes: 6}
 panel_reference:          # converged references near the panels (hazestudy/stages/panel_reference.py, PHYSICS 15):
   scenes: [inside, above_down]   # the scenes with panels or targets, by the perturbation estimator at their
   spp: 64                 # discrete-ordinates film (128 x 128), 12 x 64 spp; each checked per pixel against the

@@ -37,6 +37,11 @@ patchy_atlas:             # patchy haze (hazestudy/stages/patchy_atlas.py): a un
   block_px: 4
   tolerance: 0.1          # as the full study's
   set: {target_rows: 0}   # no panels: the plane-parallel methods' error at CV 0 is then their own
+  perturbation:           # the uniform field's reference by the perturbation estimator, checked against the
+    spp: 16               # path tracer (6 passes each: the agreement test's least)
+    passes: 6
+    max_cv: 0
+    check: {spp: 16, passes: 6}
 panel_reference:          # converged references near the panels (hazestudy/stages/panel_reference.py): the
   scenes: [inside]        # inside view by the perturbation estimator at its discrete-ordinates film, checked
   spp: 32                 # against the path tracer's render: the machinery (about 30 s, most of it the

@@ -1,5 +1,6 @@
 """``perturbation``: the random walk of ``dL = L - L0`` (docs/PHYSICS.md 15.6) in Dr.Jit, for a
-``hazeslab`` of the uniform profile, grey, with the noise, the ground and target panels in the layer.
+``hazeslab`` of the uniform profile, grey, with the noise or a density file, the ground and
+target panels in the layer.
 
 A camera ray from the eye along view direction ``v`` scores ``L0_d(z_eye, v) + dL``: the
 plane-parallel field from the tables (``B`` x table ``smooth`` + the solver's closed-form
@@ -28,7 +29,8 @@ The tables and the scene's constants come from the application (plugins import o
 properties ``volume_scale``, ``sun_scale``, ``surface_scale`` (default 1) scale the three
 sources (the power tests); ``zeroth_order`` (default 0) keeps only the panels' surface source
 carried to the eye by extinction alone, no walk: 15.5's check against ``--engine disort``. The medium's ``sigma_t0`` may differ from the slab's (the exact check of
-``tests/test_perturbation_engine.py``: a medium 1.1 x the slab's). Not covered: surfaces outside the layer, density files, other profiles.
+``tests/test_perturbation_engine.py``: a medium 1.1 x the slab's). A density file is the medium's own (``density`` looks it up; the
+majorant and ``residual_bar`` come from its voxels' range). Not covered: surfaces outside the layer, other profiles.
 """
 
 from __future__ import annotations

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from analysis.report import fmt
+from hazestudy.infra import paths
 from hazestudy.infra.progress import Progress
 from hazestudy.stages import Context, references
 from hazestudy.stages.panel_reference import _dilate, panel_reference
@@ -92,10 +93,12 @@ def test_tiny_block_numbers_check_and_report(tiny):
 
 @pytest.mark.slow
 def test_a_rerun_renders_nothing(tiny):
+    files = sorted((paths.renders_dir(tiny.out) / "panel_reference").glob("*.exr"))
+    assert len(files) == 3  # the reference, the estimator's and the path tracer's check
+    stamps = [f.stat().st_mtime_ns for f in files]
     again = Context(study=tiny.study, out=tiny.out, progress=Progress(io.StringIO()))
     references.references(again)
     references.geometry(again)
     panel_reference(again)
-    log = again.progress.stream.getvalue()
-    assert "pass 1/" not in log and log.count("reusing") >= 3
+    assert [f.stat().st_mtime_ns for f in files] == stamps
     assert again.numbers["panel_reference"]["rows"][0]["check"] == tiny.numbers["panel_reference"]["rows"][0]["check"]

@@ -60,6 +60,10 @@ def test_tiny_block_numbers_reuse_and_report(tiny):
     assert u["effective"]["e2"] == pytest.approx(u["twostream"]["e2"], rel=1e-6, abs=1e-9)
     assert u["column"]["e2"] == pytest.approx(u["twostream"]["e2"], rel=1e-3, abs=1e-6)
     assert set(n["summary"]["inside"]["pixel"]["table"]) == {"transport", REALISTIC}
+    # the quick block's estimator renders the uniform field (max_cv 0), the path tracer checks it
+    assert [r["reference_engine"] for r in n["rows"]] == ["perturbation", "mitsuba", "mitsuba"]
+    assert n["reference_engine"] == "mixed" and n["check"]["n"] == 1 and "pathtraced" not in logn
+    assert uniform["pathtraced"]["agreement"]["verdict"] != "DISAGREE" and uniform["pathtraced"]["passes"] == 6
     assert {"patchy_inside", "patchy_strip_inside"} <= set(tiny.figures)
 
     # a rerun reuses the numbers on disk and renders nothing

@@ -175,3 +175,83 @@ def test_render_file_layout(tmp_path):
     assert sorted(layers) == ["", "pass.0", "pass.1", "var"]
     assert meta["integrator"]["type"] == "perturbation" and meta["passes"] == 2 and meta["digest"]
     assert P.render(spec, spp=2, passes=2, out=tmp_path, resolution=COARSE, partial_dir=tmp_path) == path
+
+
+# --- density files (15.13) -----------------------------------------------------------------
+#: The lognormal file's coefficient of variation, correlation length [m], period [m] and
+#: mean (not 1: the slab of L0 is the field's mean, :func:`~hazestudy.engines.perturbation.reference_physics`).
+FILE_CV, FILE_ELL, FILE_PERIOD, FILE_MEAN = 0.5, 15.0, 60.0, 1.2
+
+
+def _file_scene(tmp_path, data, **over):
+    path = tmp_path / "density.npy"
+    np.save(path, data.astype(np.float32))
+    return _scene(density_file=str(path), **over)
+
+
+def test_reference_physics_is_the_fields_mean(tmp_path, mi):
+    """L0's slab is the scene's with its extinction times the file's voxel mean; without a
+    file it is the scene's; a field of mean 0 has no slab to perturb (one line)."""
+    from plugins.haze_integrator import find_slab
+
+    spec = _file_scene(tmp_path, np.full((4, 4, 4), 1.3))
+    phys = P.check_scene(spec)
+    ref = P.reference_physics(phys, find_slab(spec.load("haze", spp=1)))
+    np.testing.assert_allclose(ref.mfp, np.asarray(phys.mfp) / 1.3, rtol=1e-6)
+    bare = _scene()
+    phys_bare = P.check_scene(bare)
+    assert P.reference_physics(phys_bare, find_slab(bare.load("haze", spp=1))) is phys_bare
+    zero = _file_scene(tmp_path, np.zeros((4, 4, 4)))
+    with pytest.raises(EngineError, match="mean is 0"):
+        P.reference_physics(P.check_scene(zero), find_slab(zero.load("haze", spp=1)))
+
+
+@pytest.fixture(scope="module")
+def constant_file(mi, tmp_path_factory):
+    """A constant density file THICKER over the box: its own slab's ``L0_d`` (no walk) is exact."""
+    tmp = tmp_path_factory.mktemp("constant")
+    spec = _file_scene(tmp, np.full((4, 4, 4), THICKER))
+    thick = _scene(mfp=float(_scene().params["mfp"][0]) / THICKER)
+    thick_scene = thick.load("haze", spp=SPP_EXACT, max_depth=-1, rr_depth=1000)
+    ref = _passes(mi, thick_scene, P.make_integrator(mi, thick, thick_scene, COARSE, volume_scale=0.0, sun_scale=0.0),
+                  100, 16)
+    return spec, spec.load("haze", spp=SPP_EXACT, max_depth=-1, rr_depth=1000), ref
+
+
+@pytest.mark.slow
+def test_constant_file_with_its_mean_slab_leaves_nothing_to_perturb(mi, constant_file):
+    """With the file's mean as L0's slab the walk of a constant field scores nothing: the
+    same sensor rays give the image of the walk switched off (its only noise is the pixel
+    footprint's), and it agrees with the thicker slab's L0."""
+    spec, scene, ref = constant_file
+    img = _passes(mi, scene, P.make_integrator(mi, spec, scene, COARSE), 300, 16)
+    off = _passes(mi, scene, P.make_integrator(mi, spec, scene, COARSE, volume_scale=0.0, sun_scale=0.0), 300, 16)
+    np.testing.assert_allclose(img[0], off[0], rtol=1e-5)
+    assert _agreement(ref, img).ok
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scales, ok", [({}, True), ({"volume_scale": SCALE}, False), ({"sun_scale": SCALE}, False)])
+def test_constant_file_exact_on_the_thin_slab(mi, constant_file, scales, ok):
+    """The same file walked on the thinner slab's L0 (the file's lookup, majorant and residual
+    bound from its voxels): L0 + dL is the thicker slab's L0; it fails with the volume score
+    or the sun's T - T0 scaled by 0.9."""
+    spec, scene, ref = constant_file
+    result = _agreement(ref, _passes(mi, scene, P.make_integrator(mi, spec, scene, COARSE, slab=_scene(), **scales),
+                                     200, SPP_EXACT))
+    assert result.ok == ok, str(result)
+
+
+@pytest.mark.slow
+def test_lognormal_file_agrees_with_haze_integrator(mi, tmp_path):
+    """A periodic lognormal file (CV 0.5, mean 1.2), eye inside, no panels: per-pixel
+    agreement with the haze integrator (its residual ratio tracking on the file)."""
+    from analysis import fields
+
+    data = fields.lognormal((8, 16, 16), (100 / 8, FILE_PERIOD / 16, FILE_PERIOD / 16), FILE_CV, FILE_ELL, 5)
+    spec = _file_scene(tmp_path, data * FILE_MEAN, density_period=f"{FILE_PERIOD:g},{FILE_PERIOD:g}")
+    scene = spec.load("haze", spp=SPP_HAZE, max_depth=-1, rr_depth=1000)
+    haze = mean_and_variance(np.stack([np.array(mi.render(scene, seed=100 + k, spp=64))[..., 0]
+                                       for k in range(PASSES)]))
+    result = _agreement(haze, _passes(mi, scene, P.make_integrator(mi, spec, scene, COARSE), 300, SPP_HAZE))
+    assert result.ok, str(result)

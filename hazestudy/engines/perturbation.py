@@ -1,6 +1,6 @@
 """``--engine perturbation``: renders by the perturbation estimator ``L = L0_d + dL``
 (docs/PHYSICS.md 15), for patchy haze with the target panels in the layer (uniform grey
-profile, the ``hazeslab`` noise, eye inside or above; ``inside``'s panels, ``above_down``'s
+profile, the ``hazeslab`` noise or a density file, eye inside or above; ``inside``'s panels, ``above_down``'s
 ground targets; ``above``'s panels, above the layer, are refused).
 
 The scene is loaded as for the path tracer; its ``hazeslab`` and sensor are kept, the
@@ -16,6 +16,7 @@ closure and the table resolution is part of the settings.
 
 from __future__ import annotations
 
+import dataclasses
 import datetime
 import sys
 import time
@@ -118,8 +119,6 @@ def check_scene(spec: SceneSpec) -> ScenePhysics:
     if spec.kind in PANELS_OUTSIDE_LAYER and spec.targets:
         raise EngineError(f"--engine perturbation: scene {spec.kind!r} has panels above the layer (the walk "
                           f"tracks the layer only; --set target_rows=0)")
-    if p.get("density_file"):
-        raise EngineError("--engine perturbation: density files are not supported yet")
     phys = ScenePhysics.from_scene_params(p)
     if phys.profile != "uniform" or len(set(np.asarray(phys.mfp).tolist())) != 1:
         raise EngineError("--engine perturbation: a uniform, grey haze profile only")
@@ -138,9 +137,13 @@ def field_constants(mi, phys: ScenePhysics, resolution: FieldResolution, medium,
     s = np.asarray(phys.sun_dir, dtype=np.float64)
     horiz = np.hypot(s[0], s[1])
     sig0 = 1.0 / float(phys.mfp[0])
-    a = float(medium.noise_amplitude)
     scene_sig = float(medium.sigma_t0[0])
-    hi, lo = scene_sig * (1.0 + a), scene_sig * (1.0 - a)
+    density = getattr(medium, "field", None)
+    if density is not None:  # the density file's voxels bound the trilinear lookup
+        hi, lo = scene_sig * density.max, scene_sig * float(density.data.min())
+    else:
+        a = float(medium.noise_amplitude)
+        hi, lo = scene_sig * (1.0 + a), scene_sig * (1.0 - a)
     residual = max(hi - sig0, sig0 - lo)
     return {
         "smooth": tex["smooth"], "source": tex["source"],
@@ -169,13 +172,27 @@ def make_integrator(mi, spec: SceneSpec, scene, resolution: FieldResolution = Fi
     from plugins import perturbation_integrator
     from plugins.haze_integrator import find_slab
 
-    phys = check_scene(spec)
-    if slab is not None:
-        phys = check_scene(slab)
+    medium = find_slab(scene)
+    phys = reference_physics(check_scene(spec), medium) if slab is None else check_scene(slab)
     perturbation_integrator.register(mi)
     integ = mi.load_dict({"type": INTEGRATOR, "rr_depth": int(rr_depth), **{k: float(v) for k, v in debug.items()}})
-    integ.set_field(field_constants(mi, phys, resolution, find_slab(scene), spec))
+    integ.set_field(field_constants(mi, phys, resolution, medium, spec))
     return integ
+
+
+def reference_physics(phys: ScenePhysics, medium) -> ScenePhysics:
+    """The slab whose field is ``L0``: the scene's, where the medium has a density file its
+    extinction times the field's voxel mean (the plane-parallel slab of the field's mean:
+    the perturbation has zero mean over the field; the per-height mean of PHYSICS 15.2 would
+    also zero it at each height, not done). Any slab gives an unbiased estimate; this one a
+    smaller perturbation."""
+    density = getattr(medium, "field", None)
+    if density is None:
+        return phys
+    mean = float(density.data.mean())
+    if not mean > 0.0:
+        raise EngineError("--engine perturbation: the density field's mean is 0: no slab to perturb")
+    return dataclasses.replace(phys, mfp=np.asarray(phys.mfp, dtype=np.float64) / mean)
 
 
 def render_pass(mi, scene, integrator, seed: int, spp: int) -> np.ndarray:

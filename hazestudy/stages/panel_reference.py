@@ -20,21 +20,24 @@ listed scene is rendered by the perturbation estimator (``L = L0 + dL``,
   the atlas's rule (:func:`analysis.metrics.image_verdict` at ``HOLDS_DE00``, the
   reference's noise included), overall and next to the panels.
 
-The renders are cached by their digests (a rerun only scores, a few seconds); the numbers
-go to ``numbers["panel_reference"]``, the maps to ``panel_reference.png``.
+The renders are the study's tasks (this process or the cluster, :mod:`hazestudy.study.tasks`),
+cached by their digests (a rerun only scores, a few seconds); the numbers go to
+``numbers["panel_reference"]``, the maps to ``panel_reference.png``.
 """
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
-from analysis import agreement as A, figures, metrics, model
+from analysis import agreement as A, constants as C, figures, metrics, model
 from analysis.exr import read_exr
 
-from hazestudy.engines import perturbation as pert
-from hazestudy.engines.pathtracer import render as render_pathtraced
 from hazestudy.engines.renderfile import load_passes
 from hazestudy.infra import paths
+from hazestudy.study.cluster import Task
+from hazestudy.study.tasks import render_key, render_task
 from .atlas import HOLDS_DE00
 from .context import Context
 from .evaluation import evaluate_image, reference_noise
@@ -44,23 +47,29 @@ from .pixels import exact_pixels, valid_pixels
 #: The estimator's renders start this far above the study's seed, clear of the validation's
 #: (1000), the 3-D check's (5000 and up) and the patchy atlas's (9000, 9500) [1].
 SEED_OFFSET = 9800
-#: The check render's seeds, above the reference's [1].
-CHECK_SEED_OFFSET = 9900
+#: The check renders' seeds, above the reference's: the estimator's and the path tracer's
+#: apart, so that the two images' noise is independent (their z-test assumes it) [1].
+CHECK_SEED_OFFSET, PATHTRACED_CHECK_SEED_OFFSET = 9900, 9950
 
 
 def panel_reference(ctx: Context) -> None:
-    """Stage: every scene of the preset's ``panel_reference`` block (none: skipped)."""
+    """Stage: every scene of the preset's ``panel_reference`` block (none: skipped); the
+    renders run as the study's tasks (this process or the cluster), then each is scored."""
     settings = ctx.study.panel_reference
     if not settings:
         ctx.progress.info("no panel_reference block in the preset: skipped")
         return
+    tasks = render_tasks(ctx, settings)
+    results = ctx.runner.run(list(tasks.values()), ctx.progress)
+    files = {k: Path(results[t.key]) for k, t in tasks.items()}
     rows, maps = [], []
-    for i, sid in enumerate(settings["scenes"], 1):
-        ctx.progress.step(i, len(settings["scenes"]), f"panel reference: {sid}")
-        row, mp = scene_reference(ctx, sid, settings)
-        if row is not None:
-            rows.append(row)
-            maps.append(mp)
+    for sid in settings["scenes"]:
+        if (sid, "reference") not in files:
+            ctx.progress.info(f"panel reference {sid}: no discrete-ordinates reference or geometry in this run: skipped")
+            continue
+        row, mp = scene_reference(ctx, sid, settings, files)
+        rows.append(row)
+        maps.append(mp)
     ctx.numbers["panel_reference"] = {"settings": settings, "rows": rows, "threshold_de00": HOLDS_DE00,
                                       "percentile": metrics.DECIDE_PERCENTILE, "noise_z": metrics.BIN_NOISE_Z,
                                       "alpha": A.ALPHA}
@@ -68,10 +77,33 @@ def panel_reference(ctx: Context) -> None:
         _figure(ctx, rows, maps)
 
 
-def _render(ctx: Context, spec, spp: int, passes: int, seed: int):
-    path = pert.render(spec, spp=spp, passes=passes, seed=seed, out=paths.renders_dir(ctx.out) / "panel_reference",
-                       partial_dir=paths.cache_dir(ctx.out) / "partial", stream=ctx.progress.stream)
-    return path, *read_exr(path)
+def _task(ctx: Context, spec, engine: str, spp: int, passes: int, seed: int) -> Task:
+    threads = C.RENDER_THREADS
+    args = (spec, engine, spp, passes, seed, threads, str(paths.renders_dir(ctx.out) / "panel_reference"),
+            str(paths.cache_dir(ctx.out) / "partial"))
+    return Task(render_key(spec, engine, spp, passes, seed, threads), render_task, args,
+                f"panel reference {spec.kind} ({engine}, {spp} x {passes} spp)", threads=threads)
+
+
+def render_tasks(ctx: Context, settings: dict) -> dict:
+    """``{(scene, role): Task}``: per scene whose reference and geometry this run has, the
+    estimator at the reference's film (``reference``), and, where the path-traced scene is in
+    the run, the estimator and the path tracer on it at the check's samples (``check``,
+    ``check_pathtraced``)."""
+    chk = settings["check"]
+    out = {}
+    for sid in settings["scenes"]:
+        ref_id, pt_id = f"scene/{sid}", f"mitsuba/{sid}"
+        if ref_id not in ctx.renders or ref_id not in ctx.geometry:
+            continue
+        out[sid, "reference"] = _task(ctx, ctx.specs[ref_id], "perturbation", int(settings["spp"]),
+                                      int(settings["passes"]), ctx.study.seed + SEED_OFFSET)
+        if pt_id in ctx.specs and pt_id in ctx.geometry:
+            for role, engine, offset in (("check", "perturbation", CHECK_SEED_OFFSET),
+                                         ("check_pathtraced", "mitsuba", PATHTRACED_CHECK_SEED_OFFSET)):
+                out[sid, role] = _task(ctx, ctx.specs[pt_id], engine, int(chk["spp"]), int(chk["passes"]),
+                                       ctx.study.seed + offset)
+    return out
 
 
 def _lum(layers: dict):
@@ -112,17 +144,14 @@ def _region(rel: np.ndarray, z: np.ndarray, sel: np.ndarray) -> dict:
             "frac_z_gt_3": float(np.mean(np.abs(z[ok]) > 3.0))}
 
 
-def scene_reference(ctx: Context, sid: str, settings: dict) -> tuple[dict | None, dict | None]:
+def scene_reference(ctx: Context, sid: str, settings: dict, files: dict) -> tuple[dict, dict]:
     """One scene: its converged reference, the check against the path tracer, the
     plane-parallel reference against it and the methods against both (``(row, maps)``;
-    ``(None, None)`` where the scene's reference or geometry is missing from this run)."""
+    ``files``: the renders of :func:`render_tasks` by ``(scene, role)``)."""
     ref_id = f"scene/{sid}"
-    if ref_id not in ctx.renders or ref_id not in ctx.geometry:
-        ctx.progress.info(f"panel reference {sid}: no discrete-ordinates reference or geometry in this run: skipped")
-        return None, None
     spec, geom = ctx.specs[ref_id], ctx.geometry[ref_id]
-    seed = ctx.study.seed + SEED_OFFSET
-    path, layers, meta = _render(ctx, spec, int(settings["spp"]), int(settings["passes"]), seed)
+    path = files[sid, "reference"]
+    layers, meta = read_exr(path)
     d_layers, d_meta = ctx.read(ref_id)
     ref_d = d_layers[""]
     m_p, var_p, k_p = _lum(layers)
@@ -144,7 +173,7 @@ def scene_reference(ctx: Context, sid: str, settings: dict) -> tuple[dict | None
            "plane_parallel": {"panels": _region(rel, z, panel), "near": _region(rel, z, near),
                               "far": _region(rel, z, far),
                               "test_off_panels": A.compare(m_d, 0.0, None, m_p, var_p, k_p, valid & exact).as_dict()}}
-    row["check"] = _check(ctx, sid, settings, seed)
+    row["check"] = _check(ctx, sid, settings, files) if (sid, "check") in files else None
     row["methods"] = _methods(ctx, sid, ref_d, layers, geom, d_meta, valid, near)
     return row, {"reference": ref_d, "converged": layers[""], "rel": np.where(valid, rel, np.nan), "panel": ~exact}
 
@@ -153,22 +182,15 @@ def _rel(ctx: Context, path) -> str:
     return str(path.relative_to(ctx.out)) if path.is_relative_to(ctx.out) else str(path)
 
 
-def _check(ctx: Context, sid: str, settings: dict, seed: int) -> dict | None:
+def _check(ctx: Context, sid: str, settings: dict, files: dict) -> dict:
     """The estimator against the path tracer per pixel (panels included), on the study's
     path-traced scene at its film, both rendered at the check's settings (the study's own
     render has too few samples per pass for a z-test on the panels: a pass of few samples is
-    skewed there and its variance estimate too low, PHYSICS 15)."""
+    skewed there and its variance estimate too low, PHYSICS 15.11)."""
     pt_id = f"mitsuba/{sid}"
-    if pt_id not in ctx.specs or pt_id not in ctx.geometry:
-        return None
     chk = settings["check"]
-    spec = ctx.specs[pt_id]
-    spp, passes, seed = int(chk["spp"]), int(chk["passes"]), seed + CHECK_SEED_OFFSET - SEED_OFFSET
-    path, layers, _ = _render(ctx, spec, spp, passes, seed)
-    pt_path = render_pathtraced(spec, spp=spp, passes=passes, seed=seed,
-                                out=paths.renders_dir(ctx.out) / "panel_reference",
-                                partial_dir=paths.cache_dir(ctx.out) / "partial", stream=ctx.progress.stream)
-    pt_layers, _ = read_exr(pt_path)
+    path, pt_path = files[sid, "check"], files[sid, "check_pathtraced"]
+    layers, pt_layers = read_exr(path)[0], read_exr(pt_path)[0]
     m_t, var_t, k_t = _lum(pt_layers)
     m_p, var_p, k_p = _lum(layers)
     geom = ctx.geometry[pt_id]
@@ -176,8 +198,8 @@ def _check(ctx: Context, sid: str, settings: dict, seed: int) -> dict | None:
     res = A.compare(m_t, var_t, k_t, m_p, var_p, k_p, use).as_dict()
     exact = exact_pixels(geom)
     res["panels_only"] = A.compare(m_t, var_t, k_t, m_p, var_p, k_p, use & ~exact).as_dict()
-    return {"file": _rel(ctx, path), "pathtraced_file": _rel(ctx, pt_path), "film": list(spec.film_size),
-            "spp": spp, "passes": passes, "scene": pt_id, **res}
+    return {"file": _rel(ctx, path), "pathtraced_file": _rel(ctx, pt_path), "film": list(ctx.specs[pt_id].film_size),
+            "spp": int(chk["spp"]), "passes": int(chk["passes"]), "scene": pt_id, **res}
 
 
 def _methods(ctx: Context, sid: str, ref_d, layers, geom, meta, valid, near) -> dict:

@@ -17,14 +17,18 @@ SCOPES = {"pixel": "per pixel (what a viewer sees: the realisation rendered)",
           "area": "on block means (the realisation's own patchiness averaged over each block)"}
 
 
+#: A row's reference engine as the tables name it.
+_ENGINE_NAMES = {"mitsuba": "path tracer", "perturbation": "estimator"}
+
+
 def _row(r: dict, scope: str, methods: list) -> list:
     li = r["length_in"]
     net = r["net"][scope]
     noise = r["noise_median"] if scope == "pixel" else next(
         (net[m]["noise_median"] for m in methods if net.get(m)), None)
     scored = r["score"]["pixels"] if scope == "pixel" else r["score"]["blocks"]
-    return ([r["name"], r["cv"], r["length_m"], li["mfp"], li["diffusion_length"], li["h"], r["block_lengths"],
-             r.get("box_periods"), scored, noise]
+    return ([r["name"], _ENGINE_NAMES.get(r.get("reference_engine", "mitsuba"), "?"), r["cv"], r["length_m"], li["mfp"],
+             li["diffusion_length"], li["h"], r["block_lengths"], r.get("box_periods"), scored, noise]
             + [net[m]["rms_excess"] if net.get(m) else None for m in methods]
             + [net[m]["verdict"] if net.get(m) else "no block" for m in methods])
 
@@ -48,9 +52,8 @@ def patchy_html(ctx, n: dict) -> str:
             + ". Fields: uniform (CV 0), lognormal at each CV and correlation length, and the realistic field (the "
               "exponential of a Gaussian field (lognormal) with a Kolmogorov k^−5/3 line spectrum between an outer scale of "
             + f"{R.fmt(st['realistic']['outer_scale_m'])} m and the grid, CV {R.fmt(st['realistic']['cv'])}); CV and "
-              "ell are measured on each array (ell horizontally, 1/e of the autocorrelation). Each reference is the "
-              f"study's path tracer at {R.fmt(st['film'])} × {R.fmt(st['film'])} px, {R.fmt(st['passes'])} passes of "
-              f"{R.fmt(st['spp'])} spp. paper, table and twostream are fed the mean extinction (paper "
+              "ell are measured on each array (ell horizontally, 1/e of the autocorrelation). " + _reference_words(n)
+            + " paper, table and twostream are fed the mean extinction (paper "
             + _paper_words(n.get("paper_params") or {}) + "); effective "
               "the field's CV and ell; column the realisation. Errors are on the channel-mean radiance, <b>net of "
               "the reference's noise</b>: the rms excess sqrt(max(0, mean((m − r)² − var_r)))/mean(r); a method "
@@ -67,17 +70,46 @@ def patchy_html(ctx, n: dict) -> str:
               "there is one sample; the part in view is smaller still ('block [ell]' says how many correlation "
               "lengths a block spans). Median |rel| and CIEDE2000 per method are in numbers.json "
               "(<code>patchy_atlas.rows[].score</code>).</p>")
-    head = ["field", "CV", "ell [m]", "ell / mfp", "ell σ_tr", "ell / h", "block [ell]", "box [periods]",
+    head = ["field", "engine", "CV", "ell [m]", "ell / mfp", "ell σ_tr", "ell / h", "block [ell]", "box [periods]",
             "scored (px or blocks)", "ref. noise"] + \
         [f"{m} rms" for m in methods] + [f"{m}" for m in methods]
     for kind in st["kinds"]:
         rows = [r for r in n["rows"] if r["view"] == kind]
         for scope, words in SCOPES.items():
             body += f"<h3>{R.esc(kind)}: {R.esc(words)}</h3>"
-            body += R.table(head, [_row(r, scope, methods) for r in rows], left=1)
+            body += R.table(head, [_row(r, scope, methods) for r in rows], left=2)
         body += figure_html(ctx, f"patchy_{kind}") + figure_html(ctx, f"patchy_strip_{kind}")
     body += "<p>" + cost_text(n, (getattr(ctx, "numbers", None) or {}).get("shader_cost")) + "</p>"
     return body
+
+
+def _pt_check(st: dict) -> str:
+    c = st["perturbation"].get("check", st)
+    return f"{R.fmt(c['passes'])} passes of {R.fmt(c['spp'])} spp"
+
+
+def _reference_words(n: dict) -> str:
+    """Which engine made the references, at what samples, and how it was checked."""
+    st = n["settings"]
+    film = f"{R.fmt(st['film'])} × {R.fmt(st['film'])} px"
+    pt = f"{R.fmt(st['passes'])} passes of {R.fmt(st['spp'])} spp"
+    if n.get("reference_engine", "mitsuba") == "mitsuba":
+        return f"Each reference is the study's path tracer at {film}, {pt}."
+    ps, ck = st["perturbation"], n["check"]
+    which = ("every field" if n["reference_engine"] == "perturbation" else
+             f"the fields up to CV {R.fmt(ps['max_cv'])} ({ck['n']} of {len(n['rows'])}; the others the study's path "
+             f"tracer at {film}, {pt}: the estimator's majorant is the field's maximum, so its cost grows with "
+             "the field's peaks; docs/PHYSICS.md 15.13)")
+    return (f"References: for {which}, the perturbation estimator (L = L0 + dL, docs/PHYSICS.md 15: the field's mean "
+            f"slab plus a walk in the true field; section 1c) at {film}, {R.fmt(ps['passes'])} passes of "
+            f"{R.fmt(ps['spp'])} spp, each checked per pixel against the study's path tracer on the same field "
+            f"({_pt_check(st)}; z-tests with both images' variances, analysis/agreement.py): of the {ck['n']} checks "
+            + ", ".join(f"{R.fmt(c)} {R.esc(v)}" for v, c in ck["verdicts"].items())
+            + f" (median χ²/dof ÷ its expectation {R.fmt(ck['chi2_dof_median'])}"
+            + ("; disagreeing: " + "; ".join(f"{R.esc(d['view'])} / {R.esc(d['field'])} (χ² {R.fmt(d['chi2_dof'])}, "
+                                             f"mean rel. diff. {R.fmt(d['mean_rel_diff'])} ± {R.fmt(d['mean_rel_diff_se'])})"
+                                             for d in ck["disagree"]) if ck["disagree"] else "") + "). The 'engine' "
+            "column says which made each row's reference.")
 
 
 def _paper_words(pp: dict) -> str:
@@ -100,11 +132,20 @@ def _paper_words(pp: dict) -> str:
 def cost_text(n: dict, shader: dict | None = None) -> str:
     """The render cost in words, from the numbers."""
     c = n["converged"]
-    return ("Render cost (process CPU seconds on this machine's two shared cores): " + "; ".join(
+    engine = {"perturbation": "perturbation estimator", "mixed": "each field's engine"}.get(n.get("reference_engine"),
+                                                                                             "path tracer")
+    return (f"Render cost of the references ({engine}; process CPU seconds on this machine's two shared cores): "
+            + "; ".join(
         f"{R.esc(k)}: {R.fmt(v['cpu_s_median'])} s per reference (median), so a converged reference "
         f"({R.fmt(c['noise'])} median per-pixel noise, {R.fmt(c['side_px'])} × {R.fmt(c['side_px'])} px, noise ~ "
         f"1/sqrt(spp)) would cost {R.fmt(v['converged_cpu_s_median'])} CPU-s (median over the fields; at most "
-        f"{R.fmt(v['converged_cpu_s_max'])})" for k, v in n["cost"].items())
+        f"{R.fmt(v['converged_cpu_s_max'])})"
+        + (f"; on the {v['checked']['n']} fields both engines rendered, the estimator {R.fmt(v['checked']['cpu_s'])} "
+           f"s at median noise {R.fmt(v['checked']['noise_median'])} against the path tracer's "
+           f"{R.fmt(v['checked']['pathtraced_cpu_s'])} s at {R.fmt(v['checked']['pathtraced_noise_median'])}: "
+           f"converged, {R.fmt(v['checked']['converged_cpu_s'])} against "
+           f"{R.fmt(v['checked']['pathtraced_converged_cpu_s'])} CPU-s (medians over those fields)"
+           if v.get("checked") else "") for k, v in n["cost"].items())
         + f"; all {len(n['rows'])} references {R.fmt(n['render_cpu_s'])} CPU-s, {R.fmt(n['render_wall_s'])} s wall. "
           + ("Some references were reused from an older run without a kept measurement: their seconds are "
              "their headers' wall seconds × threads, more than their CPU seconds on a loaded machine. "
@@ -188,7 +229,7 @@ def patchy_limits(n: dict | None) -> str:
         better = ", ".join(f"{m} {_counts(px, m)}" for m in PATCHY)
         parts.append(f"{R.esc(kind)}: {breaks} (clearly below / above twostream, of the patchy fields: {better})")
     return ("<p><b>Limits in patchy haze.</b> The uses above were chosen on horizontally uniform layers. With the "
-            f"mean extinction as input, per pixel against the path-traced realisation (tolerance "
+            f"mean extinction as input, per pixel against the realisation rendered (tolerance "
             f"{R.fmt(n['tolerance'])}, net of the reference's noise; section 4b): " + "; ".join(parts)
             + ".</p>")
 

@@ -18,7 +18,10 @@ at most :data:`MAX_VERTICAL_CELLS`); field ``i``'s seed is the study's seed +
 rendered on each of ``kinds`` (the kind's default scene: its mfp, albedo, g, h) by the
 study's path tracer (:func:`hazestudy.engines.pathtracer.render`, the ``haze`` integrator
 tracking the field) at ``film`` px, ``spp`` x ``passes``, seeds from the study's seed +
-:data:`RENDER_SEED_OFFSET`; CV and correlation length are measured on the field as placed
+:data:`RENDER_SEED_OFFSET`; with a ``perturbation`` entry, also by the perturbation estimator
+(:func:`hazestudy.engines.perturbation.render`: the field's mean slab plus a walk in the
+field, seeds from :data:`PERTURBATION_SEED_OFFSET`), whose render is then the reference and
+the path tracer's its per-pixel check (:func:`_check`); CV and correlation length are measured on the field as placed
 (:func:`hazestudy.scenes.patchy.patchy_physics`; the correlation length horizontally,
 :func:`field_statistics`).
 
@@ -46,6 +49,7 @@ import numpy as np
 
 from analysis import fields, metrics, perception, power_law_field
 from analysis import patchy_score as PS
+from analysis.agreement import compare
 from analysis.calibration.parameters import sigma_tr
 from analysis.corrected.physics import ScenePhysics
 from analysis.exr import read_exr
@@ -55,6 +59,8 @@ from analysis.model import HazeParams
 
 from hazestudy.engines.geometry import compute_geometry, with_box_cut
 from hazestudy.engines.pathtracer import render
+from hazestudy.engines.perturbation import render as perturbation_render
+from hazestudy.engines.renderfile import load_passes
 from hazestudy.infra import paths
 from hazestudy.scenes import resolve
 from hazestudy.scenes.patchy import patchy_physics
@@ -65,6 +71,9 @@ SCALES = ("mfp", "transport_mfp", "diffusion_length", "h")
 #: Field seeds and render seeds start this far above the study's seed, clear of the
 #: validation's (1000) and the 3-D check's (5000 and up) [1].
 FIELD_SEED_OFFSET, RENDER_SEED_OFFSET = 9000, 9500
+#: The perturbation estimator's render seeds (its passes' seeds independent of the path
+#: tracer's, whose render checks it; clear of the panel references' 9800 and up) [1].
+PERTURBATION_SEED_OFFSET = 9700
 #: A swept field's horizontal period, in correlation lengths, and its cells a side [1].
 PERIOD_LENGTHS, HORIZONTAL_CELLS = 12, 24
 #: A field's vertical cells: no taller than its horizontal ones, within these bounds (the
@@ -190,6 +199,34 @@ def _score_one(spec, path, settings: dict, with_images: bool, paper=None) -> dic
     return out
 
 
+def uses_perturbation(settings: dict, f: dict) -> bool:
+    """Whether field ``f``'s reference is the perturbation estimator's: the block has a
+    ``perturbation`` entry and the field's target CV is at most its ``max_cv`` (absent: every
+    field). Its walk's majorant is the field's maximum, so its cost grows with the field's
+    peaks (``hazestudy bench perturbation`` measures it on files of CV 0.3 and 1)."""
+    ps = settings.get("perturbation")
+    return bool(ps) and float(f["cv"]) <= float(ps.get("max_cv", math.inf))
+
+
+def _rel(path, out) -> str:
+    return str(path.relative_to(out)) if path.is_relative_to(out) else str(path)
+
+
+def _check(spec, pt_path, ref_path) -> dict:
+    """The perturbation estimator's render against the path tracer's of the same field, per
+    pixel on the scored pixels (:func:`analysis.agreement.compare`, both images' variances),
+    with the path tracer's median per-pixel noise there."""
+    (pt, _), (ref, _) = read_exr(pt_path), read_exr(ref_path)
+    geom, _ = with_box_cut(spec, compute_geometry(spec), path_traced=True)
+    mask = PS.scored_mask(ref[""], geom)
+    m_t, v_t = np.mean(pt[""], -1), PS.channel_mean_variance(pt["var"])
+    m_p, v_p = np.mean(ref[""], -1), PS.channel_mean_variance(ref["var"])
+    res = compare(m_t, v_t, len(load_passes(pt)), m_p, v_p, len(load_passes(ref)), mask).as_dict()
+    with np.errstate(divide="ignore", invalid="ignore"):
+        noise = float(np.nanmedian((np.sqrt(v_t) / m_t)[mask]))
+    return {"agreement": res, "noise_median": noise}
+
+
 def render_cost(cache, path, cpu: float, wall: float, started: float) -> tuple[float, float, str]:
     """``(CPU seconds, wall seconds, source)`` of the render at ``path``: measured now
     (``process``, kept beside the field as ``cost-<render>.json``) if the file was written
@@ -233,13 +270,33 @@ def run(settings: dict, out, seed: int, progress=None, laws: dict | None = None)
             np.save(npy, data)
             spec = resolve(kind, {**sets, "width": film, "height": film, "density_file": str(npy),
                                   "density_period": f"{period:g},{period:g}"})
+            estimator = uses_perturbation(settings, f)
+            # the path tracer's render: the reference, or the estimator's check at the check's samples
+            pt_set = settings["perturbation"].get("check", settings) if estimator else settings
             t0, w0, started = time.process_time(), time.perf_counter(), time.time()
-            path = render(spec, spp=int(settings["spp"]), passes=int(settings["passes"]),
+            path = render(spec, spp=int(pt_set["spp"]), passes=int(pt_set["passes"]),
                           seed=seed + RENDER_SEED_OFFSET, out=paths.renders_dir(out) / "patchy_atlas",
                           partial_dir=paths.cache_dir(out) / "partial", stream=progress and progress.stream)
             cpu, wall, cost_source = render_cost(cache, path, time.process_time() - t0, time.perf_counter() - w0,
                                                  started)
+            check = None
+            if estimator:  # the estimator's render is the reference, the path tracer's its check
+                pt = {"file": _rel(path, out), "cpu_s": cpu, "render_wall_s": wall, "cost_source": cost_source,
+                      "spp": int(pt_set["spp"]), "passes": int(pt_set["passes"])}
+                t0, w0, started = time.process_time(), time.perf_counter(), time.time()
+                ps = settings["perturbation"]
+                pt_path, path = path, perturbation_render(
+                    spec, spp=int(ps["spp"]), passes=int(ps["passes"]), seed=seed + PERTURBATION_SEED_OFFSET,
+                    out=paths.renders_dir(out) / "patchy_atlas", partial_dir=paths.cache_dir(out) / "partial",
+                    stream=progress and progress.stream)
+                cpu, wall, cost_source = render_cost(cache, path, time.process_time() - t0, time.perf_counter() - w0,
+                                                     started)
+                check = {**pt, **_check(spec, pt_path, path)}
             r = _score_one(spec, path, settings, with_images=f["kind"] == REALISTIC, paper=papers[kind][0])
+            if check is not None:
+                check["converged_cpu_s"] = converged_cost(check["cpu_s"], check["noise_median"], film * film)
+                r["pathtraced"] = check
+            r["reference_engine"] = "perturbation" if check is not None else "mitsuba"
             images = r.pop("_images", None)
             if images is not None:
                 strip[kind] = images
@@ -251,8 +308,7 @@ def run(settings: dict, out, seed: int, progress=None, laws: dict | None = None)
                       "converged_cpu_s": converged_cost(cpu, r["noise_median"], pix),
                       "length_in": {k: r["length_m"] / v for k, v in sc.items()},
                       "block_lengths": r["block_width_m"] / r["length_m"] if r["length_m"] > 0 else None,
-                      "file": str(path.relative_to(out)) if path.is_relative_to(out) else str(path),
-                      "field_file": str(npy.relative_to(out)) if npy.is_relative_to(out) else str(npy)})
+                      "file": _rel(path, out), "field_file": _rel(npy, out)})
             if f["kind"] == REALISTIC:
                 r["outer_scale_m"], r["slope"] = f["outer_scale_m"], f["slope"]
             rows.append(r)
@@ -265,7 +321,25 @@ def run(settings: dict, out, seed: int, progress=None, laws: dict | None = None)
                    "converged_cpu_s_median": float(np.median([r["converged_cpu_s"] for r in rows if r["view"] == kind])),
                    "converged_cpu_s_max": float(np.max([r["converged_cpu_s"] for r in rows if r["view"] == kind]))}
             for kind in settings["kinds"]}
-    return ({"settings": settings, "rows": rows, "cost": cost, "scales": {k: scales(base[k]) for k in base},
+    checks = [r["pathtraced"] for r in rows if r.get("pathtraced")]
+    for kind in settings["kinds"] if checks else ():  # the estimator against the path tracer, same fields
+        both = [r for r in rows if r["view"] == kind and r.get("pathtraced")]
+        if both:
+            cost[kind]["checked"] = {
+                "n": len(both),
+                **{k: float(np.median([r[k] for r in both])) for k in ("cpu_s", "converged_cpu_s", "noise_median")},
+                **{f"pathtraced_{k}": float(np.median([r["pathtraced"][k] for r in both]))
+                   for k in ("cpu_s", "converged_cpu_s", "noise_median")}}  # medians over the fields
+    check = None
+    if checks:
+        verdicts = [c["agreement"]["verdict"] for c in checks]
+        check = {"n": len(checks), "verdicts": {v: verdicts.count(v) for v in sorted(set(verdicts))},
+                 "chi2_dof_median": float(np.median([c["agreement"]["chi2_dof"] for c in checks])),
+                 "disagree": [{"view": r["view"], "field": r["name"], **r["pathtraced"]["agreement"]}
+                              for r in rows if r.get("pathtraced") and r["pathtraced"]["agreement"]["verdict"] == "DISAGREE"]}
+    engine = ("perturbation" if len(checks) == len(rows) else "mixed") if checks else "mitsuba"
+    return ({"settings": settings, "rows": rows, "cost": cost, "check": check, "reference_engine": engine,
+             "scales": {k: scales(base[k]) for k in base},
              "scene": {k: {n: base[k][n] for n in ("mfp", "albedo", "g", "h", "eye_z", "sun_elevation", "extent")
                            if n in base[k]} for k in base},
              "render_cpu_s": float(sum(r["cpu_s"] for r in rows)),
@@ -273,7 +347,8 @@ def run(settings: dict, out, seed: int, progress=None, laws: dict | None = None)
              "render_wall_s": float(sum(r["render_wall_s"] for r in rows)),
              "tolerance": float(settings["tolerance"]), "verdict_z": PS.VERDICT_Z,
              "converged": {"noise": CONVERGED_NOISE, "side_px": CONVERGED_SIDE},
-             "seeds": {"fields": seed + FIELD_SEED_OFFSET, "renders": seed + RENDER_SEED_OFFSET},
+             "seeds": {"fields": seed + FIELD_SEED_OFFSET, "renders": seed + RENDER_SEED_OFFSET,
+                       **({"perturbation": seed + PERTURBATION_SEED_OFFSET} if checks else {})},
              "methods": list(PS.SCORED), "paper_params": {k: v[1] for k, v in papers.items()}}, strip)
 
 

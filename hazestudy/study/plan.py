@@ -307,14 +307,22 @@ GRID3D_FIELDS = {"spp": Int(1, 2**20), "passes": Int(MIN_PASSES, 10_000), "film"
 #: The patchy-haze atlas (``patchy_atlas:``, :mod:`hazestudy.stages.patchy_atlas`): the views,
 #: film [px], samples per pass and passes, the swept CVs and correlation lengths (a factor
 #: of one of the scene's scales), the realistic field, the area-mean block [px] and the
-#: verdicts' tolerance (relative rms error); ``set``: scene parameters every view takes (optional).
+#: verdicts' tolerance (relative rms error); ``set``: scene parameters every view takes (optional);
+#: ``perturbation``: samples per pass and passes of the perturbation estimator's render of each
+#: field up to CV ``max_cv`` (absent: every field), which then is the reference, the path
+#: tracer's render at ``check`` (samples, passes; absent: ``spp``, ``passes``) its per-pixel
+#: check (optional).
 PATCHY_FIELDS = {"kinds": ListOf(Text(("inside", "inside_up", "above_down", "above"))), "film": Int(4, 512),
                  "spp": Int(1, 2**20), "passes": Int(2, 10_000), "cvs": ListOf(Num()),
                  "lengths": MapOf(Record({"scale": Text(("mfp", "transport_mfp", "diffusion_length", "h")),
                                           "factor": Num()}, required=("scale", "factor"))),
                  "realistic": Record({"cv": Num(), "outer_scale_m": Num(), "period_m": Num(), "cells": Int(4, 256),
                                       "slope": Num()}, required=("cv", "outer_scale_m", "period_m", "cells")),
-                 "block_px": Int(1, 512), "tolerance": Num(), "set": SETS}
+                 "block_px": Int(1, 512), "tolerance": Num(), "set": SETS,
+                 "perturbation": Record({"spp": Int(1, 2**20), "passes": Int(MIN_PASSES, 10_000), "max_cv": Num(),
+                                         "check": Record({"spp": Int(1, 2**20), "passes": Int(MIN_PASSES, 10_000)},
+                                                         required=("spp", "passes"))},
+                                        required=("spp", "passes"))}
 
 #: Converged references near the panels (``panel_reference:``, :mod:`hazestudy.stages.panel_reference`):
 #: the study scenes (keys of ``scenes:``) rendered by the perturbation estimator at their
@@ -352,7 +360,7 @@ PRESET = Record({
     "stability": Record({"render": ListOf(CASE, 0), "render_settings": Record(RENDER_FIELDS, required=_RENDER_KEYS)}),
     "coverage_kernels": Record({"lengths_px": ListOf(Num()), "replicates": Int(0, 100_000)}),
     "grid3d": Record(GRID3D_FIELDS, required=("spp", "passes", "kinds", "cases")),
-    "patchy_atlas": Record(PATCHY_FIELDS, required=tuple(k for k in PATCHY_FIELDS if k != "set")),
+    "patchy_atlas": Record(PATCHY_FIELDS, required=tuple(k for k in PATCHY_FIELDS if k not in ("set", "perturbation"))),
     "panel_reference": Record(PANEL_REFERENCE_FIELDS, required=tuple(PANEL_REFERENCE_FIELDS)),
     "laws": Record({"states": Int(0, 4096), "seed": Int(0, MAX_SEED), "size": Record({"width": _SIDE, "height": _SIDE}),
                     "max_pixels": Int(0, 10**9), "folds": Int(2, 100),

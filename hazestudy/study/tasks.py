@@ -1,6 +1,6 @@
 """The study's units of work as plain functions of picklable arguments, so they run the
 same in this process or on a Dask worker (:mod:`hazestudy.study.cluster`): a reference render
-(path tracer or discrete ordinates), a geometry pass, a calibration. Each writes its
+(path tracer, discrete ordinates or the perturbation estimator), a geometry pass, a calibration. Each writes its
 product to the shared results folder atomically and returns where it is (or the small
 result itself); finished products on disk are reused, so a task that is run twice (a
 retry, a resumed study) does the work once.
@@ -14,7 +14,7 @@ from pathlib import Path
 from analysis import calibration as cal
 from hazestudy.engines.geometry import compute_geometry, geometry_digest
 
-from hazestudy.engines import disort as disort_render
+from hazestudy.engines import disort as disort_render, perturbation as perturbation_render
 from hazestudy.engines.pathtracer import render, render_settings
 from hazestudy.scenes import STUDY_INTEGRATOR, SceneSpec
 
@@ -23,6 +23,7 @@ def render_key(spec: SceneSpec, engine: str, spp: int, passes: int, seed: int, t
                integrator: str = STUDY_INTEGRATOR) -> str:
     """The task key of a render: its engine and the digest its file is cached under."""
     settings = (disort_render.render_settings() if engine == "disort" else
+                perturbation_render.render_settings(spp, passes, seed, threads) if engine == "perturbation" else
                 render_settings(spp, passes, seed, threads, integrator))
     return f"render-{engine}-{spec.kind}-{spec.digest(settings)}"
 
@@ -33,6 +34,9 @@ def render_task(spec: SceneSpec, engine: str, spp: int, passes: int, seed: int, 
     ``partial_dir``); the EXR's path."""
     if engine == "disort":
         return str(disort_render.render(spec, out=renders_dir))
+    if engine == "perturbation":
+        return str(perturbation_render.render(spec, spp=spp, passes=passes, seed=seed, out=renders_dir,
+                                              partial_dir=partial_dir, threads=threads))
     return str(render(spec, spp=spp, passes=passes, seed=seed, out=renders_dir, partial_dir=partial_dir,
                       threads=threads, integrator=integrator))
 
