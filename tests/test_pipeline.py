@@ -136,7 +136,7 @@ def test_restart_renders_nothing_again(tiny_run, capfd):
     renders = sorted(paths.renders_dir(out).glob("*.exr"))
     mtimes = {p: p.stat().st_mtime_ns for p in renders}
     study = study_from_dict(json.loads(json.dumps(TINY)), source="tests/tiny")
-    run_study(study, out=out)
+    run_study(study, out=out, until="calibration")  # every reference render, geometry and fit is made before
     assert sorted(paths.renders_dir(out).glob("*.exr")) == renders
     assert all(p.stat().st_mtime_ns == t for p, t in mtimes.items())
     assert "reusing" in capfd.readouterr().err
