@@ -102,3 +102,15 @@ def test_a_rerun_renders_nothing(tiny):
     panel_reference(again)
     assert [f.stat().st_mtime_ns for f in files] == stamps
     assert again.numbers["panel_reference"]["rows"][0]["check"] == tiny.numbers["panel_reference"]["rows"][0]["check"]
+
+
+@pytest.mark.slow
+def test_the_evaluation_scores_the_scene_against_its_converged_reference(tiny):
+    """The atlas's scene image with panels stands on the converged reference, not the
+    plane-parallel one (the scene figure and its numbers name it)."""
+    from hazestudy.stages import evaluation
+
+    evaluation.evaluation(tiny)
+    e = tiny.numbers["evaluation"]["scene/inside"]
+    assert e["reference"] == "perturbation" and e["reference_noise"]["rel_std"]["median"] > 0
+    assert "perturbation estimator" in tiny.figures["scene_inside"][1]

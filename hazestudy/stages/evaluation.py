@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from analysis import figures, metrics, model, perception
+from analysis.exr import read_exr
 from analysis.calibration.settings import CAL_SHIPPED_SET
 from analysis.model import HazeParams
 
@@ -42,6 +43,15 @@ def reference_noise(ref, var, white, passes=None) -> dict:
     de = perception.delta_e_2000(perception.reference_lab(ref + np.sqrt(np.maximum(var, 0)), white),
                                  perception.reference_lab(ref, white))
     return {"abs_rel": rel, "de00": de, "lum_var": lum_var}
+
+
+def converged_references(ctx: Context) -> dict:
+    """``{scene job id: EXR path}`` of the converged references near the panels that the
+    panel-reference stage made (:mod:`hazestudy.stages.panel_reference`): the scenes with
+    panels are scored against them instead of their plane-parallel reference, which misses
+    the light the panels shadow and reflect around them."""
+    rows = (ctx.numbers.get("panel_reference") or {}).get("rows") or []
+    return {f"scene/{r['scene']}": Path(ctx.out) / r["file"] for r in rows}
 
 
 def evaluate_image(ref, lum_var, geom, params, white, method: str) -> dict:
@@ -98,8 +108,10 @@ ATLAS_SWEEP_PARAMS = ("sun_azimuth", "sun_elevation")
 def evaluation(ctx: Context) -> None:
     out_fig = paths.report_dir(ctx.out)
     ev_numbers, atlas_pixels = {}, []
+    converged = converged_references(ctx)
     for job in [j for j in ctx.study.jobs if j.id in ctx.geometry and j.group in ("scene", "sweep")]:
-        (layers, meta) = ctx.read(job.id)
+        engine = "perturbation" if job.id in converged else job.engine
+        (layers, meta) = read_exr(converged[job.id]) if job.id in converged else ctx.read(job.id)
         ref, var = layers[""], layers["var"]
         geom = ctx.geometry[job.id]
         phys = model.physical_params(meta.get("params"))
@@ -116,7 +128,7 @@ def evaluation(ctx: Context) -> None:
         entry = {"kind": job.kind, "group": job.group, "label": job.label, "calibration_key": base_key,
                  "sweep": job.sweep if job.group == "sweep" else None,
                  "sweep_value": job.value if job.group == "sweep" else None,
-                 "reference": job.engine, "white": white.tolist(),
+                 "reference": engine, "white": white.tolist(),
                  **{w: sets[w].as_dict() if w in sets else None for w in PARAMETER_SETS}, "shown": shown,
                  "parameters_used": sets_used(sets, white), "methods": {}}
         seg = model.haze_segment(geom.eye_z, geom.sin_phi, geom.distance, geom.layer_top)
@@ -153,11 +165,11 @@ def evaluation(ctx: Context) -> None:
             undecided = np.asarray(images["paper"]["labels"] == "reference too noisy")
             path = figures.side_by_side(
                 out_fig / f"scene_{job.label}.png",
-                f"{job.label}: {REFERENCE_NAMES[job.engine]} reference vs model ({shown} parameters; corrected: physics)",
+                f"{job.label}: {REFERENCE_NAMES[engine]} reference vs model ({shown} parameters; corrected: physics)",
                 ref, {m: images[m]["image"] for m in images}, {m: images[m]["rel"] for m in images},
                 {m: images[m]["de00"] for m in images}, undecided, excluded=~valid)
             ctx.figures[f"scene_{job.label}"] = (
-                path, f"Scene {job.label} against its {REFERENCE_NAMES[job.engine]} reference. Row 1: images with one "
+                path, f"Scene {job.label} against its {REFERENCE_NAMES[engine]} reference. Row 1: images with one "
                       f"common exposure (Reinhard tone map x/(1+x) of radiance / its 90th percentile, sRGB); row 2: "
                       f"signed relative error of the linear radiance (blue: model too dark); row 3: CIEDE2000 of what "
                       f"the display shows (the paper's methods: their Weber-Fechner display, the haze colour (9) "
@@ -174,7 +186,7 @@ def evaluation(ctx: Context) -> None:
             scatter = scattering_angle(ctx.specs[job.id], geom)
             # the image is its render file (named by the digest of everything that makes it),
             # so two jobs that render the same image count once in the atlas
-            image = Path(ctx.renders[job.id]).name
+            image = Path(converged.get(job.id, ctx.renders[job.id])).name
             source = f"scene {job.label}" if job.group == "scene" else f"sweep {job.sweep}"
             for m, ev in images.items():
                 atlas_pixels.append({"method": m, "case": cases, "d_over_mfp": d_over_mfp, "phi_deg": phi,

@@ -36,10 +36,10 @@ def panel_reference_html(ctx: Context, n: dict) -> str:
     if not n or not n.get("rows"):
         return "<p>No panel_reference block in the preset (or none of its scenes in this run).</p>"
     s = n["settings"]
-    body = ("<p>The discrete-ordinates references of sections 4 and 8 are exact on the sky and ground rays of a "
-            "plane-parallel slab, but the slab has no panels: the light the panels shadow and reflect around them "
-            "is missing there, and on the panels the reference is the disort engine's panel formula. Each scene "
-            "below is rendered again by the perturbation estimator (L = L0 + dL: the plane-parallel field plus a "
+    body = ("<p>A discrete-ordinates reference is exact on the sky and ground rays of a plane-parallel slab, but "
+            "the slab has no panels: the light the panels shadow and reflect around them is missing there, and on "
+            "the panels the reference is the disort engine's panel formula. Each scene below is rendered again by "
+            "the perturbation estimator (L = L0 + dL: the plane-parallel field plus a "
             "path-traced correction with sources only where the scene departs from the slab; docs/PHYSICS.md 15) "
             f"at the reference's film, {s['spp']} samples x {s['passes']} passes. It is checked per pixel against "
             f"the path tracer on the study's path-traced scene (its film; both engines at {s['check']['spp']} samples "
@@ -47,7 +47,10 @@ def panel_reference_html(ctx: Context, n: dict) -> str:
             "panels, where a pass of few samples is skewed; both images' variances in the z-scores, panels "
             "included), then set beside the "
             f"plane-parallel reference: on the panels, on the sky and ground pixels within {s['near_px']} px of "
-            "them ('near') and on all other sky and ground pixels ('far').</p>")
+            "them ('near') and on all other sky and ground pixels ('far'). <b>The atlas scores these scenes' images "
+            "against the converged references</b> (section 4: their figures and the atlas's pixels from them); the "
+            "sweeps, the calibration (section 2), the slip tests, the targets' contrast and the shipping tables stay on "
+            "the plane-parallel references.</p>")
     body += "<h3>The estimator against the path tracer</h3>" + R.table(
         ["scene", "film", "pixels", "passes", "χ²/dof ÷ ν/(ν−2)", "mean rel. diff.", "± s.e.", "|z| > 3",
          "panel pixels: χ²/dof ÷ ν/(ν−2)", "panel pixels: mean rel. diff.", "verdict"],
