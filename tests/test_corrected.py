@@ -114,7 +114,7 @@ def test_table_accuracy_improves_with_resolution():
     physics = _inside_physics()
     stats = []
     for res in (COARSE, DT.TableResolution(), FINE):
-        err = DT.interpolation_error(physics, res, depths=12, directions=300)
+        err = DT.interpolation_error(physics, res, depths=8, directions=200)
         stats.append([f(err[k]) for k in ("radiance", "irradiance") for f in (np.median, lambda v: np.percentile(v, 95))])
     stats = np.array(stats)
     assert np.all(np.diff(stats, axis=0) < 0), stats

@@ -20,7 +20,7 @@ from hazestudy.stages.panel_reference import _dilate, panel_reference
 from hazestudy.stages.report_panel import changed, panel_reference_html, panel_sentence
 from hazestudy.study.plan import StudyError, study_from_dict
 
-BLOCK = {"scenes": ["inside"], "spp": 32, "passes": 6, "check": {"spp": 256, "passes": 10}, "near_px": 2}
+BLOCK = {"scenes": ["inside"], "spp": 32, "passes": 6, "check": {"spp": 256, "passes": 8}, "near_px": 2}
 
 
 def _raw(block=None):

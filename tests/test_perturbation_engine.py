@@ -251,7 +251,7 @@ def test_lognormal_file_agrees_with_haze_integrator(mi, tmp_path):
     data = fields.lognormal((8, 16, 16), (100 / 8, FILE_PERIOD / 16, FILE_PERIOD / 16), FILE_CV, FILE_ELL, 5)
     spec = _file_scene(tmp_path, data * FILE_MEAN, density_period=f"{FILE_PERIOD:g},{FILE_PERIOD:g}")
     scene = spec.load("haze", spp=SPP_HAZE, max_depth=-1, rr_depth=1000)
-    haze = mean_and_variance(np.stack([np.array(mi.render(scene, seed=100 + k, spp=64))[..., 0]
+    haze = mean_and_variance(np.stack([np.array(mi.render(scene, seed=100 + k, spp=SPP_HAZE))[..., 0]
                                        for k in range(PASSES)]))
     result = _agreement(haze, _passes(mi, scene, P.make_integrator(mi, spec, scene, COARSE), 300, SPP_HAZE))
     assert result.ok, str(result)
