@@ -44,7 +44,7 @@ STAGES = (
                                    panel_reference.panel_reference),
                                   evaluation.evaluation, ("laws across haze states", laws.laws),
                                   corrected.corrected_against_pathtraced,
-                                  ("patchy haze: the mean-fed and patchy methods on path-traced fields",
+                                  ("patchy haze: the mean-fed and patchy methods on rendered fields",
                                    patchy_atlas.patchy_atlas),
                                   error_maps.error_maps, error_time.error_vs_time,
                                   profiles.light_profiles, recommended.recommended, slips.slips,

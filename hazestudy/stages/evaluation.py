@@ -46,12 +46,15 @@ def reference_noise(ref, var, white, passes=None) -> dict:
 
 
 def converged_references(ctx: Context) -> dict:
-    """``{scene job id: EXR path}`` of the converged references near the panels that the
-    panel-reference stage made (:mod:`hazestudy.stages.panel_reference`): the scenes with
-    panels are scored against them instead of their plane-parallel reference, which misses
-    the light the panels shadow and reflect around them."""
+    """``{job id: EXR path}`` of the 3-D references near the panels that the panel-reference
+    stage made (:mod:`hazestudy.stages.panel_reference`), for every job whose image is one of
+    those scenes' (a sweep value that is the scene itself renders the same file): they are
+    scored against them instead of their plane-parallel reference, which misses the light
+    the panels shadow and reflect around them, and count once in the atlas."""
     rows = (ctx.numbers.get("panel_reference") or {}).get("rows") or []
-    return {f"scene/{r['scene']}": Path(ctx.out) / r["file"] for r in rows}
+    by_image = {Path(ctx.renders[f"scene/{r['scene']}"]): Path(ctx.out) / r["file"] for r in rows
+                if f"scene/{r['scene']}" in ctx.renders}
+    return {j: by_image[Path(p)] for j, p in ctx.renders.items() if Path(p) in by_image}
 
 
 def evaluate_image(ref, lum_var, geom, params, white, method: str) -> dict:

@@ -1,11 +1,10 @@
 """Stage: converged references where the panels are (issue 22; the preset's
 ``panel_reference`` block, none: skipped).
 
-The atlas scores the study's scenes against their discrete-ordinates references: exact on
-the sky and ground rays of a plane-parallel slab, but the slab has no panels, so the light
-the panels shadow and reflect around them is missing there, and on the panels themselves
-the reference is the disort engine's panel formula (the estimator's zeroth order). Here each
-listed scene is rendered by the perturbation estimator (``L = L0 + dL``,
+A discrete-ordinates reference is exact on the sky and ground rays of a plane-parallel slab,
+but the slab has no panels, so the light the panels shadow and reflect around them is
+missing there, and on the panels themselves the reference is the disort engine's panel
+formula (the estimator's zeroth order). Here each listed scene is rendered by the perturbation estimator (``L = L0 + dL``,
 :mod:`hazestudy.engines.perturbation`, docs/PHYSICS.md 15) at the reference's own film, and
 
 * **checked** per pixel against the path tracer on the study's path-traced scene (its film;
@@ -20,7 +19,8 @@ listed scene is rendered by the perturbation estimator (``L = L0 + dL``,
   the atlas's rule (:func:`analysis.metrics.image_verdict` at ``HOLDS_DE00``, the
   reference's noise included), overall and next to the panels.
 
-The renders are the study's tasks (this process or the cluster, :mod:`hazestudy.study.tasks`),
+The stage runs before the evaluation, which scores these scenes' images against the 3-D
+references (:func:`hazestudy.stages.evaluation.converged_references`). The renders are the study's tasks (this process or the cluster, :mod:`hazestudy.study.tasks`),
 cached by their digests (a rerun only scores, a few seconds); the numbers go to
 ``numbers["panel_reference"]``, the maps to ``panel_reference.png``.
 """
@@ -266,8 +266,8 @@ def _figure(ctx: Context, rows: list[dict], maps: list[dict]) -> None:
     fig.savefig(path, dpi=figures.DPI, bbox_inches="tight")
     plt.close(fig)
     ctx.figures["panel_reference"] = (
-        path, "Per scene with panels: the discrete-ordinates reference the atlas scores against (plane-parallel slab; "
-              "on the panels the disort engine's panel formula), the perturbation estimator's converged reference "
+        path, "Per scene with panels: its discrete-ordinates reference (plane-parallel slab; on the panels the disort "
+              "engine's panel formula), the perturbation estimator's converged reference (what the atlas scores the scene against) "
               "(L = L0 + dL, docs/PHYSICS.md 15) at the same film, and their relative difference per pixel (pixels "
               "left out of every comparison blank). Common exposure per row (Reinhard tone map of radiance / its "
               "90th percentile, sRGB).", "hazestudy.stages.panel_reference._figure")

@@ -109,7 +109,7 @@ def physics_params(meta: dict):
 
 #: Names of the reference engines in the report.
 REFERENCE_NAMES = {"disort": "discrete-ordinates", "mitsuba": "path-traced",
-                   "perturbation": "converged 3-D (perturbation estimator)"}
+                   "perturbation": "3-D (perturbation estimator)"}
 
 
 #: The parameter set a corrected method is evaluated with: the scene's own physics (it has

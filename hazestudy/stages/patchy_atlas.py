@@ -57,7 +57,10 @@ def _figures(ctx: Context, n: dict, strip_file) -> None:
         path = figures.patchy_error_vs_cv(out / f"patchy_{kind}.png", f"Patchy haze, {kind}: error against CV",
                                           rows, list(PS.SCORED), n["tolerance"])
         ctx.figures[f"patchy_{kind}"] = (
-            path, f"{kind}: rms error per pixel against the path-traced realisation, net of the reference's noise "
+            path, f"{kind}: rms error per pixel against the realisation rendered (its reference: "
+                  + (f"the perturbation estimator's up to CV {n['settings']['perturbation'].get('max_cv', 'any')}, the path "
+                     "tracer's above, so the grey noise band steps down below that CV" if n.get("check") else
+                     "the path tracer's") + "), net of the reference's noise "
                   "(sqrt of the squared excess, analysis.patchy_score.noise_net), against the field's measured CV, "
                   "one panel per correlation-length class (CV 0 in each); grey band: the reference's median "
                   "per-pixel relative noise; dotted: the tolerance; open markers: undecided (the error within two "

@@ -22,10 +22,11 @@ def recommended(ctx: Context) -> None:
     ctx.numbers["recommended"] = recommended_set(ctx)
 
 
-def _ridge_light(ridge: dict, white: np.ndarray) -> dict | None:
+def _ridge_light(ridge: dict, white: np.ndarray, n0_params: dict) -> dict | None:
     """The joint fit's light at its ridge's depth as a ratio to the white, per channel (the
-    combination of N0 and delta the pixels fix: ``analysis.calibration.summary.ridge_light``);
-    None where the fit had no ridge."""
+    combination of N0 and delta the pixels fix best: ``analysis.calibration.summary.ridge_light``),
+    with the relative half-width of its 16-84 % interval beside N0's (``n0_params``: the fit's
+    N0 parameters by name); None where the fit had no ridge."""
     keys = [k for k in ("n0", "n0_r", "n0_g", "n0_b") if k in ridge]
     if not keys:
         return None
@@ -35,7 +36,12 @@ def _ridge_light(ridge: dict, white: np.ndarray) -> dict | None:
         return (np.asarray(v * 3 if len(v) == 1 else v, float) / white).tolist()
 
     depth = [float(ridge[k]["depth_m"]) for k in keys]
+
+    def half(entry):  # half the 16-84 % interval relative to the median, channel mean
+        return float(np.mean([0.5 * (entry[k]["p84"] - entry[k]["p16"]) / entry[k]["median"] for k in keys]))
+
     return {"depth_m": depth * 3 if len(depth) == 1 else depth,
+            "half_width": half(ridge), "n0_half_width": half(n0_params),
             "over_white": {q: per_channel(q) for q in (CAL_SHIPPED_SET, "p16", "p84", "p2.5", "p97.5")},
             "definition": "N0 exp(-delta D) / W: the light at the depth D below the layer top where the pixels "
                           "fix the product of eq. (6) (N0 and delta trade along this ridge, so their own "
@@ -97,7 +103,7 @@ def recommended_set(ctx: Context) -> dict:
            # the parameters whose 95 % interval reaches a prior bound (its end is the prior's)
            "interval_at_prior_bound": sorted(k for k, v in jp.items() if v.get("interval_at_prior_bound")),
            "white": white.tolist(),
-           "ridge_light": _ridge_light(joint.get("ridge_light") or {}, white),
+           "ridge_light": _ridge_light(joint.get("ridge_light") or {}, white, jp),
            "apply": {"scales_with_light": {"n0": "N0 = n0_over_white x W of the scene it is used in, per channel"},
                      "as_given": ["mfp_m", "delta_per_m", "a"], "rule": SET_RULES["joint"]},
            "a_note": ((joint.get("params") or {}).get("a") or {}).get("note", ""),

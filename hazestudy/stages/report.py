@@ -78,7 +78,7 @@ def patchy_section(ctx: Context, n: dict) -> tuple[str, str, str]:
 
 def panel_reference_section(ctx: Context, n: dict) -> tuple[str, str, str]:
     """Beside the references: the converged ones near the panels (perturbation estimator)."""
-    return ("panel_reference", "1c. Converged references near the panels",
+    return ("panel_reference", "1c. 3-D references near the panels (perturbation estimator)",
             panel_reference_html(ctx, n.get("panel_reference") or {}))
 
 

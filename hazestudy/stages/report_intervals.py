@@ -142,7 +142,8 @@ def _ridge_light(emc: dict) -> str:
             f"dz = D; D from the Laplace covariance of each fit, median {R.fmt(r['median_depth_m'])} m; shipped as "
             f"<code>ridge_light</code> in calibration.json), covers {R.fmt(r['68']['p'])} at 68 % "
             f"({r['68']['verdict']}) and {R.fmt(r['95']['p'])} at 95 % ({r['95']['verdict']}) over the "
-            f"{r['68']['n']} fits that had a ridge.")
+            f"{r['68']['n']} fits that had a ridge (synthetic images of the inside scene: their D is not the joint "
+            f"fit's, whose ridge light is in the recommended table).")
 
 
 _VERDICT_TEXT = {"pass": "within two binomial errors of nominal", "under-covers": "UNDER-COVERS",

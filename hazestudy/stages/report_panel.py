@@ -1,4 +1,4 @@
-"""Report section 1c: the converged references near the panels (the ``panel_reference``
+"""Report section 1c: the 3-D (converged) references near the panels (the ``panel_reference``
 stage, :mod:`hazestudy.stages.panel_reference`), and the glance's sentence on them."""
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ def _pct(v) -> str:
 def _region_cells(reg: dict) -> list:
     if not reg.get("pixels"):
         return [0, "—", "—", "—"]
-    return [reg["pixels"], f"{_pct(reg['mean'])} ± {100.0 * (reg.get('mean_se') or 0.0):.2f}",
+    return [reg["pixels"], f"{_pct(reg['mean'])} ± {R.fmt(100.0 * (reg.get('mean_se') or 0.0))} %",
             f"{_pct(reg['p5'])} … {_pct(reg['p95'])}", reg["frac_z_gt_3"]]
 
 
@@ -48,9 +48,15 @@ def panel_reference_html(ctx: Context, n: dict) -> str:
             "included), then set beside the "
             f"plane-parallel reference: on the panels, on the sky and ground pixels within {s['near_px']} px of "
             "them ('near') and on all other sky and ground pixels ('far'). <b>The atlas scores these scenes' images "
-            "against the converged references</b> (section 4: their figures and the atlas's pixels from them); the "
-            "sweeps, the calibration (section 2), the slip tests, the targets' contrast and the shipping tables stay on "
-            "the plane-parallel references.</p>")
+            "against the 3-D references</b> (their figures in section 3, the atlas's pixels from them in section 4, and "
+            "so sections 8 and 9's atlas errors; a sweep value whose image is the scene itself with it); the other "
+            "sweep images (those of inside have panels too), the above scene (its panels stand above the layer, where "
+            "the estimator does not go), the calibration (section 2), the slip tests, the targets' contrast and the "
+            "tables under a moving sun stay on the plane-parallel references. On their sky and ground pixels the 3-D "
+            "reference differs from the plane-parallel one by "
+            + "; ".join(f"{_pct(r['plane_parallel']['test_off_panels']['mean_rel_diff'])} ({R.esc(r['scene'])})"
+                        for r in n["rows"])
+            + ": what the calibration, fitted to the plane-parallel references of these scenes, does not see.</p>")
     body += "<h3>The estimator against the path tracer</h3>" + R.table(
         ["scene", "film", "pixels", "passes", "χ²/dof ÷ ν/(ν−2)", "mean rel. diff.", "± s.e.", "|z| > 3",
          "panel pixels: χ²/dof ÷ ν/(ν−2)", "panel pixels: mean rel. diff.", "verdict"],
@@ -59,18 +65,18 @@ def panel_reference_html(ctx: Context, n: dict) -> str:
           c["verdict"]] for r in n["rows"] if (c := r.get("check"))],
         classes=["good" if (r.get("check") or {}).get("verdict") == "agree" else "bad" for r in n["rows"]
                  if r.get("check")], left=1)
-    body += "<h3>The plane-parallel reference against the converged one</h3>" + R.table(
-        ["scene", "film", "median noise", "pass wall s", "table build s", "panels: pixels", "mean ± s.e.",
-         "p5 … p95", "|z| > 3", "near: pixels", "mean ± s.e.", "p5 … p95", "|z| > 3", "far: pixels",
-         "mean ± s.e.", "p5 … p95", "|z| > 3", "sky and ground: χ²/dof ÷ ν/(ν−2)", "verdict"],
+    body += "<h3>The plane-parallel reference against the 3-D one</h3>" + R.table(
+        ["scene", "film", "median noise", "passes' wall s (all)", "table build s", "panels: pixels", "mean ± s.e.",
+         "p5 … p95", "|z| > 3 (fraction)", "near: pixels", "mean ± s.e.", "p5 … p95", "|z| > 3 (fraction)", "far: pixels",
+         "mean ± s.e.", "p5 … p95", "|z| > 3 (fraction)", "sky and ground: χ²/dof ÷ ν/(ν−2)", "verdict"],
         [[r["scene"], "x".join(map(str, r["film"])), r["noise_median"], r["pass_wall_s"], r["table_build_s"]]
          + _region_cells(r["plane_parallel"]["panels"]) + _region_cells(r["plane_parallel"]["near"])
          + _region_cells(r["plane_parallel"]["far"])
          + [r["plane_parallel"]["test_off_panels"]["chi2_dof"], r["plane_parallel"]["test_off_panels"]["verdict"]]
          for r in n["rows"]], left=2)
-    body += ("<p class=small>Mean, percentiles: converged / plane-parallel − 1 per pixel (positive: the plane-parallel "
+    body += ("<p class=small>Mean, percentiles: 3-D / plane-parallel − 1 per pixel (positive: the plane-parallel "
              "reference too dark); |z| > 3: the fraction of pixels where the difference exceeds three standard "
-             "errors of the converged reference (the plane-parallel one has no noise); the χ² test over every sky "
+             "errors of the 3-D reference (the plane-parallel one has no noise); the χ² test over every sky "
              "and ground pixel (verdict 'DISAGREE': the plane-parallel reference is measurably wrong there). Pass "
              "wall s: the estimator's passes on this machine's cores, from the render's header; table build: L0 "
              "and its source function tabulated once per haze.</p>")
@@ -88,12 +94,12 @@ def panel_reference_html(ctx: Context, n: dict) -> str:
              f"at most {R.fmt(n['threshold_de00'])}, the percentile moved by ± {R.fmt(n['noise_z'])} reference "
              "standard errors: 'undecided' where that straddles it). A row is marked where the two references give "
              "the haze pixels different verdicts.</p>")
-    body += R.table(["scene", "method", "set", "haze: plane-parallel", "haze: converged", "near: plane-parallel",
-                     "near: converged"], rows, classes=classes, left=3)
+    body += R.table(["scene", "method", "set", "haze: plane-parallel", "haze: 3-D", "near: plane-parallel",
+                     "near: 3-D"], rows, classes=classes, left=3)
     ch = changed(n)
-    body += ("<p>" + (f"<b>The converged reference changes {len(ch)} verdict(s)</b>: "
+    body += ("<p>" + (f"<b>The 3-D reference changes {len(ch)} verdict(s)</b>: "
                       + "; ".join(f"{R.esc(sc)} / {R.esc(m)}: {a} → {b}" for sc, m, a, b in ch)
-                      if ch else "No method's verdict on the haze pixels changes with the converged reference")
+                      if ch else "No method's verdict on the haze pixels changes with the 3-D reference")
              + ".</p>")
     return body
 
@@ -104,9 +110,29 @@ def panel_sentence(n: dict) -> str:
     for r in n["rows"]:
         near = r["plane_parallel"]["near"]
         chk = (r.get("check") or {}).get("verdict", "not checked")
-        parts.append(f"{R.esc(r['scene'])} {_pct(near.get('mean'))} near the panels, {_pct(r['plane_parallel']['panels'].get('mean'))} "
-                     f"on them (estimator vs path tracer: {R.esc(chk)})")
+        parts.append(f"{R.esc(r['scene'])} {_pct(r['plane_parallel']['panels'].get('mean'))} on the panels, "
+                     f"{_pct(near.get('mean'))} near them, {_pct(r['plane_parallel']['far'].get('mean'))} on the other "
+                     f"sky and ground pixels (estimator vs path tracer: {R.esc(chk)})")
     ch = changed(n)
-    return ("Converged references near the panels (perturbation estimator, section 1c): converged / plane-parallel "
-            "− 1 is " + "; ".join(parts) + (f"; {len(ch)} method verdict(s) change with it." if ch else
-                                           "; no method's verdict changes with it."))
+    return ("3-D references near the panels (perturbation estimator, section 1c; the atlas scores these scenes "
+            "against them): 3-D / plane-parallel − 1 is " + "; ".join(parts)
+            + (f"; against them {len(ch)} verdict(s) change: "
+               + "; ".join(f"{R.esc(sc)} / {R.esc(m)} {a} → {b}" for sc, m, a, b in ch) + "." if ch else
+               "; no method's verdict changes with it."))
+
+
+def panel_limits(n: dict | None) -> str:
+    """Section 9's pointer: where a method's verdict on a scene with panels turns with its
+    3-D reference, and how far the plane-parallel references of such scenes are off (the
+    sweeps with panels stand on them); empty without a change."""
+    if not n or not changed(n):
+        return ""
+    by = {r["scene"]: r for r in n["rows"]}
+    parts = [f"{R.esc(sc)} / {R.esc(m)}: {a} on the plane-parallel reference, {b} on the 3-D one "
+             f"(p{R.fmt(n['percentile'])} {R.fmt(by[sc]['methods'][m]['converged']['haze']['q'])})" for sc, m, a, b in changed(n)]
+    far = "; ".join(f"{_pct(r['plane_parallel']['far'].get('mean'))} ({R.esc(r['scene'])})" for r in n["rows"])
+    return ("<p><b>Limits where objects shadow the field.</b> Against the 3-D references of section 1c: "
+            + "; ".join(parts) + f". Their 3-D / plane-parallel − 1 away from the panels is {far}; the sun sweeps of "
+            "inside have panels too and stand on plane-parallel references, so the uses above are not validated "
+            "where panels or other objects shadow the light around them.</p>")
+

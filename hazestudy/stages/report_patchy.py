@@ -6,6 +6,8 @@ from the numbers."""
 
 from __future__ import annotations
 
+import numpy as np
+
 from analysis import report as R
 from analysis.patchy_score import PATCHY
 
@@ -68,7 +70,10 @@ def patchy_html(ctx, n: dict) -> str:
               "below 1 the medium holds part of one period, so the realisation rendered is not the field's "
               "statistics (CV and ell are measured on the whole array, not on the part in view), and a verdict "
               "there is one sample; the part in view is smaller still ('block [ell]' says how many correlation "
-              "lengths a block spans). Median |rel| and CIEDE2000 per method are in numbers.json "
+              "lengths a block spans). Every field is one realisation: a verdict is that realisation's, and at ell "
+              "near the transport mean free path and beyond, the density around the eye sets much of the error, so "
+              "the verdicts need not fall in CV (where a method breaks at one CV and holds at a higher one, the "
+              "text says so). Median |rel| and CIEDE2000 per method are in numbers.json "
               "(<code>patchy_atlas.rows[].score</code>).</p>")
     head = ["field", "engine", "CV", "ell [m]", "ell / mfp", "ell σ_tr", "ell / h", "block [ell]", "box [periods]",
             "scored (px or blocks)", "ref. noise"] + \
@@ -108,8 +113,27 @@ def _reference_words(n: dict) -> str:
             + f" (median χ²/dof ÷ its expectation {R.fmt(ck['chi2_dof_median'])}"
             + ("; disagreeing: " + "; ".join(f"{R.esc(d['view'])} / {R.esc(d['field'])} (χ² {R.fmt(d['chi2_dof'])}, "
                                              f"mean rel. diff. {R.fmt(d['mean_rel_diff'])} ± {R.fmt(d['mean_rel_diff_se'])})"
-                                             for d in ck["disagree"]) if ck["disagree"] else "") + "). The 'engine' "
-            "column says which made each row's reference.")
+                                             for d in ck["disagree"]) if ck["disagree"] else "") + ")"
+            + _undecided_checks(n) + ". The checks' power is the path tracer's: a mean bias beyond "
+            f"{R.fmt(_median_bias_limit(n))} (the median over the checks of the accepted limit) is rejected, a per-pixel "
+            "error well below the path tracer's per-pixel noise is not. The 'engine' column says which made each "
+            "row's reference.")
+
+
+def _undecided_checks(n: dict) -> str:
+    """The checks that decided nothing (``too few pixels`` or passes), named, with their bias."""
+    rows = [r for r in n["rows"] if (r.get("pathtraced") or {}).get("agreement", {}).get("verdict") not in
+            (None, "agree", "DISAGREE")]
+    out = [f"{R.esc(r['view'])} / {R.esc(r['name'])}: {R.esc(a['verdict'])}, mean rel. diff. {R.fmt(a['mean_rel_diff'])} ± "
+           f"{R.fmt(a['mean_rel_diff_se'])}" for r in rows if (a := r["pathtraced"]["agreement"])]
+    why = (" (at CV 0 the estimator has almost no noise, so the test's degrees of freedom are the path tracer's alone)"
+           if rows and all(r["cv"] < 1e-6 for r in rows) else "")
+    return ("; not decided: " + "; ".join(out) + why) if out else ""
+
+
+def _median_bias_limit(n: dict) -> float:
+    ag = [r["pathtraced"]["agreement"] for r in n["rows"] if r.get("pathtraced")]
+    return float(np.median([a["bias_limit"] * a["mean_rel_diff_se"] for a in ag]))
 
 
 def _paper_words(pp: dict) -> str:
@@ -146,7 +170,9 @@ def cost_text(n: dict, shader: dict | None = None) -> str:
            f"converged, {R.fmt(v['checked']['converged_cpu_s'])} against "
            f"{R.fmt(v['checked']['pathtraced_converged_cpu_s'])} CPU-s (medians over those fields)"
            if v.get("checked") else "") for k, v in n["cost"].items())
-        + f"; all {len(n['rows'])} references {R.fmt(n['render_cpu_s'])} CPU-s, {R.fmt(n['render_wall_s'])} s wall. "
+        + f"; all {len(n['rows'])} references {R.fmt(n['render_cpu_s'])} CPU-s, {R.fmt(n['render_wall_s'])} s wall"
+        + (f", and the {len(checks)} path-traced check renders another {R.fmt(sum(c['cpu_s'] for c in checks))} CPU-s"
+           if (checks := [r["pathtraced"] for r in n["rows"] if r.get("pathtraced")]) else "") + ". "
           + ("Some references were reused from an older run without a kept measurement: their seconds are "
              "their headers' wall seconds × threads, more than their CPU seconds on a loaded machine. "
              if "header" in n.get("cost_sources", []) else "")
@@ -170,7 +196,9 @@ def _cvs(summ: dict, method: str) -> str:
     for cls, v in summ[method].items():
         if v["breaks_from_cv"] is not None:
             parts.append(f"the realistic field (CV {R.fmt(v['breaks_from_cv'])})" if cls == REALISTIC
-                         else f"ell {R.esc(cls)} from CV {R.fmt(v['breaks_from_cv'])}")
+                         else f"ell {R.esc(cls)} at CV {R.fmt(v['breaks_from_cv'])}"
+                         + (f" (holds again at CV {R.fmt(v['holds_to_cv'])})"
+                            if v.get("holds_to_cv") is not None and v["holds_to_cv"] > v["breaks_from_cv"] else ""))
     return ", ".join(parts)
 
 
@@ -210,9 +238,14 @@ def patchy_sentence(n: dict) -> str:
     out += "; " + "; ".join(helped) + (f"; on block means twostream breaks {area}" if area else
                                        "; on block means twostream breaks in no decided bin")
     c = n["cost"][kind]
-    out += (f". A reference here costs {R.fmt(c['cpu_s_median'])} CPU-s; a converged one "
-            f"({R.fmt(n['converged']['noise'])} noise, {R.fmt(n['converged']['side_px'])}² px) "
-            f"{R.fmt(c['converged_cpu_s_median'])} CPU-s (section 4b).")
+    ck = c.get("checked")
+    out += (f". A reference here costs {R.fmt(c['cpu_s_median'])} CPU-s (median over the fields, each its engine's); "
+            f"a converged one ({R.fmt(n['converged']['noise'])} noise, {R.fmt(n['converged']['side_px'])}² px) "
+            f"{R.fmt(c['converged_cpu_s_median'])} CPU-s"
+            + (f"; on the {ck['n']} fields up to CV {R.fmt(n['settings']['perturbation']['max_cv'])} the perturbation "
+               f"estimator's converged reference costs {R.fmt(ck['converged_cpu_s'])} CPU-s against the path tracer's "
+               f"{R.fmt(ck['pathtraced_converged_cpu_s'])}" if ck and "max_cv" in n["settings"].get("perturbation", {})
+               else "") + " (section 4b).")
     return out
 
 

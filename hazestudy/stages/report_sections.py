@@ -57,8 +57,10 @@ def _ridge_row(ridge: dict | None) -> list:
         return []
     ow = ridge["over_white"]
     return [[f"N0 exp(−delta D) / white, D = {R.fmt(float(np.mean(ridge['depth_m'])))} m",
-             "the light at depth D below the layer top, (6): the combination of N0 and delta the pixels fix "
-             "(the two trade along it; section 2c)", "", float(np.mean(ow[CAL_SHIPPED_SET])),
+             "the light at depth D below the layer top, (6): the combination of N0 and delta best fixed where the "
+             "two are correlated (D from the fit's Laplace covariance; its 16–84 % half-width "
+             f"{R.fmt(ridge['half_width'])} of its value against N0's {R.fmt(ridge['n0_half_width'])}; coverage: "
+             "section 2c, on synthetic inside images)", "", float(np.mean(ow[CAL_SHIPPED_SET])),
              f"{R.fmt(float(np.mean(ow['p16'])))} – {R.fmt(float(np.mean(ow['p84'])))}"]]
 
 
@@ -118,9 +120,9 @@ def recommended_html(n: dict) -> str:
              f"physical mean free path 1/sigma_t"
              + (" (its interval reaching the prior bound: a mode, not a tight measurement)"
                 if any(k.startswith("mfp") for k in rec.get("interval_at_prior_bound") or []) else "")
-             + f"; the light-profile decay of each probe against diffusion theory's "
-             f"sigma_tr, delta from the exponential fit of the discrete-ordinates diffuse N in the asymptotic regime "
-             f"(section 7, fit (iii); it fits there only to the residuals shown in section 7):</p>"
+             + "; the light-profile decay of each probe against diffusion theory's "
+             "sigma_tr, delta from the exponential fit of the discrete-ordinates diffuse N in the asymptotic regime "
+             "(section 7, fit (iii); it fits there only to the residuals shown in section 7):</p>"
              + R.table(["probe", "albedo", "g", "delta [1/m]", "delta / sigma_tr"],
                        [[x["probe"], str(x["albedo"]), x["g"], x.get("delta"), x["delta_over_sigma_tr"]]
                         for x in law["delta_over_sigma_tr_by_probe"]], left=2)
@@ -332,6 +334,8 @@ def corrected_items(n: dict) -> list[str]:
                       if worst else "")
                    + ("; on discrete-ordinates references it is exact by construction up to its table's "
                       "interpolation" if method == "table" else "; a closed form, not exact on any reference")
+                   + ("; the atlas's scenes with panels stand on their converged 3-D references (section 1c)"
+                      if (n.get("panel_reference") or {}).get("rows") else "")
                    + f". Against the path tracer: {len(agree)} of {len(pt)} scenes agree "
                    f"on sky and ground pixels" + (", median CIEDE2000 " + ", ".join(
                        f"{R.esc(r['label'])} {R.fmt(r['de00']['median'])}" for r in pt) if pt else "") + "."

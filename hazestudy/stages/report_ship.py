@@ -13,10 +13,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from analysis import metrics, model, report as R
+from analysis import metrics, report as R
 
 from .atlas import HOLDS_DE00
 from .context import Context
+from .report_panel import panel_limits
 from .report_patchy import patchy_limits
 
 #: The deciding percentile of the rule (the atlas's) [%] and its threshold [CIEDE2000].
@@ -215,7 +216,8 @@ def _use_text(use: str, u: dict, rows: dict) -> str:
     pt = (r.get("pathtraced_p90_by_regime") or {}).get(u["regime"]) or r.get("pathtraced_p90")
     over = f"its {pt[2]} path-traced scenes of this use" if u["regime"] and (r.get("pathtraced_p90_by_regime") or {}).get(
         u["regime"]) else f"{pt[2]} path-traced scenes" if pt else ""
-    circular = (f" Its atlas references are discrete-ordinates solutions, which this method interpolates: against "
+    circular = (f" Its atlas references are discrete-ordinates solutions, which this method interpolates, but for the "
+                f"scenes with panels on 3-D references (section 1c); against "
                 f"the path tracer (its noise and the panels' disturbance of the light included, section 8) its "
                 f"p{QUANTILE:g} runs from {R.fmt(pt[0])} to {R.fmt(pt[1])} over {over}"
                 + (f"; {pt[3]} of the {pt[2]} above the threshold {THRESHOLD:g}" if len(pt) > 3 and pt[3] else "")
@@ -297,7 +299,7 @@ def ship_html(n: dict) -> str:
     by_name = {r["name"]: r for r in rows}
     body += (f"<h3>What to ship</h3><p>The rule: {R.esc(RULE)}</p><ul>"
              + "".join(_use_text(use, u, by_name) for use, u in rec["uses"].items()) + "</ul>")
-    return body + patchy_limits(n.get("patchy_atlas"))
+    return body + patchy_limits(n.get("patchy_atlas")) + panel_limits(n.get("panel_reference"))
 
 
 def ship_section(ctx: Context, n: dict) -> tuple[str, str, str]:
