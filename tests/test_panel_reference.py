@@ -87,7 +87,7 @@ def test_tiny_block_numbers_check_and_report(tiny):
     assert tiny.figures["panel_reference"][0].is_file()
     html = panel_reference_html(tiny, n)
     assert "<table" in html and fmt(chk["chi2_dof"]) in html and fmt(row["noise_median"]) in html
-    assert "Converged references near the panels" in panel_sentence(n)
+    assert "3-D references near the panels" in panel_sentence(n)
     assert all(a != b for _, _, a, b in changed(n))
 
 
