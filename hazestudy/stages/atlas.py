@@ -230,7 +230,8 @@ def pixel_atlas(ctx: Context, pixels: list[dict], out_fig) -> dict:
                                             thresholds=(perception.JND_DE00, HOLDS_DE00) if metric == "de00" else (0.05,),
                                             ylabel=ylabel, logx=logx, logy=True)
                 ctx.figures[name] = (path, f"Failure atlas: {ylabel} against {xlabel} (pixels whose path enters the "
-                                           f"haze, on the converged references of the study's scenes and sun sweeps, "
+                                           f"haze, on the converged references of the study's scenes and sun sweeps (discrete ordinates; "
+                                           f"the scenes inside and above_down on their 3-D references, section 1c), "
                                            f"each render once; every source, a study scene or one sweep, weighted "
                                            f"equally and every image equally within its source, so the sun sweeps "
                                            f"of one scene count as one source; line: weighted median, band: "

@@ -46,15 +46,15 @@ def reference_noise(ref, var, white, passes=None) -> dict:
 
 
 def converged_references(ctx: Context) -> dict:
-    """``{job id: EXR path}`` of the 3-D references near the panels that the panel-reference
-    stage made (:mod:`hazestudy.stages.panel_reference`), for every job whose image is one of
-    those scenes' (a sweep value that is the scene itself renders the same file): they are
-    scored against them instead of their plane-parallel reference, which misses the light
-    the panels shadow and reflect around them, and count once in the atlas."""
+    """``{scene job id: EXR path}`` of the 3-D references near the panels that the
+    panel-reference stage made (:mod:`hazestudy.stages.panel_reference`): those scenes are
+    scored against them instead of their plane-parallel reference, which misses the light the
+    panels shadow and reflect around them. A sweep value that renders the scene's own image
+    keeps the plane-parallel reference, as the rest of its sweep (one reference along a
+    sweep), and the atlas counts the image once, as the scene's (its identity is the
+    discrete-ordinates file both jobs render)."""
     rows = (ctx.numbers.get("panel_reference") or {}).get("rows") or []
-    by_image = {Path(ctx.renders[f"scene/{r['scene']}"]): Path(ctx.out) / r["file"] for r in rows
-                if f"scene/{r['scene']}" in ctx.renders}
-    return {j: by_image[Path(p)] for j, p in ctx.renders.items() if Path(p) in by_image}
+    return {f"scene/{r['scene']}": Path(ctx.out) / r["file"] for r in rows}
 
 
 def evaluate_image(ref, lum_var, geom, params, white, method: str) -> dict:
@@ -189,7 +189,7 @@ def evaluation(ctx: Context) -> None:
             scatter = scattering_angle(ctx.specs[job.id], geom)
             # the image is its render file (named by the digest of everything that makes it),
             # so two jobs that render the same image count once in the atlas
-            image = Path(converged.get(job.id, ctx.renders[job.id])).name
+            image = Path(ctx.renders[job.id]).name
             source = f"scene {job.label}" if job.group == "scene" else f"sweep {job.sweep}"
             for m, ev in images.items():
                 atlas_pixels.append({"method": m, "case": cases, "d_over_mfp": d_over_mfp, "phi_deg": phi,

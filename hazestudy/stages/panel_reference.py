@@ -254,7 +254,7 @@ def _figure(ctx: Context, rows: list[dict], maps: list[dict]) -> None:
         im = ax_row[2].imshow(v, cmap="RdBu_r", vmin=-lim, vmax=lim)
         ax_row[2].contour(mp["panel"].astype(float), levels=[0.5], colors="k", linewidths=0.4)
         pp = r["plane_parallel"]
-        ax_row[2].set_title(f"converged / plane-parallel - 1 (black: panel edges)\nnear the panels "
+        ax_row[2].set_title(f"3-D / plane-parallel - 1 (black: panel edges)\nnear the panels "
                             f"{pp['near'].get('mean', float('nan')):+.2%}, on them {pp['panels'].get('mean', float('nan')):+.2%}",
                             fontsize=8)
         fig.colorbar(im, ax=ax_row[2], fraction=0.046)
@@ -266,8 +266,8 @@ def _figure(ctx: Context, rows: list[dict], maps: list[dict]) -> None:
     fig.savefig(path, dpi=figures.DPI, bbox_inches="tight")
     plt.close(fig)
     ctx.figures["panel_reference"] = (
-        path, "Per scene with panels: its discrete-ordinates reference (plane-parallel slab; on the panels the disort "
-              "engine's panel formula), the perturbation estimator's converged reference (what the atlas scores the scene against) "
+        path, "Per scene (inside, above_down): its discrete-ordinates reference (plane-parallel slab; on the panels the disort "
+              "engine's panel formula), the perturbation estimator's 3-D reference (what the atlas scores the scene against) "
               "(L = L0 + dL, docs/PHYSICS.md 15) at the same film, and their relative difference per pixel (pixels "
               "left out of every comparison blank). Common exposure per row (Reinhard tone map of radiance / its "
               "90th percentile, sRGB).", "hazestudy.stages.panel_reference._figure")

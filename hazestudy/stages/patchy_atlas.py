@@ -59,7 +59,7 @@ def _figures(ctx: Context, n: dict, strip_file) -> None:
         ctx.figures[f"patchy_{kind}"] = (
             path, f"{kind}: rms error per pixel against the realisation rendered (its reference: "
                   + (f"the perturbation estimator's up to CV {n['settings']['perturbation'].get('max_cv', 'any')}, the path "
-                     "tracer's above, so the grey noise band steps down below that CV" if n.get("check") else
+                     "tracer's above, so the grey noise band drops toward that CV" if n.get("check") else
                      "the path tracer's") + "), net of the reference's noise "
                   "(sqrt of the squared excess, analysis.patchy_score.noise_net), against the field's measured CV, "
                   "one panel per correlation-length class (CV 0 in each); grey band: the reference's median "

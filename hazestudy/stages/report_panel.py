@@ -49,8 +49,8 @@ def panel_reference_html(ctx: Context, n: dict) -> str:
             f"plane-parallel reference: on the panels, on the sky and ground pixels within {s['near_px']} px of "
             "them ('near') and on all other sky and ground pixels ('far'). <b>The atlas scores these scenes' images "
             "against the 3-D references</b> (their figures in section 3, the atlas's pixels from them in section 4, and "
-            "so sections 8 and 9's atlas errors; a sweep value whose image is the scene itself with it); the other "
-            "sweep images (those of inside have panels too), the above scene (its panels stand above the layer, where "
+            "so sections 8 and 9's atlas errors, where the image counts once, as the scene's); the sweeps, their value "
+            "that renders the scene's own image included (one reference along a sweep), the sweep images (those of inside have panels too), the above scene (its panels stand above the layer, where "
             "the estimator does not go), the calibration (section 2), the slip tests, the targets' contrast and the "
             "tables under a moving sun stay on the plane-parallel references. On their sky and ground pixels the 3-D "
             "reference differs from the plane-parallel one by "
@@ -66,7 +66,7 @@ def panel_reference_html(ctx: Context, n: dict) -> str:
         classes=["good" if (r.get("check") or {}).get("verdict") == "agree" else "bad" for r in n["rows"]
                  if r.get("check")], left=1)
     body += "<h3>The plane-parallel reference against the 3-D one</h3>" + R.table(
-        ["scene", "film", "median noise", "passes' wall s (all)", "table build s", "panels: pixels", "mean ± s.e.",
+        ["scene", "film", "median noise (relative)", "passes' wall s (all)", "table build s", "panels: pixels", "mean ± s.e.",
          "p5 … p95", "|z| > 3 (fraction)", "near: pixels", "mean ± s.e.", "p5 … p95", "|z| > 3 (fraction)", "far: pixels",
          "mean ± s.e.", "p5 … p95", "|z| > 3 (fraction)", "sky and ground: χ²/dof ÷ ν/(ν−2)", "verdict"],
         [[r["scene"], "x".join(map(str, r["film"])), r["noise_median"], r["pass_wall_s"], r["table_build_s"]]
@@ -133,6 +133,6 @@ def panel_limits(n: dict | None) -> str:
     far = "; ".join(f"{_pct(r['plane_parallel']['far'].get('mean'))} ({R.esc(r['scene'])})" for r in n["rows"])
     return ("<p><b>Limits where objects shadow the field.</b> Against the 3-D references of section 1c: "
             + "; ".join(parts) + f". Their 3-D / plane-parallel − 1 away from the panels is {far}; the sun sweeps of "
-            "inside have panels too and stand on plane-parallel references, so the uses above are not validated "
-            "where panels or other objects shadow the light around them.</p>")
+            "inside have panels too, as has the above scene, and they stand on plane-parallel references, so the uses "
+            "above are not validated where panels or other objects shadow the light around them.</p>")
 

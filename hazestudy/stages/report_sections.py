@@ -59,7 +59,7 @@ def _ridge_row(ridge: dict | None) -> list:
     return [[f"N0 exp(−delta D) / white, D = {R.fmt(float(np.mean(ridge['depth_m'])))} m",
              "the light at depth D below the layer top, (6): the combination of N0 and delta best fixed where the "
              "two are correlated (D from the fit's Laplace covariance; its 16–84 % half-width "
-             f"{R.fmt(ridge['half_width'])} of its value against N0's {R.fmt(ridge['n0_half_width'])}; coverage: "
+             f"{R.fmt(ridge['half_width'])} of its median against N0's {R.fmt(ridge['n0_half_width'])}; coverage: "
              "section 2c, on synthetic inside images)", "", float(np.mean(ow[CAL_SHIPPED_SET])),
              f"{R.fmt(float(np.mean(ow['p16'])))} – {R.fmt(float(np.mean(ow['p84'])))}"]]
 
@@ -334,7 +334,7 @@ def corrected_items(n: dict) -> list[str]:
                       if worst else "")
                    + ("; on discrete-ordinates references it is exact by construction up to its table's "
                       "interpolation" if method == "table" else "; a closed form, not exact on any reference")
-                   + ("; the atlas's scenes with panels stand on their converged 3-D references (section 1c)"
+                   + ("; the atlas's scenes inside and above_down stand on their 3-D references (section 1c)"
                       if (n.get("panel_reference") or {}).get("rows") else "")
                    + f". Against the path tracer: {len(agree)} of {len(pt)} scenes agree "
                    f"on sky and ground pixels" + (", median CIEDE2000 " + ", ".join(

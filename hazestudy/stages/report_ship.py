@@ -217,7 +217,7 @@ def _use_text(use: str, u: dict, rows: dict) -> str:
     over = f"its {pt[2]} path-traced scenes of this use" if u["regime"] and (r.get("pathtraced_p90_by_regime") or {}).get(
         u["regime"]) else f"{pt[2]} path-traced scenes" if pt else ""
     circular = (f" Its atlas references are discrete-ordinates solutions, which this method interpolates, but for the "
-                f"scenes with panels on 3-D references (section 1c); against "
+                f"scenes inside and above_down on 3-D references (section 1c); against "
                 f"the path tracer (its noise and the panels' disturbance of the light included, section 8) its "
                 f"p{QUANTILE:g} runs from {R.fmt(pt[0])} to {R.fmt(pt[1])} over {over}"
                 + (f"; {pt[3]} of the {pt[2]} above the threshold {THRESHOLD:g}" if len(pt) > 3 and pt[3] else "")
