@@ -327,3 +327,27 @@ def patchy_error_vs_cv(path, title: str, rows: list[dict], methods: list, tolera
     axes[0, -1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     fig.suptitle(title, fontsize=10)
     return _save(fig, path)
+
+
+def coverage_curves(path, title: str, curves: dict, levels: dict) -> Path:
+    """Coverage against the posterior's central probability: for each quantity, the fraction
+    of the check's fits whose known answer lies inside the posterior's central interval of
+    probability c (``curves``: label -> the fits' scores |2u - 1|, u the answer's posterior CDF)
+    against c; a calibrated posterior lies on the diagonal, an overconfident one below it. The
+    nominal 68 % and 95 % are dotted, and each quantity's recalibrated levels (``levels``:
+    label -> (c68, c95)) are marked where its curve crosses them."""
+    fig, ax = plt.subplots(figsize=(4.6, 4.0))
+    c = np.linspace(0.0, 1.0, 401)
+    ax.plot(c, c, "-", color="0.6", lw=1, label="calibrated")
+    for label, scores in curves.items():
+        s = np.sort(np.asarray(scores, dtype=np.float64))
+        line, = ax.plot(c, np.searchsorted(s, c, side="right") / max(s.size, 1), "-", lw=1.3,
+                        label=f"{label} ({s.size} fits)")
+        for lv, q in zip(levels.get(label, ()), (0.6827, 0.95)):
+            ax.plot([lv], [q], "o", ms=4, color=line.get_color())
+    for q in (0.6827, 0.95):
+        ax.axhline(q, ls=":", color="k", lw=0.8)
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1.02)
+    return _finish(fig, ax, path, title, "posterior central probability c of the interval",
+                   "fraction of the check's fits covered", grid_which="major")

@@ -70,6 +70,7 @@ calibration:
 coverage_kernels:         # the calibration's coverage check again with exponential-kernel misfits of these
   lengths_px: [3, 6]         # correlation lengths (a mechanism unlike the likelihood's and the study's fields)
   replicates: 100          # per length (about 0.3 s each)
+  emcee_checks: 24         # of them also fitted by emcee: the shipped (recalibrated) intervals scored on a mechanism no level saw (~8 s each)
 
 # The scenes that are calibrated and shown side by side.
 scenes:

@@ -5,7 +5,7 @@ The package follows the fit's flow: :mod:`.datasets` (the data) -> :mod:`.parame
 :mod:`.identifiability` (what the data cannot tell) -> :mod:`.sampling` (MAP, emcee)
 -> :mod:`.summary` -> :mod:`.fit` (one fit) -> :mod:`.run` (every scene and the joint fit); :mod:`.corner` draws posteriors;
 :mod:`.correlation` (the correlated misfit), :mod:`.coverage` (the intervals checked on
-a known answer) and :mod:`.validation` (held-out errors, the fits per viewing regime).
+a known answer), :mod:`.recalibration` (the shipped intervals set by that check) and :mod:`.validation` (held-out errors, the fits per viewing regime).
 
 Data and likelihood
 -------------------
@@ -74,7 +74,11 @@ term dominates), or the correlation between the linear and perceptual terms (bot
 the same pixels, see above). :mod:`.coverage` checks the intervals on a known answer
 under misfit fields made otherwise (the study's own residual fields, shifted and
 flipped, or an exponential-kernel field); the parameter they cover on real data is a
-pseudo-true one, set by the pixels and their weights.
+pseudo-true one, set by the pixels and their weights. The tempering alone leaves delta
+and N0 overconfident (the part of the misfit along the model's gradients is absorbed by
+the parameters, so the residual cannot show it), so the intervals a fit ships are
+recalibrated on that check (:mod:`.recalibration`): the posterior's central interval at the
+split-conformal level of the check's emcee fits, scored held out by field and by mechanism.
 
 Reference N0. One definition: the scene white ``W`` above, per channel; it is the
 start value of N0 and its value when the fit fixes it. N0 itself stays a free

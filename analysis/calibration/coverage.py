@@ -37,8 +37,10 @@ only the curvature changes. The interval of lambda, delta and N0 is the MAP +- z
 in the sampled (log) coordinate; coverage is the fraction of replicates whose interval
 holds the truth, with its binomial standard error ``sqrt(p (1 - p) / n)``. The first
 ``emcee_checks`` replicates are also fitted with the full emcee pipeline (:func:`~.fit.fit`):
-the widths of its intervals against the Laplace ones, and the coverage of the intervals the
-calibration ships (:func:`emcee_coverage`: emcee's quantiles; a parameter the Fisher rule finds
+the widths of its intervals against the Laplace ones, the truth's place in each posterior
+(:func:`pit`, from which :mod:`.recalibration` sets the levels of the intervals the
+calibration ships), and the coverage of the posterior's own intervals
+(:func:`emcee_coverage`: emcee's quantiles; a parameter the Fisher rule finds
 not identified is sampled over its prior, so its interval is prior-wide), with each chain's
 convergence and a verdict per parameter and level (:func:`verdict`). Where the study's fields
 come named, the coverage is also split by the field each replicate's misfit came from
@@ -66,7 +68,9 @@ misfit scale inflation does not mend it: the tempering weight divided by 1.5^2 (
 replicates, paired; not calibrated on held-out fields, a probe only) raised the 95 % coverage
 of delta and N0 from .833 to .958 but lowered the 68 % from .58 / .54 to .33, because the wider
 posterior runs further along the ridge towards the prior's bound (N0 to 1e3) and its central
-interval moves with the prior's extent rather than the data.
+interval moves with the prior's extent rather than the data. What mends it is measured on the
+check itself: :mod:`.recalibration` widens (or narrows) the posterior's own central interval to
+the level at which the check's fits cover at nominal, and scores that held out.
 """
 
 from __future__ import annotations
@@ -276,6 +280,7 @@ def coverage(n_replicates: int, seed: int, *, mechanism: str = "exponential", st
                                 "largest |log ratio| of the two), which the coverage is measured against. On the "
                                 "study's references the intervals cover the pseudo-true parameter of the real "
                                 "misfit, set by the pixels and their likelihood weights, not the scene's physics"}
+    out["source_names"] = names  # the study fields a replicate's ``source`` indexes (None: unnamed)
     out["emcee_check"] = _emcee_check(datasets, reps, seed, method, model, sources) if datasets else []
     out["emcee_coverage"] = emcee_coverage(out["emcee_check"], names)
     out["wall_time_s"] = time.perf_counter() - t0
@@ -297,19 +302,30 @@ def _coverage_table(reps: list, err: np.ndarray, keep: np.ndarray) -> dict:
     return cov
 
 
+def pit(samples: np.ndarray, truth: float) -> float:
+    """The probability integral transform of ``truth`` under the posterior ``samples``: the
+    fraction of the samples below it (ties count half). Uniform on [0, 1] over replicates
+    where the posterior is calibrated; the truth lies inside the central interval of
+    probability ``c`` exactly where ``|2 u - 1| <= c``."""
+    x = np.asarray(samples, dtype=np.float64)
+    return float((np.count_nonzero(x < truth) + 0.5 * np.count_nonzero(x == truth)) / max(x.size, 1))
+
+
 def _emcee_check(datasets, reps, seed, method, model, sources=None) -> list:
     """Per checked replicate: the full fit's (:func:`~.fit.fit`) intervals against the truth,
     the half-width of its 68 % interval (p16..p84, log) over the tempered Laplace sd (1: the
     same width), its convergence record and which parameters the Fisher rule found not
-    identified (sampled with the others, not fixed), and the coverage of the light at the
-    ridge's depth (``ridge``: None without a ridge)."""
+    identified (sampled with the others, not fixed), the truth's place in each posterior
+    (``pit``: :func:`pit`, None for a fixed parameter) and the coverage and PIT of the light at
+    the ridge's depth (``ridge``: None without a ridge)."""
     out = []
     for i, ds in enumerate(datasets):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", CalibrationWarning)
             res = fit([ds], method=method, seed=seed + 1000 + i, max_pixels=COVERAGE_MAX_PIXELS, model=model,
                       misfit="neff", name=f"coverage-{i}")
-        ratios, covered = {}, {}
+        ratios, covered, pits = {}, {}, {}
+        samples = dict(zip(res["samples"]["names"], np.asarray(res["samples"]["values"]).T))
         for j, n in enumerate(COVERAGE_PARAMS):
             e = res["params"][n]
             ratios[n] = (None if e["fixed"] else
@@ -318,16 +334,19 @@ def _emcee_check(datasets, reps, seed, method, model, sources=None) -> list:
             # the interval the calibration ships (a structurally fixed parameter's is its one value)
             covered[n] = {level: bool(float(np.mean(e[lo])) <= truth <= float(np.mean(e[hi])))
                           for level, (lo, hi) in EMCEE_INTERVALS.items()}
+            pits[n] = None if e["fixed"] or n not in samples else pit(samples[n], truth)
         conv = res["convergence"]
         # the light at the ridge's depth D, N0 exp(-delta D): the combination the pixels fix
         ridge = (res.get("ridge_light") or {}).get("n0")
         if ridge is not None:
             d_true, n0_true = (float(np.exp(reps[i]["true"][COVERAGE_PARAMS.index(k)])) for k in ("delta", "n0"))
             truth = n0_true * math.exp(-d_true * ridge["depth_m"])
-            ridge = {"depth_m": ridge["depth_m"],
+            light = samples["n0"] * np.exp(-samples["delta"] * ridge["depth_m"])
+            ridge = {"depth_m": ridge["depth_m"], "pit": pit(light, truth),
                      "covered": {level: bool(ridge[lo] <= truth <= ridge[hi])
                                  for level, (lo, hi) in EMCEE_INTERVALS.items()}}
-        out.append({"width_ratio": ratios, "covered": covered, "ridge": ridge, "converged": conv["converged"],
+        out.append({"width_ratio": ratios, "covered": covered, "pit": pits, "ridge": ridge,
+                    "converged": conv["converged"],
                     "n_tau": conv["n_tau"], "n_steps": conv["n_steps"], "acceptance": conv["acceptance"],
                     "wall_time_s": res["wall_time_s"],
                     "fixed": [n for n in res["fixed"] if n != "a"],

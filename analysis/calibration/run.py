@@ -14,6 +14,7 @@ from .coverage import coverage
 from .datasets import joint_compatible
 from .errors import MixedScenesError
 from .fit import fit
+from .recalibration import apply as apply_levels, recalibration
 from .validation import validate
 
 
@@ -30,7 +31,10 @@ def calibrate(datasets, *, method: str = "paper", seed: int, joint: bool = True,
     folds) and the regime fits (:mod:`.validation`, ``"validation"``); ``coverage_replicates`` > 0: add the coverage check
     (:mod:`.coverage`, ``"coverage"``) with that many replicates, misfit ``coverage_mechanism``
     (``"study"``: the per-scene fits' own residual fields; ``"exponential"``) and
-    ``coverage_emcee_checks`` replicates also fitted by emcee. Other keywords go to :func:`fit`.
+    ``coverage_emcee_checks`` replicates also fitted by emcee; with those, every fit's lambda,
+    delta, N0 and ridge light also get the intervals recalibrated on them
+    (:mod:`.recalibration`: ``"calibrated"`` beside the posterior quantiles, the check's
+    ``emcee_coverage.recalibrated``). Other keywords go to :func:`fit`.
     """
     datasets = list(datasets)
     if max_pixels is None:
@@ -55,11 +59,12 @@ def calibrate(datasets, *, method: str = "paper", seed: int, joint: bool = True,
                 progress(f"calibrate jointly over {keys}")
             out["joint"] = fit(datasets, method=method, seed=seed + len(datasets), joint_groups=True,
                                progress=progress, name="joint", **kwargs)
+    samples = {}
     for key, res in list(out["scenes"].items()) + [("joint", out["joint"])]:
         if res and "samples" in res:
-            samples = res.pop("samples")
+            samples[key] = res.pop("samples")
             if figures_dir is not None:
-                res["corner_plot"] = str(corner_plot(samples, Path(figures_dir) / f"corner_{key}.png", title=key))
+                res["corner_plot"] = str(corner_plot(samples[key], Path(figures_dir) / f"corner_{key}.png", title=key))
     if holdout_blocks > 0:
         t0 = time.perf_counter()
         out["validation"] = validate(datasets, out, method=method, seed=seed + 1000, max_pixels=kwargs["max_pixels"],
@@ -73,6 +78,13 @@ def calibrate(datasets, *, method: str = "paper", seed: int, joint: bool = True,
                                    study_fields=dict(fields), emcee_checks=int(coverage_emcee_checks),
                                    method=method, model=kwargs.get("model"), progress=progress)
         out["coverage"]["fields_from"] = sorted(fields) if mech == "study" else []
+        emc = out["coverage"].get("emcee_coverage")
+        if emc is not None:
+            emc["recalibrated"] = recalibration(out["coverage"]["emcee_check"], out["coverage"]["source_names"])
+            # the intervals the calibration ships: the posterior's at the recalibrated levels
+            for key, res in list(out["scenes"].items()) + [("joint", out["joint"])]:
+                if key in samples:
+                    apply_levels(res, samples[key], emc["recalibrated"]["levels"])
     return out
 
 

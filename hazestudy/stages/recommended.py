@@ -22,27 +22,57 @@ def recommended(ctx: Context) -> None:
     ctx.numbers["recommended"] = recommended_set(ctx)
 
 
+#: The posterior quantiles of a nominal level, where a fit carries no recalibrated interval.
+POSTERIOR_INTERVAL = {"68": ("p16", "p84"), "95": ("p2.5", "p97.5")}
+
+
+def shipped(entry: dict, level: str) -> tuple[float, float]:
+    """The interval a fit ships for one parameter (or ridge light) entry at ``level`` ("68",
+    "95"): the posterior's at the level recalibrated on the coverage check
+    (:mod:`analysis.calibration.recalibration`, ``calibrated``) where the calibration made one,
+    else the posterior's own quantiles."""
+    if entry.get("calibrated") and level in entry["calibrated"]:
+        lo, hi = entry["calibrated"][level]
+    else:
+        lo, hi = (entry[q] for q in POSTERIOR_INTERVAL[level])
+    return float(lo), float(hi)
+
+
+def interval_basis(entries: dict) -> str:
+    """What :func:`shipped` gives for the entries ``{label: entry}``, in words."""
+    levels = {k: e["calibrated_level"] for k, e in entries.items() if e.get("calibrated_level")}
+    if levels:
+        return ("recalibrated on the coverage check: the posterior's central interval of probability "
+                + "; ".join(f"{k} {float(lv['68']):.3g} (shipped as 68 %) and {float(lv['95']):.3g} (as 95 %)"
+                            for k, lv in levels.items()))
+    return "the posterior's own 16-84 % and 2.5-97.5 % quantiles (no recalibration in this study)"
+
+
 def _ridge_light(ridge: dict, white: np.ndarray, n0_params: dict) -> dict | None:
     """The joint fit's light at its ridge's depth as a ratio to the white, per channel (the
     combination of N0 and delta the pixels fix best: ``analysis.calibration.summary.ridge_light``),
-    with the relative half-width of its 16-84 % interval beside N0's (``n0_params``: the fit's
-    N0 parameters by name); None where the fit had no ridge."""
+    with the relative half-width of its shipped 68 % interval (:func:`shipped`) beside N0's
+    (``n0_params``: the fit's N0 parameters by name); None where the fit had no ridge."""
     keys = [k for k in ("n0", "n0_r", "n0_g", "n0_b") if k in ridge]
     if not keys:
         return None
 
-    def per_channel(q):
-        v = [float(ridge[k][q]) for k in keys]
+    def per_channel(values):
+        v = [float(x) for x in values]
         return (np.asarray(v * 3 if len(v) == 1 else v, float) / white).tolist()
 
     depth = [float(ridge[k]["depth_m"]) for k in keys]
 
-    def half(entry):  # half the 16-84 % interval relative to the median, channel mean
-        return float(np.mean([0.5 * (entry[k]["p84"] - entry[k]["p16"]) / entry[k]["median"] for k in keys]))
+    def half(entry):  # half the shipped 68 % interval relative to the median, channel mean
+        return float(np.mean([0.5 * (shipped(entry[k], "68")[1] - shipped(entry[k], "68")[0]) / entry[k]["median"]
+                              for k in keys]))
 
     return {"depth_m": depth * 3 if len(depth) == 1 else depth,
             "half_width": half(ridge), "n0_half_width": half(n0_params),
-            "over_white": {q: per_channel(q) for q in (CAL_SHIPPED_SET, "p16", "p84", "p2.5", "p97.5")},
+            "over_white": {CAL_SHIPPED_SET: per_channel(ridge[k][CAL_SHIPPED_SET] for k in keys)}
+                          | {f"{lv}_{end}": per_channel(shipped(ridge[k], lv)[i] for k in keys)
+                             for lv in ("68", "95") for i, end in enumerate(("lo", "hi"))},
+            "interval_basis": interval_basis({"ridge light": ridge[keys[0]]}),
             "definition": "N0 exp(-delta D) / W: the light at the depth D below the layer top where the pixels "
                           "fix the product of eq. (6) (N0 and delta trade along this ridge, so their own "
                           "intervals are wider than this one's)"}
@@ -59,7 +89,7 @@ def recommended_set(ctx: Context) -> dict:
     if not joint.get("map"):
         return {}
     white = np.asarray(joint["white"], float)  # the white the joint fit's scenes share
-    # the shipped set (CAL_SHIPPED_SET, with the 16-84 % interval), as the glance and section 2 quote it
+    # the shipped set (CAL_SHIPPED_SET) with its shipped 68 % and 95 % intervals (:func:`shipped`)
     jp = joint.get("params") or {}
 
     def channels(name, q):
@@ -69,8 +99,17 @@ def recommended_set(ctx: Context) -> dict:
 
     m = {"mfp": channels("mfp", CAL_SHIPPED_SET), "delta": float(jp["delta"][CAL_SHIPPED_SET]),
          "a": float(jp["a"][CAL_SHIPPED_SET]), "n0": channels("n0", CAL_SHIPPED_SET)}
-    interval = {q: {"mfp_m": channels("mfp", q), "delta_per_m": float(jp["delta"][q]), "a": float(jp["a"][q]),
-                    "n0_over_white": (np.asarray(channels("n0", q), float) / white).tolist()} for q in ("p16", "p84")}
+    def bounds(name, level, end):
+        keys = [k for k in (name, f"{name}_r", f"{name}_g", f"{name}_b") if k in jp]
+        v = [shipped(jp[k], level)[end] for k in keys]
+        return v * 3 if len(v) == 1 else v
+
+    interval = {f"{lv}_{tag}": {"mfp_m": bounds("mfp", lv, end), "delta_per_m": bounds("delta", lv, end)[0],
+                                "a": bounds("a", lv, end)[0],
+                                "n0_over_white": (np.asarray(bounds("n0", lv, end), float) / white).tolist()}
+                for lv in ("68", "95") for end, tag in enumerate(("lo", "hi"))}
+    first = lambda name: next((jp[k] for k in (name, f"{name}_g") if k in jp), {})  # noqa: E731
+    interval["basis"] = interval_basis({"lambda": first("mfp"), "delta": first("delta"), "N0": first("n0")})
     validity = {}
     for quantity, label, bins, _ in ATLAS_AXES:
         by_case = {}

@@ -112,16 +112,27 @@ def references_section(ctx: Context, n: dict) -> tuple[str, str, str]:
 def calibration_section(ctx: Context, n: dict) -> tuple[str, str, str]:
     """Section 2: calibration."""
     cal = n.get("calibration") or {}
-    body = ""
+    lv = ((((cal.get("coverage") or {}).get("emcee_coverage") or {}).get("recalibrated") or {}).get("levels") or {})
+    names = {"mfp": "lambda", "delta": "delta", "n0": "N0", "ridge": "ridge light"}
+    body = ("<p>Posterior columns: emcee's quantiles under the tempered likelihood. Shipped columns: the "
+            "posterior's central interval at the probability that covers at nominal in the coverage check "
+            "(section 2c, recalibrated): "
+            + "; ".join(f"{names.get(q, q)} {R.fmt(t['68']['c'])} for 68 % and {R.fmt(t['95']['c'])} for 95 %"
+                        for q, t in lv.items())
+            + ". Where a level exceeds its nominal probability the posterior is overconfident and the shipped "
+              "interval is wider than its own; where it is below, narrower.</p>") if lv else ""
     for key, entry in list((cal.get("scenes") or {}).items()) + ([("joint", cal["joint"])] if cal.get("joint") else []):
         prow, classes = [], []
         for pname, v in (entry.get("params") or {}).items():
             status = ("derived" if pname == "a_delta" else "fixed (not measured)" if v.get("fixed") else
                       "on a prior bound" if v.get("at_prior_bound") else
                       f"degenerate with {', '.join(v['degenerate_with'])}" if v.get("degenerate_with") else "fitted")
+            cal_iv = v.get("calibrated") or {}
             prow.append([pname, v.get("median"), f"{R.fmt(v.get('p16'))} – {R.fmt(v.get('p84'))}",
-                         f"{R.fmt(v.get('p2.5'))} – {R.fmt(v.get('p97.5'))}", v.get("map"), R.esc(v.get("note", "")),
-                         status])
+                         f"{R.fmt(v.get('p2.5'))} – {R.fmt(v.get('p97.5'))}"]
+                        + [f"{R.fmt(cal_iv[lv][0])} – {R.fmt(cal_iv[lv][1])}" if lv in cal_iv else "—"
+                           for lv in ("68", "95")]
+                        + [v.get("map"), R.esc(v.get("note", "")), status])
             classes.append("good" if status in ("fitted", "derived") else "warn")
         conv = entry.get("convergence", {})
         phys = entry.get("physical", {})
@@ -131,8 +142,9 @@ def calibration_section(ctx: Context, n: dict) -> tuple[str, str, str]:
         unmeasured = [f"{k}: {R.esc(why)}" for k, why in (phys.get("not_measured") or {}).items()]
         degenerate = [f"{d['params'][0]} and {d['params'][1]} (rho = {R.fmt(d['rho'])})"
                       for d in entry.get("degenerate") or []]
-        body += (f"<h3>{R.esc(key)}</h3>" + R.table(["parameter", "median", "16–84 %", "2.5–97.5 %", "MAP", "note",
-                                                     "status"], prow, classes=classes, left=1)
+        body += (f"<h3>{R.esc(key)}</h3>" + R.table(["parameter", "median", "posterior 16–84 %", "posterior 2.5–97.5 %",
+                                                     "shipped 68 % (recalibrated)", "shipped 95 % (recalibrated)",
+                                                     "MAP", "note", "status"], prow, classes=classes, left=1)
                  + "<p class=small>Convergence: " + ", ".join(
                      f"{k} {R.fmt(conv.get(k))}" for k in ("converged", "n_steps", "n_tau", "acceptance") if k in conv)
                  + (". Against the physics (fitted parameters only): " + ", ".join(measured) + "."

@@ -6,10 +6,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from analysis import report as R
+from analysis import figures, report as R
 from analysis.calibration.coverage import verdict as coverage_verdict
+from analysis.calibration.recalibration import score
 from analysis.calibration.settings import CAL_MAX_STEPS, CAL_N_TAU
 
+from hazestudy.infra import paths
 from .context import Context
 from .parameters import near_prior_bound
 
@@ -177,8 +179,9 @@ def _emcee_coverage_html(cov: dict) -> str:
                 for src, t in per.items()]
     per_cls = ["bad" if any(coverage_verdict(v["p"], cov["nominal"][lv], t["n"]) == "under-covers"
                             for d in t["coverage"].values() for lv, v in d.items()) else "good" for t in per.values()]
-    return ("<p><b>The intervals the calibration ships.</b> The check above scores MAP ± Laplace sd; the "
-            f"calibration ships emcee's 16–84 % and 2.5–97.5 % quantiles. On the first {emc['n']} replicates the "
+    return ("<p><b>The posterior's own intervals.</b> The check above scores MAP ± Laplace sd; the "
+            f"calibration's posterior has emcee's 16–84 % and 2.5–97.5 % quantiles (what it ships is recalibrated on "
+            f"these fits: below the exponential-kernel check). On the first {emc['n']} replicates the "
             "full fit was run. A parameter whose Laplace sd at the MAP exceeds half its prior's is not fixed but "
             "flagged not identified and sampled with the others"
             + (f" ({R.esc(unident)})" if unident else " (none here)")
@@ -188,8 +191,8 @@ def _emcee_coverage_html(cov: dict) -> str:
                if unident else "") + f". {_convergence(checks) if checks else ''}" + _ridge_light(emc) + " "
             + "Verdict per parameter and level: the nominal level within two binomial standard errors of it "
               "(sqrt(q (1 − q) / n), q nominal) passes. "
-            + (f"<b>Under-covering (over all the fits): {R.esc('; '.join(low))}.</b>" if low else
-               "<b>No shipped interval under-covers.</b>")
+            + (f"<b>The posterior's own intervals under-cover (over all the fits): {R.esc('; '.join(low))}.</b>"
+               if low else "<b>No posterior interval under-covers.</b>")
             + (f" Over-covering (wider than needed): {R.esc('; '.join(high))}." if high else "")
             + f" The Laplace columns are over all {cov['n_replicates']} replicates, the emcee ones over the first "
               f"{emc['n']}.</p>"
@@ -201,6 +204,62 @@ def _emcee_coverage_html(cov: dict) -> str:
                 + R.table(["misfit from", "replicates", "converged"]
                           + [f"{n} {lv} %" for lv in ("68", "95") for n in emc["coverage"]], per_rows,
                           classes=per_cls, left=1)) if per_rows else ""))
+
+
+_QUANTITY = {"mfp": "lambda", "delta": "delta", "n0": "N0", "ridge": "ridge light N0 exp(−delta D)"}
+
+
+def recalibrated_html(cov: dict | None, kernels: list | None) -> str:
+    """The intervals the calibration ships: the posterior's at the levels recalibrated on the
+    coverage check's emcee fits (``emcee_coverage.recalibrated``), and their coverage held out:
+    leave-one-field-out, and on the exponential-kernel fits no level saw (``coverage_kernels``'
+    ``recalibrated_coverage``), each cell with its verdict."""
+    rec = ((cov or {}).get("emcee_coverage") or {}).get("recalibrated")
+    if not rec:
+        return ("<p><b>No recalibration</b>: this study's coverage check fitted no replicate by emcee "
+                "(calibration setting coverage_emcee_checks), so the calibration ships the posterior's own "
+                "quantiles.</p>")
+    held = (rec.get("held_out") or {}).get("pooled") or {}
+    kern = [k for k in kernels or [] if k.get("recalibrated_coverage")]
+    rows, classes = [], []
+    for q, t in rec["levels"].items():
+        cells = [_QUANTITY.get(q, q), t["68"]["n"]]
+        cells += [R.fmt(t[lv]["c"]) + ("" if t[lv]["reachable"] else " (too few fits: the whole sampled range)")
+                  for lv in ("68", "95")]
+        verdicts = []
+        for table in [held] + [k["recalibrated_coverage"] for k in kern]:
+            for lv in ("68", "95"):
+                c = (table.get(q) or {}).get(lv)
+                cells.append((f"{R.fmt(c['p'])}" + (f" ± {R.fmt(c['se'])}" if 0 < c["p"] < 1 else "")
+                              + f" ({c['verdict']}, {c['n']} fits)") if c else "—")
+                if c:
+                    verdicts.append(c["verdict"])
+        rows.append(cells)
+        classes.append("bad" if "under-covers" in verdicts else "good")
+    heads = ["quantity", "check fits", "level shipped as 68 %", "level shipped as 95 %",
+             "held out by field: 68 %", "held out by field: 95 %"]
+    heads += [f"exponential kernel {R.fmt(k['length_px'])} px: {lv} %" for k in kern for lv in ("68", "95")]
+    bad = [r[0] for r, c in zip(rows, classes) if c == "bad"]
+    return ("<h3>The intervals the calibration ships: recalibrated on the check</h3>"
+            "<p>The emcee fits of the check above know the answer, so they measure how often the posterior's own "
+            "intervals hold it; under the study's fields delta and N0 are overconfident and lambda is not. For "
+            "each quantity and fit the PIT u is where the known answer falls in the fit's posterior; the truth "
+            "lies inside the posterior's central interval of probability c exactly where |2u − 1| ≤ c. The "
+            "level shipped for a nominal probability q is the split-conformal quantile of those scores, the "
+            "ceil(q (n + 1))-th smallest of the n fits' (for a new fit exchangeable with the check's it covers "
+            "with probability at least q); every fit of the study then ships the posterior's quantiles "
+            "(1 − c)/2 and (1 + c)/2 (<code>calibrated</code> beside each parameter's posterior quantiles in "
+            "calibration.json, and recommended.json). In-sample the levels cover q by construction, so they are "
+            "scored held out: each study field's fits at the levels set on the other fields' fits (pooled), and "
+            + (f"the first {len(kern[0]['emcee_check'])} replicates of each "
+               "exponential-kernel check below fitted by emcee, a mechanism no level saw. " if kern else
+               "(no exponential-kernel check fitted by emcee in this study). ")
+            + "The assumption: the study's fits are as over- or under-confident as the check's synthetic inside "
+              "fits; the held-out scores test that across fields and mechanisms, not across geometries. "
+            + (f"<b>Held out, the shipped intervals under-cover for {R.esc(', '.join(bad))}.</b>" if bad else
+               "<b>Held out, no shipped interval under-covers.</b>")
+            + f" Rule: {R.esc(rec['rule'])}.</p>"
+            + R.table(heads, rows, classes=classes, left=1))
 
 
 def _per_source_html(cov: dict) -> str:
@@ -395,10 +454,33 @@ def pathtraced_html(n: dict) -> str:
               "of lambda and delta is measured. lambda of a per-channel fit: the green channel.</p>")
 
 
+def coverage_curves_figure(ctx: Context, cov: dict | None) -> str:
+    """The coverage of the check's emcee fits against the posterior's central probability, per
+    quantity, with the recalibrated levels marked (:func:`analysis.figures.coverage_curves`);
+    nothing without a recalibration."""
+    rec = ((cov or {}).get("emcee_coverage") or {}).get("recalibrated")
+    if not rec:
+        return ""
+    checks = cov.get("emcee_check") or []
+
+    curves = {_QUANTITY.get(q, q): [s for s in (score(c, q) for c in checks) if s is not None] for q in rec["levels"]}
+    levels = {_QUANTITY.get(q, q): (t["68"]["c"], t["95"]["c"]) for q, t in rec["levels"].items()}
+    path = figures.coverage_curves(paths.report_dir(ctx.out) / "coverage_curves.png",
+                                   "Posterior intervals against the known answer (study fields)", curves, levels)
+    return R.figure(path, "Coverage of the posterior's central intervals over the coverage check's emcee fits "
+                          "(synthetic inside images under the study's residual fields), against the interval's "
+                          "probability c: on the diagonal a posterior is calibrated, below it overconfident. Dots: "
+                          "the levels shipped as 68 % and 95 % (where each curve first reaches the dotted nominal "
+                          "lines, by the split-conformal rule); these are set on these fits, so the held-out table "
+                          "above is their test.", "analysis.figures.coverage_curves", width="50%")
+
+
 def intervals_section(ctx: Context, n: dict) -> tuple[str, str, str]:
     """Section 2c: the intervals, held-out errors, regimes, and the path-traced fits."""
     cal = n.get("calibration") or {}
     body = (misfit_html(cal) + coverage_html(cal.get("coverage")) + kernel_coverage_html(n.get("coverage_kernels"))
+            + recalibrated_html(cal.get("coverage"), n.get("coverage_kernels"))
+            + coverage_curves_figure(ctx, cal.get("coverage"))
             + holdout_html(cal.get("validation"))
             + regimes_html(cal.get("validation")) + pathtraced_html(n))
     return ("intervals", "2c. What the intervals mean: correlated misfit, coverage, held-out error", body)

@@ -11,6 +11,7 @@ from analysis.calibration.settings import CAL_SHIPPED_SET
 from .context import Context
 from .contrast import KOSCHMIEDER
 from .parameters import PARAMETER_SETS, REFERENCE_NAMES, SHIPPED_SET_NAME
+from .recommended import interval_basis, shipped
 from .report_grid3d import grid3d_sentence
 from .report_panel import panel_sentence
 from .report_patchy import patchy_sentence
@@ -58,10 +59,11 @@ def _ridge_row(ridge: dict | None) -> list:
     ow = ridge["over_white"]
     return [[f"N0 exp(−delta D) / white, D = {R.fmt(float(np.mean(ridge['depth_m'])))} m",
              "the light at depth D below the layer top, (6): the combination of N0 and delta best fixed where the "
-             "two are correlated (D from the fit's Laplace covariance; its 16–84 % half-width "
+             "two are correlated (D from the fit's Laplace covariance; its 68 % half-width "
              f"{R.fmt(ridge['half_width'])} of its median against N0's {R.fmt(ridge['n0_half_width'])}; coverage: "
              "section 2c, on synthetic inside images)", "", float(np.mean(ow[CAL_SHIPPED_SET])),
-             f"{R.fmt(float(np.mean(ow['p16'])))} – {R.fmt(float(np.mean(ow['p84'])))}"]]
+             f"{R.fmt(float(np.mean(ow['68_lo'])))} – {R.fmt(float(np.mean(ow['68_hi'])))}",
+             f"{R.fmt(float(np.mean(ow['95_lo'])))} – {R.fmt(float(np.mean(ow['95_hi'])))}"]]
 
 
 def recommended_html(n: dict) -> str:
@@ -71,22 +73,25 @@ def recommended_html(n: dict) -> str:
     p = rec["params"]
     iv = rec.get("params_interval") or {}
 
-    def span(key):
-        lo, hi = (iv.get(q, {}).get(key) for q in ("p16", "p84"))
+    def span(key, level):
+        lo, hi = (iv.get(f"{level}_{end}", {}).get(key) for end in ("lo", "hi"))
         return (f"{R.fmt(float(np.mean(lo)))} – {R.fmt(float(np.mean(hi)))}" if lo is not None and hi is not None
                 else "—")
 
-    body = R.table(["parameter", "meaning", "unit", f"value ({SHIPPED_SET_NAME})", "16–84 %"], [
-        ["lambda", "mean free path of the transmission (2)", "m", float(np.mean(p["mfp_m"])), span("mfp_m")],
-        ["delta", "decay of the light profile (6)", "1/m", p["delta_per_m"], span("delta_per_m")],
-        ["a", "Weber-Fechner parameter (9): a display preference, held, not fitted", "", p["a"], span("a")],
-        ["N0 / white", "light at the layer top as a ratio to the white (a white Lambertian surface under sun and "
-                       "sky)", "", float(np.mean(p["n0_over_white"])), span("n0_over_white")],
+    def row(name, meaning, unit, value, key):
+        return [name, meaning, unit, value, span(key, "68"), span(key, "95")]
+
+    body = R.table(["parameter", "meaning", "unit", f"value ({SHIPPED_SET_NAME})", "68 % interval", "95 % interval"], [
+        row("lambda", "mean free path of the transmission (2)", "m", float(np.mean(p["mfp_m"])), "mfp_m"),
+        row("delta", "decay of the light profile (6)", "1/m", p["delta_per_m"], "delta_per_m"),
+        row("a", "Weber-Fechner parameter (9): a display preference, held, not fitted", "", p["a"], "a"),
+        row("N0 / white", "light at the layer top as a ratio to the white (a white Lambertian surface under sun and "
+                          "sky)", "", float(np.mean(p["n0_over_white"])), "n0_over_white"),
     ] + _ridge_row(rec.get("ridge_light")), left=3)
-    caveat = coverage_caveat(((n.get("calibration") or {}).get("coverage")))
+    caveat = coverage_caveat(n)
     bounded = rec.get("interval_at_prior_bound") or []
-    body += (f"<p class=small>16–84 %: the joint posterior's interval under the tempered likelihood (section 2c)"
-             f"{R.esc(caveat)}."
+    body += (f"<p class=small>Intervals: the joint posterior's under the tempered likelihood, "
+             f"{R.esc(iv.get('basis', ''))} (section 2c){R.esc(caveat)}."
              + (f" <b>The 95 % interval of {R.esc(', '.join(bounded))} reaches its prior bound</b>: its lower tail is "
                 f"the prior's, not a measurement (section 2)." if bounded else "") + "</p>")
     body += R.table(["atlas axis", "case", f"ranges where the paper's method holds ({rec['threshold_de00']:g} "
@@ -188,33 +193,52 @@ def _joint_vs_guess(n: dict) -> str:
             ", and it does better than the paper's guess in every scene of section 3")
 
 
-def coverage_caveat(cov: dict | None) -> str:
+def coverage_caveat(n: dict) -> str:
     """``; ...``: the verdict of the calibration's coverage check (section 2c) on the intervals
-    it ships (emcee's quantiles over the replicates fitted in full; without those, the tempered
-    MAP ± Laplace intervals of every replicate), a rule applied to the numbers
-    (:func:`analysis.calibration.coverage.verdict`: nominal within two binomial errors), with
-    the coverage of what fails; or '' without a check."""
+    it ships, a rule applied to the numbers (:func:`analysis.calibration.coverage.verdict`:
+    nominal within two binomial errors), with the coverage of what fails; or '' without a check.
+    Where the calibration recalibrated its intervals (:mod:`analysis.calibration.recalibration`)
+    the shipped ones are scored held out: each study field's fits at the levels set on the
+    others', and the exponential-kernel fits no level saw; else emcee's own quantiles over the
+    replicates fitted in full, or without those the tempered MAP ± Laplace intervals."""
+    cov = (n.get("calibration") or {}).get("coverage")
     if not cov:
         return ""
     from analysis.calibration.coverage import verdict
 
     nom = cov["nominal"]
-    names = {"mfp": "lambda", "delta": "delta", "n0": "N0"}
+    names = {"mfp": "lambda", "delta": "delta", "n0": "N0", "ridge": "the ridge light"}
     emc = cov.get("emcee_coverage")
-    if emc:
-        table, n = emc["coverage"], emc["n"]
-        what = (f"the shipped (emcee) intervals, {n} synthetic images fitted in full as the calibration fits, "
-                f"{emc['converged']} chains converged")
+    rec = (emc or {}).get("recalibrated")
+    if rec and rec.get("held_out"):
+        # (what was held out, its short name, its coverage table)
+        tables = [("each study field's fits at the levels set on the other fields'", "by field",
+                   rec["held_out"]["pooled"])]
+        tables += [(f"exponential-kernel fits of length {k['length_px']:g} px", f"kernel {k['length_px']:g} px",
+                    k["recalibrated_coverage"]) for k in n.get("coverage_kernels") or [] if k.get("recalibrated_coverage")]
+        what = ("the shipped (recalibrated) intervals scored held out, "
+                + "; ".join(f"{w} ({next(iter(t.values()))['68']['n']} fits)" for w, _, t in tables))
+
+        def found(which):
+            return {f"{lvl} % ({short})": {names.get(k, k): v[lvl]["p"] for k, v in t.items()
+                                            if v[lvl]["verdict"] == which}
+                    for _, short, t in tables for lvl in ("68", "95")}
     else:
-        table, n = cov["coverage"]["tempered"], cov["n_replicates"]
-        what = f"the tempered MAP ± Laplace intervals, {n} synthetic images (none fitted in full)"
-    def found(which):
-        return {lvl: {names.get(k, k): v[lvl]["p"] for k, v in table.items()
-                      if (v[lvl].get("verdict") or verdict(v[lvl]["p"], nom[lvl], n)) == which} for lvl in ("68", "95")}
+        if emc:
+            table, m = emc["coverage"], emc["n"]
+            what = (f"the shipped (emcee) intervals, {m} synthetic images fitted in full as the calibration fits, "
+                    f"{emc['converged']} chains converged")
+        else:
+            table, m = cov["coverage"]["tempered"], cov["n_replicates"]
+            what = f"the tempered MAP ± Laplace intervals, {m} synthetic images (none fitted in full)"
+        def found(which):
+            return {f"{lvl} %": {names.get(k, k): v[lvl]["p"] for k, v in table.items()
+                                 if (v[lvl].get("verdict") or verdict(v[lvl]["p"], nom[lvl], m)) == which}
+                    for lvl in ("68", "95")}
 
     def said(f):
-        return "; ".join(f"{lvl} % intervals cover " + ", ".join(f"{k} {R.fmt(p)}" for k, p in sorted(v.items()))
-                         + f" of the time (nominal {R.fmt(nom[lvl])})" for lvl, v in f.items() if v)
+        return "; ".join(f"{lvl} intervals cover " + ", ".join(f"{k} {R.fmt(p)}" for k, p in sorted(v.items()))
+                         + f" of the time (nominal {R.fmt(nom[lvl.split(' ')[0]])})" for lvl, v in f.items() if v)
 
     where = "in the coverage check under the study's own residual fields (section 2c)"
     low, high = found("under-covers"), found("over-covers")
@@ -240,7 +264,8 @@ def glance_html(n: dict) -> str:
     if jp:
         def iv(name):
             v = jp.get(name, {})
-            return (f"{R.fmt(v.get(CAL_SHIPPED_SET))} [{R.fmt(v.get('p16'))}, {R.fmt(v.get('p84'))}]"
+            lo, hi = shipped(v, "68") if v else (None, None)
+            return (f"{R.fmt(v.get(CAL_SHIPPED_SET))} [{R.fmt(lo)}, {R.fmt(hi)}]"
                     + (" (its 95 % interval reaches the prior bound: the lower end is the prior's)"
                        if v.get("interval_at_prior_bound") else ""))
         mfp_key = "mfp" if "mfp" in jp else next((k for k in jp if k.startswith("mfp")), None)
@@ -252,8 +277,9 @@ def glance_html(n: dict) -> str:
             f"({R.fmt(phys.get('sigma_tr'))} /m) and "
             f"{R.fmt(phys.get('ratio_delta_to_sigma_t'))} x sigma_t, the physical 1/lambda (the paper suggests delta = 1/lambda); a held at "
             f"{C.SIMULATOR_A:g}, the simulator's (a display preference no image can pin: section 3). The "
-            f"{SHIPPED_SET_NAME} with the 16-84 % posterior interval, as in the recommended set"
-            + coverage_caveat((n.get("calibration") or {}).get("coverage")) + ".")
+            f"{SHIPPED_SET_NAME} with its shipped 68 % interval, as in the recommended set ("
+            + R.esc(interval_basis({"lambda": jp.get(mfp_key) or {}, "delta": jp.get("delta") or {}})) + ")"
+            + coverage_caveat(n) + ".")
     ev = [e for e in (n.get("evaluation") or {}).values() if e["group"] == "scene"]
     if ev:
         rows = []
