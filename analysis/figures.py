@@ -330,10 +330,11 @@ def patchy_error_vs_cv(path, title: str, rows: list[dict], methods: list, tolera
 
 
 def coverage_curves(path, title: str, curves: dict, levels: dict) -> Path:
-    """Coverage against the posterior's central probability: for each quantity, the fraction
-    of the check's fits whose known answer lies inside the posterior's central interval of
-    probability c (``curves``: label -> the fits' scores |2u - 1|, u the answer's posterior CDF)
-    against c; a calibrated posterior lies on the diagonal, an overconfident one below it. The
+    """Coverage against the posterior probability of the interval: for each quantity, the
+    fraction of the check's fits whose known answer lies inside the posterior's interval of
+    probability c (``curves``: label -> the fits' scores, the smallest c whose interval holds the
+    answer: :func:`analysis.calibration.recalibration.score`) against c; a calibrated posterior
+    lies on the diagonal, an overconfident one below it. The
     nominal 68 % and 95 % are dotted, and each quantity's recalibrated levels (``levels``:
     label -> (c68, c95)) are marked where its curve crosses them."""
     fig, ax = plt.subplots(figsize=(4.6, 4.0))
@@ -349,5 +350,5 @@ def coverage_curves(path, title: str, curves: dict, levels: dict) -> Path:
         ax.axhline(q, ls=":", color="k", lw=0.8)
     ax.set_xlim(0, 1)
     ax.set_ylim(0, 1.02)
-    return _finish(fig, ax, path, title, "posterior central probability c of the interval",
+    return _finish(fig, ax, path, title, "posterior probability c of the interval about the MAP",
                    "fraction of the check's fits covered", grid_which="major")

@@ -18,8 +18,22 @@ from hazestudy.stages.report_intervals import recalibrated_html
 pytestmark = pytest.mark.filterwarnings("ignore::analysis.calibration.errors.CalibrationWarning")
 
 
-def _check(u: dict, source=None, ridge=None) -> dict:
-    return {"pit": u, "ridge": None if ridge is None else {"pit": ridge, "depth_m": 50.0}, "source": source}
+def _check(u: dict, source=None, ridge=None, m: float = 0.5) -> dict:
+    """A check fit whose answer sits at posterior CDF ``u[name]`` and its MAP at ``m``."""
+    return {"pit": {k: {"truth": v, "map": m} for k, v in u.items()},
+            "ridge": None if ridge is None else {"pit": {"truth": ridge, "map": m}, "depth_m": 50.0},
+            "source": source}
+
+
+def test_the_score_is_the_probability_of_the_smallest_interval_about_the_map_holding_the_truth():
+    assert RC.anchored_score(0.5, 0.5) == 0.0
+    assert RC.anchored_score(0.1, 0.5) == pytest.approx(0.8)  # symmetric: |2u - 1|
+    assert RC.anchored_score(0.9, 0.5) == pytest.approx(0.8)
+    # a MAP at the posterior's 90 % point: below it the interval spends 0.9 c, above it 0.1 c
+    assert RC.anchored_score(0.45, 0.9) == pytest.approx(0.5)
+    assert RC.anchored_score(0.95, 0.9) == pytest.approx(0.5)
+    assert RC.anchored_score(1.0, 1.0) == 0.0 and RC.anchored_score(0.0, 0.0) == 0.0
+    assert RC.score({"pit": {"mfp": None}}, "mfp") is None and RC.score({"ridge": None}, "ridge") is None
 
 
 def test_pit_counts_the_samples_below_and_half_the_ties():
@@ -84,7 +98,7 @@ def test_apply_puts_the_recalibrated_interval_beside_the_posterior_quantiles():
     n0 = np.exp(rng.normal(np.log(0.3), 0.2, 200_000))
     result = {"params": {"delta": {"map": 0.02, "fixed": False}, "mfp": {"map": 4.0, "fixed": True},
                          "a": {"map": 0.3, "fixed": True}, "n0": {"map": 0.3, "fixed": False}},
-              "ridge_light": {"n0": {"depth_m": 20.0}}}
+              "ridge_light": {"n0": {"depth_m": 20.0, "map": 0.3 * np.exp(-0.02 * 20.0)}}}
     table = {"delta": {"68": {"c": 0.9}, "95": {"c": 0.99}}, "mfp": {"68": {"c": 0.5}, "95": {"c": 0.9}},
              "ridge": {"68": {"c": 0.6827}, "95": {"c": 0.95}}}
     RC.apply(result, {"names": ["delta", "n0"], "values": np.stack([values, n0], axis=1)}, table)
@@ -96,6 +110,15 @@ def test_apply_puts_the_recalibrated_interval_beside_the_posterior_quantiles():
     light = n0 * np.exp(-values * 20.0)
     lo, hi = result["ridge_light"]["n0"]["calibrated"]["68"]
     assert np.mean((light >= lo) & (light <= hi)) == pytest.approx(0.6827, abs=3e-3)
+    # a skewed posterior: the interval holds the MAP and spends its probability in proportion
+    skew = rng.exponential(1.0, 400_000)
+    res2 = {"params": {"delta": {"map": 0.05, "fixed": False}}}
+    RC.apply(res2, {"names": ["delta"], "values": skew[:, None]}, {"delta": {"68": {"c": 0.5}, "95": {"c": 0.9}}})
+    lo, hi = res2["params"]["delta"]["calibrated"]["68"]
+    m = np.mean(skew < 0.05)
+    assert lo < 0.05 < hi
+    assert np.mean(skew < lo) == pytest.approx(0.5 * m, abs=2e-3)
+    assert np.mean(skew > hi) == pytest.approx((1 - m) * 0.5, abs=2e-3)
     entry = result["params"]["delta"] | {"median": 0.02, "p16": 0.0, "p84": 1.0}
     assert shipped(entry, "68") == tuple(entry["calibrated"]["68"])
     assert shipped({"p16": 1.0, "p84": 2.0}, "68") == (1.0, 2.0)  # no recalibration: the posterior's own
@@ -115,13 +138,13 @@ def test_calibrate_ships_recalibrated_intervals_and_the_report_scores_them_held_
     json.dumps(res)
     cov = res["coverage"]
     assert cov["source_names"] == ["inside", "above_down"]
-    assert all(c["pit"]["delta"] is None or 0.0 <= c["pit"]["delta"] <= 1.0 for c in cov["emcee_check"])
+    assert all(c["pit"]["delta"] is None or 0.0 <= c["pit"]["delta"]["truth"] <= 1.0 for c in cov["emcee_check"])
     rec = cov["emcee_coverage"]["recalibrated"]
     assert set(rec["levels"]) >= {"mfp", "delta", "n0"}
     assert rec["levels"]["delta"]["95"]["reachable"] is False  # 6 fits cannot set a 95 % level
     for fit in [*res["scenes"].values(), res["joint"]]:
         d = fit["params"]["delta"]
-        assert d["calibrated"]["68"][0] <= d["calibrated"]["68"][1] and d["calibrated_level"]["95"] == 1.0
+        assert d["calibrated"]["68"][0] <= d["map"] <= d["calibrated"]["68"][1] and d["calibrated_level"]["95"] == 1.0
     html = recalibrated_html(cov, None)
     assert "recalibrated on the check" in html and "held out by field" in html
     assert "No recalibration" in recalibrated_html({"emcee_coverage": {}}, None)

@@ -77,7 +77,7 @@ flipped, or an exponential-kernel field); the parameter they cover on real data 
 pseudo-true one, set by the pixels and their weights. The tempering alone leaves delta
 and N0 overconfident (the part of the misfit along the model's gradients is absorbed by
 the parameters, so the residual cannot show it), so the intervals a fit ships are
-recalibrated on that check (:mod:`.recalibration`): the posterior's central interval at the
+recalibrated on that check (:mod:`.recalibration`): the posterior's interval about the MAP at the
 split-conformal level of the check's emcee fits, scored held out by field and by mechanism.
 
 Reference N0. One definition: the scene white ``W`` above, per channel; it is the

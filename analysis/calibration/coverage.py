@@ -69,7 +69,7 @@ replicates, paired; not calibrated on held-out fields, a probe only) raised the 
 of delta and N0 from .833 to .958 but lowered the 68 % from .58 / .54 to .33, because the wider
 posterior runs further along the ridge towards the prior's bound (N0 to 1e3) and its central
 interval moves with the prior's extent rather than the data. What mends it is measured on the
-check itself: :mod:`.recalibration` widens (or narrows) the posterior's own central interval to
+check itself: :mod:`.recalibration` widens (or narrows) the posterior's own interval about the MAP to
 the level at which the check's fits cover at nominal, and scores that held out.
 """
 
@@ -315,9 +315,9 @@ def _emcee_check(datasets, reps, seed, method, model, sources=None) -> list:
     """Per checked replicate: the full fit's (:func:`~.fit.fit`) intervals against the truth,
     the half-width of its 68 % interval (p16..p84, log) over the tempered Laplace sd (1: the
     same width), its convergence record and which parameters the Fisher rule found not
-    identified (sampled with the others, not fixed), the truth's place in each posterior
-    (``pit``: :func:`pit`, None for a fixed parameter) and the coverage and PIT of the light at
-    the ridge's depth (``ridge``: None without a ridge)."""
+    identified (sampled with the others, not fixed), the places of the truth and of the MAP in
+    each posterior (``pit``: ``{"truth", "map"}`` of :func:`pit`, None for a fixed parameter)
+    and the coverage and PITs of the light at the ridge's depth (``ridge``: None without a ridge)."""
     out = []
     for i, ds in enumerate(datasets):
         with warnings.catch_warnings():
@@ -334,7 +334,8 @@ def _emcee_check(datasets, reps, seed, method, model, sources=None) -> list:
             # the interval the calibration ships (a structurally fixed parameter's is its one value)
             covered[n] = {level: bool(float(np.mean(e[lo])) <= truth <= float(np.mean(e[hi])))
                           for level, (lo, hi) in EMCEE_INTERVALS.items()}
-            pits[n] = None if e["fixed"] or n not in samples else pit(samples[n], truth)
+            pits[n] = (None if e["fixed"] or n not in samples else
+                       {"truth": pit(samples[n], truth), "map": pit(samples[n], float(np.mean(e["map"])))})
         conv = res["convergence"]
         # the light at the ridge's depth D, N0 exp(-delta D): the combination the pixels fix
         ridge = (res.get("ridge_light") or {}).get("n0")
@@ -342,7 +343,7 @@ def _emcee_check(datasets, reps, seed, method, model, sources=None) -> list:
             d_true, n0_true = (float(np.exp(reps[i]["true"][COVERAGE_PARAMS.index(k)])) for k in ("delta", "n0"))
             truth = n0_true * math.exp(-d_true * ridge["depth_m"])
             light = samples["n0"] * np.exp(-samples["delta"] * ridge["depth_m"])
-            ridge = {"depth_m": ridge["depth_m"], "pit": pit(light, truth),
+            ridge = {"depth_m": ridge["depth_m"], "pit": {"truth": pit(light, truth), "map": pit(light, ridge["map"])},
                      "covered": {level: bool(ridge[lo] <= truth <= ridge[hi])
                                  for level, (lo, hi) in EMCEE_INTERVALS.items()}}
         out.append({"width_ratio": ratios, "covered": covered, "pit": pits, "ridge": ridge,

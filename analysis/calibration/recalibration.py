@@ -1,5 +1,6 @@
-"""Intervals recalibrated on the coverage check: the central posterior interval whose level is
-set so that, over the check's emcee fits, it covers the known answer as often as it claims.
+"""Intervals recalibrated on the coverage check: the posterior interval about the MAP whose
+probability is set so that, over the check's emcee fits, it covers the known answer as often as
+it claims.
 
 Why. The coverage check (:mod:`.coverage`) fits synthetic images whose misfit is one of the
 study's own residual fields and finds that emcee's 16-84 % interval of delta and of N0 holds
@@ -8,17 +9,23 @@ gradients moves the fit along the N0-delta ridge but is absorbed by the paramete
 residual the tempering measures cannot see it (:mod:`.coverage`, "What it found"). No
 estimate from one image's residual sees it; the check's ensemble does.
 
-What. For each checked parameter (lambda, delta, N0, and the light at the ridge's depth) and
-fit ``i`` of the check, the PIT ``u_i`` is where the known answer falls in the fit's posterior
-(:func:`~.coverage.pit`); the truth lies inside the central interval of probability ``c``
-exactly where the score ``s_i = |2 u_i - 1| <= c``. The recalibrated level for a nominal
+What. The interval a fit ships holds the shipped value, the MAP, and splits its posterior
+probability ``c`` on either side of it in proportion to the posterior's mass there: with ``m``
+the MAP's place in the posterior (its CDF), the interval runs from the quantile ``m (1 - c)``
+to the quantile ``m + c (1 - m)`` (for a symmetric posterior, ``m = 1/2``, the central
+interval). For each checked parameter (lambda, delta, N0, and the light at the ridge's depth)
+and fit ``i`` of the check, ``u_i`` is where the known answer falls in the fit's posterior and
+``m_i`` where its MAP falls (:func:`~.coverage.pit`); the truth lies inside the interval of
+probability ``c`` exactly where the score ``s_i = (m_i - u_i) / m_i`` (below the MAP) or
+``(u_i - m_i) / (1 - m_i)`` (above it) is at most ``c``. The recalibrated level for a nominal
 probability ``q`` is the split-conformal quantile of the scores (Vovk, Gammerman & Shafer
 2005; Angelopoulos & Bates 2023, sec. 1): ``c = s_(k)``, the ``k``-th smallest of the ``n``
-scores, ``k = ceil(q (n + 1))``. For a new fit exchangeable with the check's, the interval
-between the posterior quantiles ``(1 - c) / 2`` and ``(1 + c) / 2`` then covers with
-probability at least ``q``. Where ``k > n`` the check has too few fits to set the level and
-``c`` is 1 (the whole sampled range, ``reachable: false``). ``c > q`` widens the posterior's
-interval (it is overconfident), ``c < q`` narrows it.
+scores, ``k = ceil(q (n + 1))``. For a new fit exchangeable with the check's, its interval of
+probability ``c`` then covers with probability at least ``q``. Where ``k > n`` the check has
+too few fits to set the level and ``c`` is 1 (the whole sampled range, ``reachable:
+false``). ``c > q`` widens the posterior's interval (it is overconfident), ``c < q`` narrows
+it. Why about the MAP, not central: a skewed posterior's central interval of a small
+probability can leave out its own mode, the value the calibration ships.
 
 Validated on what set it not. In-sample the recalibrated intervals cover ``q`` by
 construction, so the check that can fail is held out: leave-one-field-out (the level set on
@@ -39,7 +46,7 @@ import math
 
 import numpy as np
 
-from .coverage import COVERAGE_LEVELS, COVERAGE_PARAMS, verdict
+from .coverage import COVERAGE_LEVELS, COVERAGE_PARAMS, pit, verdict
 
 #: The quantities recalibrated: the coverage check's parameters and the ridge light.
 RECALIBRATED = COVERAGE_PARAMS + ("ridge",)
@@ -50,16 +57,24 @@ def nominal(level: str) -> float:
     return math.erf(COVERAGE_LEVELS[level] / math.sqrt(2.0))
 
 
+def anchored_score(u: float, m: float) -> float:
+    """The score of a truth at posterior CDF ``u`` about a MAP at ``m``: the smallest posterior
+    probability ``c`` whose interval about the MAP (module docstring) holds it."""
+    if u < m:
+        return (m - u) / m
+    return (u - m) / (1.0 - m) if m < 1.0 else 0.0
+
+
 def score(check: dict, name: str) -> float | None:
-    """One check fit's score ``|2 u - 1|`` for ``name`` (a parameter or ``"ridge"``; None where
-    the fit has no PIT for it: a fixed parameter, no ridge)."""
-    u = (check.get("ridge") or {}).get("pit") if name == "ridge" else (check.get("pit") or {}).get(name)
-    return None if u is None else abs(2.0 * float(u) - 1.0)
+    """One check fit's score (:func:`anchored_score`) for ``name`` (a parameter or ``"ridge"``;
+    None where the fit has no PIT for it: a fixed parameter, no ridge)."""
+    p = (check.get("ridge") or {}).get("pit") if name == "ridge" else (check.get("pit") or {}).get(name)
+    return None if p is None else anchored_score(float(p["truth"]), float(p["map"]))
 
 
 def conformal_level(scores, q: float) -> dict:
     """``{"c", "k", "n", "reachable"}``: the split-conformal level of nominal probability ``q``
-    from the scores ``|2 u - 1|`` (module docstring)."""
+    from the fits' scores (:func:`score`, module docstring)."""
     s = np.sort(np.asarray([x for x in scores if x is not None], dtype=np.float64))
     n = int(s.size)
     k = int(math.ceil(q * (n + 1) - 1e-12))
@@ -124,14 +139,18 @@ def recalibration(checks: list, names: list | None) -> dict | None:
     if not checks:
         return None
     return {"levels": levels(checks), "held_out": held_out(checks, names),
-            "rule": "split-conformal level c = the ceil(q (n + 1))-th smallest |2 u - 1| over the check's emcee "
-                    "fits (u: the known answer's posterior CDF); shipped interval = posterior quantiles "
-                    "(1 - c) / 2 and (1 + c) / 2 (analysis/calibration/recalibration.py)"}
+            "rule": "split-conformal level c = the ceil(q (n + 1))-th smallest score over the check's emcee fits "
+                    "(score: the posterior probability of the smallest interval about the fit's MAP that holds the "
+                    "known answer); shipped interval = posterior quantiles m (1 - c) and m + c (1 - m), m the MAP's "
+                    "posterior CDF (analysis/calibration/recalibration.py)"}
 
 
-def interval(values, c: float) -> list:
-    """The central interval of probability ``c`` of ``values``: ``[lo, hi]``."""
-    lo, hi = np.percentile(np.asarray(values, dtype=np.float64), [50.0 * (1.0 - c), 50.0 * (1.0 + c)])
+def interval(values, c: float, anchor: float) -> list:
+    """The interval of probability ``c`` of ``values`` about ``anchor`` (the MAP; module
+    docstring): ``[lo, hi]``."""
+    x = np.asarray(values, dtype=np.float64)
+    m = pit(x, anchor)
+    lo, hi = np.percentile(x, [100.0 * m * (1.0 - c), 100.0 * (m + c * (1.0 - m))])
     return [float(lo), float(hi)]
 
 
@@ -155,11 +174,11 @@ def apply(result: dict, samples: dict, lv_table: dict) -> None:
         per = lv_table[q]
         entry["calibrated_level"] = {lv: per[lv]["c"] for lv in per}
         entry["calibrated"] = {lv: ([entry["map"], entry["map"]] if entry["fixed"] or name not in values
-                                    else interval(values[name], per[lv]["c"])) for lv in per}
+                                    else interval(values[name], per[lv]["c"], entry["map"])) for lv in per}
     per = lv_table.get("ridge")
     for name, entry in (result.get("ridge_light") or {}).items():
         if per is None or name not in values or "delta" not in values:
             continue
         light = values[name] * np.exp(-values["delta"] * entry["depth_m"])
         entry["calibrated_level"] = {lv: per[lv]["c"] for lv in per}
-        entry["calibrated"] = {lv: interval(light, per[lv]["c"]) for lv in per}
+        entry["calibrated"] = {lv: interval(light, per[lv]["c"], entry["map"]) for lv in per}

@@ -42,7 +42,7 @@ def interval_basis(entries: dict) -> str:
     """What :func:`shipped` gives for the entries ``{label: entry}``, in words."""
     levels = {k: e["calibrated_level"] for k, e in entries.items() if e.get("calibrated_level")}
     if levels:
-        return ("recalibrated on the coverage check: the posterior's central interval of probability "
+        return ("recalibrated on the coverage check: the posterior's interval about the MAP of probability "
                 + "; ".join(f"{k} {float(lv['68']):.3g} (shipped as 68 %) and {float(lv['95']):.3g} (as 95 %)"
                             for k, lv in levels.items()))
     return "the posterior's own 16-84 % and 2.5-97.5 % quantiles (no recalibration in this study)"

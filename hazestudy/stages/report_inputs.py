@@ -115,7 +115,8 @@ def calibration_section(ctx: Context, n: dict) -> tuple[str, str, str]:
     lv = ((((cal.get("coverage") or {}).get("emcee_coverage") or {}).get("recalibrated") or {}).get("levels") or {})
     names = {"mfp": "lambda", "delta": "delta", "n0": "N0", "ridge": "ridge light"}
     body = ("<p>Posterior columns: emcee's quantiles under the tempered likelihood. Shipped columns: the "
-            "posterior's central interval at the probability that covers at nominal in the coverage check "
+            "posterior's interval about the MAP (holding it, its probability split in proportion to the "
+            "posterior's mass on either side) at the probability that covers at nominal in the coverage check "
             "(section 2c, recalibrated): "
             + "; ".join(f"{names.get(q, q)} {R.fmt(t['68']['c'])} for 68 % and {R.fmt(t['95']['c'])} for 95 %"
                         for q, t in lv.items())

@@ -242,14 +242,17 @@ def recalibrated_html(cov: dict | None, kernels: list | None) -> str:
     bad = [r[0] for r, c in zip(rows, classes) if c == "bad"]
     return ("<h3>The intervals the calibration ships: recalibrated on the check</h3>"
             "<p>The emcee fits of the check above know the answer, so they measure how often the posterior's own "
-            "intervals hold it; under the study's fields delta and N0 are overconfident and lambda is not. For "
-            "each quantity and fit the PIT u is where the known answer falls in the fit's posterior; the truth "
-            "lies inside the posterior's central interval of probability c exactly where |2u − 1| ≤ c. The "
-            "level shipped for a nominal probability q is the split-conformal quantile of those scores, the "
-            "ceil(q (n + 1))-th smallest of the n fits' (for a new fit exchangeable with the check's it covers "
-            "with probability at least q); every fit of the study then ships the posterior's quantiles "
-            "(1 − c)/2 and (1 + c)/2 (<code>calibrated</code> beside each parameter's posterior quantiles in "
-            "calibration.json, and recommended.json). In-sample the levels cover q by construction, so they are "
+            "intervals hold it; under the study's fields delta and N0 are overconfident and lambda is not. The "
+            "interval a fit ships holds its MAP and splits its posterior probability c on either side in "
+            "proportion to the posterior's mass there: with m the MAP's place in the posterior (its CDF), from "
+            "the quantile m (1 − c) to the quantile m + c (1 − m) (for a symmetric posterior the central "
+            "interval; a skewed one's central interval can leave out its own mode). For each quantity and fit, "
+            "its score is the smallest c whose interval holds the known answer. The level shipped for a nominal "
+            "probability q is the split-conformal quantile of those scores, the ceil(q (n + 1))-th smallest of "
+            "the n fits' (for a new fit exchangeable with the check's it covers with probability at least q); "
+            "every fit of the study then ships its interval of that probability (<code>calibrated</code> beside "
+            "each parameter's posterior quantiles in calibration.json, and recommended.json). In-sample the "
+            "levels cover q by construction, so they are "
             "scored held out: each study field's fits at the levels set on the other fields' fits (pooled), and "
             + (f"the first {len(kern[0]['emcee_check'])} replicates of each "
                "exponential-kernel check below fitted by emcee, a mechanism no level saw. " if kern else
@@ -444,7 +447,8 @@ def pathtraced_html(n: dict) -> str:
                          ", ".join(bound) or "none", ", ".join(fixed) or "none"])
             classes.append("good" if conv.get("converged") and not bound else "bad")
     return ("<h3>Per-scene fits: path-traced renders beside discrete ordinates</h3>"
-            + R.table(["scene", "reference", "lambda median [m]", "lambda 95 %", "delta median [1/m]", "delta 95 %",
+            + R.table(["scene", "reference", "lambda median [m]", "lambda posterior 95 %", "delta median [1/m]",
+                       "delta posterior 95 %",
                        "rho(lambda, delta)", "chain length / tau", "converged", "at a prior bound",
                        "fixed or not identified"],
                       rows, classes=classes, left=2)
@@ -455,7 +459,7 @@ def pathtraced_html(n: dict) -> str:
 
 
 def coverage_curves_figure(ctx: Context, cov: dict | None) -> str:
-    """The coverage of the check's emcee fits against the posterior's central probability, per
+    """The coverage of the check's emcee fits against the probability of its interval about the MAP, per
     quantity, with the recalibrated levels marked (:func:`analysis.figures.coverage_curves`);
     nothing without a recalibration."""
     rec = ((cov or {}).get("emcee_coverage") or {}).get("recalibrated")
@@ -467,7 +471,7 @@ def coverage_curves_figure(ctx: Context, cov: dict | None) -> str:
     levels = {_QUANTITY.get(q, q): (t["68"]["c"], t["95"]["c"]) for q, t in rec["levels"].items()}
     path = figures.coverage_curves(paths.report_dir(ctx.out) / "coverage_curves.png",
                                    "Posterior intervals against the known answer (study fields)", curves, levels)
-    return R.figure(path, "Coverage of the posterior's central intervals over the coverage check's emcee fits "
+    return R.figure(path, "Coverage of the posterior's intervals about the MAP over the coverage check's emcee fits "
                           "(synthetic inside images under the study's residual fields), against the interval's "
                           "probability c: on the diagonal a posterior is calibrated, below it overconfident. Dots: "
                           "the levels shipped as 68 % and 95 % (where each curve first reaches the dotted nominal "

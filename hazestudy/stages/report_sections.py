@@ -157,15 +157,18 @@ def calibrations_compared(n: dict) -> str:
     panels = [r["case"] for r in (n.get("agreement") or {}).get("rows", []) if "panels" in (r.get("cause") or "")]
     why = ""
     if apart:
-        why = (f"<p>The fits differ beyond their 95 % intervals in {R.esc(', '.join(apart))}. "
+        why = (f"<p>The fits differ beyond their posterior 95 % intervals in {R.esc(', '.join(apart))}. "
                + (f"A likely cause: the path-traced references are not the plane-parallel slab where target panels "
                   f"change the field around them ({R.esc(', '.join(panels))}; their effect on the radiance is measured "
                   f"in section 1b with a panel-free render); that the fit absorbs it is not tested by a separate fit."
                   if panels else "No cause is established.")
                + "</p>")
     return ("<h3>The joint fit on discrete-ordinates references against the joint fit on path-traced renders</h3>"
-            + R.table(["parameter", f"{SHIPPED_SET_NAME} (discrete ordinates)", "95 %",
-                       f"{SHIPPED_SET_NAME} (path traced)", "95 %", "95 % intervals overlap"], rows,
+            + "<p class=small>Both sides with the posterior's own 2.5–97.5 % quantiles (the path-traced calibration "
+              "runs no coverage check, so it has no recalibrated interval; section 2 shows the discrete-ordinates "
+              "fit's shipped ones).</p>"
+            + R.table(["parameter", f"{SHIPPED_SET_NAME} (discrete ordinates)", "posterior 95 %",
+                       f"{SHIPPED_SET_NAME} (path traced)", "posterior 95 %", "posterior 95 % intervals overlap"], rows,
                       classes=["good" if r[-1] == "yes" else "bad" for r in rows],
                       left=1) + why)
 
