@@ -1,12 +1,12 @@
-"""The validation report: one self-contained HTML page (figures embedded) generated from
-the numbers the pipeline computed. No number is typed here: every figure in the text
+"""The validation report: one HTML page (its figures linked as PNG files beside it) generated
+from the numbers the pipeline computed. No number is typed here: every figure in the text
 is read from ``numbers`` (also written beside the page as ``numbers.json``)."""
 
 from __future__ import annotations
 
-import base64
 import html
 import math
+import os
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -63,11 +63,13 @@ def table(header: list, rows: list, classes: list | None = None, left: int = 1) 
     return "\n".join(out)
 
 
-def figure(path, caption: str, made_by: str, width: str = "100%") -> str:
-    """Embed a PNG (base64) with a caption naming the function that made it; ``width``
-    is its largest display width (CSS)."""
-    data = base64.b64encode(Path(path).read_bytes()).decode()
-    return (f'<figure><img style="max-width:{esc(width)}" alt="{esc(caption)}" src="data:image/png;base64,{data}">'
+def figure(path, caption: str, made_by: str, base, width: str = "100%") -> str:
+    """A PNG with a caption naming the function that made it, linked by its path relative to
+    ``base``, the folder of the page that shows it (the figures are files beside the page,
+    committed with it: embedding them as well doubled the page's size); ``width`` is its
+    largest display width (CSS)."""
+    src = Path(os.path.relpath(Path(path).resolve(), Path(base).resolve())).as_posix()
+    return (f'<figure><img style="max-width:{esc(width)}" alt="{esc(caption)}" src="{esc(src)}">'
             f"<figcaption>{esc(caption)} <span class=small>[{esc(Path(path).name)}, made by "
             f"<code>{esc(made_by)}</code>]</span></figcaption></figure>")
 

@@ -55,8 +55,12 @@ def test_report_has_every_section_and_figure(tiny_run):
     text = page.read_text()
     for anchor in SECTIONS:
         assert f'id="{anchor}"' in text
-    images = re.findall(r'src="data:image/png;base64,([A-Za-z0-9+/=]+)"', text)
+    # the figures are PNG files beside the page, linked by relative paths that resolve
+    images = re.findall(r'<img [^>]*src="([^"]+)"', text)
     assert len(images) >= 5
+    for src in images:
+        assert not src.startswith(("/", "data:")) and (page.parent / src).is_file(), src
+        assert (page.parent / src).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", src
     numbers = json.loads((paths.report_dir(out) / "numbers.json").read_text())
     for key in ("environment", "renders", "validation", "calibration", "calibration_pathtraced", "agreement",
                 "evaluation", "atlas", "error_vs_time", "stability", "slips", "light_profile", "recommended", "maps",

@@ -157,6 +157,7 @@ def calibration_section(ctx: Context, n: dict) -> tuple[str, str, str]:
                     if degenerate else "") + "</p>")
         cp = paths.results_dir(ctx.out) / "calibration" / f"corner_{key}.png"
         if cp.exists():
-            body += R.figure(cp, f"Posterior of the {key} calibration", "analysis.calibration.corner.corner_plot", width="55%")
+            body += R.figure(cp, f"Posterior of the {key} calibration", "analysis.calibration.corner.corner_plot",
+                             paths.report_dir(ctx.out), width="55%")
     body += calibrations_compared(n)
     return ("calibration", "2. Calibrated parameters against their physical counterparts", body or "<p>No calibration.</p>")

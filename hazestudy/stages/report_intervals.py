@@ -476,7 +476,8 @@ def coverage_curves_figure(ctx: Context, cov: dict | None) -> str:
                           "probability c: on the diagonal a posterior is calibrated, below it overconfident. Dots: "
                           "the levels shipped as 68 % and 95 % (where each curve first reaches the dotted nominal "
                           "lines, by the split-conformal rule); these are set on these fits, so the held-out table "
-                          "above is their test.", "analysis.figures.coverage_curves", width="50%")
+                          "above is their test.", "analysis.figures.coverage_curves", paths.report_dir(ctx.out),
+                    width="50%")
 
 
 def intervals_section(ctx: Context, n: dict) -> tuple[str, str, str]:

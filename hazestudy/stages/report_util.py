@@ -8,6 +8,8 @@ from pathlib import Path
 from analysis import report as R
 from analysis.atomic import atomic_path
 
+from hazestudy.infra import paths
+
 from .context import Context
 
 
@@ -16,7 +18,7 @@ def figure_html(ctx: Context, name: str) -> str:
     if name not in ctx.figures:
         return ""
     path, caption, made_by = ctx.figures[name]
-    return R.figure(path, caption, made_by)
+    return R.figure(path, caption, made_by, paths.report_dir(ctx.out))
 
 
 def write_csv(path: Path, header: list, rows: list) -> None:
