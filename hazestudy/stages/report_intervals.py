@@ -8,7 +8,7 @@ import numpy as np
 
 from analysis import figures, report as R
 from analysis.calibration.coverage import verdict as coverage_verdict
-from analysis.calibration.recalibration import score
+from analysis.calibration.recalibration import nominal, score
 from analysis.calibration.settings import CAL_MAX_STEPS, CAL_N_TAU
 
 from hazestudy.infra import paths
@@ -179,9 +179,12 @@ def _emcee_coverage_html(cov: dict) -> str:
                 for src, t in per.items()]
     per_cls = ["bad" if any(coverage_verdict(v["p"], cov["nominal"][lv], t["n"]) == "under-covers"
                             for d in t["coverage"].values() for lv, v in d.items()) else "good" for t in per.values()]
+    ships = ("what it ships is recalibrated on these fits: below the exponential-kernel check"
+             if cov.get("mechanism") == "study" else
+             "the intervals it ships, recalibrated on the study fields' check, are scored on these fits below")
     return ("<p><b>The posterior's own intervals.</b> The check above scores MAP ± Laplace sd; the "
-            f"calibration's posterior has emcee's 16–84 % and 2.5–97.5 % quantiles (what it ships is recalibrated on "
-            f"these fits: below the exponential-kernel check). On the first {emc['n']} replicates the "
+            f"calibration's posterior has emcee's 16–84 % and 2.5–97.5 % quantiles ({ships}). On the first "
+            f"{emc['n']} replicates the "
             "full fit was run. A parameter whose Laplace sd at the MAP exceeds half its prior's is not fixed but "
             "flagged not identified and sampled with the others"
             + (f" ({R.esc(unident)})" if unident else " (none here)")
@@ -207,6 +210,19 @@ def _emcee_coverage_html(cov: dict) -> str:
 
 
 _QUANTITY = {"mfp": "lambda", "delta": "delta", "n0": "N0", "ridge": "ridge light N0 exp(−delta D)"}
+
+
+def _confidence(levels: dict) -> str:
+    """Which posteriors the check finds overconfident (the level a nominal probability needs
+    above it: the shipped interval wider than the posterior's own) and which underconfident,
+    per quantity and level, from the levels (:func:`analysis.calibration.recalibration.levels`)."""
+    said = {"wider": [], "narrower": []}
+    for q, t in levels.items():
+        for lv in ("68", "95"):
+            said["wider" if t[lv]["c"] > nominal(lv) else "narrower"].append(f"{_QUANTITY.get(q, q)} at {lv} %")
+    return ("Under the study's fields the posterior is overconfident (the shipped interval wider than its own) for "
+            + (", ".join(said["wider"]) or "nothing") + " and underconfident (the shipped one narrower) for "
+            + (", ".join(said["narrower"]) or "nothing") + ".")
 
 
 def recalibrated_html(cov: dict | None, kernels: list | None) -> str:
@@ -242,7 +258,7 @@ def recalibrated_html(cov: dict | None, kernels: list | None) -> str:
     bad = [r[0] for r, c in zip(rows, classes) if c == "bad"]
     return ("<h3>The intervals the calibration ships: recalibrated on the check</h3>"
             "<p>The emcee fits of the check above know the answer, so they measure how often the posterior's own "
-            "intervals hold it; under the study's fields delta and N0 are overconfident and lambda is not. The "
+            "intervals hold it. " + _confidence(rec["levels"]) + " The "
             "interval a fit ships holds its MAP and splits its posterior probability c on either side in "
             "proportion to the posterior's mass there: with m the MAP's place in the posterior (its CDF), from "
             "the quantile m (1 − c) to the quantile m + c (1 − m) (for a symmetric posterior the central "

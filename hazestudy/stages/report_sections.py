@@ -243,7 +243,8 @@ def coverage_caveat(n: dict) -> str:
         return "; ".join(f"{lvl} intervals cover " + ", ".join(f"{k} {R.fmt(p)}" for k, p in sorted(v.items()))
                          + f" of the time (nominal {R.fmt(nom[lvl.split(' ')[0]])})" for lvl, v in f.items() if v)
 
-    where = "in the coverage check under the study's own residual fields (section 2c)"
+    where = ("in the coverage checks (section 2c)" if rec and rec.get("held_out") else
+             "in the coverage check under the study's own residual fields (section 2c)")
     low, high = found("under-covers"), found("over-covers")
     wide = f" (wider than needed: {said(high)})" if any(high.values()) else ""
     if not any(low.values()):
