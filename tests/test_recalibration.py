@@ -142,9 +142,15 @@ def test_calibrate_ships_recalibrated_intervals_and_the_report_scores_them_held_
     rec = cov["emcee_coverage"]["recalibrated"]
     assert set(rec["levels"]) >= {"mfp", "delta", "n0"}
     assert rec["levels"]["delta"]["95"]["reachable"] is False  # 6 fits cannot set a 95 % level
+    # the posterior's own interval about the MAP at the nominal probability, scored on the same fits
+    own = rec["own_about_map"]["delta"]["68"]
+    want = np.mean([RC.score(c, "delta") <= RC.nominal("68") for c in cov["emcee_check"]
+                    if RC.score(c, "delta") is not None])
+    assert own["p"] == pytest.approx(want)
     for fit in [*res["scenes"].values(), res["joint"]]:
         d = fit["params"]["delta"]
         assert d["calibrated"]["68"][0] <= d["map"] <= d["calibrated"]["68"][1] and d["calibrated_level"]["95"] == 1.0
     html = recalibrated_html(cov, None)
     assert "recalibrated on the check" in html and "held out by field" in html
+    assert "posterior's own interval about the MAP at the nominal probability" in html
     assert "No recalibration" in recalibrated_html({"emcee_coverage": {}}, None)

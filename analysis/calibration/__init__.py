@@ -74,11 +74,12 @@ term dominates), or the correlation between the linear and perceptual terms (bot
 the same pixels, see above). :mod:`.coverage` checks the intervals on a known answer
 under misfit fields made otherwise (the study's own residual fields, shifted and
 flipped, or an exponential-kernel field); the parameter they cover on real data is a
-pseudo-true one, set by the pixels and their weights. The tempering alone leaves delta
-and N0 overconfident (the part of the misfit along the model's gradients is absorbed by
-the parameters, so the residual cannot show it), so the intervals a fit ships are
-recalibrated on that check (:mod:`.recalibration`): the posterior's interval about the MAP at the
-split-conformal level of the check's emcee fits, scored held out by field and by mechanism.
+pseudo-true one, set by the pixels and their weights. The posterior's equal-tailed intervals
+of delta and N0 under-cover there (their ridge posterior is skewed, its mode off-centre, and
+the misfit along the model's gradients is absorbed by the parameters, so the residual cannot
+show it), so the intervals a fit ships hold the MAP and are recalibrated on that check
+(:mod:`.recalibration`): the posterior's interval about the MAP at the split-conformal level
+of the check's emcee fits, scored held out by field and by mechanism.
 
 Reference N0. One definition: the scene white ``W`` above, per channel; it is the
 start value of N0 and its value when the fit fixes it. N0 itself stays a free

@@ -3,11 +3,15 @@ probability is set so that, over the check's emcee fits, it covers the known ans
 it claims.
 
 Why. The coverage check (:mod:`.coverage`) fits synthetic images whose misfit is one of the
-study's own residual fields and finds that emcee's 16-84 % interval of delta and of N0 holds
-the known answer in about half the fits: the part of the misfit that lies along the model's
-gradients moves the fit along the N0-delta ridge but is absorbed by the parameters, so the
-residual the tempering measures cannot see it (:mod:`.coverage`, "What it found"). No
-estimate from one image's residual sees it; the check's ensemble does.
+study's own residual fields and finds that emcee's equal-tailed 16-84 % interval of delta and
+of N0 holds the known answer in about half the fits (the report quotes the figures). Two
+causes: on the N0-delta ridge the posterior is skewed and its mode, where the answer tends to
+lie, sits off-centre, so the equal-tailed interval can leave both out; and the part of the
+misfit along the model's gradients moves the fit along the ridge but is absorbed by the
+parameters, so the residual the tempering measures cannot see it (:mod:`.coverage`, "What it
+found"). The first is mended by the interval's shape (about the MAP, below); for the second no
+estimate from one image's residual suffices, but the check's ensemble measures it, and the
+level of the interval is set there.
 
 What. The interval a fit ships holds the shipped value, the MAP, and splits its posterior
 probability ``c`` on either side of it in proportion to the posterior's mass there: with ``m``
@@ -135,10 +139,15 @@ def held_out(checks: list, names: list | None) -> dict | None:
 
 def recalibration(checks: list, names: list | None) -> dict | None:
     """The recalibrated levels and their held-out check (``emcee_coverage.recalibrated`` of the
-    coverage result): ``{"levels", "held_out", "rule"}``; None without emcee fits."""
+    coverage result): ``{"levels", "held_out", "own_about_map", "rule"}`` (``own_about_map``: the
+    coverage of the posterior's own interval about the MAP at the nominal probability, the
+    intervals before their level is set); None without emcee fits."""
     if not checks:
         return None
-    return {"levels": levels(checks), "held_out": held_out(checks, names),
+    lv_table = levels(checks)
+    # the posterior's own interval about the MAP, at the nominal probability (no recalibration)
+    own = coverage_at(checks, {q: {lv: {"c": nominal(lv)} for lv in COVERAGE_LEVELS} for q in lv_table})
+    return {"levels": lv_table, "held_out": held_out(checks, names), "own_about_map": own,
             "rule": "split-conformal level c = the ceil(q (n + 1))-th smallest score over the check's emcee fits "
                     "(score: the posterior probability of the smallest interval about the fit's MAP that holds the "
                     "known answer); shipped interval = posterior quantiles m (1 - c) and m + c (1 - m), m the MAP's "

@@ -8,7 +8,7 @@ import numpy as np
 
 from analysis import figures, report as R
 from analysis.calibration.coverage import verdict as coverage_verdict
-from analysis.calibration.recalibration import nominal, score
+from analysis.calibration.recalibration import score
 from analysis.calibration.settings import CAL_MAX_STEPS, CAL_N_TAU
 
 from hazestudy.infra import paths
@@ -212,17 +212,19 @@ def _emcee_coverage_html(cov: dict) -> str:
 _QUANTITY = {"mfp": "lambda", "delta": "delta", "n0": "N0", "ridge": "ridge light N0 exp(−delta D)"}
 
 
-def _confidence(levels: dict) -> str:
-    """Which posteriors the check finds overconfident (the level a nominal probability needs
-    above it: the shipped interval wider than the posterior's own) and which underconfident,
-    per quantity and level, from the levels (:func:`analysis.calibration.recalibration.levels`)."""
-    said = {"wider": [], "narrower": []}
-    for q, t in levels.items():
+def _confidence(own: dict) -> str:
+    """Where the check finds the posterior's own interval about the MAP overconfident or
+    underconfident: its coverage at the nominal probability over the check's fits
+    (``recalibrated.own_about_map``), by the coverage verdict, per quantity and level."""
+    said = {"under-covers": [], "over-covers": [], "pass": []}
+    for q, t in own.items():
         for lv in ("68", "95"):
-            said["wider" if t[lv]["c"] > nominal(lv) else "narrower"].append(f"{_QUANTITY.get(q, q)} at {lv} %")
-    return ("Under the study's fields the posterior is overconfident (the shipped interval wider than its own) for "
-            + (", ".join(said["wider"]) or "nothing") + " and underconfident (the shipped one narrower) for "
-            + (", ".join(said["narrower"]) or "nothing") + ".")
+            said.setdefault(t[lv]["verdict"], []).append(f"{_QUANTITY.get(q, q)} at {lv} % ({R.fmt(t[lv]['p'])})")
+    return ("Over the check's fits the posterior's own interval about the MAP at the nominal probability covers "
+            "less than nominal by more than two binomial errors (overconfident) for "
+            + (", ".join(said["under-covers"]) or "nothing") + "; more (underconfident) for "
+            + (", ".join(said["over-covers"]) or "nothing") + "; within them for "
+            + (", ".join(said["pass"]) or "nothing") + ".")
 
 
 def recalibrated_html(cov: dict | None, kernels: list | None) -> str:
@@ -258,7 +260,7 @@ def recalibrated_html(cov: dict | None, kernels: list | None) -> str:
     bad = [r[0] for r, c in zip(rows, classes) if c == "bad"]
     return ("<h3>The intervals the calibration ships: recalibrated on the check</h3>"
             "<p>The emcee fits of the check above know the answer, so they measure how often the posterior's own "
-            "intervals hold it. " + _confidence(rec["levels"]) + " The "
+            "intervals hold it. " + _confidence(rec.get("own_about_map") or {}) + " The "
             "interval a fit ships holds its MAP and splits its posterior probability c on either side in "
             "proportion to the posterior's mass there: with m the MAP's place in the posterior (its CDF), from "
             "the quantile m (1 − c) to the quantile m + c (1 − m) (for a symmetric posterior the central "
