@@ -56,7 +56,7 @@ from the residual, so its correlation is underestimated. The window of the corre
 sum (``NEFF_WINDOW_NOISE``) does not change this, nor does the image size, and a block
 sandwich (Godambe) estimate with 16 blocks covered worse (one-off measurements outside
 the pipeline: windows of 0, 1 and 2 standard errors, 48x48 against 24x24 images).
-The shipped (emcee) intervals, measured outside the pipeline on 120 replicates under the
+The posterior's own (emcee, equal-tailed) intervals, measured outside the pipeline on 120 replicates under the
 full study's four fields (two seeds; 115 chains converged to 50 tau, 5 stopped at the cap,
 none fixed, N0 not identified in 26, delta in 15): lambda 68 % .883 +- .029, 95 % .983 +-
 .012 (passes; wider than needed at 68 %); delta .500 +- .046 and .900 +- .027, N0 .492 +-
@@ -331,7 +331,7 @@ def _emcee_check(datasets, reps, seed, method, model, sources=None) -> list:
             ratios[n] = (None if e["fixed"] else
                          float(0.5 * (np.log(e["p84"]) - np.log(e["p16"])) / reps[i]["sd_tempered"][j]))
             truth = float(np.exp(reps[i]["true"][j]))  # lambda, delta, N0 are sampled in log
-            # the interval the calibration ships (a structurally fixed parameter's is its one value)
+            # the posterior's own equal-tailed interval (a structurally fixed parameter's is its one value)
             covered[n] = {level: bool(float(np.mean(e[lo])) <= truth <= float(np.mean(e[hi])))
                           for level, (lo, hi) in EMCEE_INTERVALS.items()}
             pits[n] = (None if e["fixed"] or n not in samples else
@@ -358,7 +358,7 @@ def _emcee_check(datasets, reps, seed, method, model, sources=None) -> list:
 
 
 def emcee_coverage(checks: list, names=None) -> dict | None:
-    """Coverage of the intervals the calibration ships (emcee's 16-84 % and 2.5-97.5 %) over
+    """Coverage of the posterior's own intervals (emcee's 16-84 % and 2.5-97.5 %) over
     the replicates fitted by emcee: ``{"n", "fixed", "not_identified": {param: count},
     "converged", "coverage": {param: {level: {"p", "se", "nominal", "verdict"}}},
     "per_source": {field: the same} | None}``. ``verdict`` (:func:`verdict`) is the rule

@@ -129,7 +129,7 @@ def _cell(level: dict, nominal: float, n: int) -> str:
 
 
 def _identified_only(emc: dict) -> str:
-    """The shipped intervals' coverage over the fits where each parameter was identified, with
+    """The posterior's own intervals' coverage over the fits where each parameter was identified, with
     its verdict (``emcee_coverage.identified_only``, computed by the coverage check)."""
     return "; ".join(f"{name} " + ", ".join(f"{R.fmt(t[lv]['p'])} at {lv} % ({t[lv]['verdict']})" for lv in ("68", "95"))
                      + f" over {t['68']['n']} fits" for name, t in (emc.get("identified_only") or {}).items())
@@ -141,8 +141,9 @@ def _ridge_light(emc: dict) -> str:
     if not r:
         return ""
     return (f" <b>The combination the pixels fix</b>, the light at the ridge's depth D, N0 exp(−delta D) (eq. (6) at "
-            f"dz = D; D from the Laplace covariance of each fit, median {R.fmt(r['median_depth_m'])} m; shipped as "
-            f"<code>ridge_light</code> in calibration.json), covers {R.fmt(r['68']['p'])} at 68 % "
+            f"dz = D; D from the Laplace covariance of each fit, median {R.fmt(r['median_depth_m'])} m; in "
+            f"calibration.json as <code>ridge_light</code>), its posterior's own 16–84 % interval covers "
+            f"{R.fmt(r['68']['p'])} at 68 % "
             f"({r['68']['verdict']}) and {R.fmt(r['95']['p'])} at 95 % ({r['95']['verdict']}) over the "
             f"{r['68']['n']} fits that had a ridge (synthetic images of the inside scene: their D is not the joint "
             f"fit's, whose ridge light is in the recommended table).")
@@ -153,7 +154,7 @@ _VERDICT_TEXT = {"pass": "within two binomial errors of nominal", "under-covers"
 
 
 def _emcee_coverage_html(cov: dict) -> str:
-    """The coverage of the intervals the calibration ships (emcee quantiles) over the replicates
+    """The coverage of the posterior's own intervals (emcee quantiles) over the replicates
     fitted in full, beside the Laplace check, with each cell's verdict (the rule of
     :func:`analysis.calibration.coverage.verdict`), overall and per source field."""
     emc = cov.get("emcee_coverage")
@@ -201,7 +202,7 @@ def _emcee_coverage_html(cov: dict) -> str:
               f"{emc['n']}.</p>"
             + R.table(["parameter", "fits where not identified", "emcee 68 %", "± (binomial, at the observed p)", "Laplace 68 % (all)",
                        "emcee 95 %", "± (binomial, at the observed p)", "Laplace 95 % (all)", "verdict"], rows, classes=classes, left=1)
-            + (("<p class=small>The shipped intervals split by the study field each replicate's misfit came from "
+            + (("<p class=small>The posterior's own intervals split by the study field each replicate's misfit came from "
                 "(coverage, and in brackets its verdict by the same rule with that field's replicates; few "
                 "replicates per field).</p>"
                 + R.table(["misfit from", "replicates", "converged"]
@@ -273,7 +274,7 @@ def recalibrated_html(cov: dict | None, kernels: list | None) -> str:
             "levels cover q by construction, so they are "
             "scored held out: each study field's fits at the levels set on the other fields' fits (pooled), and "
             + (f"the first {len(kern[0]['emcee_check'])} replicates of each "
-               "exponential-kernel check below fitted by emcee, a mechanism no level saw. " if kern else
+               "exponential-kernel check above fitted by emcee, a mechanism no level saw. " if kern else
                "(no exponential-kernel check fitted by emcee in this study). ")
             + "The assumption: the study's fits are as over- or under-confident as the check's synthetic inside "
               "fits; the held-out scores test that across fields and mechanisms, not across geometries. "
@@ -492,9 +493,10 @@ def coverage_curves_figure(ctx: Context, cov: dict | None) -> str:
     return R.figure(path, "Coverage of the posterior's intervals about the MAP over the coverage check's emcee fits "
                           "(synthetic inside images under the study's residual fields), against the interval's "
                           "probability c: on the diagonal a posterior is calibrated, below it overconfident. Dots: "
-                          "the levels shipped as 68 % and 95 % (where each curve first reaches the dotted nominal "
-                          "lines, by the split-conformal rule); these are set on these fits, so the held-out table "
-                          "above is their test.", "analysis.figures.coverage_curves", paths.report_dir(ctx.out),
+                          "the levels shipped as 68 % and 95 %, the split-conformal ceil(q (n + 1))-th smallest "
+                          "score, at or just past where each curve reaches the dotted nominal line (so the in-sample "
+                          "coverage at a dot is at least nominal); these are set on these fits, so the held-out "
+                          "table above is their test.", "analysis.figures.coverage_curves", paths.report_dir(ctx.out),
                     width="50%")
 
 
