@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from analysis.calibration import calibrate, coverage, recalibration as RC
+from analysis.calibration.coverage import verdict
 from analysis.calibration.synthetic import synthetic_dataset, true_params
 from hazestudy.stages.recommended import interval_basis, shipped
 from hazestudy.stages.report_intervals import recalibrated_html
@@ -73,6 +74,12 @@ def test_levels_widen_an_overconfident_posterior_and_narrow_an_underconfident_on
         assert cov["68"]["p"] >= 0.6827 and cov["95"]["p"] >= 0.95
 
 
+def test_minimum_passing_coverage_is_the_verdicts_edge():
+    for lv, n in (("68", 18), ("95", 24), ("95", 50)):
+        edge = RC.minimum_passing(lv, n)
+        assert verdict(edge + 1e-9, RC.nominal(lv), n) == "pass" and verdict(edge - 1e-9, RC.nominal(lv), n) == "under-covers"
+
+
 def test_held_out_scores_each_field_at_the_other_fields_levels():
     """Field 0's posteriors are calibrated, field 1's overconfident: levels set on field 1
     over-cover field 0 and levels set on field 0 under-cover field 1; pooled, the counts add."""
@@ -119,6 +126,9 @@ def test_apply_puts_the_recalibrated_interval_beside_the_posterior_quantiles():
     assert lo < 0.05 < hi
     assert np.mean(skew < lo) == pytest.approx(0.5 * m, abs=2e-3)
     assert np.mean(skew > hi) == pytest.approx((1 - m) * 0.5, abs=2e-3)
+    # a MAP beyond every sample (or a level of 0) still lies inside its own interval
+    assert RC.interval(skew, 0.0, 0.05)[0] <= 0.05 <= RC.interval(skew, 0.0, 0.05)[1]
+    assert RC.interval(skew, 0.5, -1.0)[0] == -1.0 and RC.interval(skew, 0.5, 99.0)[1] == 99.0
     entry = result["params"]["delta"] | {"median": 0.02, "p16": 0.0, "p84": 1.0}
     assert shipped(entry, "68") == tuple(entry["calibrated"]["68"])
     assert shipped({"p16": 1.0, "p84": 2.0}, "68") == (1.0, 2.0)  # no recalibration: the posterior's own
@@ -153,4 +163,21 @@ def test_calibrate_ships_recalibrated_intervals_and_the_report_scores_them_held_
     html = recalibrated_html(cov, None)
     assert "recalibrated on the check" in html and "held out by field" in html
     assert "posterior's own interval about the MAP at the nominal probability" in html
+    assert "each field alone" in html and "Where the levels were set" in html and "What the test can see" in html
     assert "No recalibration" in recalibrated_html({"emcee_coverage": {}}, None)
+
+
+def test_the_caveat_names_a_field_whose_held_out_intervals_under_cover():
+    from hazestudy.stages.report_sections import coverage_caveat
+
+    def table(p68, p95, n):
+        return {lv: {"p": p, "n": n, "verdict": verdict(p, RC.nominal(lv), n)} for lv, p in (("68", p68), ("95", p95))}
+    good = {"delta": table(0.70, 0.96, 50)}
+    rec = {"held_out": {"pooled": good, "per_source": {"a": {"delta": table(0.7, 0.95, 20)},
+                                                       "b": {"delta": table(0.7, 0.70, 20)}}}}
+    n = {"calibration": {"coverage": {"nominal": {"68": RC.nominal("68"), "95": 0.95},
+                                      "emcee_coverage": {"recalibrated": rec}}}}
+    text = coverage_caveat(n)
+    assert "UNDER-COVERS" in text and "field b held out" in text and "field a" not in text
+    rec["held_out"]["per_source"]["b"] = {"delta": table(0.7, 0.95, 20)}
+    assert "none under-covers" in coverage_caveat(n)

@@ -50,7 +50,7 @@ import math
 
 import numpy as np
 
-from .coverage import COVERAGE_LEVELS, COVERAGE_PARAMS, pit, verdict
+from .coverage import COVERAGE_LEVELS, COVERAGE_PARAMS, VERDICT_SIGMAS, pit, verdict
 
 #: The quantities recalibrated: the coverage check's parameters and the ridge light.
 RECALIBRATED = COVERAGE_PARAMS + ("ridge",)
@@ -137,6 +137,19 @@ def held_out(checks: list, names: list | None) -> dict | None:
     return {"pooled": {name: _table(h) for name, h in pooled.items()}, "per_source": per_source}
 
 
+def own_about_map(checks: list) -> dict:
+    """The coverage of the posterior's own interval about the MAP at the nominal probability
+    (no recalibration) over ``checks``, as :func:`coverage_at`."""
+    return coverage_at(checks, {q: {lv: {"c": nominal(lv)} for lv in COVERAGE_LEVELS} for q in RECALIBRATED})
+
+
+def minimum_passing(level: str, n: int) -> float:
+    """The lowest coverage over ``n`` fits the verdict still calls a pass at ``level``
+    (:func:`~.coverage.verdict`: nominal less two binomial standard errors of the nominal)."""
+    q = nominal(level)
+    return q - VERDICT_SIGMAS * math.sqrt(q * (1.0 - q) / max(n, 1))
+
+
 def recalibration(checks: list, names: list | None) -> dict | None:
     """The recalibrated levels and their held-out check (``emcee_coverage.recalibrated`` of the
     coverage result): ``{"levels", "held_out", "own_about_map", "rule"}`` (``own_about_map``: the
@@ -145,9 +158,7 @@ def recalibration(checks: list, names: list | None) -> dict | None:
     if not checks:
         return None
     lv_table = levels(checks)
-    # the posterior's own interval about the MAP, at the nominal probability (no recalibration)
-    own = coverage_at(checks, {q: {lv: {"c": nominal(lv)} for lv in COVERAGE_LEVELS} for q in lv_table})
-    return {"levels": lv_table, "held_out": held_out(checks, names), "own_about_map": own,
+    return {"levels": lv_table, "held_out": held_out(checks, names), "own_about_map": own_about_map(checks),
             "rule": "split-conformal level c = the ceil(q (n + 1))-th smallest score over the check's emcee fits "
                     "(score: the posterior probability of the smallest interval about the fit's MAP that holds the "
                     "known answer); shipped interval = posterior quantiles m (1 - c) and m + c (1 - m), m the MAP's "
@@ -156,11 +167,12 @@ def recalibration(checks: list, names: list | None) -> dict | None:
 
 def interval(values, c: float, anchor: float) -> list:
     """The interval of probability ``c`` of ``values`` about ``anchor`` (the MAP; module
-    docstring): ``[lo, hi]``."""
+    docstring): ``[lo, hi]``, widened to hold ``anchor`` where the samples' quantiles at
+    ``c = 0`` (or a MAP beyond every sample) would miss it."""
     x = np.asarray(values, dtype=np.float64)
     m = pit(x, anchor)
     lo, hi = np.percentile(x, [100.0 * m * (1.0 - c), 100.0 * (m + c * (1.0 - m))])
-    return [float(lo), float(hi)]
+    return [float(min(lo, anchor)), float(max(hi, anchor))]
 
 
 def _quantity(param: str) -> str | None:

@@ -10,7 +10,7 @@ scored on them: held out by mechanism, since no level saw these fields."""
 from __future__ import annotations
 
 from analysis.calibration.coverage import coverage
-from analysis.calibration.recalibration import coverage_at
+from analysis.calibration.recalibration import coverage_at, own_about_map
 
 from .context import Context
 
@@ -37,5 +37,7 @@ def coverage_kernels(ctx: Context) -> None:
                        length_px=float(length), method=method, emcee_checks=checks, progress=ctx.progress.info)
         # the shipped intervals (levels set on the study fields' check) on fits they were not set on
         res["recalibrated_coverage"] = coverage_at(res["emcee_check"], levels) if levels and checks else None
+        # beside them, the posterior's own interval about the MAP at the nominal probability
+        res["own_about_map"] = own_about_map(res["emcee_check"]) if checks else None
         out.append(res)
     ctx.numbers["coverage_kernels"] = out

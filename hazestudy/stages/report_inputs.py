@@ -120,8 +120,11 @@ def calibration_section(ctx: Context, n: dict) -> tuple[str, str, str]:
             "(section 2c, recalibrated): "
             + "; ".join(f"{names.get(q, q)} {R.fmt(t['68']['c'])} for 68 % and {R.fmt(t['95']['c'])} for 95 %"
                         for q, t in lv.items())
-            + ". Where a level exceeds its nominal probability the posterior is overconfident and the shipped "
-              "interval is wider than its own; where it is below, narrower.</p>") if lv else ""
+            + ". A level above its nominal probability widens the shipped interval against the posterior's own "
+              "interval about the MAP of that probability, one below narrows it; a split-conformal level sits at "
+              "or just past the nominal by construction (the ceil(q (n + 1))-th smallest of n scores), so its "
+              "distance from the nominal alone says little: section 2c says where the posterior's own interval "
+              "is over- or underconfident.</p>") if lv else ""
     for key, entry in list((cal.get("scenes") or {}).items()) + ([("joint", cal["joint"])] if cal.get("joint") else []):
         prow, classes = [], []
         for pname, v in (entry.get("params") or {}).items():

@@ -8,7 +8,7 @@ import numpy as np
 
 from analysis import figures, report as R
 from analysis.calibration.coverage import verdict as coverage_verdict
-from analysis.calibration.recalibration import score
+from analysis.calibration.recalibration import minimum_passing, score
 from analysis.calibration.settings import CAL_MAX_STEPS, CAL_N_TAU
 
 from hazestudy.infra import paths
@@ -254,11 +254,13 @@ def recalibrated_html(cov: dict | None, kernels: list | None) -> str:
                 if c:
                     verdicts.append(c["verdict"])
         rows.append(cells)
-        classes.append("bad" if "under-covers" in verdicts else "good")
+        classes.append("bad" if "under-covers" in verdicts else "warn" if "over-covers" in verdicts else "good")
     heads = ["quantity", "check fits", "level shipped as 68 %", "level shipped as 95 %",
              "held out by field: 68 %", "held out by field: 95 %"]
     heads += [f"exponential kernel {R.fmt(k['length_px'])} px: {lv} %" for k in kern for lv in ("68", "95")]
     bad = [r[0] for r, c in zip(rows, classes) if c == "bad"]
+    per_field, field_low = _held_out_per_field((rec.get("held_out") or {}).get("per_source") or {})
+    over = _kernel_over(kern)
     return ("<h3>The intervals the calibration ships: recalibrated on the check</h3>"
             "<p>The emcee fits of the check above know the answer, so they measure how often the posterior's own "
             "intervals hold it. " + _confidence(rec.get("own_about_map") or {}) + " The "
@@ -278,10 +280,93 @@ def recalibrated_html(cov: dict | None, kernels: list | None) -> str:
                "(no exponential-kernel check fitted by emcee in this study). ")
             + "The assumption: the study's fits are as over- or under-confident as the check's synthetic inside "
               "fits; the held-out scores test that across fields and mechanisms, not across geometries. "
-            + (f"<b>Held out, the shipped intervals under-cover for {R.esc(', '.join(bad))}.</b>" if bad else
-               "<b>Held out, no shipped interval under-covers.</b>")
-            + f" Rule: {R.esc(rec['rule'])}.</p>"
-            + R.table(heads, rows, classes=classes, left=1))
+            + (f"<b>Held out, pooled over the fields and on the kernels, the shipped intervals under-cover for "
+               f"{R.esc(', '.join(bad))}.</b>" if bad else
+               "<b>Held out, pooled over the fields and on the kernels, no shipped interval under-covers.</b>")
+            + (f" <b>Each field on its own</b> (few fits each): under-covered for {R.esc('; '.join(field_low))}."
+               if field_low else " Each field on its own: none under-covers (few fits each).")
+            + over
+            + f" {_power(rec, kern)} Rule: {R.esc(rec['rule'])}.</p>"
+            + R.table(heads, rows, classes=classes, left=1)
+            + per_field
+            + _domain((cov or {}).get("emcee_coverage") or {}))
+
+
+def _domain(emc: dict) -> str:
+    """Where the levels were set (the check's emcee fits: how many, converged, where each
+    parameter was not identified) and which of the study's fits lie outside that: untested."""
+    n, conv, ni = emc.get("n", 0), emc.get("converged", 0), emc.get("not_identified") or {}
+    never = [_QUANTITY.get(q, q) for q in ("mfp", "delta", "n0") if q in ni and not ni[q]]
+    outside = ["the study's joint fit over all scenes"]
+    if conv == n:
+        outside.append("a fit whose chain stopped at the step cap (every check chain converged)")
+    if never:
+        outside.append(f"a fit that cannot identify {' or '.join(never)} (identified in every check fit)")
+    return ("<p class=small><b>Where the levels were set, and where they are untested.</b> On the "
+            f"{n} single-scene emcee fits of the check's synthetic inside images, {conv} of their chains converged; "
+            + ("not identified: " + ", ".join(f"{_QUANTITY.get(q, q)} in {k}" for q, k in ni.items() if k) + ". "
+               if any(ni.values()) else "every parameter identified in every fit. ")
+            + "Outside that domain the shipped intervals carry the same levels, untested: "
+            + "; ".join(outside) + ".</p>")
+
+
+def _held_out_per_field(per_source: dict) -> tuple[str, list]:
+    """The leave-one-field-out coverage split by the field left out (a table), and the
+    ``field (quantity level %)`` entries that under-cover."""
+    if not per_source:
+        return "", []
+    rows, classes, low = [], [], []
+    quantities = list(next(iter(per_source.values())))
+    for field, t in per_source.items():
+        cells, verdicts = [field], []
+        for q in quantities:
+            for lv in ("68", "95"):
+                c = (t.get(q) or {}).get(lv)
+                cells.append(f"{R.fmt(c['p'])} ({c['verdict']}, {c['n']})" if c else "—")
+                if c and c["verdict"] == "under-covers":
+                    low.append(f"{field} ({_QUANTITY.get(q, q)} {lv} %: {R.fmt(c['p'])} of {c['n']})")
+                if c:
+                    verdicts.append(c["verdict"])
+        rows.append(cells)
+        classes.append("bad" if "under-covers" in verdicts else "warn" if "over-covers" in verdicts else "good")
+    heads = ["field held out"] + [f"{_QUANTITY.get(q, q)} {lv} %" for q in quantities for lv in ("68", "95")]
+    return ("<p class=small>Held out by field, each field alone: its fits' coverage at the levels set on the "
+            "other fields' fits (coverage, verdict, fits).</p>" + R.table(heads, rows, classes=classes, left=1)), low
+
+
+def _kernel_over(kern: list) -> str:
+    """A sentence naming where the shipped intervals over-cover on the exponential-kernel fits
+    (wider than needed there), beside the coverage of the posterior's own interval about the
+    MAP at the nominal probability on the same fits."""
+    parts = []
+    for k in kern:
+        own = k.get("own_about_map") or {}
+        for q, t in k["recalibrated_coverage"].items():
+            for lv in ("68", "95"):
+                if t[lv]["verdict"] == "over-covers":
+                    o = (own.get(q) or {}).get(lv)
+                    parts.append(f"{_QUANTITY.get(q, q)} {lv} % under the {R.fmt(k['length_px'])} px kernel "
+                                 f"({R.fmt(t[lv]['p'])}"
+                                 + (f"; the posterior's own interval about the MAP {R.fmt(o['p'])}" if o else "")
+                                 + ")")
+    return (" <b>On the kernels the shipped intervals over-cover</b> (conservative: wider than needed under that "
+            "mechanism) for " + "; ".join(parts) + "." if parts else "")
+
+
+def _power(rec: dict, kern: list) -> str:
+    """What the held-out test can see: the lowest coverage still called a pass at each level
+    for the fewest fits scored (the verdict's edge, :func:`~analysis.calibration.recalibration.minimum_passing`)."""
+    pooled = [((rec.get("held_out") or {}).get("pooled") or {})] + [k["recalibrated_coverage"] for k in kern]
+    ns = [c[lv]["n"] for t in pooled for c in t.values() for lv in ("68", "95")]
+    per = [c[lv]["n"] for t in ((rec.get("held_out") or {}).get("per_source") or {}).values() for c in t.values()
+           for lv in ("68", "95")]
+    if not ns:
+        return ""
+    lo = min(ns)
+    return (f"What the test can see: with {lo} fits a coverage down to {R.fmt(minimum_passing('68', lo))} at 68 % "
+            f"and {R.fmt(minimum_passing('95', lo))} at 95 % still passes"
+            + (f" (with a field's {min(per)}, down to {R.fmt(minimum_passing('68', min(per)))} and "
+               f"{R.fmt(minimum_passing('95', min(per)))})" if per else "") + ".")
 
 
 def _per_source_html(cov: dict) -> str:

@@ -217,10 +217,12 @@ def coverage_caveat(n: dict) -> str:
         # (what was held out, its short name, its coverage table)
         tables = [("each study field's fits at the levels set on the other fields'", "by field",
                    rec["held_out"]["pooled"])]
+        tables += [(None, f"field {field} held out", t) for field, t in (rec["held_out"].get("per_source") or {}).items()]
         tables += [(f"exponential-kernel fits of length {k['length_px']:g} px", f"kernel {k['length_px']:g} px",
                     k["recalibrated_coverage"]) for k in n.get("coverage_kernels") or [] if k.get("recalibrated_coverage")]
         what = ("the shipped (recalibrated) intervals scored held out, "
-                + "; ".join(f"{w} ({next(iter(t.values()))['68']['n']} fits)" for w, _, t in tables))
+                + "; ".join(f"{w} ({next(iter(t.values()))['68']['n']} fits)" for w, _, t in tables if w)
+                + ", and each field's alone")
 
         def found(which):
             return {f"{lvl} % ({short})": {names.get(k, k): v[lvl]["p"] for k, v in t.items()
@@ -246,10 +248,11 @@ def coverage_caveat(n: dict) -> str:
     where = ("in the coverage checks (section 2c)" if rec and rec.get("held_out") else
              "in the coverage check under the study's own residual fields (section 2c)")
     low, high = found("under-covers"), found("over-covers")
+    scored = [k for k in names if k in (rec["held_out"]["pooled"] if rec and rec.get("held_out") else table)]
     wide = f" (wider than needed: {said(high)})" if any(high.values()) else ""
     if not any(low.values()):
-        return (f"; {where} {what}: no 68 % or 95 % interval of lambda, delta and N0 covers less than nominal by more "
-                f"than two binomial errors (verdict: pass){wide}")
+        return (f"; {where} {what}: no 68 % or 95 % interval of {', '.join(names[k] for k in scored)} covers less "
+                f"than nominal by more than two binomial errors (none under-covers){wide}")
     return f"; {where} {what}: verdict UNDER-COVERS, {said(low)}{wide}"
 
 
