@@ -156,13 +156,16 @@ def test_report_opens_in_headless_chromium(tiny_run, tmp_path):
         "</body>", "<script>window.onload=()=>{const b=[...document.images].filter(i=>!i.complete||"
                    "i.naturalWidth===0).length;document.title='broken='+b+' images='+document.images.length}"
                    "</script></body>")
-    probe = tmp_path / "probe.html"
+    probe = page.parent / "probe.html"  # beside the page: its figures are linked by relative paths
     probe.write_text(html)
     flags = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
              "--disable-background-networking", "--disable-component-update", "--disable-sync",
              f"--user-data-dir={tmp_path / 'profile'}", "--virtual-time-budget=5000"]
-    dom = subprocess.run(["chromium", *flags, "--dump-dom", probe.as_uri()], capture_output=True, text=True,
-                         timeout=120).stdout
+    try:
+        dom = subprocess.run(["chromium", *flags, "--dump-dom", probe.as_uri()], capture_output=True, text=True,
+                             timeout=120).stdout
+    finally:
+        probe.unlink()
     m = re.search(r"<title>broken=(\d+) images=(\d+)</title>", dom)
     assert m, dom[:500]
     assert int(m.group(1)) == 0 and int(m.group(2)) >= 5

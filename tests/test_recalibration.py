@@ -178,6 +178,25 @@ def test_the_caveat_names_a_field_whose_held_out_intervals_under_cover():
     n = {"calibration": {"coverage": {"nominal": {"68": RC.nominal("68"), "95": 0.95},
                                       "emcee_coverage": {"recalibrated": rec}}}}
     text = coverage_caveat(n)
-    assert "UNDER-COVERS" in text and "field b held out" in text and "field a" not in text
+    assert "none under-covers" in text  # pooled
+    assert "1 of 4 cells under-cover" in text and "the b field's misfit held out" in text and "the a field" not in text
     rec["held_out"]["per_source"]["b"] = {"delta": table(0.7, 0.95, 20)}
-    assert "none under-covers" in coverage_caveat(n)
+    assert "none of 4 cells under-covers" in coverage_caveat(n)
+    rec["held_out"]["pooled"] = {"delta": table(0.5, 0.96, 50)}
+    assert "UNDER-COVERS" in coverage_caveat(n)
+
+
+def test_a_fit_outside_the_checks_problem_is_named_with_why():
+    from hazestudy.stages.report_intervals import outside_domain
+    cov = {"kind": "inside", "emcee_check": [{"weight": 0.02, "not_identified": ["n0"]},
+                                             {"weight": 0.2, "not_identified": []}]}
+    fit = {"kind": "inside", "convergence": {"converged": True}, "not_identified": ["n0"],
+           "params": {"delta": {}}, "misfit": {"per_dataset": {"inside": {"linear": {"weight": 0.05}}}}}
+    assert outside_domain("inside", fit, cov) == []  # N0 unidentified in a check fit too
+    fit |= {"kind": "above", "convergence": {"converged": False}, "not_identified": ["mfp"],
+            "params": {"delta": {"at_prior_bound": True}}, "misfit": {"per_dataset": {"x": {"linear": {"weight": 0.001}}}}}
+    why = " ".join(outside_domain("above", fit, cov))
+    for part in ("above geometry", "step cap", "lambda not identified", "delta on a prior bound", "weight 0.001"):
+        assert part in why, part
+    assert "joint fit" in outside_domain("joint", {"kind": "a+b"}, cov)[0]
+    assert outside_domain("inside", fit, {"kind": "inside"}) == []  # no check fits: nothing to compare

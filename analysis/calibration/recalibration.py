@@ -27,9 +27,12 @@ probability ``q`` is the split-conformal quantile of the scores (Vovk, Gammerman
 scores, ``k = ceil(q (n + 1))``. For a new fit exchangeable with the check's, its interval of
 probability ``c`` then covers with probability at least ``q``. Where ``k > n`` the check has
 too few fits to set the level and ``c`` is 1 (the whole sampled range, ``reachable:
-false``). ``c > q`` widens the posterior's interval (it is overconfident), ``c < q`` narrows
-it. Why about the MAP, not central: a skewed posterior's central interval of a small
-probability can leave out its own mode, the value the calibration ships.
+false``). ``c > q`` widens the posterior's interval, ``c < q`` narrows it; the rule asks
+for in-sample coverage ``k / n``, at least ``q``, so a level a little above ``q`` can come
+from the rule alone, and whether the posterior's own interval is over- or underconfident is
+read from its coverage at ``q`` (``own_about_map``). Why about the MAP, not central: a
+skewed posterior's central interval of a small probability can leave out its own mode, the
+value the calibration ships.
 
 Validated on what set it not. In-sample the recalibrated intervals cover ``q`` by
 construction, so the check that can fail is held out: leave-one-field-out (the level set on

@@ -51,7 +51,8 @@ def interval_basis(entries: dict) -> str:
 def _ridge_light(ridge: dict, white: np.ndarray, n0_params: dict) -> dict | None:
     """The joint fit's light at its ridge's depth as a ratio to the white, per channel (the
     combination of N0 and delta the pixels fix best: ``analysis.calibration.summary.ridge_light``),
-    with the relative half-width of its shipped 68 % interval (:func:`shipped`) beside N0's
+    with the relative half-width of its posterior's 16-84 % interval beside N0's (both at one
+    probability; the shipped intervals' levels differ)
     (``n0_params``: the fit's N0 parameters by name); None where the fit had no ridge."""
     keys = [k for k in ("n0", "n0_r", "n0_g", "n0_b") if k in ridge]
     if not keys:
@@ -63,9 +64,8 @@ def _ridge_light(ridge: dict, white: np.ndarray, n0_params: dict) -> dict | None
 
     depth = [float(ridge[k]["depth_m"]) for k in keys]
 
-    def half(entry):  # half the shipped 68 % interval relative to the median, channel mean
-        return float(np.mean([0.5 * (shipped(entry[k], "68")[1] - shipped(entry[k], "68")[0]) / entry[k]["median"]
-                              for k in keys]))
+    def half(entry):  # half the posterior's 16-84 % interval relative to the median, channel mean
+        return float(np.mean([0.5 * (entry[k]["p84"] - entry[k]["p16"]) / entry[k]["median"] for k in keys]))
 
     return {"depth_m": depth * 3 if len(depth) == 1 else depth,
             "half_width": half(ridge), "n0_half_width": half(n0_params),

@@ -12,6 +12,7 @@ from hazestudy.infra import paths
 from .context import Context
 from .parameters import REFERENCE_NAMES
 from .report_grid3d import grid3d_html
+from .report_intervals import outside_domain
 from .report_sections import calibrations_compared
 from .report_util import figure_html
 
@@ -109,6 +110,15 @@ def references_section(ctx: Context, n: dict) -> tuple[str, str, str]:
     return ("references", "1b. The path tracer against the discrete-ordinates solution", body)
 
 
+def _untested(key: str, fit: dict, cov: dict | None) -> str:
+    """`` Shipped intervals: ...``: whether a fit's recalibrated intervals are applied outside
+    the coverage check's problem (:func:`.report_intervals.outside_domain`)."""
+    away = outside_domain(key, fit, cov)
+    return (" <b>Shipped intervals applied untested</b>: this fit differs from the coverage check's problem ("
+            + R.esc("; ".join(away)) + ")." if away else
+            " Shipped intervals: within the coverage check's problem on the counts of section 2c.")
+
+
 def calibration_section(ctx: Context, n: dict) -> tuple[str, str, str]:
     """Section 2: calibration."""
     cal = n.get("calibration") or {}
@@ -120,11 +130,12 @@ def calibration_section(ctx: Context, n: dict) -> tuple[str, str, str]:
             "(section 2c, recalibrated): "
             + "; ".join(f"{names.get(q, q)} {R.fmt(t['68']['c'])} for 68 % and {R.fmt(t['95']['c'])} for 95 %"
                         for q, t in lv.items())
-            + ". A level above its nominal probability widens the shipped interval against the posterior's own "
-              "interval about the MAP of that probability, one below narrows it; a split-conformal level sits at "
-              "or just past the nominal by construction (the ceil(q (n + 1))-th smallest of n scores), so its "
-              "distance from the nominal alone says little: section 2c says where the posterior's own interval "
-              "is over- or underconfident.</p>") if lv else ""
+            + ". A level below its nominal probability narrows the shipped interval against the posterior's own "
+              "interval about the MAP of that probability, one above widens it. The in-sample coverage at a level "
+              "is at least nominal by construction (the ceil(q (n + 1))-th smallest of n scores), so a level a "
+              "little above nominal can come from that rule alone; section 2c gives the verdicts on the "
+              "posterior's own intervals and the held-out scores. Below each fit: where it differs from the "
+              "check's problem, so that its shipped intervals are applied untested.</p>") if lv else ""
     for key, entry in list((cal.get("scenes") or {}).items()) + ([("joint", cal["joint"])] if cal.get("joint") else []):
         prow, classes = [], []
         for pname, v in (entry.get("params") or {}).items():
@@ -157,7 +168,8 @@ def calibration_section(ctx: Context, n: dict) -> tuple[str, str, str]:
                     "as it stopped, not a measurement): " + ", ".join(measured) + ".")
                  + (" Not measured: " + "; ".join(unmeasured) + "." if unmeasured else "")
                  + (" Degenerate directions (only their combination is measured): " + "; ".join(degenerate) + "."
-                    if degenerate else "") + "</p>")
+                    if degenerate else "")
+                 + (_untested(key, entry, cal.get("coverage")) if lv else "") + "</p>")
         cp = paths.results_dir(ctx.out) / "calibration" / f"corner_{key}.png"
         if cp.exists():
             body += R.figure(cp, f"Posterior of the {key} calibration", "analysis.calibration.corner.corner_plot",

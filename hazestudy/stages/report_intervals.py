@@ -4,11 +4,14 @@ per-scene fits beside the discrete-ordinates ones. Every number is the pipeline'
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from analysis import figures, report as R
 from analysis.calibration.coverage import verdict as coverage_verdict
-from analysis.calibration.recalibration import minimum_passing, score
+from analysis.calibration.coverage import COVERAGE_PARAMS
+from analysis.calibration.recalibration import levels as conformal_levels, minimum_passing, nominal, score
 from analysis.calibration.settings import CAL_MAX_STEPS, CAL_N_TAU
 
 from hazestudy.infra import paths
@@ -95,7 +98,9 @@ def coverage_html(cov: dict | None) -> str:
             + R.table(["likelihood", "parameter", "68 % coverage", "± (binomial)", "95 % coverage", "± (binomial)",
                        "RMS error / sd"], rows, classes=classes, left=2)
             + _per_source_html(cov) + _emcee_coverage_html(cov)
-            + f"<p class=small>Which parameter is covered: {R.esc(cov['covered_parameter'])}.</p>")
+            + f"<p class=small>Which parameter is covered: {R.esc(cov['covered_parameter'])}"
+            + (f"; here pseudo_true_offset = {R.fmt(cov['pseudo_true_offset'])}" if cov.get("pseudo_true_offset") is not None
+               else "") + ".</p>")
 
 
 def _unidentified_sets(emc: list) -> str:
@@ -142,9 +147,9 @@ def _ridge_light(emc: dict) -> str:
         return ""
     return (f" <b>The combination the pixels fix</b>, the light at the ridge's depth D, N0 exp(−delta D) (eq. (6) at "
             f"dz = D; D from the Laplace covariance of each fit, median {R.fmt(r['median_depth_m'])} m; in "
-            f"calibration.json as <code>ridge_light</code>), its posterior's own 16–84 % interval covers "
-            f"{R.fmt(r['68']['p'])} at 68 % "
-            f"({r['68']['verdict']}) and {R.fmt(r['95']['p'])} at 95 % ({r['95']['verdict']}) over the "
+            f"calibration.json as <code>ridge_light</code>), its posterior's own 16–84 % and 2.5–97.5 % intervals "
+            f"cover {R.fmt(r['68']['p'])} "
+            f"({r['68']['verdict']}) and {R.fmt(r['95']['p'])} ({r['95']['verdict']}) over the "
             f"{r['68']['n']} fits that had a ridge (synthetic images of the inside scene: their D is not the joint "
             f"fit's, whose ridge light is in the recommended table).")
 
@@ -228,11 +233,13 @@ def _confidence(own: dict) -> str:
             + (", ".join(said["pass"]) or "nothing") + ".")
 
 
-def recalibrated_html(cov: dict | None, kernels: list | None) -> str:
+def recalibrated_html(cov: dict | None, kernels: list | None, fits: dict | None = None) -> str:
     """The intervals the calibration ships: the posterior's at the levels recalibrated on the
-    coverage check's emcee fits (``emcee_coverage.recalibrated``), and their coverage held out:
-    leave-one-field-out, and on the exponential-kernel fits no level saw (``coverage_kernels``'
-    ``recalibrated_coverage``), each cell with its verdict."""
+    coverage check's emcee fits (``emcee_coverage.recalibrated``); the procedure scored held
+    out by field (levels re-set without each field's fits), the shipped levels on the
+    exponential-kernel fits no level saw (``coverage_kernels``' ``recalibrated_coverage``), each
+    cell with its verdict; and which of the study's ``fits`` ({key: fit}) lie outside the
+    domain the levels were set on (:func:`outside_domain`)."""
     rec = ((cov or {}).get("emcee_coverage") or {}).get("recalibrated")
     if not rec:
         return ("<p><b>No recalibration</b>: this study's coverage check fitted no replicate by emcee "
@@ -240,6 +247,7 @@ def recalibrated_html(cov: dict | None, kernels: list | None) -> str:
                 "quantiles.</p>")
     held = (rec.get("held_out") or {}).get("pooled") or {}
     kern = [k for k in kernels or [] if k.get("recalibrated_coverage")]
+    field_levels = held_out_levels(cov)
     rows, classes = [], []
     for q, t in rec["levels"].items():
         cells = [_QUANTITY.get(q, q), t["68"]["n"]]
@@ -256,11 +264,11 @@ def recalibrated_html(cov: dict | None, kernels: list | None) -> str:
         rows.append(cells)
         classes.append("bad" if "under-covers" in verdicts else "warn" if "over-covers" in verdicts else "good")
     heads = ["quantity", "check fits", "level shipped as 68 %", "level shipped as 95 %",
-             "held out by field: 68 %", "held out by field: 95 %"]
-    heads += [f"exponential kernel {R.fmt(k['length_px'])} px: {lv} %" for k in kern for lv in ("68", "95")]
+             "procedure held out by field: 68 %", "procedure held out by field: 95 %"]
+    heads += [f"shipped levels, exponential kernel {R.fmt(k['length_px'])} px: {lv} %" for k in kern for lv in ("68", "95")]
     bad = [r[0] for r, c in zip(rows, classes) if c == "bad"]
-    per_field, field_low = _held_out_per_field((rec.get("held_out") or {}).get("per_source") or {})
-    over = _kernel_over(kern)
+    per_field, field_low, cells = _held_out_per_field((rec.get("held_out") or {}).get("per_source") or {}, field_levels)
+    whole = _whole_range(cov, field_levels)
     return ("<h3>The intervals the calibration ships: recalibrated on the check</h3>"
             "<p>The emcee fits of the check above know the answer, so they measure how often the posterior's own "
             "intervals hold it. " + _confidence(rec.get("own_about_map") or {}) + " The "
@@ -271,67 +279,158 @@ def recalibrated_html(cov: dict | None, kernels: list | None) -> str:
             "its score is the smallest c whose interval holds the known answer. The level shipped for a nominal "
             "probability q is the split-conformal quantile of those scores, the ceil(q (n + 1))-th smallest of "
             "the n fits' (for a new fit exchangeable with the check's it covers with probability at least q); "
-            "every fit of the study then ships its interval of that probability (<code>calibrated</code> beside "
-            "each parameter's posterior quantiles in calibration.json, and recommended.json). In-sample the "
-            "levels cover q by construction, so they are "
-            "scored held out: each study field's fits at the levels set on the other fields' fits (pooled), and "
+            "every fit of the discrete-ordinates calibration then ships its interval of that probability "
+            "(<code>calibrated</code> beside each parameter's posterior quantiles in calibration.json, and "
+            "recommended.json; the path-traced calibration runs no check and ships none). In-sample the "
+            "coverage at the levels is at least q by construction, so two checks are held out. The procedure, "
+            "by field: each study field's fits scored at levels re-set, by the same rule, on the other fields' "
+            "fits (these re-set levels are not the shipped ones). The shipped levels themselves: on "
             + (f"the first {len(kern[0]['emcee_check'])} replicates of each "
                "exponential-kernel check above fitted by emcee, a mechanism no level saw. " if kern else
-               "(no exponential-kernel check fitted by emcee in this study). ")
+               "no fits (no exponential-kernel check fitted by emcee in this study). ")
             + "The assumption: the study's fits are as over- or under-confident as the check's synthetic inside "
               "fits; the held-out scores test that across fields and mechanisms, not across geometries. "
-            + (f"<b>Held out, pooled over the fields and on the kernels, the shipped intervals under-cover for "
+            + (f"<b>Pooled over the fields, and on the kernels, the intervals under-cover for "
                f"{R.esc(', '.join(bad))}.</b>" if bad else
-               "<b>Held out, pooled over the fields and on the kernels, no shipped interval under-covers.</b>")
-            + (f" <b>Each field on its own</b> (few fits each): under-covered for {R.esc('; '.join(field_low))}."
-               if field_low else " Each field on its own: none under-covers (few fits each).")
-            + over
+               "<b>Pooled over the fields, and on the kernels, no interval under-covers.</b>")
+            + (f" <b>Each field on its own</b> (few fits each): under-covered in {len(field_low)} of {cells} cells, "
+               f"{R.esc('; '.join(field_low))} (at two binomial errors about {R.fmt(_CHANCE * cells)} of {cells} "
+               "cells would fall below by chance alone, in the normal approximation)." if field_low else
+               f" Each field on its own: none of {cells} cells under-covers (few fits each).")
+            + whole + _kernel_over(kern)
             + f" {_power(rec, kern)} Rule: {R.esc(rec['rule'])}.</p>"
             + R.table(heads, rows, classes=classes, left=1)
+            + "<p class=small>± : the binomial standard error at the observed coverage; the verdict uses the one at "
+              "the nominal probability.</p>"
             + per_field
-            + _domain((cov or {}).get("emcee_coverage") or {}))
+            + _domain(cov, fits or {}))
 
 
-def _domain(emc: dict) -> str:
-    """Where the levels were set (the check's emcee fits: how many, converged, where each
-    parameter was not identified) and which of the study's fits lie outside that: untested."""
+#: The chance that a calibrated cell falls more than two standard errors below nominal (normal approximation).
+_CHANCE = 0.5 * math.erfc(2.0 / math.sqrt(2.0))
+
+
+def held_out_levels(cov: dict | None) -> dict:
+    """``{field: {quantity: {level: conformal_level}}}``: the levels the leave-one-field-out
+    check scores each field's fits at, re-set from the stored check fits' PITs by the shipped
+    rule (:func:`analysis.calibration.recalibration.levels`) on the other fields' fits."""
+    checks, names = (cov or {}).get("emcee_check") or [], (cov or {}).get("source_names")
+    sources = sorted({c.get("source") for c in checks if c.get("source") is not None})
+    if not names or len(sources) < 2:
+        return {}
+    return {names[k]: conformal_levels([c for c in checks if c.get("source") != k]) for k in sources}
+
+
+def _whole_range(cov: dict, field_levels: dict) -> str:
+    """A sentence on the held-out cells whose re-set level is 1 (the whole sampled range: a
+    fit's truth below or above every sample sets it): they cover by construction, no test."""
+    hits = []
+    for field, table in field_levels.items():
+        for q, per in table.items():
+            for lv, c in per.items():
+                if c["c"] >= 1.0:
+                    n = sum(1 for x in cov["emcee_check"] if cov["source_names"][x["source"]] == field
+                            and score(x, q) is not None)
+                    hits.append(f"{_QUANTITY.get(q, q)} {lv} % with the {field} field held out ({n} fits)")
+    return (" <b>Not a test</b>: where the re-set level is 1, the whole sampled range, its held-out fits cover "
+            "by construction (" + "; ".join(hits) + "); they are counted in the pooled column."
+            if hits else "")
+
+
+def outside_domain(key: str, fit: dict, cov: dict | None) -> list:
+    """Why a study fit lies outside the domain the levels were set on (the coverage check's
+    emcee fits): its geometry, being a joint fit or a depth profile, an unconverged chain, a
+    parameter not identified that every check fit identified, a MAP on a prior bound, its
+    likelihood weight outside the check fits' range. Empty where none applies."""
+    checks = (cov or {}).get("emcee_check") or []
+    if not checks:
+        return []
+    why = []
+    kind = str(fit.get("kind") or key)
+    if key == "joint" or "+" in kind:
+        why.append("a joint fit over several scenes")
+    elif kind == "probe":
+        why.append("a depth profile, no image")
+    elif kind != cov.get("kind"):
+        why.append(f"the {kind} geometry (the check's: {cov.get('kind')})")
+    if not (fit.get("convergence") or {}).get("converged", True):
+        why.append("its chain stopped at the step cap")
+    never = {q for q in COVERAGE_PARAMS if not any(q in (c.get("not_identified") or []) for c in checks)}
+    unident = [q for q in fit.get("not_identified") or [] if q in never]
+    if unident:
+        why.append(f"{', '.join(_QUANTITY.get(q, q) for q in unident)} not identified (identified in every check fit)")
+    bound = [p for p, v in (fit.get("params") or {}).items() if v.get("at_prior_bound")]
+    if bound:
+        why.append(f"{', '.join(bound)} on a prior bound")
+    w = [float(c["weight"]) for c in checks if c.get("weight") is not None]
+    fw = [float(d["linear"]["weight"]) for d in ((fit.get("misfit") or {}).get("per_dataset") or {}).values()
+          if (d.get("linear") or {}).get("weight") is not None]
+    if w and fw and (min(fw) < min(w) or max(fw) > max(w)):
+        why.append(f"likelihood weight {R.fmt(min(fw))}" + (f"–{R.fmt(max(fw))}" if max(fw) != min(fw) else "")
+                   + f" outside the check fits' {R.fmt(min(w))}–{R.fmt(max(w))}")
+    return why
+
+
+def study_fits(cal: dict) -> dict:
+    """``{key: fit}``: the calibration's per-scene fits and its joint fit (where made)."""
+    return dict(cal.get("scenes") or {}) | ({"joint": cal["joint"]} if cal.get("joint") else {})
+
+
+def _domain(cov: dict, fits: dict) -> str:
+    """Where the levels were set (the check's emcee fits: how many, their problem, converged,
+    where each parameter was not identified) and which of the study's fits lie outside that."""
+    emc = cov.get("emcee_coverage") or {}
     n, conv, ni = emc.get("n", 0), emc.get("converged", 0), emc.get("not_identified") or {}
-    never = [_QUANTITY.get(q, q) for q in ("mfp", "delta", "n0") if q in ni and not ni[q]]
-    outside = ["the study's joint fit over all scenes"]
-    if conv == n:
-        outside.append("a fit whose chain stopped at the step cap (every check chain converged)")
-    if never:
-        outside.append(f"a fit that cannot identify {' or '.join(never)} (identified in every check fit)")
-    return ("<p class=small><b>Where the levels were set, and where they are untested.</b> On the "
-            f"{n} single-scene emcee fits of the check's synthetic inside images, {conv} of their chains converged; "
+    truth = cov.get("truth") or {}
+    shape = cov.get("shape") or []
+    out = [(k, outside_domain(k, f, cov)) for k, f in fits.items()]
+    return ("<p class=small><b>Where the levels were set, and where they are untested.</b> On "
+            f"{n} single-scene emcee fits of the check's synthetic {R.esc(str(cov.get('kind')))} images"
+            + (f" ({'x'.join(str(x) for x in shape)} px, at most {cov.get('max_pixels')} pixels fitted)" if shape else "")
+            + (", one true set (" + ", ".join(f"{_QUANTITY.get(q, q)} {R.fmt(v)}" for q, v in truth.items()) + ")"
+               if truth else "")
+            + f"; {conv} of their chains converged; "
             + ("not identified: " + ", ".join(f"{_QUANTITY.get(q, q)} in {k}" for q, k in ni.items() if k) + ". "
                if any(ni.values()) else "every parameter identified in every fit. ")
-            + "Outside that domain the shipped intervals carry the same levels, untested: "
-            + "; ".join(outside) + ".</p>")
+            + "Every study fit ships intervals at these levels; where it differs from that problem they are "
+              "applied, untested: "
+            + ("; ".join(f"<b>{R.esc(k)}</b> ({R.esc(', '.join(w))})" for k, w in out if w) or "none")
+            + (" (within it on these counts: " + ", ".join(R.esc(k) for k, w in out if not w) + ")"
+               if any(not w for _, w in out) else "")
+            + ". Not compared: the image size and the true parameters, one set in the check.</p>")
 
 
-def _held_out_per_field(per_source: dict) -> tuple[str, list]:
-    """The leave-one-field-out coverage split by the field left out (a table), and the
-    ``field (quantity level %)`` entries that under-cover."""
+def _held_out_per_field(per_source: dict, field_levels: dict) -> tuple[str, list, int]:
+    """The leave-one-field-out coverage split by the field left out (a table, each cell with
+    the re-set level it was scored at), the ``field (quantity level %)`` entries that
+    under-cover, and the number of cells."""
     if not per_source:
-        return "", []
-    rows, classes, low = [], [], []
+        return "", [], 0
+    rows, classes, low, cells_n = [], [], [], 0
     quantities = list(next(iter(per_source.values())))
     for field, t in per_source.items():
         cells, verdicts = [field], []
         for q in quantities:
             for lv in ("68", "95"):
                 c = (t.get(q) or {}).get(lv)
-                cells.append(f"{R.fmt(c['p'])} ({c['verdict']}, {c['n']})" if c else "—")
-                if c and c["verdict"] == "under-covers":
-                    low.append(f"{field} ({_QUANTITY.get(q, q)} {lv} %: {R.fmt(c['p'])} of {c['n']})")
-                if c:
+                c_lv = ((field_levels.get(field) or {}).get(q) or {}).get(lv)
+                whole = c_lv is not None and c_lv["c"] >= 1.0
+                cells.append((f"{R.fmt(c['p'])} (" + ("not a test: level 1" if whole else
+                                                     f"{c['verdict']}, level {R.fmt(c_lv['c'])}" if c_lv else c["verdict"])
+                              + f", {c['n']})") if c else "—")
+                if c and not whole:
+                    cells_n += 1
                     verdicts.append(c["verdict"])
+                    if c["verdict"] == "under-covers":
+                        low.append(f"{_QUANTITY.get(q, q)} {lv} % with the {field} field's misfit held out: "
+                                   f"{R.fmt(c['p'])} of {c['n']} fits at the re-set level {R.fmt(c_lv['c']) if c_lv else '?'}")
         rows.append(cells)
         classes.append("bad" if "under-covers" in verdicts else "warn" if "over-covers" in verdicts else "good")
-    heads = ["field held out"] + [f"{_QUANTITY.get(q, q)} {lv} %" for q in quantities for lv in ("68", "95")]
-    return ("<p class=small>Held out by field, each field alone: its fits' coverage at the levels set on the "
-            "other fields' fits (coverage, verdict, fits).</p>" + R.table(heads, rows, classes=classes, left=1)), low
+    heads = ["misfit field held out"] + [f"{_QUANTITY.get(q, q)} {lv} %" for q in quantities for lv in ("68", "95")]
+    return ("<p class=small>The procedure held out by field, each field alone: the synthetic inside images "
+            "whose misfit came from that study field's residual, scored at levels re-set on the other fields' "
+            "(coverage; verdict and the re-set level; fits). A row names a residual field, not a scene fit.</p>"
+            + R.table(heads, rows, classes=classes, left=1)), low, cells_n
 
 
 def _kernel_over(kern: list) -> str:
@@ -347,26 +446,33 @@ def _kernel_over(kern: list) -> str:
                     o = (own.get(q) or {}).get(lv)
                     parts.append(f"{_QUANTITY.get(q, q)} {lv} % under the {R.fmt(k['length_px'])} px kernel "
                                  f"({R.fmt(t[lv]['p'])}"
-                                 + (f"; the posterior's own interval about the MAP {R.fmt(o['p'])}" if o else "")
+                                 + (f"; the posterior's own interval about the MAP at the nominal probability "
+                                    f"{R.fmt(o['p'])}" if o else "")
                                  + ")")
     return (" <b>On the kernels the shipped intervals over-cover</b> (conservative: wider than needed under that "
             "mechanism) for " + "; ".join(parts) + "." if parts else "")
 
 
 def _power(rec: dict, kern: list) -> str:
-    """What the held-out test can see: the lowest coverage still called a pass at each level
-    for the fewest fits scored (the verdict's edge, :func:`~analysis.calibration.recalibration.minimum_passing`)."""
+    """What the held-out test can see: the band of coverage still called a pass at each level
+    for the fewest fits scored (the verdict's edges, :func:`~analysis.calibration.recalibration.minimum_passing`),
+    and where over-coverage cannot be seen at all (the band reaches 1)."""
     pooled = [((rec.get("held_out") or {}).get("pooled") or {})] + [k["recalibrated_coverage"] for k in kern]
     ns = [c[lv]["n"] for t in pooled for c in t.values() for lv in ("68", "95")]
     per = [c[lv]["n"] for t in ((rec.get("held_out") or {}).get("per_source") or {}).values() for c in t.values()
            for lv in ("68", "95")]
     if not ns:
         return ""
+
+    def band(lv, m):
+        hi = 2 * nominal(lv) - minimum_passing(lv, m)
+        return f"{R.fmt(minimum_passing(lv, m))} to " + (R.fmt(hi) if hi < 1 else "1 (no over-coverage visible)")
     lo = min(ns)
-    return (f"What the test can see: with {lo} fits a coverage down to {R.fmt(minimum_passing('68', lo))} at 68 % "
-            f"and {R.fmt(minimum_passing('95', lo))} at 95 % still passes"
-            + (f" (with a field's {min(per)}, down to {R.fmt(minimum_passing('68', min(per)))} and "
-               f"{R.fmt(minimum_passing('95', min(per)))})" if per else "") + ".")
+    return (f"What the test can see: with {lo} fits a coverage from {band('68', lo)} passes at 68 % and from "
+            f"{band('95', lo)} at 95 %" + (f"; with a field's {min(per)}, {band('68', min(per))} and "
+                                          f"{band('95', min(per))}" if per else "")
+            + ". A 95 % pass therefore says nothing of width below "
+            + f"{math.floor(4 * nominal('95') / (1 - nominal('95')) + 1e-6) + 1} fits.")
 
 
 def _per_source_html(cov: dict) -> str:
@@ -589,7 +695,7 @@ def intervals_section(ctx: Context, n: dict) -> tuple[str, str, str]:
     """Section 2c: the intervals, held-out errors, regimes, and the path-traced fits."""
     cal = n.get("calibration") or {}
     body = (misfit_html(cal) + coverage_html(cal.get("coverage")) + kernel_coverage_html(n.get("coverage_kernels"))
-            + recalibrated_html(cal.get("coverage"), n.get("coverage_kernels"))
+            + recalibrated_html(cal.get("coverage"), n.get("coverage_kernels"), study_fits(cal))
             + coverage_curves_figure(ctx, cal.get("coverage"))
             + holdout_html(cal.get("validation"))
             + regimes_html(cal.get("validation")) + pathtraced_html(n))

@@ -52,16 +52,22 @@ def bin_rows(ctx: Context, quantity: str, key: str = "all cases | paper") -> lis
             for i, (e, v) in enumerate(zip(b["edges"], b["verdict"]))]
 
 
-def _ridge_row(ridge: dict | None) -> list:
-    """The recommended table's row for the light at the joint fit's ridge depth (none without a ridge)."""
+def _ridge_row(ridge: dict | None, cov: dict | None) -> list:
+    """The recommended table's row for the light at the joint fit's ridge depth (none without a
+    ridge), with the depths of the coverage check's fits its levels were set on."""
     if not ridge:
         return []
     ow = ridge["over_white"]
-    return [[f"N0 exp(−delta D) / white, D = {R.fmt(float(np.mean(ridge['depth_m'])))} m",
+    depths = [c["ridge"]["depth_m"] for c in (cov or {}).get("emcee_check") or [] if c.get("ridge")]
+    d = float(np.mean(ridge["depth_m"]))
+    where = (f"; {R.esc(ridge.get('interval_basis', ''))}, set on check fits with D from {R.fmt(min(depths))} to "
+             f"{R.fmt(max(depths))} m" + (": applied at this D untested" if not min(depths) <= d <= max(depths) else "")
+             if depths else "")
+    return [[f"N0 exp(−delta D) / white, D = {R.fmt(d)} m",
              "the light at depth D below the layer top, (6): the combination of N0 and delta best fixed where the "
-             "two are correlated (D from the fit's Laplace covariance; its 68 % half-width "
-             f"{R.fmt(ridge['half_width'])} of its median against N0's {R.fmt(ridge['n0_half_width'])}; coverage: "
-             "section 2c, on synthetic inside images)", "", float(np.mean(ow[CAL_SHIPPED_SET])),
+             "two are correlated (D from the fit's Laplace covariance; its posterior 16–84 % half-width "
+             f"{R.fmt(ridge['half_width'])} of its median against N0's {R.fmt(ridge['n0_half_width'])}{where}; "
+             "coverage: section 2c, on synthetic inside images)", "", float(np.mean(ow[CAL_SHIPPED_SET])),
              f"{R.fmt(float(np.mean(ow['68_lo'])))} – {R.fmt(float(np.mean(ow['68_hi'])))}",
              f"{R.fmt(float(np.mean(ow['95_lo'])))} – {R.fmt(float(np.mean(ow['95_hi'])))}"]]
 
@@ -87,7 +93,7 @@ def recommended_html(n: dict) -> str:
         row("a", "Weber-Fechner parameter (9): a display preference, held, not fitted", "", p["a"], "a"),
         row("N0 / white", "light at the layer top as a ratio to the white (a white Lambertian surface under sun and "
                           "sky)", "", float(np.mean(p["n0_over_white"])), "n0_over_white"),
-    ] + _ridge_row(rec.get("ridge_light")), left=3)
+    ] + _ridge_row(rec.get("ridge_light"), (n.get("calibration") or {}).get("coverage")), left=3)
     caveat = coverage_caveat(n)
     bounded = rec.get("interval_at_prior_bound") or []
     body += (f"<p class=small>Intervals: the joint posterior's under the tempered likelihood, "
@@ -200,59 +206,83 @@ def coverage_caveat(n: dict) -> str:
     """``; ...``: the verdict of the calibration's coverage check (section 2c) on the intervals
     it ships, a rule applied to the numbers (:func:`analysis.calibration.coverage.verdict`:
     nominal within two binomial errors), with the coverage of what fails; or '' without a check.
-    Where the calibration recalibrated its intervals (:mod:`analysis.calibration.recalibration`)
-    the shipped ones are scored held out: each study field's fits at the levels set on the
-    others', and the exponential-kernel fits no level saw; else emcee's own quantiles over the
-    replicates fitted in full, or without those the tempered MAP ± Laplace intervals."""
+    Where the calibration recalibrated its intervals (:mod:`analysis.calibration.recalibration`):
+    the procedure held out by field (pooled, and each field alone, cells whose re-set level is
+    the whole sampled range left out), the shipped levels on the exponential-kernel fits no
+    level saw, and whether the joint fit lies inside the domain the levels were set on; else
+    emcee's own quantiles over the replicates fitted in full, or without those the tempered
+    MAP ± Laplace intervals."""
     cov = (n.get("calibration") or {}).get("coverage")
     if not cov:
         return ""
     from analysis.calibration.coverage import verdict
 
+    from .report_intervals import _CHANCE, held_out_levels, outside_domain
+
     nom = cov["nominal"]
     names = {"mfp": "lambda", "delta": "delta", "n0": "N0", "ridge": "the ridge light"}
     emc = cov.get("emcee_coverage")
     rec = (emc or {}).get("recalibrated")
-    if rec and rec.get("held_out"):
-        # (what was held out, its short name, its coverage table)
-        tables = [("each study field's fits at the levels set on the other fields'", "by field",
-                   rec["held_out"]["pooled"])]
-        tables += [(None, f"field {field} held out", t) for field, t in (rec["held_out"].get("per_source") or {}).items()]
-        tables += [(f"exponential-kernel fits of length {k['length_px']:g} px", f"kernel {k['length_px']:g} px",
-                    k["recalibrated_coverage"]) for k in n.get("coverage_kernels") or [] if k.get("recalibrated_coverage")]
-        what = ("the shipped (recalibrated) intervals scored held out, "
-                + "; ".join(f"{w} ({next(iter(t.values()))['68']['n']} fits)" for w, _, t in tables if w)
-                + ", and each field's alone")
-
-        def found(which):
-            return {f"{lvl} % ({short})": {names.get(k, k): v[lvl]["p"] for k, v in t.items()
-                                            if v[lvl]["verdict"] == which}
-                    for _, short, t in tables for lvl in ("68", "95")}
-    else:
-        if emc:
-            table, m = emc["coverage"], emc["n"]
-            what = (f"the shipped (emcee) intervals, {m} synthetic images fitted in full as the calibration fits, "
-                    f"{emc['converged']} chains converged")
-        else:
-            table, m = cov["coverage"]["tempered"], cov["n_replicates"]
-            what = f"the tempered MAP ± Laplace intervals, {m} synthetic images (none fitted in full)"
-        def found(which):
-            return {f"{lvl} %": {names.get(k, k): v[lvl]["p"] for k, v in table.items()
-                                 if (v[lvl].get("verdict") or verdict(v[lvl]["p"], nom[lvl], m)) == which}
-                    for lvl in ("68", "95")}
 
     def said(f):
         return "; ".join(f"{lvl} intervals cover " + ", ".join(f"{k} {R.fmt(p)}" for k, p in sorted(v.items()))
                          + f" of the time (nominal {R.fmt(nom[lvl.split(' ')[0]])})" for lvl, v in f.items() if v)
 
-    where = ("in the coverage checks (section 2c)" if rec and rec.get("held_out") else
-             "in the coverage check under the study's own residual fields (section 2c)")
+    if rec and rec.get("held_out"):
+        # (what was held out, its short name, its coverage table)
+        tables = [("the procedure held out by field (each study field's fits at levels re-set on the other "
+                   "fields')", "by field", rec["held_out"]["pooled"])]
+        tables += [(f"the shipped levels on exponential-kernel fits of length {k['length_px']:g} px",
+                    f"kernel {k['length_px']:g} px", k["recalibrated_coverage"])
+                   for k in n.get("coverage_kernels") or [] if k.get("recalibrated_coverage")]
+        what = "; ".join(f"{w} ({next(iter(t.values()))['68']['n']} fits)" for w, _, t in tables)
+
+        def found(which):
+            return {f"{lvl} % ({short})": {names.get(k, k): v[lvl]["p"] for k, v in t.items()
+                                            if v[lvl]["verdict"] == which}
+                    for _, short, t in tables for lvl in ("68", "95")}
+        low, high = found("under-covers"), found("over-covers")
+        wide = f" (wider than needed: {said(high)})" if any(high.values()) else ""
+        head = (f"; in the coverage checks (section 2c), {what}: "
+                + (f"UNDER-COVERS, {said(low)}" if any(low.values()) else
+                   f"no 68 % or 95 % interval of {', '.join(names[k] for k in names if k in tables[0][2])} covers "
+                   "less than nominal by more than two binomial errors (none under-covers)") + wide)
+        lv = held_out_levels(cov)
+        cells, fails = 0, []
+        for field, t in (rec["held_out"].get("per_source") or {}).items():
+            for q, per in t.items():
+                for level, c in per.items():
+                    if (((lv.get(field) or {}).get(q) or {}).get(level) or {}).get("c", 0.0) >= 1.0:
+                        continue  # the whole sampled range: covers by construction, no test
+                    cells += 1
+                    if c["verdict"] == "under-covers":
+                        fails.append(f"{names.get(q, q)} {level} % with the {field} field's misfit held out, "
+                                     f"{R.fmt(c['p'])} of {c['n']} fits (nominal {R.fmt(nom[level])})")
+        head += (f"; each field alone, {len(fails)} of {cells} cells under-cover (about {R.fmt(_CHANCE * cells)} "
+                 f"would by chance): {'; '.join(fails)}" if fails else
+                 f"; each field alone, none of {cells} cells under-covers" if cells else "")
+        joint = (n.get("calibration") or {}).get("joint")
+        away = outside_domain("joint", joint, cov) if joint else []
+        return head + (f"; the joint fit lies outside the problem the levels were set on ({'; '.join(away)}): "
+                       "its intervals carry them untested" if away else "")
+    if emc:
+        table, m = emc["coverage"], emc["n"]
+        what = (f"the shipped (emcee) intervals, {m} synthetic images fitted in full as the calibration fits, "
+                f"{emc['converged']} chains converged")
+    else:
+        table, m = cov["coverage"]["tempered"], cov["n_replicates"]
+        what = f"the tempered MAP ± Laplace intervals, {m} synthetic images (none fitted in full)"
+
+    def found(which):
+        return {f"{lvl} %": {names.get(k, k): v[lvl]["p"] for k, v in table.items()
+                             if (v[lvl].get("verdict") or verdict(v[lvl]["p"], nom[lvl], m)) == which}
+                for lvl in ("68", "95")}
+    where = "in the coverage check under the study's own residual fields (section 2c)"
     low, high = found("under-covers"), found("over-covers")
-    scored = [k for k in names if k in (rec["held_out"]["pooled"] if rec and rec.get("held_out") else table)]
     wide = f" (wider than needed: {said(high)})" if any(high.values()) else ""
     if not any(low.values()):
-        return (f"; {where} {what}: no 68 % or 95 % interval of {', '.join(names[k] for k in scored)} covers less "
-                f"than nominal by more than two binomial errors (none under-covers){wide}")
+        return (f"; {where} {what}: no 68 % or 95 % interval of {', '.join(names[k] for k in names if k in table)} "
+                f"covers less than nominal by more than two binomial errors (none under-covers){wide}")
     return f"; {where} {what}: verdict UNDER-COVERS, {said(low)}{wide}"
 
 
