@@ -187,16 +187,28 @@ def test_the_caveat_names_a_field_whose_held_out_intervals_under_cover():
 
 
 def test_a_fit_outside_the_checks_problem_is_named_with_why():
-    from hazestudy.stages.report_intervals import outside_domain
+    from hazestudy.stages.coverage import outside_domain
     cov = {"kind": "inside", "emcee_check": [{"weight": 0.02, "not_identified": ["n0"]},
                                              {"weight": 0.2, "not_identified": []}]}
     fit = {"kind": "inside", "convergence": {"converged": True}, "not_identified": ["n0"],
            "params": {"delta": {}}, "misfit": {"per_dataset": {"inside": {"linear": {"weight": 0.05}}}}}
     assert outside_domain("inside", fit, cov) == []  # N0 unidentified in a check fit too
     fit |= {"kind": "above", "convergence": {"converged": False}, "not_identified": ["mfp"],
-            "params": {"delta": {"at_prior_bound": True}}, "misfit": {"per_dataset": {"x": {"linear": {"weight": 0.001}}}}}
+            "params": {"delta": {"at_prior_bound": True}, "mfp": {"map": 0.1, "fixed": False}},
+            "misfit": {"per_dataset": {"x": {"linear": {"weight": 0.001}}}}}
     why = " ".join(outside_domain("above", fit, cov))
-    for part in ("above geometry", "step cap", "lambda not identified", "delta on a prior bound", "weight 0.001"):
+    for part in ("above geometry", "step cap", "lambda not identified", "interval of delta reaching a prior bound",
+                 "MAP of mfp on a prior bound", "weight 0.001"):
         assert part in why, part
     assert "joint fit" in outside_domain("joint", {"kind": "a+b"}, cov)[0]
     assert outside_domain("inside", fit, {"kind": "inside"}) == []  # no check fits: nothing to compare
+
+
+def test_the_chance_of_a_miss_is_the_binomial_tail_below_the_verdicts_edge():
+    from hazestudy.stages.coverage import miss_chance
+    from scipy.stats import binom
+    for lv, n in (("95", 18), ("68", 24), ("95", 8)):
+        edge = RC.minimum_passing(lv, n)
+        want = sum(binom.pmf(x, n, RC.nominal(lv)) for x in range(n + 1) if x / n < edge)
+        assert miss_chance(lv, n) == pytest.approx(want)
+    assert 0.05 < miss_chance("95", 18) < 0.07  # the discrete tail, not the normal 0.023

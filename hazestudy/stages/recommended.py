@@ -110,6 +110,8 @@ def recommended_set(ctx: Context) -> dict:
                 for lv in ("68", "95") for end, tag in enumerate(("lo", "hi"))}
     first = lambda name: next((jp[k] for k in (name, f"{name}_g") if k in jp), {})  # noqa: E731
     interval["basis"] = interval_basis({"lambda": first("mfp"), "delta": first("delta"), "N0": first("n0")})
+    # where the joint fit differs from the check the levels were set on: applied there untested
+    interval["outside_check"] = ((ctx.numbers.get("recalibration_scope") or {}).get("outside_check") or {}).get("joint", [])
     validity = {}
     for quantity, label, bins, _ in ATLAS_AXES:
         by_case = {}

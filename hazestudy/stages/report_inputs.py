@@ -10,9 +10,9 @@ from analysis import report as R
 
 from hazestudy.infra import paths
 from .context import Context
+from .coverage import outside_domain
 from .parameters import REFERENCE_NAMES
 from .report_grid3d import grid3d_html
-from .report_intervals import outside_domain
 from .report_sections import calibrations_compared
 from .report_util import figure_html
 
@@ -112,7 +112,7 @@ def references_section(ctx: Context, n: dict) -> tuple[str, str, str]:
 
 def _untested(key: str, fit: dict, cov: dict | None) -> str:
     """`` Shipped intervals: ...``: whether a fit's recalibrated intervals are applied outside
-    the coverage check's problem (:func:`.report_intervals.outside_domain`)."""
+    the coverage check's problem (:func:`.coverage.outside_domain`)."""
     away = outside_domain(key, fit, cov)
     return (" <b>Shipped intervals applied untested</b>: this fit differs from the coverage check's problem ("
             + R.esc("; ".join(away)) + ")." if away else

@@ -10,12 +10,12 @@ import numpy as np
 
 from analysis import figures, report as R
 from analysis.calibration.coverage import verdict as coverage_verdict
-from analysis.calibration.coverage import COVERAGE_PARAMS
-from analysis.calibration.recalibration import levels as conformal_levels, minimum_passing, nominal, score
+from analysis.calibration.recalibration import minimum_passing, nominal, score
 from analysis.calibration.settings import CAL_MAX_STEPS, CAL_N_TAU
 
 from hazestudy.infra import paths
 from .context import Context
+from .coverage import held_out_levels, outside_domain, miss_chance
 from .parameters import near_prior_bound
 
 
@@ -267,7 +267,8 @@ def recalibrated_html(cov: dict | None, kernels: list | None, fits: dict | None 
              "procedure held out by field: 68 %", "procedure held out by field: 95 %"]
     heads += [f"shipped levels, exponential kernel {R.fmt(k['length_px'])} px: {lv} %" for k in kern for lv in ("68", "95")]
     bad = [r[0] for r, c in zip(rows, classes) if c == "bad"]
-    per_field, field_low, cells = _held_out_per_field((rec.get("held_out") or {}).get("per_source") or {}, field_levels)
+    per_field, field_low, cells, expected = _held_out_per_field((rec.get("held_out") or {}).get("per_source") or {},
+                                                                field_levels)
     whole = _whole_range(cov, field_levels)
     return ("<h3>The intervals the calibration ships: recalibrated on the check</h3>"
             "<p>The emcee fits of the check above know the answer, so they measure how often the posterior's own "
@@ -278,7 +279,8 @@ def recalibrated_html(cov: dict | None, kernels: list | None, fits: dict | None 
             "interval; a skewed one's central interval can leave out its own mode). For each quantity and fit, "
             "its score is the smallest c whose interval holds the known answer. The level shipped for a nominal "
             "probability q is the split-conformal quantile of those scores, the ceil(q (n + 1))-th smallest of "
-            "the n fits' (for a new fit exchangeable with the check's it covers with probability at least q); "
+            "the n fits' (for a new fit exchangeable with the check's it covers with probability at least q; of the "
+            "study's fits only those within the check's problem, listed below, can be taken as such); "
             "every fit of the discrete-ordinates calibration then ships its interval of that probability "
             "(<code>calibrated</code> beside each parameter's posterior quantiles in calibration.json, and "
             "recommended.json; the path-traced calibration runs no check and ships none). In-sample the "
@@ -294,8 +296,9 @@ def recalibrated_html(cov: dict | None, kernels: list | None, fits: dict | None 
                f"{R.esc(', '.join(bad))}.</b>" if bad else
                "<b>Pooled over the fields, and on the kernels, no interval under-covers.</b>")
             + (f" <b>Each field on its own</b> (few fits each): under-covered in {len(field_low)} of {cells} cells, "
-               f"{R.esc('; '.join(field_low))} (at two binomial errors about {R.fmt(_CHANCE * cells)} of {cells} "
-               "cells would fall below by chance alone, in the normal approximation)." if field_low else
+               f"{R.esc('; '.join(field_low))} (cells covering at exactly the nominal probability would be called "
+               f"under-covering {R.fmt(expected)} times in {cells} by chance: binomial, the cells taken as independent, "
+               "though delta's and N0's move together)." if field_low else
                f" Each field on its own: none of {cells} cells under-covers (few fits each).")
             + whole + _kernel_over(kern)
             + f" {_power(rec, kern)} Rule: {R.esc(rec['rule'])}.</p>"
@@ -306,19 +309,7 @@ def recalibrated_html(cov: dict | None, kernels: list | None, fits: dict | None 
             + _domain(cov, fits or {}))
 
 
-#: The chance that a calibrated cell falls more than two standard errors below nominal (normal approximation).
-_CHANCE = 0.5 * math.erfc(2.0 / math.sqrt(2.0))
 
-
-def held_out_levels(cov: dict | None) -> dict:
-    """``{field: {quantity: {level: conformal_level}}}``: the levels the leave-one-field-out
-    check scores each field's fits at, re-set from the stored check fits' PITs by the shipped
-    rule (:func:`analysis.calibration.recalibration.levels`) on the other fields' fits."""
-    checks, names = (cov or {}).get("emcee_check") or [], (cov or {}).get("source_names")
-    sources = sorted({c.get("source") for c in checks if c.get("source") is not None})
-    if not names or len(sources) < 2:
-        return {}
-    return {names[k]: conformal_levels([c for c in checks if c.get("source") != k]) for k in sources}
 
 
 def _whole_range(cov: dict, field_levels: dict) -> str:
@@ -335,40 +326,6 @@ def _whole_range(cov: dict, field_levels: dict) -> str:
     return (" <b>Not a test</b>: where the re-set level is 1, the whole sampled range, its held-out fits cover "
             "by construction (" + "; ".join(hits) + "); they are counted in the pooled column."
             if hits else "")
-
-
-def outside_domain(key: str, fit: dict, cov: dict | None) -> list:
-    """Why a study fit lies outside the domain the levels were set on (the coverage check's
-    emcee fits): its geometry, being a joint fit or a depth profile, an unconverged chain, a
-    parameter not identified that every check fit identified, a MAP on a prior bound, its
-    likelihood weight outside the check fits' range. Empty where none applies."""
-    checks = (cov or {}).get("emcee_check") or []
-    if not checks:
-        return []
-    why = []
-    kind = str(fit.get("kind") or key)
-    if key == "joint" or "+" in kind:
-        why.append("a joint fit over several scenes")
-    elif kind == "probe":
-        why.append("a depth profile, no image")
-    elif kind != cov.get("kind"):
-        why.append(f"the {kind} geometry (the check's: {cov.get('kind')})")
-    if not (fit.get("convergence") or {}).get("converged", True):
-        why.append("its chain stopped at the step cap")
-    never = {q for q in COVERAGE_PARAMS if not any(q in (c.get("not_identified") or []) for c in checks)}
-    unident = [q for q in fit.get("not_identified") or [] if q in never]
-    if unident:
-        why.append(f"{', '.join(_QUANTITY.get(q, q) for q in unident)} not identified (identified in every check fit)")
-    bound = [p for p, v in (fit.get("params") or {}).items() if v.get("at_prior_bound")]
-    if bound:
-        why.append(f"{', '.join(bound)} on a prior bound")
-    w = [float(c["weight"]) for c in checks if c.get("weight") is not None]
-    fw = [float(d["linear"]["weight"]) for d in ((fit.get("misfit") or {}).get("per_dataset") or {}).values()
-          if (d.get("linear") or {}).get("weight") is not None]
-    if w and fw and (min(fw) < min(w) or max(fw) > max(w)):
-        why.append(f"likelihood weight {R.fmt(min(fw))}" + (f"–{R.fmt(max(fw))}" if max(fw) != min(fw) else "")
-                   + f" outside the check fits' {R.fmt(min(w))}–{R.fmt(max(w))}")
-    return why
 
 
 def study_fits(cal: dict) -> dict:
@@ -400,13 +357,14 @@ def _domain(cov: dict, fits: dict) -> str:
             + ". Not compared: the image size and the true parameters, one set in the check.</p>")
 
 
-def _held_out_per_field(per_source: dict, field_levels: dict) -> tuple[str, list, int]:
+def _held_out_per_field(per_source: dict, field_levels: dict) -> tuple[str, list, int, float]:
     """The leave-one-field-out coverage split by the field left out (a table, each cell with
     the re-set level it was scored at), the ``field (quantity level %)`` entries that
-    under-cover, and the number of cells."""
+    under-cover, the number of cells that test anything, and how many of them would be called
+    under-covering by chance (:func:`.coverage.miss_chance`)."""
     if not per_source:
-        return "", [], 0
-    rows, classes, low, cells_n = [], [], [], 0
+        return "", [], 0, 0.0
+    rows, classes, low, cells_n, expected = [], [], [], 0, 0.0
     quantities = list(next(iter(per_source.values())))
     for field, t in per_source.items():
         cells, verdicts = [field], []
@@ -415,11 +373,14 @@ def _held_out_per_field(per_source: dict, field_levels: dict) -> tuple[str, list
                 c = (t.get(q) or {}).get(lv)
                 c_lv = ((field_levels.get(field) or {}).get(q) or {}).get(lv)
                 whole = c_lv is not None and c_lv["c"] >= 1.0
+                top = c_lv is not None and c_lv["k"] == c_lv["n"]
                 cells.append((f"{R.fmt(c['p'])} (" + ("not a test: level 1" if whole else
-                                                     f"{c['verdict']}, level {R.fmt(c_lv['c'])}" if c_lv else c["verdict"])
+                                                     f"{c['verdict']}, level {R.fmt(c_lv['c'])}"
+                                                     + (" = the largest score" if top else "") if c_lv else c["verdict"])
                               + f", {c['n']})") if c else "—")
                 if c and not whole:
                     cells_n += 1
+                    expected += miss_chance(lv, c["n"])
                     verdicts.append(c["verdict"])
                     if c["verdict"] == "under-covers":
                         low.append(f"{_QUANTITY.get(q, q)} {lv} % with the {field} field's misfit held out: "
@@ -429,8 +390,11 @@ def _held_out_per_field(per_source: dict, field_levels: dict) -> tuple[str, list
     heads = ["misfit field held out"] + [f"{_QUANTITY.get(q, q)} {lv} %" for q in quantities for lv in ("68", "95")]
     return ("<p class=small>The procedure held out by field, each field alone: the synthetic inside images "
             "whose misfit came from that study field's residual, scored at levels re-set on the other fields' "
-            "(coverage; verdict and the re-set level; fits). A row names a residual field, not a scene fit.</p>"
-            + R.table(heads, rows, classes=classes, left=1)), low, cells_n
+            "(coverage; verdict and the re-set level, marked where it is the largest of the other fields' scores, "
+            "set by one extreme fit; fits). A row names a residual field, not a scene fit. The re-set levels are "
+            "in numbers.json, <code>recalibration_scope.held_out_levels</code>; a cell at level 1 is stored there "
+            "with the verdict its coverage gets, here called no test.</p>"
+            + R.table(heads, rows, classes=classes, left=1)), low, cells_n, expected
 
 
 def _kernel_over(kern: list) -> str:
@@ -684,10 +648,10 @@ def coverage_curves_figure(ctx: Context, cov: dict | None) -> str:
     return R.figure(path, "Coverage of the posterior's intervals about the MAP over the coverage check's emcee fits "
                           "(synthetic inside images under the study's residual fields), against the interval's "
                           "probability c: on the diagonal a posterior is calibrated, below it overconfident. Dots: "
-                          "the levels shipped as 68 % and 95 %, the split-conformal ceil(q (n + 1))-th smallest "
-                          "score, at or just past where each curve reaches the dotted nominal line (so the in-sample "
-                          "coverage at a dot is at least nominal); these are set on these fits, so the held-out "
-                          "table above is their test.", "analysis.figures.coverage_curves", paths.report_dir(ctx.out),
+                          "the levels shipped as 68 % and 95 %, drawn on the dotted nominal lines at the split-conformal "
+                          "ceil(q (n + 1))-th smallest score (the in-sample coverage there is ceil(q (n + 1)) / n, at "
+                          "least nominal). They are set on these fits: their test is the exponential-kernel columns "
+                          "above (the by-field columns test the procedure at re-set levels).", "analysis.figures.coverage_curves", paths.report_dir(ctx.out),
                     width="50%")
 
 

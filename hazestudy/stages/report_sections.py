@@ -217,7 +217,7 @@ def coverage_caveat(n: dict) -> str:
         return ""
     from analysis.calibration.coverage import verdict
 
-    from .report_intervals import _CHANCE, held_out_levels, outside_domain
+    from .coverage import held_out_levels, miss_chance, outside_domain
 
     nom = cov["nominal"]
     names = {"mfp": "lambda", "delta": "delta", "n0": "N0", "ridge": "the ridge light"}
@@ -248,18 +248,19 @@ def coverage_caveat(n: dict) -> str:
                    f"no 68 % or 95 % interval of {', '.join(names[k] for k in names if k in tables[0][2])} covers "
                    "less than nominal by more than two binomial errors (none under-covers)") + wide)
         lv = held_out_levels(cov)
-        cells, fails = 0, []
+        cells, fails, expected = 0, [], 0.0
         for field, t in (rec["held_out"].get("per_source") or {}).items():
             for q, per in t.items():
                 for level, c in per.items():
                     if (((lv.get(field) or {}).get(q) or {}).get(level) or {}).get("c", 0.0) >= 1.0:
                         continue  # the whole sampled range: covers by construction, no test
                     cells += 1
+                    expected += miss_chance(level, c["n"])
                     if c["verdict"] == "under-covers":
                         fails.append(f"{names.get(q, q)} {level} % with the {field} field's misfit held out, "
                                      f"{R.fmt(c['p'])} of {c['n']} fits (nominal {R.fmt(nom[level])})")
-        head += (f"; each field alone, {len(fails)} of {cells} cells under-cover (about {R.fmt(_CHANCE * cells)} "
-                 f"would by chance): {'; '.join(fails)}" if fails else
+        head += (f"; each field alone, {len(fails)} of {cells} cells under-cover ({R.fmt(expected)} expected by "
+                 f"chance at exactly nominal coverage): {'; '.join(fails)}" if fails else
                  f"; each field alone, none of {cells} cells under-covers" if cells else "")
         joint = (n.get("calibration") or {}).get("joint")
         away = outside_domain("joint", joint, cov) if joint else []
