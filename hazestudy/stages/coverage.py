@@ -91,6 +91,11 @@ def outside_domain(key: str, fit: dict, cov: dict | None) -> list:
     return why
 
 
+def study_fits(cal: dict) -> dict:
+    """``{key: fit}``: the calibration's per-scene fits and its joint fit (where made)."""
+    return dict(cal.get("scenes") or {}) | ({"joint": cal["joint"]} if cal.get("joint") else {})
+
+
 def recalibration_scope(ctx: Context) -> None:
     """Stage: where the recalibrated intervals are tested, into ``numbers["recalibration_scope"]``:
     the levels the by-field check re-set (``held_out_levels``) and each study fit's
@@ -100,7 +105,7 @@ def recalibration_scope(ctx: Context) -> None:
     cov = cal.get("coverage")
     if not ((cov or {}).get("emcee_coverage") or {}).get("recalibrated"):
         return
-    fits = dict(cal.get("scenes") or {}) | ({"joint": cal["joint"]} if cal.get("joint") else {})
+    fits = study_fits(cal)
     ctx.numbers["recalibration_scope"] = {"held_out_levels": held_out_levels(cov),
                                           "outside_check": {k: outside_domain(k, f, cov) for k, f in fits.items()}}
 

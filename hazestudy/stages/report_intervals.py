@@ -15,7 +15,7 @@ from analysis.calibration.settings import CAL_MAX_STEPS, CAL_N_TAU
 
 from hazestudy.infra import paths
 from .context import Context
-from .coverage import held_out_levels, outside_domain, miss_chance
+from .coverage import held_out_levels, miss_chance, outside_domain, study_fits
 from .parameters import near_prior_bound
 
 
@@ -326,11 +326,6 @@ def _whole_range(cov: dict, field_levels: dict) -> str:
     return (" <b>Not a test</b>: where the re-set level is 1, the whole sampled range, its held-out fits cover "
             "by construction (" + "; ".join(hits) + "); they are counted in the pooled column."
             if hits else "")
-
-
-def study_fits(cal: dict) -> dict:
-    """``{key: fit}``: the calibration's per-scene fits and its joint fit (where made)."""
-    return dict(cal.get("scenes") or {}) | ({"joint": cal["joint"]} if cal.get("joint") else {})
 
 
 def _domain(cov: dict, fits: dict) -> str:
